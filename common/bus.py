@@ -1,0 +1,385 @@
+"""The message bus: the only module that imports zenoh.
+
+Roles talk to a small API (put, subscribe, queryable, get, liveliness) so that
+unit tests can swap in :class:`MemoryBus`, an in-process bus with the same
+API. Callbacks run on Zenoh's threads: they must not block and must not call
+back into the bus; hand the item to an :class:`Inbox` and handle it in the
+role's own loop (the zenoh-python docs' rule).
+
+Sessions default to client mode, multicast scouting off, connecting to
+``tcp/127.0.0.1:7447``: nothing leaves the machine unless a flag says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import logging
+import queue
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Protocol
+
+from common.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MODES = ("client", "peer", "router")
+
+
+@dataclass(frozen=True)
+class SessionOptions:
+    """How to open a Zenoh session; built from the shared command-line flags."""
+
+    mode: str = "client"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+    connect_timeout_s: float = 10.0
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "SessionOptions":
+        return cls(mode=args.mode or "client", connect=tuple(args.connect or ()),
+                   listen=tuple(args.listen or ()), config_file=args.zenoh_config)
+
+
+def add_session_flags(parser: argparse.ArgumentParser, default_mode: str = "client") -> None:
+    """The flags every command shares: --connect, --listen, --mode, --zenoh-config."""
+    g = parser.add_argument_group("zenoh session")
+    g.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
+                   help=f"endpoint to connect to, e.g. tcp/HOST:7447 (default {DEFAULT_ENDPOINT}); "
+                        "repeatable")
+    g.add_argument("--listen", "-l", action="append", metavar="ENDPOINT",
+                   help="endpoint to listen on, e.g. tcp/127.0.0.1:7448; repeatable")
+    g.add_argument("--mode", "-m", choices=MODES, default=None,
+                   help=f"zenoh session mode (default {default_mode})")
+    g.add_argument("--zenoh-config", metavar="FILE",
+                   help="a zenoh json5 config file (TLS, auth, multicast on a real LAN); "
+                        "the flags above override it")
+
+
+def _json(value: Any) -> str:
+    import json
+
+    return json.dumps(value)
+
+
+def zenoh_config(opts: SessionOptions) -> Any:
+    """A ``zenoh.Config`` for ``opts``: the file (if any), then the flags on top."""
+    import zenoh
+
+    if opts.mode not in MODES:
+        raise ConfigError(f"--mode: {opts.mode!r} is not one of {', '.join(MODES)}")
+    if opts.config_file:
+        path = Path(opts.config_file)
+        if not path.is_file():
+            raise ConfigError(f"--zenoh-config: {opts.config_file}: no such file")
+        try:
+            conf = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises ZError with the parser's text
+            raise ConfigError(f"--zenoh-config: {opts.config_file}: {exc}") from None
+    else:
+        conf = zenoh.Config()
+        # No multicast, no gossip: peers are only what the flags name.
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("mode", _json(opts.mode))
+    connect = list(opts.connect)
+    if not connect and not opts.config_file and opts.mode != "router":
+        connect = [DEFAULT_ENDPOINT]
+    if opts.mode != "router":
+        # Keep trying the router for a while: roles may start before it.
+        conf.insert_json5("connect/timeout_ms", _json(int(opts.connect_timeout_s * 1000)))
+    for what, endpoints in (("connect", connect), ("listen", list(opts.listen))):
+        for ep in endpoints:
+            if "/" not in ep:
+                raise ConfigError(f"--{what}: {ep!r} is not an endpoint like tcp/127.0.0.1:7447")
+        if endpoints:
+            try:
+                conf.insert_json5(f"{what}/endpoints", _json(endpoints))
+            except Exception as exc:
+                raise ConfigError(f"--{what}: {exc}") from None
+    if opts.mode == "router" and not opts.listen and not opts.config_file:
+        conf.insert_json5("listen/endpoints", _json([DEFAULT_ENDPOINT]))
+    if opts.mode != "router" and not opts.listen and not opts.config_file:
+        # A client or peer listens nowhere unless told to.
+        conf.insert_json5("listen/endpoints", "[]")
+    return conf
+
+
+class Request(Protocol):
+    """A query handed to a queryable callback; reply once, then it is finished."""
+
+    key: str
+    parameters: str
+    payload: bytes | None
+
+    def reply(self, payload: bytes) -> None: ...
+
+    def reply_err(self, payload: bytes) -> None: ...
+
+    def finish(self) -> None: ...
+
+
+class Bus(Protocol):
+    def put(self, key: str, payload: bytes) -> None: ...
+
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any: ...
+
+    def queryable(self, key: str, callback: Callable[[Request], None]) -> Any: ...
+
+    def get(self, key: str, payload: bytes | None = None, timeout_s: float = 2.0,
+            parameters: str = "") -> list[bytes]: ...
+
+    def liveliness_token(self, key: str) -> Any: ...
+
+    def alive(self, key: str, timeout_s: float = 1.0) -> list[str]: ...
+
+    def close(self) -> None: ...
+
+
+class _ZenohRequest:
+    def __init__(self, query: Any) -> None:
+        self._query = query
+        self.key = str(query.key_expr)
+        self.parameters = str(query.parameters)
+        payload = query.payload
+        self.payload = payload.to_bytes() if payload is not None else None
+        self._done = False
+
+    def reply(self, payload: bytes) -> None:
+        self._query.reply(self._query.key_expr, payload)
+
+    def reply_err(self, payload: bytes) -> None:
+        self._query.reply_err(payload)
+
+    def finish(self) -> None:
+        """Finalise the query so the querier stops waiting."""
+        if not self._done:
+            self._done = True
+            self._query.drop()
+
+
+class ZenohBus:
+    """A :class:`Bus` over one Zenoh session."""
+
+    def __init__(self, opts: SessionOptions) -> None:
+        import zenoh
+
+        self._zenoh = zenoh
+        try:
+            self._session = zenoh.open(zenoh_config(opts))
+        except ConfigError:
+            raise
+        except Exception as exc:
+            raise ConfigError(f"cannot open a zenoh session: {exc}") from None
+        self._declared: list[Any] = []
+        self._publishers: dict[str, Any] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def session(self) -> Any:
+        return self._session
+
+    def put(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self._session.declare_publisher(key)
+                self._publishers[key] = pub
+        pub.put(payload)
+
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any:
+        def on_sample(sample: Any) -> None:
+            try:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:  # a callback must never take zenoh's thread down
+                logger.exception("subscriber callback for %s failed", key)
+
+        sub = self._session.declare_subscriber(key, on_sample)
+        self._declared.append(sub)
+        return sub
+
+    def queryable(self, key: str, callback: Callable[[Request], None]) -> Any:
+        def on_query(query: Any) -> None:
+            try:
+                callback(_ZenohRequest(query))
+            except Exception:
+                logger.exception("queryable callback for %s failed", key)
+
+        q = self._session.declare_queryable(key, on_query)
+        self._declared.append(q)
+        return q
+
+    def get(self, key: str, payload: bytes | None = None, timeout_s: float = 2.0,
+            parameters: str = "") -> list[bytes]:
+        selector = f"{key}?{parameters}" if parameters else key
+        replies = self._session.get(selector, payload=payload, timeout=timeout_s)
+        out = []
+        for reply in replies:
+            if reply.ok is not None:
+                out.append(reply.ok.payload.to_bytes())
+            else:
+                logger.debug("error reply on %s: %r", key, reply.err.payload.to_bytes())
+        return out
+
+    def liveliness_token(self, key: str) -> Any:
+        token = self._session.liveliness().declare_token(key)
+        self._declared.append(token)
+        return token
+
+    def alive(self, key: str, timeout_s: float = 1.0) -> list[str]:
+        """The keys of the liveliness tokens matching ``key`` now."""
+        replies = self._session.liveliness().get(key, timeout=timeout_s)
+        return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+    def close(self) -> None:
+        for item in reversed(self._declared):
+            try:
+                item.undeclare()
+            except Exception:  # already gone with a dying session
+                pass
+        self._declared.clear()
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
+        self._publishers.clear()
+        try:
+            self._session.close()
+        except Exception:
+            pass
+
+
+def open_bus(opts: SessionOptions) -> ZenohBus:
+    return ZenohBus(opts)
+
+
+def run_router(opts: SessionOptions, stop: threading.Event) -> None:
+    """Run a Zenoh router until ``stop`` is set."""
+    bus = ZenohBus(SessionOptions(mode="router", connect=opts.connect, listen=opts.listen,
+                                  config_file=opts.config_file))
+    try:
+        stop.wait()
+    finally:
+        bus.close()
+
+
+# --- in-memory bus for unit tests ------------------------------------------
+
+def key_matches(pattern: str, key: str) -> bool:
+    """Zenoh key-expression matching for ``*`` (one chunk) and ``**`` (any chunks)."""
+    p = pattern.split("/")
+    k = key.split("/")
+
+    def match(i: int, j: int) -> bool:
+        if i == len(p):
+            return j == len(k)
+        if p[i] == "**":
+            return any(match(i + 1, jj) for jj in range(j, len(k) + 1))
+        if j == len(k):
+            return False
+        return fnmatch.fnmatchcase(k[j], p[i].replace("$*", "*")) and match(i + 1, j + 1)
+
+    return match(0, 0)
+
+
+@dataclass
+class _MemRequest:
+    key: str
+    parameters: str
+    payload: bytes | None
+    replies: list[bytes] = field(default_factory=list)
+    done: threading.Event = field(default_factory=threading.Event)
+
+    def reply(self, payload: bytes) -> None:
+        self.replies.append(payload)
+
+    def reply_err(self, payload: bytes) -> None:
+        pass
+
+    def finish(self) -> None:
+        self.done.set()
+
+
+class MemoryBus:
+    """An in-process :class:`Bus`; buses made with :meth:`attach` share one network."""
+
+    def __init__(self, network: "MemoryBus | None" = None) -> None:
+        self._net = network._net if network is not None else _MemNet()
+
+    def attach(self) -> "MemoryBus":
+        return MemoryBus(self)
+
+    def put(self, key: str, payload: bytes) -> None:
+        for pattern, cb in list(self._net.subs):
+            if key_matches(pattern, key):
+                cb(key, bytes(payload))
+
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any:
+        entry = (key, callback)
+        self._net.subs.append(entry)
+        return entry
+
+    def queryable(self, key: str, callback: Callable[[Request], None]) -> Any:
+        entry = (key, callback)
+        self._net.queryables.append(entry)
+        return entry
+
+    def get(self, key: str, payload: bytes | None = None, timeout_s: float = 2.0,
+            parameters: str = "") -> list[bytes]:
+        out: list[bytes] = []
+        for pattern, cb in list(self._net.queryables):
+            if key_matches(pattern, key) or key_matches(key, pattern):
+                req = _MemRequest(key, parameters, payload)
+                cb(req)
+                req.done.wait(timeout_s)
+                out.extend(req.replies)
+        return out
+
+    def liveliness_token(self, key: str) -> Any:
+        self._net.tokens.append(key)
+        return key
+
+    def alive(self, key: str, timeout_s: float = 1.0) -> list[str]:
+        return sorted(t for t in self._net.tokens if key_matches(key, t))
+
+    def close(self) -> None:
+        pass
+
+
+class _MemNet:
+    def __init__(self) -> None:
+        self.subs: list[tuple[str, Callable[[str, bytes], None]]] = []
+        self.queryables: list[tuple[str, Callable[[Request], None]]] = []
+        self.tokens: list[str] = []
+
+
+class Inbox:
+    """A thread-safe queue of (kind, item) events that a role's loop drains."""
+
+    def __init__(self, maxsize: int = 10000) -> None:
+        self._q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize)
+        self.dropped = 0
+
+    def post(self, kind: str, item: Any) -> None:
+        try:
+            self._q.put_nowait((kind, item))
+        except queue.Full:  # a flood must not block zenoh's threads
+            self.dropped += 1
+
+    def get(self, timeout_s: float | None) -> tuple[str, Any] | None:
+        try:
+            return self._q.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> Iterable[tuple[str, Any]]:
+        while True:
+            try:
+                yield self._q.get_nowait()
+            except queue.Empty:
+                return

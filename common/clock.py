@@ -1,0 +1,95 @@
+"""Clocks: the wall clock, and a simulated clock that follows ``sim/clock``.
+
+Roles take a :class:`Clock` and never call ``time`` directly, so the same code
+runs on the wall clock (a real robot) or on the simulator's time, which runs
+faster than the wall (as ROS's ``use_sim_time``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Protocol
+
+
+class Clock(Protocol):
+    def now(self) -> float:
+        """Seconds since the clock's epoch."""
+
+    def sleep(self, duration_s: float, stop: threading.Event | None = None) -> bool:
+        """Wait ``duration_s`` of this clock's time; False if ``stop`` was set first."""
+
+    def wait_until(self, t_s: float, stop: threading.Event | None = None) -> bool:
+        """Wait until ``now() >= t_s``; False if ``stop`` was set first."""
+
+
+class WallClock:
+    """Monotonic wall time."""
+
+    def __init__(self) -> None:
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def sleep(self, duration_s: float, stop: threading.Event | None = None) -> bool:
+        if stop is None:
+            time.sleep(max(0.0, duration_s))
+            return True
+        return not stop.wait(max(0.0, duration_s))
+
+    def wait_until(self, t_s: float, stop: threading.Event | None = None) -> bool:
+        return self.sleep(t_s - self.now(), stop)
+
+
+class SimClock:
+    """Simulated time, advanced by :meth:`advance` (from ``sim/clock`` messages).
+
+    Waits end when simulated time reaches their target. ``stall_timeout_s`` of
+    wall time without an update raises :class:`ClockStalled`, so a role whose
+    simulator died does not hang forever.
+    """
+
+    def __init__(self, stall_timeout_s: float = 30.0) -> None:
+        self._t = 0.0
+        self._started = False
+        self._cond = threading.Condition()
+        self._stall_timeout_s = stall_timeout_s
+
+    @property
+    def started(self) -> bool:
+        return self._started
+
+    def advance(self, t_s: float) -> None:
+        """Set the time (never backwards) and wake the waiters."""
+        with self._cond:
+            if t_s > self._t or not self._started:
+                self._t = max(self._t, t_s)
+                self._started = True
+                self._cond.notify_all()
+
+    def now(self) -> float:
+        with self._cond:
+            return self._t
+
+    def sleep(self, duration_s: float, stop: threading.Event | None = None) -> bool:
+        return self.wait_until(self.now() + max(0.0, duration_s), stop)
+
+    def wait_until(self, t_s: float, stop: threading.Event | None = None) -> bool:
+        with self._cond:
+            last = self._t
+            deadline = time.monotonic() + self._stall_timeout_s
+            while self._t < t_s:
+                if stop is not None and stop.is_set():
+                    return False
+                self._cond.wait(0.05)
+                if self._t != last:
+                    last = self._t
+                    deadline = time.monotonic() + self._stall_timeout_s
+                elif time.monotonic() > deadline:
+                    raise ClockStalled(f"simulated time stuck at {self._t:.3f} s")
+            return True
+
+
+class ClockStalled(RuntimeError):
+    """The simulated clock stopped advancing."""

@@ -1,0 +1,84 @@
+"""Every Zenoh key expression the roles use, under an optional namespace.
+
+``Keys("lab1").odom == "lab1/nxt/odom"``; ``Keys().odom == "nxt/odom"``. The
+namespace (``--ns NAME`` on every command) lets several robots or test runs
+share one Zenoh network without hearing each other.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from common.errors import ConfigError
+
+_NS = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+
+# Relative key expressions, the namespace goes in front.
+ODOM = "nxt/odom"                # Odom, robot -> all, fixed rate
+SONAR = "nxt/sonar"              # Sonar, robot -> all
+LIGHT = "nxt/light"              # Light, robot -> all
+JOINT_STATES = "nxt/joint_states"  # JointStates, robot -> all
+CMD_VEL = "nxt/cmd_vel"          # CmdVel, teleop / low-level clients -> robot
+ANGLE = "nxt/angle"              # Angle, clients -> robot (sonar mount target)
+ROBOT_STATUS = "nxt/status"      # RobotStatus, robot -> all
+MAP_GRID = "map/grid"            # GridDelta published on change; queryable: GridState
+MAP_OBSERVE = "map/observe"      # Observation, navigation -> mapping
+MAP_TICK = "map/tick"            # ForgetTick, navigation -> mapping (one per move / re-scan)
+NAV_CMD = "nav/cmd"              # queryable on the robot: motion commands
+NAV_STATUS = "nav/status"        # NavStatus, navigation -> all
+SIM_CLOCK = "sim/clock"          # SimClock, simulator -> all
+SIM_TRUTH = "sim/truth"          # SimTruth, simulator -> tests and viewers
+ALIVE = "alive"                  # liveliness tokens: alive/<role>
+
+ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
+       MAP_TICK, NAV_CMD, NAV_STATUS, SIM_CLOCK, SIM_TRUTH)
+
+
+def check_namespace(ns: str) -> str:
+    """Return ``ns`` if it is a usable namespace ('' for none); raise ConfigError if not."""
+    if ns and not _NS.match(ns):
+        raise ConfigError(f"--ns: {ns!r} is not a namespace: use letters, digits, '_', '-' "
+                          "and '/' between parts (no wildcards)")
+    return ns
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions under namespace ``ns``."""
+
+    ns: str = ""
+
+    def __post_init__(self) -> None:
+        check_namespace(self.ns)
+
+    def key(self, relative: str) -> str:
+        return f"{self.ns}/{relative}" if self.ns else relative
+
+    def relative(self, key: str) -> str:
+        """Strip the namespace from a full key (the inverse of :meth:`key`)."""
+        prefix = f"{self.ns}/" if self.ns else ""
+        return key[len(prefix):] if prefix and key.startswith(prefix) else key
+
+    def alive(self, role: str) -> str:
+        return self.key(f"{ALIVE}/{role}")
+
+    @property
+    def all_keys(self) -> str:
+        """A key expression that matches everything under the namespace."""
+        return self.key("**")
+
+    odom = property(lambda self: self.key(ODOM))
+    sonar = property(lambda self: self.key(SONAR))
+    light = property(lambda self: self.key(LIGHT))
+    joint_states = property(lambda self: self.key(JOINT_STATES))
+    cmd_vel = property(lambda self: self.key(CMD_VEL))
+    angle = property(lambda self: self.key(ANGLE))
+    robot_status = property(lambda self: self.key(ROBOT_STATUS))
+    map_grid = property(lambda self: self.key(MAP_GRID))
+    map_observe = property(lambda self: self.key(MAP_OBSERVE))
+    map_tick = property(lambda self: self.key(MAP_TICK))
+    nav_cmd = property(lambda self: self.key(NAV_CMD))
+    nav_status = property(lambda self: self.key(NAV_STATUS))
+    sim_clock = property(lambda self: self.key(SIM_CLOCK))
+    sim_truth = property(lambda self: self.key(SIM_TRUTH))

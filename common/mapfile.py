@@ -1,0 +1,405 @@
+"""Map files: the seed's OpenCV FileStorage YAML, and an English schema.
+
+The seed's format (its ``mappa.yaml``)::
+
+    %YAML:1.0
+    Dimensione:
+       altezza: 5          # rows
+       lunghezza: 10       # columns
+    Inizio:   {x: 5, y: 2}
+    Arrivo:   {x: 8, y: 2}
+    Ostacoli:
+       numero_ostacoli: 2
+       x: [0, 2]
+       y: [0, 1]
+    DrawMap: 1             # draw the map
+    TerzoPunto: 1          # obstacles unknown: scan with the sonar
+
+The English schema has ``size`` {rows, cols}, ``start`` / ``goal`` {x, y},
+``obstacles`` [[x, y], ...], ``draw_map``, ``unknown_map``. Both accept the
+optional ``events``, ``cell_size_m``, ``forget_after_moves`` and ``seed``.
+x = column (east), y = row (north), (0, 0) is the south-west cell.
+
+The seed's report prints its file without indentation and with ``key:value``
+for some keys; that layout is read too. Every mistake raises one
+:class:`MapError` naming the file, the field and the problem.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from common.errors import MapError
+from common.grid import Cell
+
+MAX_SIDE = 4096          # cap on rows and on columns [cells]
+MAX_FILE_BYTES = 4 << 20  # a map file larger than this is refused [bytes]
+DEFAULT_CELL_SIZE_M = 0.30
+DEFAULT_FORGET_AFTER_MOVES = 20
+
+_IT_SECTIONS = {
+    "Dimensione": ("altezza", "lunghezza"),
+    "Inizio": ("x", "y"),
+    "Arrivo": ("x", "y"),
+    "Ostacoli": ("numero_ostacoli", "x", "y"),
+}
+_IT_FLAGS = ("DrawMap", "TerzoPunto")
+_EN_KEYS = ("size", "start", "goal", "obstacles", "draw_map", "unknown_map")
+_COMMON_OPTIONAL = ("events", "cell_size_m", "forget_after_moves", "seed")
+_IT_KEYS = tuple(_IT_SECTIONS) + _IT_FLAGS + _COMMON_OPTIONAL
+_EN_ALL = _EN_KEYS + _COMMON_OPTIONAL
+_ALL_KEY_NAMES = sorted(set(_IT_KEYS) | set(_EN_ALL) | {k for v in _IT_SECTIONS.values() for k in v}
+                        | {"rows", "cols", "t", "add", "remove"})
+
+
+@dataclass(frozen=True)
+class MapEvent:
+    """A cone the simulator adds (``add``) or removes at simulated time ``t_s``."""
+
+    t_s: float
+    cell: Cell
+    add: bool
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """A validated map file."""
+
+    rows: int
+    cols: int
+    start: Cell
+    goal: Cell
+    obstacles: tuple[Cell, ...] = ()
+    draw_map: bool = False
+    unknown_map: bool = False
+    events: tuple[MapEvent, ...] = ()
+    cell_size_m: float = DEFAULT_CELL_SIZE_M
+    forget_after_moves: int = DEFAULT_FORGET_AFTER_MOVES
+    seed: int = 0
+    path: str = field(default="<map>", compare=False)
+
+    def blocked_mask(self) -> np.ndarray:
+        """The map's cones as a bool array of shape (rows, cols), indexed [y, x]."""
+        mask = np.zeros((self.rows, self.cols), dtype=bool)
+        for x, y in self.obstacles:
+            mask[y, x] = True
+        return mask
+
+    def summary(self) -> str:
+        mode = "unknown obstacles (sonar scan)" if self.unknown_map else "known obstacles"
+        parts = [f"{self.rows} rows x {self.cols} cols", f"start {self.start}", f"goal {self.goal}",
+                 f"{len(self.obstacles)} cones", mode]
+        if self.events:
+            parts.append(f"{len(self.events)} events")
+        if self.draw_map:
+            parts.append("draw map")
+        return ", ".join(parts)
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate keys instead of keeping the last one."""
+
+
+def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: set = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if isinstance(key, (list, dict)):
+            raise yaml.constructor.ConstructorError(None, None, "a key must be a plain value",
+                                                    key_node.start_mark)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}",
+                                                    key_node.start_mark)
+        seen.add(key)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+_DIRECTIVE = re.compile(r"^\s*%YAML[:\s]\s*\d+(\.\d+)?\s*$")
+_KEY_NO_SPACE = re.compile(r"^(\s*)(" + "|".join(map(re.escape, _ALL_KEY_NAMES)) + r"):(?=[^\s])")
+_SECTION_HEADER = re.compile(r"^(" + "|".join(_IT_SECTIONS) + r")\s*:\s*(#.*)?$")
+
+
+def _normalise_seed_text(text: str) -> str:
+    """Turn the seed's OpenCV-style text into YAML that PyYAML reads.
+
+    Drops the ``%YAML:1.0`` directive (PyYAML wants ``%YAML 1.1``), writes
+    ``key: value`` for ``key:value``, and indents unindented sub-keys under
+    their section (``Dimensione:`` then ``altezza: 5`` on the next line).
+    Line numbers are kept, so YAML errors still point at the right line.
+    """
+    lines = text.splitlines()
+    out: list[str] = []
+    section: str | None = None
+    seen_content = False
+    for line in lines:
+        if not seen_content and _DIRECTIVE.match(line):
+            out.append("")
+            continue
+        if line.strip():
+            seen_content = True
+        line = _KEY_NO_SPACE.sub(r"\1\2: ", line)
+        header = _SECTION_HEADER.match(line)
+        if header:
+            section = header.group(1)
+        elif section and line[:1] not in (" ", "\t", "#", "") and \
+                line.split(":", 1)[0].strip() in _IT_SECTIONS[section]:
+            line = "    " + line
+        elif line[:1] not in (" ", "\t", "#", ""):
+            section = None
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def _check_no_aliases(text: str, path: str) -> None:
+    """Refuse YAML aliases before anything is built: an alias bomb is never expanded."""
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.AliasEvent):
+                line = event.start_mark.line + 1 if event.start_mark else "?"
+                raise MapError(path, None, f"line {line}: YAML aliases (*name) are not allowed "
+                                           "in map files")
+    except yaml.YAMLError as exc:
+        raise MapError(path, None, "not valid YAML: " + _yaml_problem(exc)) from None
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    mark = getattr(exc, "problem_mark", None)
+    if mark is not None:
+        return f"{problem} (line {mark.line + 1}, column {mark.column + 1})"
+    return problem
+
+
+def load_map(path: str | Path) -> MapSpec:
+    """Read and validate a map file; raise :class:`MapError` with one clear line."""
+    name = str(path)
+    p = Path(path)
+    if not p.exists():
+        raise MapError(name, None, "no such file")
+    if not p.is_file():
+        raise MapError(name, None, "not a regular file")
+    size = p.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise MapError(name, None, f"file is {size} bytes; map files are at most {MAX_FILE_BYTES}")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise MapError(name, None, f"cannot read: {exc.strerror}") from None
+    return parse_map(raw, name)
+
+
+def parse_map(raw: bytes | str, path: str = "<map>") -> MapSpec:
+    """Validate map-file content (bytes or text); ``path`` names it in errors."""
+    if isinstance(raw, bytes):
+        if b"\x00" in raw:
+            raise MapError(path, None, "not a text file (it contains NUL bytes)")
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise MapError(path, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
+    else:
+        text = raw
+    if not text.strip():
+        raise MapError(path, None, "file is empty")
+    text = _normalise_seed_text(text)
+    _check_no_aliases(text, path)
+    try:
+        doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        raise MapError(path, None, "not valid YAML: " + _yaml_problem(exc)) from None
+    if doc is None:
+        raise MapError(path, None, "file is empty")
+    if not isinstance(doc, dict):
+        raise MapError(path, None, f"the top level must be a mapping of keys, got {_kind(doc)}")
+    return _Validator(path).map_spec(doc)
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"a boolean ({value})"
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    if value is None:
+        return "nothing"
+    return repr(value)
+
+
+class _Validator:
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def fail(self, field_name: str | None, problem: str) -> MapError:
+        return MapError(self.path, field_name, problem)
+
+    def check_keys(self, where: str | None, doc: dict, allowed: tuple[str, ...],
+                   required: tuple[str, ...]) -> None:
+        for key in doc:
+            if not isinstance(key, str) or key not in allowed:
+                hint = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+                tip = f" (did you mean '{hint[0]}'?)" if hint else f" (expected one of: {', '.join(allowed)})"
+                name = f"{where}.{key}" if where else str(key)
+                raise self.fail(name, "unknown key" + tip)
+        for key in required:
+            if key not in doc:
+                raise self.fail(where, f"missing key '{key}'") if where else \
+                    self.fail(key, "missing key")
+
+    def integer(self, name: str, value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(name, f"must be an integer, got {_kind(value)}")
+        return value
+
+    def number(self, name: str, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(name, f"must be a number, got {_kind(value)}")
+        return float(value)
+
+    def flag(self, name: str, value: Any) -> bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, int) and value in (0, 1):
+            return bool(value)
+        raise self.fail(name, f"must be 0 or 1, got {_kind(value)}")
+
+    def mapping(self, name: str, value: Any) -> dict:
+        if not isinstance(value, dict):
+            raise self.fail(name, f"must be a mapping, got {_kind(value)}")
+        return value
+
+    def side(self, name: str, value: Any) -> int:
+        n = self.integer(name, value)
+        if n <= 0:
+            raise self.fail(name, f"must be at least 1, got {n}")
+        if n > MAX_SIDE:
+            raise self.fail(name, f"{n} is over the cap of {MAX_SIDE} cells")
+        return n
+
+    def cell(self, name: str, value: Any, rows: int, cols: int) -> Cell:
+        if isinstance(value, dict):
+            self.check_keys(name, value, ("x", "y"), ("x", "y"))
+            x, y = value["x"], value["y"]
+        elif isinstance(value, (list, tuple)) and len(value) == 2:
+            x, y = value
+        else:
+            raise self.fail(name, f"must be {{x, y}} or [x, y], got {_kind(value)}")
+        x = self.integer(f"{name}.x", x)
+        y = self.integer(f"{name}.y", y)
+        if not (0 <= x < cols and 0 <= y < rows):
+            raise self.fail(name, f"({x}, {y}) is outside the map (x 0..{cols - 1}, y 0..{rows - 1})")
+        return (x, y)
+
+    def map_spec(self, doc: dict) -> MapSpec:
+        italian = any(k in doc for k in _IT_SECTIONS) or any(k in doc for k in _IT_FLAGS)
+        english = any(k in doc for k in _EN_KEYS)
+        if italian and english:
+            raise self.fail(None, "mixes the seed's keys (Dimensione, ...) with English keys "
+                                  "(size, ...); use one schema")
+        if italian or not english:
+            return self.italian(doc)
+        return self.english(doc)
+
+    def italian(self, doc: dict) -> MapSpec:
+        self.check_keys(None, doc, _IT_KEYS, ("Dimensione", "Inizio", "Arrivo"))
+        dims = self.mapping("Dimensione", doc["Dimensione"])
+        self.check_keys("Dimensione", dims, ("altezza", "lunghezza"), ("altezza", "lunghezza"))
+        rows = self.side("Dimensione.altezza", dims["altezza"])
+        cols = self.side("Dimensione.lunghezza", dims["lunghezza"])
+        start = self.cell("Inizio", self.mapping("Inizio", doc["Inizio"]), rows, cols)
+        goal = self.cell("Arrivo", self.mapping("Arrivo", doc["Arrivo"]), rows, cols)
+        obstacles: list[Cell] = []
+        if doc.get("Ostacoli") is not None:
+            obs = self.mapping("Ostacoli", doc["Ostacoli"])
+            self.check_keys("Ostacoli", obs, ("numero_ostacoli", "x", "y"), ("numero_ostacoli",))
+            count = self.integer("Ostacoli.numero_ostacoli", obs["numero_ostacoli"])
+            xs = obs.get("x", [])
+            ys = obs.get("y", [])
+            for key, values in (("x", xs), ("y", ys)):
+                if not isinstance(values, list):
+                    raise self.fail(f"Ostacoli.{key}", f"must be a list, got {_kind(values)}")
+            if len(xs) != len(ys):
+                raise self.fail("Ostacoli", f"x has {len(xs)} values but y has {len(ys)}")
+            if count != len(xs):
+                raise self.fail("Ostacoli.numero_ostacoli",
+                                f"says {count} but x and y list {len(xs)} cones")
+            for i, (x, y) in enumerate(zip(xs, ys)):
+                xi = self.integer(f"Ostacoli.x[{i}]", x)
+                yi = self.integer(f"Ostacoli.y[{i}]", y)
+                obstacles.append(self.cell(f"Ostacoli[{i}]", [xi, yi], rows, cols))
+        draw = self.flag("DrawMap", doc.get("DrawMap", 0))
+        unknown = self.flag("TerzoPunto", doc.get("TerzoPunto", 0))
+        return self.finish(doc, rows, cols, start, goal, obstacles, draw, unknown,
+                           ("Inizio", "Arrivo", "Ostacoli"))
+
+    def english(self, doc: dict) -> MapSpec:
+        self.check_keys(None, doc, _EN_ALL, ("size", "start", "goal"))
+        size = self.mapping("size", doc["size"])
+        self.check_keys("size", size, ("rows", "cols"), ("rows", "cols"))
+        rows = self.side("size.rows", size["rows"])
+        cols = self.side("size.cols", size["cols"])
+        start = self.cell("start", doc["start"], rows, cols)
+        goal = self.cell("goal", doc["goal"], rows, cols)
+        obstacles: list[Cell] = []
+        raw = doc.get("obstacles") or []
+        if not isinstance(raw, list):
+            raise self.fail("obstacles", f"must be a list of [x, y], got {_kind(raw)}")
+        for i, item in enumerate(raw):
+            obstacles.append(self.cell(f"obstacles[{i}]", item, rows, cols))
+        draw = self.flag("draw_map", doc.get("draw_map", False))
+        unknown = self.flag("unknown_map", doc.get("unknown_map", False))
+        return self.finish(doc, rows, cols, start, goal, obstacles, draw, unknown,
+                           ("start", "goal", "obstacles"))
+
+    def finish(self, doc: dict, rows: int, cols: int, start: Cell, goal: Cell,
+               obstacles: list[Cell], draw: bool, unknown: bool,
+               names: tuple[str, str, str]) -> MapSpec:
+        cones = set(obstacles)
+        if start in cones:
+            raise self.fail(names[0], f"start {start} is on a cone listed in {names[2]}")
+        if goal in cones:
+            raise self.fail(names[1], f"goal {goal} is on a cone listed in {names[2]}")
+        events = self.events(doc.get("events"), rows, cols)
+        cell_size = self.number("cell_size_m", doc.get("cell_size_m", DEFAULT_CELL_SIZE_M))
+        if not 0.05 <= cell_size <= 5.0:
+            raise self.fail("cell_size_m", f"must be between 0.05 and 5 metres, got {cell_size}")
+        forget = self.integer("forget_after_moves",
+                              doc.get("forget_after_moves", DEFAULT_FORGET_AFTER_MOVES))
+        if forget < 0:
+            raise self.fail("forget_after_moves", f"must be 0 (never forget) or more, got {forget}")
+        seed = self.integer("seed", doc.get("seed", 0))
+        return MapSpec(rows=rows, cols=cols, start=start, goal=goal,
+                       obstacles=tuple(dict.fromkeys(obstacles)), draw_map=draw,
+                       unknown_map=unknown, events=events, cell_size_m=cell_size,
+                       forget_after_moves=forget, seed=seed, path=self.path)
+
+    def events(self, raw: Any, rows: int, cols: int) -> tuple[MapEvent, ...]:
+        if raw is None:
+            return ()
+        if not isinstance(raw, list):
+            raise self.fail("events", f"must be a list of {{t, add}} or {{t, remove}}, got {_kind(raw)}")
+        out = []
+        for i, item in enumerate(raw):
+            name = f"events[{i}]"
+            item = self.mapping(name, item)
+            self.check_keys(name, item, ("t", "add", "remove"), ("t",))
+            if ("add" in item) == ("remove" in item):
+                raise self.fail(name, "needs exactly one of 'add' or 'remove'")
+            t = self.number(f"{name}.t", item["t"])
+            if t < 0:
+                raise self.fail(f"{name}.t", f"must not be negative, got {t}")
+            add = "add" in item
+            cell = self.cell(f"{name}.{'add' if add else 'remove'}",
+                             item["add" if add else "remove"], rows, cols)
+            out.append(MapEvent(t_s=t, cell=cell, add=add))
+        return tuple(sorted(out, key=lambda e: e.t_s))

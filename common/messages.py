@@ -1,0 +1,370 @@
+"""Message schemas: one frozen dataclass per message, msgpack on the wire.
+
+Every message is a msgpack map with ``_s`` (schema name) and ``_v`` (schema
+version) beside its fields. :meth:`Message.decode` checks the schema, the
+version and every field's type, and raises :class:`MessageError` for
+anything else: garbage bytes, another schema, a newer version, a missing or
+mistyped field, a non-finite float, an oversized payload. Fields a decoder
+does not know are ignored, so a newer sender can add optional fields.
+
+Units are in the field names (``range_cm``, ``yaw_rad``); cells are [x, y].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+import zlib
+from typing import Any, ClassVar, TypeVar, Union, get_args, get_origin, get_type_hints
+
+import msgpack
+import numpy as np
+
+from common.errors import MessageError
+
+MAX_PAYLOAD_BYTES = 64 << 20  # larger payloads are refused before decoding [bytes]
+
+M = TypeVar("M", bound="Message")
+
+
+class Message:
+    """Base of every schema. Subclasses are frozen dataclasses with SCHEMA and VERSION."""
+
+    SCHEMA: ClassVar[str]
+    VERSION: ClassVar[int] = 1
+    _hints: ClassVar[dict[str, Any]]
+
+    def encode(self) -> bytes:
+        body: dict[str, Any] = {"_s": self.SCHEMA, "_v": self.VERSION}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            body[f.name] = _to_wire(getattr(self, f.name))
+        return msgpack.packb(body, use_bin_type=True)
+
+    @classmethod
+    def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
+        body = unpack(payload)
+        return cls.from_wire(body)
+
+    @classmethod
+    def from_wire(cls: type[M], body: Any) -> M:
+        if not isinstance(body, dict):
+            raise MessageError(f"{cls.SCHEMA}: expected a map, got {type(body).__name__}")
+        schema = body.get("_s")
+        if schema != cls.SCHEMA:
+            raise MessageError(f"expected schema {cls.SCHEMA}, got {schema!r}")
+        version = body.get("_v")
+        if isinstance(version, bool) or not isinstance(version, int):
+            raise MessageError(f"{cls.SCHEMA}: missing or bad schema version {version!r}")
+        if version > cls.VERSION:
+            raise MessageError(f"{cls.SCHEMA}: version {version} is newer than {cls.VERSION}")
+        hints = _hints_of(cls)
+        values: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            if f.name in body:
+                values[f.name] = _check(hints[f.name], body[f.name], f"{cls.SCHEMA}.{f.name}")
+            elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise MessageError(f"{cls.SCHEMA}: missing field {f.name!r}")
+        try:
+            return cls(**values)
+        except (TypeError, ValueError) as exc:
+            raise MessageError(f"{cls.SCHEMA}: {exc}") from None
+
+
+def unpack(payload: bytes | bytearray | memoryview) -> Any:
+    """msgpack bytes to Python values; MessageError on garbage or oversize."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise MessageError(f"payload of {len(payload)} bytes is over {MAX_PAYLOAD_BYTES}")
+    try:
+        return msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise MessageError(f"not a msgpack message: {type(exc).__name__}: {exc}") from None
+
+
+def decode_any(payload: bytes | bytearray | memoryview, *schemas: type[Message]) -> Message:
+    """Decode a payload that may be any of ``schemas``, chosen by its ``_s`` field."""
+    body = unpack(payload)
+    name = body.get("_s") if isinstance(body, dict) else None
+    for cls in schemas:
+        if cls.SCHEMA == name:
+            return cls.from_wire(body)
+    raise MessageError(f"unexpected schema {name!r}; expected one of "
+                       + ", ".join(c.SCHEMA for c in schemas))
+
+
+def _hints_of(cls: type) -> dict[str, Any]:
+    cached = cls.__dict__.get("_hints_cache")
+    if cached is None:
+        cached = get_type_hints(cls)
+        setattr(cls, "_hints_cache", cached)
+    return cached
+
+
+def _to_wire(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_to_wire(v) for v in value]
+    if isinstance(value, list):
+        return [_to_wire(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _to_wire(v) for k, v in value.items()}
+    return value
+
+
+def _check(tp: Any, value: Any, where: str) -> Any:
+    """Check ``value`` against annotation ``tp``; return it in its Python form."""
+    origin = get_origin(tp)
+    if tp is Any:
+        return value
+    if origin in (Union, types.UnionType):
+        args = get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _check(arg, value, where)
+            except MessageError as exc:
+                errors.append(str(exc))
+        raise MessageError(errors[0] if errors else f"{where}: bad value")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise MessageError(f"{where}: expected a boolean, got {type(value).__name__}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise MessageError(f"{where}: expected an integer, got {type(value).__name__}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise MessageError(f"{where}: expected a number, got {type(value).__name__}")
+        if not math.isfinite(value):
+            raise MessageError(f"{where}: {value} is not a finite number")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise MessageError(f"{where}: expected a string, got {type(value).__name__}")
+        return value
+    if tp is bytes:
+        if not isinstance(value, (bytes, bytearray)):
+            raise MessageError(f"{where}: expected bytes, got {type(value).__name__}")
+        return bytes(value)
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise MessageError(f"{where}: expected a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_check(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise MessageError(f"{where}: expected {len(args)} items, got {len(value)}")
+        return tuple(_check(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict:
+        key_t, val_t = get_args(tp)
+        if not isinstance(value, dict):
+            raise MessageError(f"{where}: expected a map, got {type(value).__name__}")
+        return {_check(key_t, k, f"{where} key"): _check(val_t, v, f"{where}[{k!r}]")
+                for k, v in value.items()}
+    raise TypeError(f"unsupported annotation {tp!r} at {where}")  # a bug in a schema
+
+
+def message(schema: str, version: int = 1) -> typing.Callable[[type[M]], type[M]]:
+    """Class decorator: a frozen dataclass registered as a message schema."""
+
+    def wrap(cls: type[M]) -> type[M]:
+        cls.SCHEMA = schema
+        cls.VERSION = version
+        return dataclasses.dataclass(frozen=True)(cls)
+
+    return wrap
+
+
+CellT = tuple[int, int]
+
+
+# --- robot -----------------------------------------------------------------
+
+@message("gridnav.Odom")
+class Odom(Message):
+    """Odometry from the wheel tachos, as the NXT stacks compute it."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    yaw_rad: float        # 0 = east, counter-clockwise positive
+    v_mps: float
+    w_radps: float
+
+
+@message("gridnav.Sonar")
+class Sonar(Message):
+    t_s: float
+    range_cm: int         # 0..255, 255 = no echo
+    mount_rad: float      # sonar mount angle in the robot frame, 0 = ahead
+
+
+@message("gridnav.Light")
+class Light(Message):
+    t_s: float
+    level: int            # reflected light [%], green ~35, white ~60
+
+
+@message("gridnav.JointStates")
+class JointStates(Message):
+    t_s: float
+    names: tuple[str, ...]
+    position_rad: tuple[float, ...]
+    velocity_radps: tuple[float, ...]
+
+
+@message("gridnav.CmdVel")
+class CmdVel(Message):
+    linear_mps: float
+    angular_radps: float
+
+
+@message("gridnav.Angle")
+class Angle(Message):
+    target_rad: float     # sonar mount target in the robot frame
+
+
+@message("gridnav.SimClock")
+class SimClock(Message):
+    t_s: float
+
+
+@message("gridnav.SimTruth")
+class SimTruth(Message):
+    """The simulator's true state, for tests and viewers."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    cones: tuple[CellT, ...] = ()
+    faults: tuple[str, ...] = ()
+
+
+# --- mapping ----------------------------------------------------------------
+
+@message("gridnav.Observation")
+class Observation(Message):
+    """What a sensor saw: each cell blocked (True) or free (False)."""
+
+    cells: tuple[tuple[int, int, bool], ...]
+    source: str = "sonar"
+    t_s: float = 0.0
+
+
+@message("gridnav.ForgetTick")
+class ForgetTick(Message):
+    """``count`` completed moves (or re-scans while shut in): blocked cells age."""
+
+    count: int = 1
+    source: str = "navigation"
+
+
+@message("gridnav.GridDelta")
+class GridDelta(Message):
+    """A change to the grid since revision ``base_rev``.
+
+    Apply ``ticks`` forget ticks first (every blocked cell's counter drops by
+    one per tick; cells that reach zero are free), then ``cells``: each
+    [x, y, blocked, counter]. The distance field is not sent; it follows from
+    the blocked mask and the goal (services.mapping.grid.GridModel applies a
+    delta and updates its field incrementally). A receiver whose revision is
+    not ``base_rev`` queries the full state instead.
+    """
+
+    rev: int
+    base_rev: int
+    ticks: int = 0
+    cells: tuple[tuple[int, int, bool, int], ...] = ()
+    replans: int = 0
+
+
+@message("gridnav.GridState")
+class GridState(Message):
+    """The full grid, for late joiners (the reply to a ``map/grid`` query).
+
+    ``blocked`` is the mask, row-major [y, x], bit-packed (numpy.packbits)
+    then zlib-compressed; ``counters`` one little-endian int32 per blocked
+    cell in the same order (-1 = permanent); ``field`` the distance field as
+    little-endian int32, zlib-compressed.
+    """
+
+    rev: int
+    rows: int
+    cols: int
+    start: CellT
+    goal: CellT
+    blocked: bytes
+    counters: bytes
+    field: bytes
+    replans: int = 0
+    unknown_map: bool = False
+    forget_after_moves: int = 0
+
+    def __post_init__(self) -> None:
+        if not (0 < self.rows <= 1 << 14 and 0 < self.cols <= 1 << 14):
+            raise ValueError(f"bad size {self.rows} x {self.cols}")
+
+    @staticmethod
+    def pack_mask(mask: np.ndarray) -> bytes:
+        return zlib.compress(np.packbits(mask.astype(bool).reshape(-1)).tobytes(), 1)
+
+    def blocked_mask(self) -> np.ndarray:
+        n = self.rows * self.cols
+        try:
+            bits = np.frombuffer(_inflate(self.blocked, (n + 7) // 8 + 1), dtype=np.uint8)
+        except zlib.error as exc:
+            raise MessageError(f"{self.SCHEMA}.blocked: {exc}") from None
+        if bits.size != (n + 7) // 8:
+            raise MessageError(f"{self.SCHEMA}.blocked: {bits.size} bytes for {n} cells")
+        return np.unpackbits(bits, count=n).astype(bool).reshape(self.rows, self.cols)
+
+    def counter_values(self, count: int) -> np.ndarray:
+        values = np.frombuffer(self.counters, dtype="<i4")
+        if values.size != count:
+            raise MessageError(f"{self.SCHEMA}.counters: {values.size} values for {count} cells")
+        return values.astype(np.int32)
+
+    def distance_field(self) -> np.ndarray:
+        n = self.rows * self.cols
+        try:
+            raw = _inflate(self.field, 4 * n + 1)
+        except zlib.error as exc:
+            raise MessageError(f"{self.SCHEMA}.field: {exc}") from None
+        if len(raw) != 4 * n:
+            raise MessageError(f"{self.SCHEMA}.field: {len(raw)} bytes for {n} cells")
+        return np.frombuffer(raw, dtype="<i4").astype(np.int32).reshape(self.rows, self.cols)
+
+
+def _inflate(data: bytes, max_len: int) -> bytes:
+    """zlib-decompress at most ``max_len`` bytes: a zip bomb stops there."""
+    d = zlib.decompressobj()
+    out = d.decompress(data, max_len)
+    if d.unconsumed_tail:
+        raise MessageError(f"compressed data expands past {max_len} bytes")
+    return out
+
+
+# --- navigation -----------------------------------------------------------------
+
+@message("gridnav.NavStatus")
+class NavStatus(Message):
+    state: str
+    cell: CellT
+    heading: str
+    t_s: float = 0.0
+    path: tuple[CellT, ...] = ()
+    moves: int = 0
+    scans: int = 0
+    replans: int = 0
+    outcome: str | None = None
+
+
+SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
+                                      SimTruth, Observation, ForgetTick, GridDelta, GridState,
+                                      NavStatus)

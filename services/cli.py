@@ -1,0 +1,145 @@
+"""``gridnav``: one command for every role, the router, the mission and the map checker.
+
+Every error a user can cause ends in one line on stderr and an exit code:
+0 done, 2 bad map file or flags, 3 goal not reached, 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+from typing import Sequence
+
+from common.bus import SessionOptions, add_session_flags
+from common.errors import ConfigError, GridnavError
+from common.keys import Keys, check_namespace
+
+logger = logging.getLogger("gridnav")
+
+ROLES_NOT_BUILT = {
+    "robot": "the robot role (simulator and NXT bridge) is not built yet: issue 3",
+    "navigation": "the navigation role is not built yet: issue 4",
+    "viewer": "the viewer role is not built yet: issue 6",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that exits 2 with one line, as every other bad input does."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: {message}\n")
+
+
+def _common(p: argparse.ArgumentParser, session: bool = True) -> None:
+    p.add_argument("--ns", default="", metavar="NAME",
+                   help="key namespace, so several robots or runs share one network")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    if session:
+        add_session_flags(p)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gridnav", description="Drive a LEGO NXT across a grid arena over Zenoh.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
+
+    p = sub.add_parser("check", help="validate a map file and print a one-line summary")
+    p.add_argument("map", metavar="MAP.yaml")
+
+    p = sub.add_parser("router", help="run a Zenoh router")
+    _common(p)
+
+    p = sub.add_parser("mapping", help="run the mapping role")
+    p.add_argument("--map", required=True, metavar="MAP.yaml")
+    p.add_argument("--planner", choices=("auto", "python", "jit"), default="auto",
+                   help="planner kernels: plain Python, numba JIT, or by grid size (default)")
+    _common(p)
+
+    p = sub.add_parser("run", help="run a mission: start the roles, plan, drive, stop")
+    p.add_argument("map", metavar="MAP.yaml")
+    p.add_argument("--timeout-s", type=float, default=30.0,
+                   help="wall-clock limit for the roles to come up (default 30)")
+    _common(p)
+
+    for role, why in ROLES_NOT_BUILT.items():
+        p = sub.add_parser(role, help=f"run the {role} role ({why.split(': ')[-1]})")
+        _common(p)
+    return parser
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from common.mapfile import load_map
+    from services.mapping.grid import GridModel
+
+    spec = load_map(args.map)
+    model = GridModel.from_spec(spec)
+    length = model.wavefront.distance(spec.start)
+    plan = (f"shortest path {length} moves" if length < model.unreachable
+            else "goal unreachable on the known map")
+    if spec.unknown_map:
+        plan = "cones unknown to the robot; " + f"{len(spec.obstacles)} in the arena"
+    print(f"{args.map}: ok: {spec.summary()}; {plan}")
+    return 0
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from common.bus import run_router
+    from common.role import install_stop_handlers
+
+    opts = SessionOptions.from_args(args)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    logger.info("router listening on %s", ", ".join(opts.listen) or "tcp/127.0.0.1:7447")
+    run_router(opts, stop)
+    return 0
+
+
+def cmd_mapping(args: argparse.Namespace) -> int:
+    from common.bus import open_bus
+    from common.mapfile import load_map
+    from common.role import run_role
+    from services.mapping.service import MappingRole
+
+    spec = load_map(args.map)
+    keys = Keys(args.ns)
+    opts = SessionOptions.from_args(args)
+    return run_role(lambda: MappingRole(open_bus(opts), keys, spec, backend=args.planner),
+                    "mapping")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from services.mission import run_mission
+
+    return run_mission(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from common.logs import setup_logging
+
+    args = build_parser().parse_args(argv)
+    setup_logging(args.command, getattr(args, "verbose", False))
+    try:
+        if hasattr(args, "ns"):
+            check_namespace(args.ns)
+        if args.command in ROLES_NOT_BUILT:
+            print(f"gridnav {args.command}: {ROLES_NOT_BUILT[args.command]}", file=sys.stderr)
+            return 1
+        handler = {"check": cmd_check, "router": cmd_router, "mapping": cmd_mapping,
+                   "run": cmd_run}[args.command]
+        return handler(args)
+    except GridnavError as exc:
+        print(f"gridnav {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        return 130
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

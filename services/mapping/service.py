@@ -1,0 +1,95 @@
+"""The mapping role: owns the mission's grid and serves it over Zenoh.
+
+Inputs:
+- ``map/observe`` (Observation): cells seen blocked or free;
+- ``map/tick`` (ForgetTick): moves completed, blocked cells age;
+- queries on ``map/grid``: answered with the full GridState.
+
+Outputs:
+- ``map/grid`` (GridState once at start, then a GridDelta on every change);
+- liveliness token ``alive/mapping``.
+
+Bad messages are dropped with a rate-limited warning; nothing crashes the role.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any
+
+from common.bus import Bus, Inbox, Request
+from common.errors import MessageError
+from common.keys import Keys
+from common.logs import RateLimitedWarning
+from common.mapfile import MapSpec
+from common.messages import ForgetTick, Observation
+from services.mapping.grid import GridModel
+
+logger = logging.getLogger(__name__)
+
+
+class MappingRole:
+    """Holds a :class:`GridModel` and keeps the network up to date with it."""
+
+    def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, backend: str = "auto") -> None:
+        self.bus = bus
+        self.keys = keys
+        self.model = GridModel.from_spec(spec, backend=backend)
+        self.inbox = Inbox()
+        self.warn = RateLimitedWarning(logger)
+        self.bad_messages = 0
+        bus.subscribe(keys.map_observe, lambda _k, p: self.inbox.post("observe", p))
+        bus.subscribe(keys.map_tick, lambda _k, p: self.inbox.post("tick", p))
+        bus.queryable(keys.map_grid, lambda req: self.inbox.post("query", req))
+        self._token = bus.liveliness_token(keys.alive("mapping"))
+        bus.put(keys.map_grid, self.model.to_state().encode())
+        logger.info("mapping %s: %d x %d, %s, %d cones known, backend %s", spec.path,
+                    spec.rows, spec.cols, "unknown map" if spec.unknown_map else "known map",
+                    len(self.model.blocked_cells()), self.model.wavefront.backend)
+
+    def run(self, stop: threading.Event) -> int:
+        while not stop.is_set():
+            item = self.inbox.get(0.1)
+            if item is not None:
+                self.handle(*item)
+        return 0
+
+    def handle(self, kind: str, item: Any) -> None:
+        """Handle one inbox event; bad input is logged and dropped."""
+        try:
+            if kind == "observe":
+                self.on_observation(Observation.decode(item))
+            elif kind == "tick":
+                self.on_tick(ForgetTick.decode(item))
+            elif kind == "query":
+                self.on_query(item)
+        except (MessageError, ValueError) as exc:
+            self.bad_messages += 1
+            self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
+
+    def on_observation(self, obs: Observation) -> None:
+        base = self.model.rev
+        changes = self.model.observe(obs.cells)
+        if changes:
+            logger.debug("observation from %s: %s", obs.source, changes)
+            self.bus.put(self.keys.map_grid, self.model.delta(base, 0, changes).encode())
+
+    def on_tick(self, tick: ForgetTick) -> None:
+        if tick.count < 1 or tick.count > 1_000_000:
+            raise ValueError(f"tick count {tick.count} out of range 1..1000000")
+        base = self.model.rev
+        freed = self.model.tick(tick.count)
+        if self.model.rev != base:
+            if freed:
+                logger.debug("forgot %s", freed)
+            self.bus.put(self.keys.map_grid, self.model.delta(base, tick.count, []).encode())
+
+    def on_query(self, req: Request) -> None:
+        try:
+            req.reply(self.model.to_state().encode())
+        finally:
+            req.finish()
+
+    def close(self) -> None:
+        self.bus.close()
