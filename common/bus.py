@@ -85,6 +85,8 @@ def zenoh_config(opts: SessionOptions) -> Any:
         # No multicast, no gossip: peers are only what the flags name.
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("scouting/gossip/enabled", "false")
+        # Roles mostly talk across hosts; the shared-memory pool costs ~10 MB a process.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     conf.insert_json5("mode", _json(opts.mode))
     connect = list(opts.connect)
     if not connect and not opts.config_file and opts.mode != "router":

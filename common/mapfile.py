@@ -16,8 +16,11 @@ The seed's format (its ``mappa.yaml``)::
     TerzoPunto: 1          # obstacles unknown: scan with the sonar
 
 The English schema has ``size`` {rows, cols}, ``start`` / ``goal`` {x, y},
-``obstacles`` [[x, y], ...], ``draw_map``, ``unknown_map``. Both accept the
-optional ``events``, ``cell_size_m``, ``forget_after_moves`` and ``seed``.
+``obstacles`` [[x, y], ...], ``draw_map``, ``unknown_map``, and ``grid``: the
+arena drawn as a block string, north row first, ``.`` free and ``#`` (or
+``@``, ``T``) a cone; it suits large occupancy grids, where a list of
+coordinate pairs is slow to parse. Both schemas accept the optional
+``events``, ``cell_size_m``, ``forget_after_moves`` and ``seed``.
 x = column (east), y = row (north), (0, 0) is the south-west cell.
 
 The seed's report prints its file without indentation and with ``key:value``
@@ -52,7 +55,9 @@ _IT_SECTIONS = {
     "Ostacoli": ("numero_ostacoli", "x", "y"),
 }
 _IT_FLAGS = ("DrawMap", "TerzoPunto")
-_EN_KEYS = ("size", "start", "goal", "obstacles", "draw_map", "unknown_map")
+_EN_KEYS = ("size", "start", "goal", "obstacles", "grid", "draw_map", "unknown_map")
+_GRID_FREE = "."
+_GRID_CONE = "#@T"
 _COMMON_OPTIONAL = ("events", "cell_size_m", "forget_after_moves", "seed")
 _IT_KEYS = tuple(_IT_SECTIONS) + _IT_FLAGS + _COMMON_OPTIONAL
 _EN_ALL = _EN_KEYS + _COMMON_OPTIONAL
@@ -85,18 +90,33 @@ class MapSpec:
     forget_after_moves: int = DEFAULT_FORGET_AFTER_MOVES
     seed: int = 0
     path: str = field(default="<map>", compare=False)
+    # Cones drawn in the English schema's ``grid``, bool [y, x]; None if none.
+    grid_mask: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def blocked_mask(self) -> np.ndarray:
-        """The map's cones as a bool array of shape (rows, cols), indexed [y, x]."""
-        mask = np.zeros((self.rows, self.cols), dtype=bool)
+        """Every cone of the map as a bool array of shape (rows, cols), indexed [y, x]."""
+        mask = np.zeros((self.rows, self.cols), dtype=bool) if self.grid_mask is None \
+            else self.grid_mask.copy()
         for x, y in self.obstacles:
             mask[y, x] = True
         return mask
 
+    def cones(self) -> list[Cell]:
+        """Every cone (listed and drawn), listed ones first."""
+        if self.grid_mask is None:
+            return list(self.obstacles)
+        listed = set(self.obstacles)
+        ys, xs = np.nonzero(self.grid_mask)
+        return list(self.obstacles) + [(int(x), int(y)) for y, x in zip(ys, xs)
+                                       if (int(x), int(y)) not in listed]
+
+    def cone_count(self) -> int:
+        return int(self.blocked_mask().sum())
+
     def summary(self) -> str:
         mode = "unknown obstacles (sonar scan)" if self.unknown_map else "known obstacles"
         parts = [f"{self.rows} rows x {self.cols} cols", f"start {self.start}", f"goal {self.goal}",
-                 f"{len(self.obstacles)} cones", mode]
+                 f"{self.cone_count()} cones", mode]
         if self.events:
             parts.append(f"{len(self.events)} events")
         if self.draw_map:
@@ -104,8 +124,13 @@ class MapSpec:
         return ", ".join(parts)
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate keys instead of keeping the last one."""
+# libyaml's parser when PyYAML was built with it (the wheels are): large maps
+# load several times faster. Same safe constructors either way.
+_SafeBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _UniqueKeyLoader(_SafeBase):  # type: ignore[misc, valid-type]
+    """A safe loader that refuses duplicate keys instead of keeping the last one."""
 
 
 def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
@@ -119,7 +144,7 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
             raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}",
                                                     key_node.start_mark)
         seen.add(key)
-    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep)
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
@@ -163,7 +188,7 @@ def _normalise_seed_text(text: str) -> str:
 def _check_no_aliases(text: str, path: str) -> None:
     """Refuse YAML aliases before anything is built: an alias bomb is never expanded."""
     try:
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        for event in yaml.parse(text, Loader=_SafeBase):
             if isinstance(event, yaml.AliasEvent):
                 line = event.start_mark.line + 1 if event.start_mark else "?"
                 raise MapError(path, None, f"line {line}: YAML aliases (*name) are not allowed "
@@ -356,19 +381,47 @@ class _Validator:
             raise self.fail("obstacles", f"must be a list of [x, y], got {_kind(raw)}")
         for i, item in enumerate(raw):
             obstacles.append(self.cell(f"obstacles[{i}]", item, rows, cols))
+        grid = self.grid(doc.get("grid"), rows, cols)
         draw = self.flag("draw_map", doc.get("draw_map", False))
         unknown = self.flag("unknown_map", doc.get("unknown_map", False))
         return self.finish(doc, rows, cols, start, goal, obstacles, draw, unknown,
-                           ("start", "goal", "obstacles"))
+                           ("start", "goal", "obstacles"), grid)
+
+    def grid(self, raw: Any, rows: int, cols: int) -> np.ndarray | None:
+        """The ``grid`` picture as a cone mask [y, x] (its first line is the north row)."""
+        if raw is None:
+            return None
+        if not isinstance(raw, str):
+            raise self.fail("grid", f"must be a block string (grid: |), got {_kind(raw)}")
+        lines = [line.rstrip() for line in raw.splitlines() if line.strip()]
+        if len(lines) != rows:
+            raise self.fail("grid", f"has {len(lines)} rows but size.rows is {rows}")
+        for i, line in enumerate(lines):
+            if len(line) != cols:
+                raise self.fail("grid", f"row {i + 1} from the top has {len(line)} cells "
+                                        f"but size.cols is {cols}")
+        chars = np.frombuffer("".join(lines).encode("utf-8", "replace"), dtype=np.uint8)
+        if chars.size != rows * cols:
+            raise self.fail("grid", f"only {_GRID_FREE!r} and {', '.join(map(repr, _GRID_CONE))} "
+                                    "are allowed")
+        cone = np.isin(chars, np.frombuffer(_GRID_CONE.encode(), dtype=np.uint8))
+        bad = ~cone & (chars != ord(_GRID_FREE))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise self.fail("grid", f"row {i // cols + 1} from the top, column {i % cols}: "
+                                    f"{chr(chars[i])!r} is not {_GRID_FREE!r} or one of "
+                                    f"{', '.join(map(repr, _GRID_CONE))}")
+        return cone.reshape(rows, cols)[::-1].copy()
 
     def finish(self, doc: dict, rows: int, cols: int, start: Cell, goal: Cell,
                obstacles: list[Cell], draw: bool, unknown: bool,
-               names: tuple[str, str, str]) -> MapSpec:
+               names: tuple[str, str, str], grid: np.ndarray | None = None) -> MapSpec:
         cones = set(obstacles)
-        if start in cones:
-            raise self.fail(names[0], f"start {start} is on a cone listed in {names[2]}")
-        if goal in cones:
-            raise self.fail(names[1], f"goal {goal} is on a cone listed in {names[2]}")
+        for what, name, cell in (("start", names[0], start), ("goal", names[1], goal)):
+            if cell in cones:
+                raise self.fail(name, f"{what} {cell} is on a cone listed in {names[2]}")
+            if grid is not None and grid[cell[1], cell[0]]:
+                raise self.fail(name, f"{what} {cell} is on a cone drawn in grid")
         events = self.events(doc.get("events"), rows, cols)
         cell_size = self.number("cell_size_m", doc.get("cell_size_m", DEFAULT_CELL_SIZE_M))
         if not 0.05 <= cell_size <= 5.0:
@@ -381,7 +434,7 @@ class _Validator:
         return MapSpec(rows=rows, cols=cols, start=start, goal=goal,
                        obstacles=tuple(dict.fromkeys(obstacles)), draw_map=draw,
                        unknown_map=unknown, events=events, cell_size_m=cell_size,
-                       forget_after_moves=forget, seed=seed, path=self.path)
+                       forget_after_moves=forget, seed=seed, path=self.path, grid_mask=grid)
 
     def events(self, raw: Any, rows: int, cols: int) -> tuple[MapEvent, ...]:
         if raw is None:

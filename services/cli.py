@@ -79,7 +79,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     plan = (f"shortest path {length} moves" if length < model.unreachable
             else "goal unreachable on the known map")
     if spec.unknown_map:
-        plan = "cones unknown to the robot; " + f"{len(spec.obstacles)} in the arena"
+        plan = f"cones unknown to the robot, {spec.cone_count()} in the arena"
     print(f"{args.map}: ok: {spec.summary()}; {plan}")
     return 0
 

@@ -13,6 +13,7 @@ cones when ``forget_after_moves`` is 0.
 
 from __future__ import annotations
 
+import zlib
 from typing import Iterable
 
 import numpy as np
@@ -61,6 +62,9 @@ class GridModel:
     @property
     def unreachable(self) -> int:
         return self.wavefront.unreachable
+
+    def blocked_count(self) -> int:
+        return int(np.count_nonzero(self.wavefront.blocked))
 
     def blocked_cells(self) -> list[Cell]:
         ys, xs = np.nonzero(self.wavefront.blocked)
@@ -151,14 +155,14 @@ class GridModel:
     def to_state(self) -> GridState:
         blocked = self.wavefront.blocked
         flat = np.flatnonzero(blocked.reshape(-1))
-        counters = np.array([PERMANENT if self._permanent.flat[i] else self._aging.get(int(i), 0)
-                             for i in flat], dtype="<i4")
-        import zlib
-
+        per_cell = np.where(self._permanent.reshape(-1), PERMANENT, 0).astype("<i4")
+        if self._aging:
+            per_cell[np.fromiter(self._aging.keys(), dtype=np.int64, count=len(self._aging))] = \
+                np.fromiter(self._aging.values(), dtype=np.int32, count=len(self._aging))
         field = np.ascontiguousarray(self.field, dtype="<i4").tobytes()
         return GridState(rev=self.rev, rows=self.rows, cols=self.cols, start=self.start,
                          goal=self.goal, blocked=GridState.pack_mask(blocked),
-                         counters=counters.tobytes(), field=zlib.compress(field, 1),
+                         counters=per_cell[flat].tobytes(), field=zlib.compress(field, 1),
                          replans=self.replans, unknown_map=self.unknown_map,
                          forget_after_moves=self.forget_after_moves)
 

@@ -22,6 +22,7 @@ from common.bus import Bus, Inbox, Request
 from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
+from common.memory import trim_heap
 from common.mapfile import MapSpec
 from common.messages import ForgetTick, Observation
 from services.mapping.grid import GridModel
@@ -46,7 +47,8 @@ class MappingRole:
         bus.put(keys.map_grid, self.model.to_state().encode())
         logger.info("mapping %s: %d x %d, %s, %d cones known, backend %s", spec.path,
                     spec.rows, spec.cols, "unknown map" if spec.unknown_map else "known map",
-                    len(self.model.blocked_cells()), self.model.wavefront.backend)
+                    self.model.blocked_count(), self.model.wavefront.backend)
+        trim_heap()
 
     def run(self, stop: threading.Event) -> int:
         while not stop.is_set():
@@ -90,6 +92,8 @@ class MappingRole:
             req.reply(self.model.to_state().encode())
         finally:
             req.finish()
+        if self.model.rows * self.model.cols > 100_000:
+            trim_heap()  # a full state of a large grid leaves megabytes of freed heap
 
     def close(self) -> None:
         self.bus.close()

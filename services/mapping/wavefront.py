@@ -43,8 +43,12 @@ logger = logging.getLogger(__name__)
 
 # Grids up to this many cells use the plain-Python kernels.
 SMALL_GRID_CELLS = 4096
-# An incremental block gives up past this fraction of the grid (then full BFS).
-INCREMENTAL_LIMIT_FRACTION = 0.125
+# An incremental block gives up past this fraction of the grid and recomputes
+# in full. Measured (bench/planner.py): a repair costs ~50-80 ns per changed
+# cell and breaks even with a full BFS near 20% of the grid. At 1/64 a repair
+# that completes stays under ~1 ms on 1000 x 1000, and one that gives up has
+# wasted only a few percent of a full BFS on the cells it visited.
+INCREMENTAL_LIMIT_FRACTION = 1 / 64
 
 
 # --- kernels (numba subset; also valid plain Python) -------------------------
@@ -213,19 +217,26 @@ _PY_KERNELS = {
     "seeds": _k_block_seeds, "refill": _k_block_refill,
 }
 _jit_kernels: dict[str, Callable] | None = None
-_jit_lock = threading.Lock()
+_jit_lock = threading.RLock()
 
 
 def jit_kernels() -> dict[str, Callable]:
-    """The numba-compiled kernels (compiled or loaded from the on-disk cache)."""
+    """The numba-compiled kernels, loaded from the on-disk cache (compiled if absent).
+
+    Every kernel is run once here so that all are loaded up front, and then
+    the pages of LLVM's own code are handed back to the kernel (see
+    :func:`_release_compiler_pages`): they are needed to load the kernels,
+    not to run them.
+    """
     global _jit_kernels
     with _jit_lock:
         if _jit_kernels is None:
             import numba  # deferred: ~0.25 s and ~60 MB, only for large grids
 
             opts = {"cache": True, "nogil": True, "boundscheck": False}
-            kernels = {name: numba.njit(**opts)(fn) for name, fn in _PY_KERNELS.items()}
-            _jit_kernels = kernels
+            _jit_kernels = {name: numba.njit(**opts)(fn) for name, fn in _PY_KERNELS.items()}
+            warm_up()
+            _release_compiler_pages()
         return _jit_kernels
 
 
@@ -236,6 +247,31 @@ def warm_up() -> None:
     # (2, 1): every kernel runs, and so every signature is compiled.
     wf.set_blocked((1, 0), True)
     wf.set_blocked((1, 0), False)
+
+
+def _release_compiler_pages() -> None:
+    """Give back the resident pages of libllvmlite's code (``madvise(MADV_PAGEOUT)``).
+
+    Loading cached kernels runs LLVM, which touches ~70 MB of the shared
+    library's code; once loaded, the kernels are plain machine code and LLVM
+    is idle. Those pages are clean and file-backed, so the kernel can drop
+    them and fault them back in if a new signature is ever compiled. Linux
+    5.4 or newer; elsewhere this does nothing.
+    """
+    import ctypes
+
+    madv_pageout = 21
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        madvise = libc.madvise
+        madvise.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+        with open("/proc/self/maps") as maps:
+            regions = [line.split() for line in maps if "libllvmlite" in line]
+    except (OSError, AttributeError):
+        return
+    for parts in regions:
+        start, end = (int(v, 16) for v in parts[0].split("-"))
+        madvise(start, end - start, madv_pageout)
 
 
 # --- public API ---------------------------------------------------------------
@@ -266,11 +302,12 @@ class Wavefront:
         self._dist_2d = np.full((self.rows + 2, self._w), self.n, dtype=np.int32)
         self._dist = self._dist_2d.reshape(-1)
         size = padded.size
+        self._limit = max(64, int(self.n * INCREMENTAL_LIMIT_FRACTION))
         self._queue = np.empty(size, dtype=np.int32)
-        self._queue_dist = np.empty(size, dtype=np.int32)
+        # A repair's FIFO holds each marked cell at most once: limit entries.
+        self._queue_dist = np.empty(self._limit + 1, dtype=np.int32)
         self._mark = np.zeros(size, dtype=np.int32)
         self._stamp = 0
-        self._limit = max(64, int(self.n * INCREMENTAL_LIMIT_FRACTION))
         self.full_recomputes = 0
         self._goal = self._index(goal)
         self.recompute()

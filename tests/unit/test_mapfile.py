@@ -87,6 +87,16 @@ def test_english_schema_with_events() -> None:
     assert sorted(english.obstacles) == sorted(SEED_CONES)
 
 
+def test_english_grid_picture() -> None:
+    text = ("size: {rows: 3, cols: 4}\nstart: [0, 0]\ngoal: [3, 2]\nobstacles: [[3, 0]]\n"
+            "grid: |\n  ..#.\n  .@..\n  ....\n")
+    spec = parse_map(text)
+    mask = spec.blocked_mask()
+    assert mask[2, 2] and mask[1, 1] and mask[0, 3]  # first line is the north row (y = 2)
+    assert mask.sum() == 3 and spec.cone_count() == 3
+    assert spec.cones() == [(3, 0), (1, 1), (2, 2)]
+
+
 @pytest.mark.parametrize("name", ["free", "known", "unknown", "moving", "unreachable"])
 def test_scenario_files_load(name: str) -> None:
     load_map(REPO / "config" / "maps" / f"{name}.yaml")
@@ -144,6 +154,14 @@ BAD = {
                             "obstacle: unknown key (did you mean 'obstacles'?)"),
     "english bad obstacle": ("size: {rows: 2, cols: 2}\nstart: [0, 0]\ngoal: [1, 1]\n"
                              "obstacles: [[0, 1, 2]]\n", "obstacles[0]: must be {x, y} or [x, y]"),
+    "grid rows": ("size: {rows: 2, cols: 2}\nstart: [0, 0]\ngoal: [1, 1]\ngrid: |\n  ..\n",
+                  "grid: has 1 rows but size.rows is 2"),
+    "grid width": ("size: {rows: 2, cols: 2}\nstart: [0, 0]\ngoal: [1, 1]\ngrid: |\n  ..\n  ...\n",
+                   "grid: row 2 from the top has 3 cells but size.cols is 2"),
+    "grid char": ("size: {rows: 2, cols: 2}\nstart: [0, 0]\ngoal: [1, 1]\ngrid: |\n  .x\n  ..\n",
+                  "grid: row 1 from the top, column 1: 'x' is not '.'"),
+    "grid on start": ("size: {rows: 2, cols: 2}\nstart: [0, 0]\ngoal: [1, 1]\ngrid: |\n  ..\n  #.\n",
+                      "start: start (0, 0) is on a cone drawn in grid"),
     "python tag": ("!!python/object/apply:os.system ['true']\n", "not valid YAML"),
 }
 
