@@ -16,12 +16,13 @@ import argparse
 import fnmatch
 import logging
 import queue
+import re
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Protocol
 
-from common.errors import ConfigError
+from common.errors import BusError, ConfigError
 
 logger = logging.getLogger(__name__)
 
@@ -42,7 +43,8 @@ class SessionOptions:
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "SessionOptions":
         return cls(mode=args.mode or "client", connect=tuple(args.connect or ()),
-                   listen=tuple(args.listen or ()), config_file=args.zenoh_config)
+                   listen=tuple(args.listen or ()), config_file=args.zenoh_config,
+                   connect_timeout_s=args.connect_timeout_s)
 
 
 def add_session_flags(parser: argparse.ArgumentParser, default_mode: str = "client") -> None:
@@ -55,9 +57,17 @@ def add_session_flags(parser: argparse.ArgumentParser, default_mode: str = "clie
                    help="endpoint to listen on, e.g. tcp/127.0.0.1:7448; repeatable")
     g.add_argument("--mode", "-m", choices=MODES, default=None,
                    help=f"zenoh session mode (default {default_mode})")
+    g.add_argument("--connect-timeout-s", type=float, default=10.0, metavar="S",
+                   help="how long to keep trying to reach the router at start (default 10)")
     g.add_argument("--zenoh-config", metavar="FILE",
                    help="a zenoh json5 config file (TLS, auth, multicast on a real LAN); "
                         "the flags above override it")
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """Zenoh's error as one line, without the Rust source location it appends."""
+    text = " ".join(str(exc).split())
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?$", "", text).rstrip(". ")
 
 
 def _json(value: Any) -> str:
@@ -79,7 +89,8 @@ def zenoh_config(opts: SessionOptions) -> Any:
         try:
             conf = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises ZError with the parser's text
-            raise ConfigError(f"--zenoh-config: {opts.config_file}: {exc}") from None
+            raise ConfigError(f"--zenoh-config: {opts.config_file}: "
+                              f"{zenoh_error_text(exc)}") from None
     else:
         conf = zenoh.Config()
         # No multicast, no gossip: peers are only what the flags name.
@@ -102,7 +113,7 @@ def zenoh_config(opts: SessionOptions) -> Any:
             try:
                 conf.insert_json5(f"{what}/endpoints", _json(endpoints))
             except Exception as exc:
-                raise ConfigError(f"--{what}: {exc}") from None
+                raise ConfigError(f"--{what}: {zenoh_error_text(exc)}") from None
     if opts.mode == "router" and not opts.listen and not opts.config_file:
         conf.insert_json5("listen/endpoints", _json([DEFAULT_ENDPOINT]))
     if opts.mode != "router" and not opts.listen and not opts.config_file:
@@ -176,7 +187,10 @@ class ZenohBus:
         except ConfigError:
             raise
         except Exception as exc:
-            raise ConfigError(f"cannot open a zenoh session: {exc}") from None
+            hint = ""
+            if "Unable to connect" in str(exc):
+                hint = " (is a router running there? start one with: gridnav router --listen ENDPOINT)"
+            raise BusError(f"cannot open a zenoh session: {zenoh_error_text(exc)}{hint}") from None
         self._declared: list[Any] = []
         self._publishers: dict[str, Any] = {}
         self._lock = threading.Lock()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Protocol
+from typing import Callable, Protocol
 
 
 class Clock(Protocol):
@@ -93,3 +93,27 @@ class SimClock:
 
 class ClockStalled(RuntimeError):
     """The simulated clock stopped advancing."""
+
+
+def follow_sim_clock(bus: "BusLike", key: str, clock: SimClock,
+                     on_bad: "Callable[[Exception], None] | None" = None) -> object:
+    """Subscribe ``key`` (``sim/clock``) on ``bus`` and advance ``clock`` from it.
+
+    Bad messages go to ``on_bad`` (a role's rate-limited warning) and change
+    nothing. Returns the subscription.
+    """
+    from common.errors import MessageError
+    from common.messages import SimClock as SimClockMsg
+
+    def on_sample(_key: str, payload: bytes) -> None:
+        try:
+            clock.advance(SimClockMsg.decode(payload).t_s)
+        except MessageError as exc:
+            if on_bad is not None:
+                on_bad(exc)
+
+    return bus.subscribe(key, on_sample)
+
+
+class BusLike(Protocol):
+    def subscribe(self, key: str, callback: "Callable[[str, bytes], None]") -> object: ...

@@ -26,6 +26,10 @@ class MapError(ConfigError):
         super().__init__(where + problem)
 
 
+class BusError(GridnavError):
+    """The Zenoh session could not be opened or was lost."""
+
+
 class MessageError(GridnavError):
     """Bytes on the wire that are not a valid message of the expected schema."""
 

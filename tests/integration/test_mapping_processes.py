@@ -149,3 +149,23 @@ def test_bad_map_exits_2_before_connecting(tmp_path):
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == [
         f"gridnav mapping: {bad}: Dimensione.altezza: must be at least 1, got 0"]
+
+
+def test_zenoh_config_file_and_its_errors(router, ns, tmp_path, client):
+    conf = tmp_path / "client.json5"
+    conf.write_text('{ mode: "client", connect: { endpoints: ["%s"] },\n'
+                    '  scouting: { multicast: { enabled: false } } }\n' % router)
+    log = tmp_path / "mapping.log"
+    proc = spawn(gridnav_command("mapping", "--map", "config/mappa.yaml", "--ns", ns,
+                                 "--zenoh-config", str(conf)), log)
+    try:
+        _wait_alive(client, Keys(ns), proc, log)
+    finally:
+        assert stop(proc) == 0
+    broken = tmp_path / "broken.json5"
+    broken.write_text("{ mode: ")
+    res = subprocess.run(gridnav_command("mapping", "--map", "config/mappa.yaml",
+                                         "--zenoh-config", str(broken)),
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and str(broken) in res.stderr

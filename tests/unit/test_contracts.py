@@ -78,3 +78,18 @@ def test_memory_bus_pubsub_query_liveliness() -> None:
     assert b.get("ns/q") == [b"state"]
     a.liveliness_token("ns/alive/a")
     assert b.alive("ns/alive/**") == ["ns/alive/a"]
+
+
+def test_sim_clock_follows_the_bus() -> None:
+    from common.clock import follow_sim_clock
+    from common.messages import SimClock as SimClockMsg
+
+    net = MemoryBus()
+    clock = SimClock()
+    bad: list[Exception] = []
+    follow_sim_clock(net.attach(), Keys("u").sim_clock, clock, bad.append)
+    sender = net.attach()
+    sender.put(Keys("u").sim_clock, SimClockMsg(t_s=4.5).encode())
+    sender.put(Keys("u").sim_clock, b"\x00junk")
+    sender.put(Keys("u").sim_clock, SimClockMsg(t_s=1.0).encode())  # late: ignored
+    assert clock.now() == 4.5 and len(bad) == 1
