@@ -163,7 +163,8 @@ def main() -> int:
     args = parser.parse_args()
     repeat, updates = (3, 20) if args.quick else (15, 100)
     jit_kernels()
-    print(f"JIT kernels from the on-disk cache, fresh process: {jit_start_cost_s() * 1e3:.0f} ms")
+    print("numba import + JIT kernels loaded from the on-disk cache, fresh process: "
+          f"{jit_start_cost_s() * 1e3:.0f} ms")
     print()
     header = (f"{'grid':<16} {'size':>9} {'topology':<13} {'path':>6} {'full ms':>8} "
               f"{'incr med':>9} {'p95':>7} {'max':>7} {'fallbk':>7} {'fb/full':>7} {'ref ms':>8} "

@@ -102,7 +102,10 @@ def cmd_mapping(args: argparse.Namespace) -> int:
     from common.role import run_role
     from services.mapping.service import MappingRole
 
+    from common.memory import trim_heap
+
     spec = load_map(args.map)
+    trim_heap()  # the YAML parse of a large map leaves freed heap behind
     keys = Keys(args.ns)
     opts = SessionOptions.from_args(args)
     return run_role(lambda: MappingRole(open_bus(opts), keys, spec, backend=args.planner),

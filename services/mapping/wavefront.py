@@ -233,6 +233,9 @@ def jit_kernels() -> dict[str, Callable]:
         if _jit_kernels is None:
             import numba  # deferred: ~0.25 s and ~60 MB, only for large grids
 
+            # Importing numba touches ~40 MB of LLVM that loading kernels does
+            # not need again: give it back now, to keep the peak down too.
+            _release_compiler_pages()
             opts = {"cache": True, "nogil": True, "boundscheck": False}
             _jit_kernels = {name: numba.njit(**opts)(fn) for name, fn in _PY_KERNELS.items()}
             warm_up()
