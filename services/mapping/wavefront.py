@@ -56,16 +56,13 @@ INCREMENTAL_LIMIT_FRACTION = 1 / 64
 # the padded width, and the neighbours of ``u`` are u + w, u + 1, u - w, u - 1
 # with no bounds checks; border cells of ``dist`` are never read.
 
-def _k_full(blocked, w, unreachable, goal, dist, queue):
-    """Fill ``dist`` with the BFS distance to ``goal``; return cells reached."""
-    for i in range(dist.shape[0]):
-        dist[i] = unreachable
-    if blocked[goal]:
-        return 0
-    dist[goal] = 0
-    queue[0] = goal
+def _k_bfs(blocked, w, dist, queue, tail):
+    """Relax outwards from the ``tail`` cells already queued; return the cells queued.
+
+    The seeds must carry their distances in ``dist``. This is the seed's
+    BFS: a free neighbour gets d + 1 only when it holds more.
+    """
     head = 0
-    tail = 1
     # The hot loop of the planner, unrolled by hand over the four neighbours.
     while head < tail:
         u = queue[head]
@@ -91,36 +88,6 @@ def _k_full(blocked, w, unreachable, goal, dist, queue):
             dist[v] = nd
             queue[tail] = v
             tail += 1
-    return tail
-
-
-def _k_free(blocked, w, unreachable, goal, idx, dist, queue):
-    """``idx`` was just freed: relax every cell that gets closer; return how many."""
-    best = unreachable
-    if idx == goal:
-        best = 0
-    else:
-        for k in range(4):
-            v = idx + w if k == 0 else (idx + 1 if k == 1 else (idx - w if k == 2 else idx - 1))
-            if blocked[v] == 0 and dist[v] + 1 < best:
-                best = dist[v] + 1
-    dist[idx] = best
-    if best >= unreachable:
-        dist[idx] = unreachable
-        return 0
-    queue[0] = idx
-    head = 0
-    tail = 1
-    while head < tail:
-        u = queue[head]
-        head += 1
-        nd = dist[u] + 1
-        for k in range(4):
-            v = u + w if k == 0 else (u + 1 if k == 1 else (u - w if k == 2 else u - 1))
-            if blocked[v] == 0 and dist[v] > nd:
-                dist[v] = nd
-                queue[tail] = v
-                tail += 1
     return tail
 
 
@@ -213,7 +180,7 @@ def _k_block_refill(blocked, w, dist, mark, stamp, seed_cell, seed_dist, ns, que
 
 
 _PY_KERNELS = {
-    "full": _k_full, "free": _k_free, "collect": _k_block_collect,
+    "bfs": _k_bfs, "collect": _k_block_collect,
     "seeds": _k_block_seeds, "refill": _k_block_refill,
 }
 _jit_kernels: dict[str, Callable] | None = None
@@ -349,8 +316,15 @@ class Wavefront:
 
     def recompute(self) -> None:
         """Full BFS from the goal."""
-        self._k["full"](self._blocked, self._w, self.n, self._goal, self._dist, self._queue)
+        self._dist.fill(self.n)
         self.full_recomputes += 1
+        if not self._blocked[self._goal]:
+            self._relax_from(self._goal, 0)
+
+    def _relax_from(self, idx: int, distance: int) -> None:
+        self._dist[idx] = distance
+        self._queue[0] = idx
+        self._k["bfs"](self._blocked, self._w, self._dist, self._queue, 1)
 
     def set_goal(self, goal: Cell) -> None:
         self._goal = self._index(goal)
@@ -363,8 +337,12 @@ class Wavefront:
             return False
         self._blocked[idx] = 1 if blocked else 0
         if not blocked:
-            self._k["free"](self._blocked, self._w, self.n, self._goal, idx,
-                            self._dist, self._queue)
+            # Freeing only shortens paths: relax from the cell, if it is reachable.
+            best = 0 if idx == self._goal else min(
+                (int(self._dist[v]) + 1 for v in (idx + self._w, idx + 1, idx - self._w, idx - 1)
+                 if not self._blocked[v]), default=self.n)
+            if best < self.n:
+                self._relax_from(idx, best)
             return True
         self._next_stamp()
         count = self._k["collect"](self._blocked, self._w, self.n, idx, self._dist,
