@@ -1,0 +1,44 @@
+"""The small interface every robot backend implements: the simulator, and a real NXT.
+
+Everything the motion primitives need and nothing more: two wheel motors
+(power -100..100, tacho in degrees), the sonar mount's motor (the same), the
+light sensor (reflected light, %), the ultrasonic sensor (cm, 255 = no echo),
+and time, which the backend owns: ``tick(dt_s)`` lets ``dt_s`` pass (the
+simulator steps its physics, a real brick sleeps on the wall clock).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+
+class Hardware(Protocol):
+    def now(self) -> float:
+        """The backend's time [s]: simulated, or wall since start."""
+
+    def tick(self, dt_s: float) -> None:
+        """Let ``dt_s`` of the backend's time pass."""
+
+    def set_wheel_power(self, left: int, right: int) -> None:
+        """Wheel motor powers, -100..100; positive drives forward."""
+
+    def wheel_tachos_deg(self) -> tuple[int, int]:
+        """Left and right wheel motor tachos [deg], forward positive."""
+
+    def set_mount_power(self, power: int) -> None:
+        """Sonar mount motor power, -100..100; positive turns counter-clockwise."""
+
+    def mount_tacho_deg(self) -> int:
+        """Sonar mount motor tacho [deg] (gear ratio applied: mount degrees)."""
+
+    def light_level(self) -> int:
+        """Reflected light [%]: about 35 over green, 60 over a white line."""
+
+    def sonar_cm(self) -> int:
+        """Ultrasonic range [cm], 0..255, 255 = no echo."""
+
+    def stop_all(self) -> None:
+        """Every motor off, at once."""
+
+    def faults(self) -> tuple[str, ...]:
+        """Faults detected since start (the simulator's collisions); () on hardware."""

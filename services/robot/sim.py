@@ -1,0 +1,281 @@
+"""A continuous NXT simulator: a differential-drive robot on the grid arena.
+
+The arena is the map's grid: a green floor with white lines on the cell
+borders, cones (cylinders) at the centres of obstacle cells, added or
+removed by the map's events. The robot has NXT-like numbers: wheel radius
+0.028 m, axle track 0.12 m, motors of about 170 rpm at full power with a
+first-order response. What makes odometry drift is modelled as on a real
+NXT: each wheel's motor gain differs, each wheel's effective radius and the
+effective axle track differ from the nominal ones (tyre contact), and the
+wheels slip a little at random. Tachos are quantised to one degree.
+
+The sonar sits on a mount turned by a third motor through a gear train and a
+flexible coupling: the head overshoots and rings before it settles, which is
+why the seed waits 2 s before it samples. Its beam is a cone of about
++-15 degrees, 0-255 cm in 1 cm steps, with noise and the odd missing echo.
+
+Faults (the body touching a cone, the robot leaving the arena) are recorded
+with their time. Physics runs at a fixed step (5 ms by default, at most
+10 ms); everything random comes from one seeded generator, so a run is
+deterministic for a seed. Pure code: no clocks, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+
+from common.grid import Cell
+from common.mapfile import MapEvent, MapSpec
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Numbers of the simulated robot and arena. Units in the names."""
+
+    physics_step_s: float = 0.005
+    wheel_radius_m: float = 0.028          # nominal, what odometry assumes
+    axle_track_m: float = 0.12             # nominal, what odometry assumes
+    motor_max_radps: float = 17.8          # ~170 rpm unloaded
+    motor_tau_s: float = 0.05              # first-order response of a wheel motor
+    body_radius_m: float = 0.08            # the robot's footprint, a circle
+    light_offset_m: float = 0.07           # light sensor ahead of the axle
+    light_spot_m: float = 0.004            # radius of the spot the sensor sees
+    line_width_m: float = 0.02
+    light_green: float = 35.0
+    light_white: float = 60.0
+    light_noise: float = 1.0               # std dev [%]
+    cone_radius_m: float = 0.05
+    sonar_half_beam_rad: float = math.radians(15.0)
+    sonar_noise_cm: float = 1.0
+    sonar_dropout: float = 0.02            # chance of a 255 (no echo) per reading
+    mount_max_radps: float = 6.0           # mount motor at full power, after gearing
+    mount_tau_s: float = 0.04
+    mount_spring_hz: float = 3.0           # head on its flexible coupling
+    mount_damping: float = 0.12            # damping ratio: rings ~1.5 s
+    # Imperfections, drawn once per run around 1 (gains, radii, track) or 0.
+    motor_gain_sd: float = 0.04
+    wheel_radius_sd: float = 0.01
+    axle_track_sd: float = 0.03
+    slip_sd: float = 0.02                  # per-step multiplicative slip noise
+    noise: bool = True
+
+    def quiet(self) -> "SimParams":
+        """The same robot with every imperfection and noise off (for unit tests)."""
+        return SimParams(**{**self.__dict__, "motor_gain_sd": 0.0, "wheel_radius_sd": 0.0,
+                            "axle_track_sd": 0.0, "slip_sd": 0.0, "light_noise": 0.0,
+                            "sonar_noise_cm": 0.0, "sonar_dropout": 0.0, "noise": False})
+
+
+@dataclass
+class RobotState:
+    """The true state of the robot."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    wheel_radps: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    tacho_deg: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    mount_motor_rad: float = 0.0          # after the gears: what the tacho sees
+    mount_motor_radps: float = 0.0
+    head_rad: float = 0.0                 # where the sonar actually points
+    head_radps: float = 0.0
+
+
+class Simulator:
+    """The arena and the robot; step it with :meth:`tick`."""
+
+    def __init__(self, spec: MapSpec, params: SimParams | None = None, seed: int | None = None,
+                 start_heading_rad: float = math.pi / 2) -> None:
+        self.spec = spec
+        self.p = params or SimParams()
+        if not 0.0 < self.p.physics_step_s <= 0.010:
+            raise ValueError("the physics step must be at most 10 ms")
+        self.rng = random.Random(spec.seed if seed is None else seed)
+        self.cell_m = spec.cell_size_m
+        self.width_m = spec.cols * self.cell_m
+        self.height_m = spec.rows * self.cell_m
+        self.cones: set[Cell] = set(spec.cones())
+        self._events: list[MapEvent] = list(spec.events)
+        self.t_s = 0.0
+        cx, cy = spec.start
+        self.state = RobotState((cx + 0.5) * self.cell_m, (cy + 0.5) * self.cell_m,
+                                start_heading_rad)
+        self._power = [0, 0]
+        self._mount_power = 0
+        g = self.rng.gauss
+        p = self.p
+        self.motor_gain = [1.0 + g(0, p.motor_gain_sd), 1.0 + g(0, p.motor_gain_sd)]
+        self.true_radius_m = [p.wheel_radius_m * (1.0 + g(0, p.wheel_radius_sd)) for _ in range(2)]
+        self.true_track_m = p.axle_track_m * (1.0 + abs(g(0, p.axle_track_sd)))
+        self.fault_log: list[tuple[float, str]] = []
+        self._touching: Cell | None = None
+        self._outside = False
+        self._apply_events()
+
+    # --- the hardware side ------------------------------------------------------
+
+    def set_wheel_power(self, left: int, right: int) -> None:
+        self._power = [max(-100, min(100, int(left))), max(-100, min(100, int(right)))]
+
+    def set_mount_power(self, power: int) -> None:
+        self._mount_power = max(-100, min(100, int(power)))
+
+    def stop_all(self) -> None:
+        self._power = [0, 0]
+        self._mount_power = 0
+
+    def wheel_tachos_deg(self) -> tuple[int, int]:
+        t = self.state.tacho_deg
+        return (int(math.floor(t[0])), int(math.floor(t[1])))
+
+    def mount_tacho_deg(self) -> int:
+        return int(math.floor(math.degrees(self.state.mount_motor_rad)))
+
+    def light_level(self) -> int:
+        s = self.state
+        sx = s.x_m + self.p.light_offset_m * math.cos(s.yaw_rad)
+        sy = s.y_m + self.p.light_offset_m * math.sin(s.yaw_rad)
+        coverage = self.line_coverage(sx, sy)
+        level = self.p.light_green + (self.p.light_white - self.p.light_green) * coverage
+        if self.p.noise:
+            level += self.rng.gauss(0.0, self.p.light_noise)
+        return int(round(max(0.0, min(100.0, level))))
+
+    def sonar_cm(self) -> int:
+        s = self.state
+        true_cm = self.sonar_true_cm(s.x_m, s.y_m, s.yaw_rad + s.head_rad)
+        if true_cm >= 255:
+            return 255
+        if self.p.noise:
+            if self.rng.random() < self.p.sonar_dropout:
+                return 255
+            true_cm += self.rng.gauss(0.0, self.p.sonar_noise_cm)
+        return int(max(0, min(255, round(true_cm))))
+
+    def faults(self) -> tuple[str, ...]:
+        return tuple(what for _, what in self.fault_log)
+
+    # --- sensor geometry (no noise) --------------------------------------------------
+
+    def line_coverage(self, x_m: float, y_m: float) -> float:
+        """Fraction of the light sensor's spot on white, at (x, y)."""
+        if not (0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m):
+            return 0.0
+        c = self.cell_m
+        dx = abs(x_m - round(x_m / c) * c)
+        dy = abs(y_m - round(y_m / c) * c)
+        d = min(dx, dy)
+        half = self.p.line_width_m / 2.0
+        spot = self.p.light_spot_m
+        return max(0.0, min(1.0, (half + spot - d) / (2.0 * spot)))
+
+    def sonar_true_cm(self, x_m: float, y_m: float, beam_rad: float) -> float:
+        """Range to the nearest cone surface inside the beam [cm]; 255 if none."""
+        best = 2.55
+        half = self.p.sonar_half_beam_rad
+        r = self.p.cone_radius_m
+        c = self.cell_m
+        cos_b, sin_b = math.cos(beam_rad), math.sin(beam_rad)
+        for cx, cy in self.cones:
+            vx = (cx + 0.5) * c - x_m
+            vy = (cy + 0.5) * c - y_m
+            d = math.hypot(vx, vy)
+            if d - r >= best or d <= r:
+                continue
+            along = vx * cos_b + vy * sin_b
+            if along <= 0.0:
+                continue
+            off = math.atan2(abs(vx * sin_b - vy * cos_b), along)
+            if off <= half + math.asin(min(1.0, r / d)):
+                best = d - r
+        return best * 100.0 if best < 2.55 else 255.0
+
+    # --- time ----------------------------------------------------------------------------
+
+    def tick(self, dt_s: float) -> None:
+        """Advance ``dt_s`` in whole physics steps (at least one)."""
+        steps = max(1, int(round(dt_s / self.p.physics_step_s)))
+        for _ in range(steps):
+            self._step(self.p.physics_step_s)
+        self._apply_events()
+
+    def now(self) -> float:
+        return self.t_s
+
+    def _step(self, dt: float) -> None:
+        p = self.p
+        s = self.state
+        alpha = dt / p.motor_tau_s
+        rng_gauss = self.rng.gauss
+        slip = p.slip_sd
+        travel = [0.0, 0.0]
+        for i in (0, 1):
+            target = self._power[i] / 100.0 * p.motor_max_radps * self.motor_gain[i]
+            w = s.wheel_radps[i] + (target - s.wheel_radps[i]) * alpha
+            s.wheel_radps[i] = w
+            dtheta = w * dt
+            s.tacho_deg[i] += math.degrees(dtheta)
+            ground = dtheta * self.true_radius_m[i]
+            if slip > 0.0 and ground != 0.0:
+                ground *= 1.0 + rng_gauss(0.0, slip)
+            travel[i] = ground
+        d_center = 0.5 * (travel[0] + travel[1])
+        d_yaw = (travel[1] - travel[0]) / self.true_track_m
+        mid_yaw = s.yaw_rad + 0.5 * d_yaw
+        s.x_m += d_center * math.cos(mid_yaw)
+        s.y_m += d_center * math.sin(mid_yaw)
+        s.yaw_rad = (s.yaw_rad + d_yaw + math.pi) % TWO_PI - math.pi
+        # Sonar mount: motor (first order), then the head on a damped spring.
+        mt = self._mount_power / 100.0 * p.mount_max_radps
+        s.mount_motor_radps += (mt - s.mount_motor_radps) * (dt / p.mount_tau_s)
+        s.mount_motor_rad += s.mount_motor_radps * dt
+        wn = TWO_PI * p.mount_spring_hz
+        acc = wn * wn * (s.mount_motor_rad - s.head_rad) + 2.0 * p.mount_damping * wn * (
+            s.mount_motor_radps - s.head_radps)
+        s.head_radps += acc * dt
+        s.head_rad += s.head_radps * dt
+        self.t_s += dt
+        self._check_faults()
+
+    def _check_faults(self) -> None:
+        s = self.state
+        c = self.cell_m
+        reach = self.p.body_radius_m + self.p.cone_radius_m
+        cx, cy = int(s.x_m // c), int(s.y_m // c)
+        touching = None
+        for gx in (cx - 1, cx, cx + 1):
+            for gy in (cy - 1, cy, cy + 1):
+                if (gx, gy) in self.cones and \
+                        math.hypot((gx + 0.5) * c - s.x_m, (gy + 0.5) * c - s.y_m) < reach:
+                    touching = (gx, gy)
+        if touching is not None and touching != self._touching:
+            self.fault_log.append((self.t_s, f"touched the cone at {touching}"))
+        self._touching = touching
+        outside = not (0.0 <= s.x_m <= self.width_m and 0.0 <= s.y_m <= self.height_m)
+        if outside and not self._outside:
+            self.fault_log.append((self.t_s, f"left the arena at ({s.x_m:.2f}, {s.y_m:.2f}) m"))
+        self._outside = outside
+
+    def _apply_events(self) -> None:
+        while self._events and self._events[0].t_s <= self.t_s:
+            ev = self._events.pop(0)
+            if ev.add:
+                self.cones.add(ev.cell)
+            else:
+                self.cones.discard(ev.cell)
+
+    # --- truth ------------------------------------------------------------------------------
+
+    def true_cell(self) -> Cell:
+        c = self.cell_m
+        return (int(self.state.x_m // c), int(self.state.y_m // c))
+
+    def offset_in_cell_m(self) -> tuple[float, float]:
+        """The robot's offset from the centre of its true cell [m]."""
+        c = self.cell_m
+        cx, cy = self.true_cell()
+        return (self.state.x_m - (cx + 0.5) * c, self.state.y_m - (cy + 0.5) * c)
