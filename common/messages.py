@@ -246,6 +246,21 @@ class SimTruth(Message):
     faults: tuple[str, ...] = ()
 
 
+@message("gridnav.RobotStatus")
+class RobotStatus(Message):
+    """The robot role's state: what it believes and what it is doing."""
+
+    t_s: float
+    state: str                       # idle, busy, fault
+    cell: CellT
+    heading: str
+    command: str | None = None       # the running nav/cmd op
+    commands: int = 0                # nav/cmd commands finished
+    faults: tuple[str, ...] = ()
+    heading_fixes: int = 0           # line squarings that fixed the heading
+    backend: str = "sim"
+
+
 # --- mapping ----------------------------------------------------------------
 
 @message("gridnav.Observation")
@@ -366,5 +381,5 @@ class NavStatus(Message):
 
 
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
-                                      SimTruth, Observation, ForgetTick, GridDelta, GridState,
-                                      NavStatus)
+                                      SimTruth, RobotStatus, Observation, ForgetTick, GridDelta,
+                                      GridState, NavStatus)

@@ -19,7 +19,6 @@ from common.keys import Keys, check_namespace
 logger = logging.getLogger("gridnav")
 
 ROLES_NOT_BUILT = {
-    "robot": "the robot role (simulator and NXT bridge) is not built yet: issue 3",
     "navigation": "the navigation role is not built yet: issue 4",
     "viewer": "the viewer role is not built yet: issue 6",
 }
@@ -55,6 +54,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", required=True, metavar="MAP.yaml")
     p.add_argument("--planner", choices=("auto", "python", "jit"), default="auto",
                    help="planner kernels: plain Python, numba JIT, or by grid size (default)")
+    _common(p)
+
+    p = sub.add_parser("robot", help="run the robot role: simulator or NXT, primitives, nav/cmd")
+    p.add_argument("--map", required=True, metavar="MAP.yaml", help="the arena (and the start cell)")
+    p.add_argument("--backend", choices=("sim", "nxt"), default="sim")
+    p.add_argument("--speed", type=float, default=0.0, metavar="X",
+                   help="simulated time per wall second; 0 = as fast as possible (default)")
+    p.add_argument("--realtime", action="store_const", const=1.0, dest="speed",
+                   help="the same as --speed 1")
+    p.add_argument("--seed", type=int, default=None,
+                   help="simulator seed (default: the map's seed)")
+    p.add_argument("--start-heading", choices=("N", "E", "S", "W"), default="N",
+                   help="where the robot faces at the start cell (the seed: N)")
+    p.add_argument("--no-noise", action="store_true",
+                   help="simulate a perfect robot: no slip, no mismatch, no sensor noise")
+    p.add_argument("--no-square", action="store_true",
+                   help="do not fix the heading on the lines while advancing")
     _common(p)
 
     p = sub.add_parser("run", help="run a mission: start the roles, plan, drive, stop")
@@ -112,6 +128,36 @@ def cmd_mapping(args: argparse.Namespace) -> int:
                     "mapping")
 
 
+def cmd_robot(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from common.bus import open_bus
+    from common.grid import Heading
+    from common.mapfile import load_map
+    from common.role import run_role
+    from services.robot.primitives import Motion, MotionParams
+    from services.robot.service import RobotRole
+    from services.robot.sim import SimParams, Simulator
+
+    spec = load_map(args.map)
+    if args.backend != "sim":
+        raise ConfigError("--backend nxt: the NXT backend comes with issue 5; use --backend sim")
+    if args.speed < 0:
+        raise ConfigError(f"--speed: must be 0 (as fast as possible) or more, got {args.speed}")
+    heading = Heading[args.start_heading]
+    params = SimParams().quiet() if args.no_noise else SimParams()
+    sim = Simulator(spec, params, seed=args.seed, start_heading_rad=heading.yaw_rad)
+    motion_params = MotionParams()
+    if args.no_square:
+        motion_params = replace(motion_params, square_on_lines=False)
+    motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading,
+                    motion_params)
+    keys = Keys(args.ns)
+    opts = SessionOptions.from_args(args)
+    return run_role(lambda: RobotRole(open_bus(opts), keys, sim, motion, speed=args.speed,
+                                      simulator=sim), "robot")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from services.mission import run_mission
 
@@ -130,7 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"gridnav {args.command}: {ROLES_NOT_BUILT[args.command]}", file=sys.stderr)
             return 1
         handler = {"check": cmd_check, "router": cmd_router, "mapping": cmd_mapping,
-                   "run": cmd_run}[args.command]
+                   "robot": cmd_robot, "run": cmd_run}[args.command]
         return handler(args)
     except GridnavError as exc:
         print(f"gridnav {args.command}: {exc}", file=sys.stderr)

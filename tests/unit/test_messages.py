@@ -10,7 +10,7 @@ import pytest
 
 from common.errors import MessageError
 from common.messages import (SCHEMAS, Angle, CmdVel, ForgetTick, GridDelta, GridState,
-                             JointStates, Light, NavStatus, Observation, Odom, SimClock,
+                             JointStates, Light, NavStatus, Observation, Odom, RobotStatus, SimClock,
                              SimTruth, Sonar, decode_any)
 
 SAMPLES = [
@@ -23,6 +23,7 @@ SAMPLES = [
     Angle(target_rad=-1.57),
     SimClock(t_s=12.25),
     SimTruth(t_s=1.0, x_m=1.65, y_m=0.75, yaw_rad=0.0, cones=((1, 2), (3, 4)), faults=("touch",)),
+    RobotStatus(t_s=2.0, state="busy", cell=(5, 2), heading="E", command="advance", commands=3),
     Observation(cells=((1, 2, True), (2, 2, False)), source="sonar", t_s=3.0),
     ForgetTick(count=2),
     GridDelta(rev=5, base_rev=4, ticks=1, cells=((1, 1, True, 20),), replans=3),
@@ -90,7 +91,7 @@ def test_huge_payload_refused_before_decoding() -> None:
 
 
 def test_grid_state_guards_its_arrays() -> None:
-    state = SAMPLES[11]
+    state = next(m for m in SAMPLES if isinstance(m, GridState))
     assert not state.blocked_mask().any()
     bad = GridState(**{**state.__dict__, "blocked": b"not zlib"})
     with pytest.raises(MessageError):

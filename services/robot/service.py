@@ -1,0 +1,288 @@
+"""The robot role: owns the hardware (or the simulator), runs the primitives, serves ``nav/cmd``.
+
+One thread owns the hardware and runs a fixed control period (20 ms): it
+handles what arrived on the bus, advances the running primitive by one
+period, lets the period pass on the hardware, and publishes telemetry.
+
+Inputs:
+- ``nav/cmd`` (queryable): rotate, advance, center, scan, stop. One at a
+  time: a second gets ``busy``; ``stop`` cancels the running one at once.
+- ``nxt/cmd_vel`` (CmdVel): teleop; the wheels stop after 0.5 s without one
+  (as ros2_control's ``cmd_vel_timeout``). Ignored while a command runs.
+- ``nxt/angle`` (Angle): the sonar mount's target, while no scan runs.
+
+Outputs: ``nxt/odom``, ``nxt/sonar``, ``nxt/light``, ``nxt/joint_states``,
+``nxt/status``, and with the simulator ``sim/clock`` and ``sim/truth``;
+liveliness token ``alive/robot``.
+
+Time: with the simulator, ``speed`` X > 0 runs simulated time at X times the
+wall clock; ``speed`` 0 runs as fast as possible while a command or teleop
+is active, and at wall-clock pace while idle (so that idle time costs no
+CPU and stays short). Telemetry goes out at fixed rates of the robot's time,
+but never faster than a wall-clock cap, so a fast simulation does not flood
+the network.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from typing import Any
+
+from common.bus import Bus, Inbox, Request
+from common.errors import MessageError
+from common.grid import Heading
+from common.keys import Keys
+from common.logs import RateLimitedWarning
+from common.messages import (Angle, CmdVel, JointStates, Light, Odom, RobotStatus, SimClock,
+                             SimTruth, Sonar)
+from services.robot.commands import NavCommand, encode_reply, parse_command
+from services.robot.hardware import Hardware
+from services.robot.primitives import Motion, MotionError, Outcome, Step
+
+logger = logging.getLogger(__name__)
+
+CMD_VEL_TIMEOUT_S = 0.5
+
+
+class Throttle:
+    """Due every ``period_s`` of robot time, but at most once per ``min_wall_s`` of wall time."""
+
+    def __init__(self, period_s: float, min_wall_s: float) -> None:
+        self.period_s = period_s
+        self.min_wall_s = min_wall_s
+        self._next_t = -math.inf
+        self._last_wall = -math.inf
+
+    def due(self, t_s: float) -> bool:
+        wall = time.monotonic()
+        if t_s >= self._next_t and wall - self._last_wall >= self.min_wall_s:
+            self._next_t = t_s + self.period_s
+            self._last_wall = wall
+            return True
+        return False
+
+
+class RobotRole:
+    def __init__(self, bus: Bus, keys: Keys, hw: Hardware, motion: Motion, speed: float = 0.0,
+                 simulator: Any = None, backend: str = "sim", odom_rate_hz: float = 20.0) -> None:
+        self.bus, self.keys, self.hw, self.motion = bus, keys, hw, motion
+        self.speed = speed
+        self.sim = simulator
+        self.backend = backend
+        self.dt = motion.params.control_period_s
+        self.inbox = Inbox()
+        self.warn = RateLimitedWarning(logger)
+        self._running: tuple[NavCommand, Step, Request] | None = None
+        self._cmd_vel: CmdVel | None = None
+        self._cmd_vel_t = -math.inf
+        self._teleop = False
+        self.commands_done = 0
+        self.bad_messages = 0
+        self._joints_last: tuple[float, tuple[float, float, float]] | None = None
+        self._throttles = {
+            "odom": Throttle(1.0 / odom_rate_hz, 0.02),
+            "sensors": Throttle(0.1, 0.05),
+            "clock": Throttle(0.0, 0.01),
+            "truth": Throttle(0.1, 0.05),
+            "status": Throttle(0.5, 0.1),
+        }
+        bus.subscribe(keys.cmd_vel, lambda _k, p: self.inbox.post("cmd_vel", p))
+        bus.subscribe(keys.angle, lambda _k, p: self.inbox.post("angle", p))
+        bus.queryable(keys.nav_cmd, lambda req: self.inbox.post("cmd", req))
+        self._token = bus.liveliness_token(keys.alive("robot"))
+        logger.info("robot: %s backend, cell %s facing %s, speed %s", backend, motion.cell,
+                    motion.heading.value, "as fast as possible" if speed == 0 else f"{speed}x")
+
+    # --- the loop ------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event) -> int:
+        wall0, t0 = time.monotonic(), self.hw.now()
+        try:
+            while not stop.is_set():
+                for kind, item in self.inbox.drain():
+                    self.handle(kind, item)
+                self._control()
+                self.hw.tick(self.dt)
+                self.motion.sense()
+                self._publish()
+                busy = self._running is not None or self._teleop
+                if self.speed > 0:
+                    ahead = wall0 + (self.hw.now() - t0) / self.speed - time.monotonic()
+                    if ahead > 0:
+                        self._wait_inbox(ahead, stop)
+                elif not busy:
+                    self._wait_inbox(self.dt, stop)
+                    wall0, t0 = time.monotonic(), self.hw.now()
+        finally:
+            self.hw.stop_all()
+            if self._running is not None:
+                self._finish(Outcome(ok=False, error="stopped", detail="the robot role stopped"))
+        return 0
+
+    def _wait_inbox(self, timeout_s: float, stop: threading.Event) -> None:
+        item = self.inbox.get(min(timeout_s, 0.5))
+        if item is not None:
+            self.handle(*item)
+
+    def _control(self) -> None:
+        if self._running is not None:
+            cmd, gen, _ = self._running
+            try:
+                next(gen)
+            except StopIteration as done:
+                self._finish(done.value)
+            except MotionError as exc:
+                self._finish(Outcome(ok=False, error=exc.code, detail=exc.detail))
+            return
+        if self._teleop:
+            if self.hw.now() - self._cmd_vel_t > CMD_VEL_TIMEOUT_S:
+                self.hw.set_wheel_power(0, 0)
+                self._teleop = False
+                logger.info("no cmd_vel for %.1f s: wheels stopped", CMD_VEL_TIMEOUT_S)
+            elif self._cmd_vel is not None:
+                self.hw.set_wheel_power(*self._wheel_powers(self._cmd_vel))
+
+    def _wheel_powers(self, cmd: CmdVel) -> tuple[int, int]:
+        p = self.motion.params
+        half = cmd.angular_radps * p.axle_track_m / 2.0
+        top = 17.8 * p.wheel_radius_m  # wheel speed at full power [m/s]
+        left, right = (cmd.linear_mps - half) / top, (cmd.linear_mps + half) / top
+        scale = max(1.0, abs(left), abs(right))
+        return int(round(100 * left / scale)), int(round(100 * right / scale))
+
+    # --- inputs ---------------------------------------------------------------------------
+
+    def handle(self, kind: str, item: Any) -> None:
+        try:
+            if kind == "cmd":
+                self.on_command(item)
+            elif kind == "cmd_vel":
+                self.on_cmd_vel(CmdVel.decode(item))
+            elif kind == "angle":
+                self.on_angle(Angle.decode(item))
+        except MessageError as exc:
+            self.bad_messages += 1
+            self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
+
+    def on_command(self, req: Request) -> None:
+        try:
+            cmd = parse_command(req.payload)
+        except MessageError as exc:
+            self.bad_messages += 1
+            self.warn.warn("cmd", "refused a bad nav/cmd request: %s", exc)
+            self._reply(req, Outcome(ok=False, error="bad_request", detail=str(exc)), None)
+            return
+        if cmd.op == "stop":
+            if self._running is not None:
+                self._running[1].close()  # its finally stops the motors
+                self._finish(Outcome(ok=False, error="stopped", detail="stopped by request"))
+            self.hw.set_wheel_power(0, 0)
+            self._teleop = False
+            self._reply(req, Outcome(), cmd)
+            return
+        if self._running is not None:
+            self._reply(req, Outcome(ok=False, error="busy",
+                                     detail=f"{self._running[0].op} is running"), cmd)
+            return
+        self._teleop = False
+        m = self.motion
+        if cmd.op == "rotate":
+            gen = m.rotate(cmd.heading or m.heading)
+        elif cmd.op == "advance":
+            gen = m.advance()
+        elif cmd.op == "center":
+            gen = m.center()
+        else:
+            gen = m.scan(cmd.directions, cmd.settle_s, cmd.window_s)
+        self._running = (cmd, gen, req)
+
+    def on_cmd_vel(self, msg: CmdVel) -> None:
+        if self._running is not None:
+            self.warn.warn("cmd_vel_busy", "cmd_vel ignored while %s runs", self._running[0].op)
+            return
+        self._cmd_vel = msg
+        self._cmd_vel_t = self.hw.now()
+        self._teleop = True
+
+    def on_angle(self, msg: Angle) -> None:
+        if self._running is not None and self._running[0].op == "scan":
+            return
+        self.motion.mount_target_rad = max(-math.pi, min(math.pi, msg.target_rad))
+        self.motion.mount_active = True
+
+    # --- replies and telemetry --------------------------------------------------------
+
+    def _finish(self, outcome: Outcome) -> None:
+        assert self._running is not None
+        cmd, _, req = self._running
+        self._running = None
+        self.hw.set_wheel_power(0, 0)
+        self.commands_done += 1
+        self._publish(force=True)
+        self._reply(req, outcome, cmd)
+
+    def _reply(self, req: Request, outcome: Outcome, cmd: NavCommand | None) -> None:
+        m = self.motion
+        body: dict[str, Any] = {"ok": outcome.ok, "cell": list(m.cell), "heading": m.heading.value,
+                                "error": outcome.error, "detail": outcome.detail,
+                                "t_s": round(self.hw.now(), 4),
+                                "id": cmd.id if cmd is not None else None,
+                                "op": cmd.op if cmd is not None else None}
+        if outcome.blocked is not None:
+            body["blocked"] = outcome.blocked
+            body["range_cm"] = outcome.range_cm
+        try:
+            req.reply(encode_reply(body))
+        finally:
+            req.finish()
+        if not outcome.ok and outcome.error not in ("busy", "bad_request"):
+            logger.warning("%s ended: %s (%s)", cmd.op if cmd else "command", outcome.error,
+                           outcome.detail)
+
+    def _publish(self, force: bool = False) -> None:
+        t = self.hw.now()
+        put = self.bus.put
+        k = self.keys
+        th = self._throttles
+        if self.sim is not None and (force or th["clock"].due(t)):
+            put(k.sim_clock, SimClock(t_s=t).encode())
+        if force or th["odom"].due(t):
+            o = self.motion.odom
+            put(k.odom, Odom(t_s=t, x_m=o.x_m, y_m=o.y_m, yaw_rad=o.yaw_rad, v_mps=o.v_mps,
+                             w_radps=o.w_radps).encode())
+        if th["sensors"].due(t):
+            put(k.light, Light(t_s=t, level=self.hw.light_level()).encode())
+            put(k.sonar, Sonar(t_s=t, range_cm=self.hw.sonar_cm(),
+                               mount_rad=self.motion.mount_rad).encode())
+            left, right = self.hw.wheel_tachos_deg()
+            pos = (math.radians(left), math.radians(right), self.motion.mount_rad)
+            vel = (0.0, 0.0, 0.0)
+            if self._joints_last is not None and t > self._joints_last[0]:
+                dt = t - self._joints_last[0]
+                vel = tuple((a - b) / dt for a, b in zip(pos, self._joints_last[1]))  # type: ignore
+            self._joints_last = (t, pos)
+            put(k.joint_states, JointStates(t_s=t, names=("left_wheel", "right_wheel", "sonar_mount"),
+                                            position_rad=pos, velocity_radps=vel).encode())
+        if self.sim is not None and (force or th["truth"].due(t)):
+            s = self.sim.state
+            put(k.sim_truth, SimTruth(t_s=t, x_m=s.x_m, y_m=s.y_m, yaw_rad=s.yaw_rad,
+                                      cones=tuple(sorted(self.sim.cones)),
+                                      faults=self.hw.faults()).encode())
+        if force or th["status"].due(t):
+            running = self._running[0].op if self._running else None
+            state = "busy" if running else ("fault" if self.hw.faults() else "idle")
+            put(k.robot_status, RobotStatus(
+                t_s=t, state=state, cell=self.motion.cell, heading=self.motion.heading.value,
+                command=running, commands=self.commands_done, faults=self.hw.faults(),
+                heading_fixes=self.motion.squares, backend=self.backend).encode())
+
+    def close(self) -> None:
+        self.hw.stop_all()
+        self.bus.close()
+
+
+def start_heading(value: str) -> Heading:
+    return Heading[value.upper()]

@@ -1,0 +1,169 @@
+"""The motion primitives in the simulator, on simulated time."""
+
+from __future__ import annotations
+
+import math
+import random
+from pathlib import Path
+
+import pytest
+
+from common.grid import Heading, in_bounds
+from common.mapfile import load_map, parse_map
+from services.robot.odometry import wrap_rad
+from services.robot.primitives import Motion, MotionParams, run
+from services.robot.sim import SimParams, Simulator
+
+REPO = Path(__file__).resolve().parents[2]
+SEED_MAP = load_map(REPO / "config/mappa.yaml")
+OPEN = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n")
+
+
+def setup(spec=SEED_MAP, noise: bool = True, seed: int = 1, heading: Heading = Heading.N,
+          **params) -> tuple[Simulator, Motion]:
+    sim = Simulator(spec, SimParams() if noise else SimParams().quiet(), seed=seed,
+                    start_heading_rad=heading.yaw_rad)
+    motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading,
+                    MotionParams(**params))
+    return sim, motion
+
+
+def yaw_error_deg(sim: Simulator, heading: Heading) -> float:
+    return abs(math.degrees(wrap_rad(sim.state.yaw_rad - heading.yaw_rad)))
+
+
+@pytest.mark.parametrize("start,end", [(Heading.N, Heading.E), (Heading.N, Heading.W),
+                                       (Heading.W, Heading.S), (Heading.S, Heading.W),
+                                       (Heading.E, Heading.W), (Heading.S, Heading.N)])
+def test_rotate_the_short_way_across_the_wrap(start: Heading, end: Heading) -> None:
+    sim, m = setup(OPEN, noise=False, heading=start)
+    yaws = []
+    m2 = m.rotate(end)
+    outcome = None
+    while outcome is None:
+        try:
+            next(m2)
+        except StopIteration as done:
+            outcome = done.value
+            break
+        sim.tick(m.params.control_period_s)
+        m.sense()
+        yaws.append(sim.state.yaw_rad)
+    assert outcome.ok and m.heading is end
+    assert yaw_error_deg(sim, end) < 1.0
+    turned = sum(abs(wrap_rad(b - a)) for a, b in zip(yaws, yaws[1:]))
+    want = abs(wrap_rad(end.yaw_rad - start.yaw_rad))
+    assert turned < want + math.radians(10)  # the short way, not around
+    assert math.hypot(sim.state.x_m - 0.75, sim.state.y_m - 0.75) < 0.005
+
+
+def test_go_straight_by_odometry() -> None:
+    sim, m = setup(OPEN, noise=False)
+    assert run(m, m.go_straight(0.20)).ok
+    assert sim.state.y_m - 0.75 == pytest.approx(0.20, abs=0.006)
+    assert run(m, m.go_straight(-0.10)).ok
+    assert sim.state.y_m - 0.75 == pytest.approx(0.10, abs=0.008)
+
+
+def test_advance_ends_in_the_middle_of_the_next_cell() -> None:
+    sim, m = setup(OPEN, noise=True, seed=4)
+    for heading in (Heading.N, Heading.E, Heading.S, Heading.W):
+        assert run(m, m.rotate(heading)).ok
+        before = m.cell
+        outcome = run(m, m.advance())
+        assert outcome.ok, outcome
+        assert m.cell == heading.step(before) == sim.true_cell()
+        assert max(map(abs, sim.offset_in_cell_m())) < 0.03
+    assert sim.faults() == ()
+
+
+def test_advance_refuses_to_leave_the_arena() -> None:
+    spec = parse_map("size: {rows: 2, cols: 2}\nstart: [0, 1]\ngoal: [1, 0]\n")
+    sim, m = setup(spec, noise=False)
+    outcome = run(m, m.advance())
+    assert not outcome.ok and outcome.error == "blocked"
+    assert sim.true_cell() == (0, 1) and sim.state.wheel_radps == [0.0, 0.0]
+
+
+def test_advance_without_a_line_stops_with_no_line() -> None:
+    sim, m = setup(OPEN, noise=False, line_threshold=99)
+    outcome = run(m, m.advance())
+    assert not outcome.ok and outcome.error == "no_line"
+    assert sim.faults() == ()
+
+
+def test_scan_on_the_seed_map_as_the_issue_says() -> None:
+    # Robot at (5, 2) facing north: only N is blocked; then E, advance: (6, 2), E blocked.
+    sim, m = setup(SEED_MAP, noise=True, seed=2)
+    t0 = sim.t_s
+    first = run(m, m.scan())
+    assert first.blocked == {"S": False, "E": False, "N": True, "W": False}
+    assert list(first.blocked) == ["S", "E", "N", "W"]  # the seed's order
+    assert 4 * 3.0 <= sim.t_s - t0 < 4 * 3.0 + 4  # 2 s settle + 1 s window each
+    assert first.range_cm["N"] < 30
+    assert run(m, m.rotate(Heading.E)).ok and run(m, m.advance()).ok
+    assert m.cell == (6, 2) == sim.true_cell()
+    second = run(m, m.scan())
+    assert second.blocked == {"S": False, "E": True, "N": False, "W": False}
+
+
+def test_scan_timings_are_parameters() -> None:
+    sim, m = setup(SEED_MAP, noise=True, seed=2)
+    t0 = sim.t_s
+    quick = run(m, m.scan([Heading.N], settle_s=0.3, window_s=0.2))
+    assert quick.blocked == {"N": True} and sim.t_s - t0 < 1.5
+
+
+def test_center_recovers_an_offset() -> None:
+    sim, m = setup(OPEN, noise=False)
+    sim.state.x_m += 0.05
+    sim.state.y_m -= 0.04
+    assert run(m, m.center()).ok
+    assert max(map(abs, sim.offset_in_cell_m())) < 0.012
+    assert m.heading is Heading.N and yaw_error_deg(sim, Heading.N) < 1.5
+
+
+def test_a_fault_stops_the_primitive() -> None:
+    spec = parse_map("size: {rows: 3, cols: 3}\nstart: [1, 0]\ngoal: [0, 0]\nobstacles: [[1, 1]]\n")
+    sim, m = setup(spec, noise=False)
+    outcome = run(m, m.advance())  # drives into the cone: the sim sees the touch
+    assert not outcome.ok and outcome.error == "fault" and "cone" in outcome.detail
+    sim.tick(0.3)  # the motors were cut: after a short coast the wheels stand still
+    assert sim.state.wheel_radps == pytest.approx([0.0, 0.0], abs=0.05)
+
+
+@pytest.mark.parametrize("seed", [0, 3, 5])
+def test_random_walk_of_200_moves_with_noise(seed: int) -> None:
+    """Never loses its cell, never touches a cone, heading within a few degrees."""
+    sim, m = setup(SEED_MAP, noise=True, seed=seed)
+    rng = random.Random(seed)
+    worst_yaw = 0.0
+    for move in range(200):
+        options = [h for h in Heading if in_bounds(h.step(m.cell), SEED_MAP.rows, SEED_MAP.cols)
+                   and h.step(m.cell) not in sim.cones]
+        heading = rng.choice(options)
+        assert run(m, m.rotate(heading)).ok
+        outcome = run(m, m.advance())
+        assert outcome.ok, (move, outcome)
+        assert sim.true_cell() == m.cell, f"lost the cell at move {move}"
+        dx, dy = sim.offset_in_cell_m()
+        assert max(abs(dx), abs(dy)) < SEED_MAP.cell_size_m / 4, f"left the inner half at {move}"
+        worst_yaw = max(worst_yaw, yaw_error_deg(sim, heading))
+    assert sim.faults() == ()
+    assert worst_yaw < 4.0
+    assert m.squares > 150  # the heading was fixed on the lines nearly every move
+
+
+def test_without_line_fixes_the_simulated_robot_drifts_off() -> None:
+    """The simulator's odometry errors are real: dead reckoning alone loses the robot."""
+    sim, m = setup(SEED_MAP, noise=True, seed=0, square_on_lines=False)
+    rng = random.Random(0)
+    for _ in range(200):
+        options = [h for h in Heading if in_bounds(h.step(m.cell), SEED_MAP.rows, SEED_MAP.cols)
+                   and h.step(m.cell) not in sim.cones]
+        heading = rng.choice(options)
+        run(m, m.rotate(heading))
+        outcome = run(m, m.advance())
+        if not outcome.ok or sim.true_cell() != m.cell or yaw_error_deg(sim, heading) > 10:
+            return
+    pytest.fail("200 moves by dead reckoning stayed on course: the simulator has no drift")
