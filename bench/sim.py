@@ -1,0 +1,115 @@
+"""Simulator benchmark: real-time factor with the primitives running and noise on.
+
+    python bench/sim.py [--moves N]
+
+- in-process: the simulator and the primitives in one loop, a random walk on
+  the seed's map where every move is a seed-style scan (4 directions, 2 s
+  settle + 1 s window each), a rotation and an advance;
+- gridnav robot: the same walk, driven over Zenoh through ``nav/cmd`` by a
+  client in this process, against a real ``gridnav robot`` process and
+  router (``--speed 0``); and the robot process's RSS afterwards.
+
+The real-time factor is simulated seconds per wall second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import msgpack
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from common.grid import Heading, in_bounds  # noqa: E402
+from common.mapfile import load_map  # noqa: E402
+from services.robot.primitives import Motion, run  # noqa: E402
+from services.robot.sim import SimParams, Simulator  # noqa: E402
+
+SEED_MAP = ROOT / "config" / "mappa.yaml"
+
+
+def in_process(moves: int, seed: int = 1) -> tuple[float, float, int]:
+    spec = load_map(SEED_MAP)
+    sim = Simulator(spec, SimParams(), seed=seed)
+    m = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+    rng = random.Random(seed)
+    t0 = time.perf_counter()
+    for _ in range(moves):
+        scan = run(m, m.scan())
+        free = [h for h in Heading if in_bounds(h.step(m.cell), spec.rows, spec.cols)
+                and not scan.blocked[h.value]]
+        heading = rng.choice(free)
+        run(m, m.rotate(heading))
+        run(m, m.advance())
+    wall = time.perf_counter() - t0
+    return sim.t_s, wall, len(sim.faults())
+
+
+def over_zenoh(moves: int, seed: int = 1) -> tuple[float, float, float]:
+    from common.bus import SessionOptions, open_bus
+    from common.keys import Keys
+    from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+
+    tmp = Path(tempfile.mkdtemp(prefix="gridnav-bench-"))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = spawn(gridnav_command("router", "--listen", endpoint), tmp / "router.log")
+    robot = None
+    bus = None
+    try:
+        time.sleep(0.5)  # a benchmark, not a test: let the router bind
+        robot = spawn(gridnav_command("robot", "--map", str(SEED_MAP), "--connect", endpoint,
+                                      "--ns", "bench", "--seed", str(seed)), tmp / "robot.log")
+        bus = open_bus(SessionOptions(connect=(endpoint,)))
+        keys = Keys("bench")
+        wait_for(lambda: bool(bus.alive(keys.alive("robot"), 1.0)), 60, 0.2, "robot")
+        spec = load_map(SEED_MAP)
+        rng = random.Random(seed)
+
+        def cmd(**request) -> dict:
+            return msgpack.unpackb(bus.get(keys.nav_cmd, payload=msgpack.packb(request),
+                                           timeout_s=120)[0])
+
+        first = cmd(op="stop")
+        t_start, wall_start = first["t_s"], time.perf_counter()
+        cell = tuple(first["cell"])
+        last = first
+        for _ in range(moves):
+            scan = cmd(op="scan")
+            free = [h for h in Heading if in_bounds(h.step(cell), spec.rows, spec.cols)
+                    and not scan["blocked"][h.value]]
+            cmd(op="rotate", heading=rng.choice(free).value)
+            last = cmd(op="advance")
+            cell = tuple(last["cell"])
+        wall = time.perf_counter() - wall_start
+        status = Path(f"/proc/{robot.pid}/status").read_text().splitlines()
+        rss_mb = next(int(line.split()[1]) for line in status if line.startswith("VmRSS:")) / 1024
+        return last["t_s"] - t_start, wall, rss_mb
+    finally:
+        if bus is not None:
+            bus.close()
+        if robot is not None:
+            stop(robot)
+        stop(router)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--moves", type=int, default=40)
+    args = parser.parse_args()
+    sim_s, wall_s, faults = in_process(args.moves)
+    print(f"in-process:    {args.moves} moves (scan, rotate, advance), {sim_s:7.1f} s simulated "
+          f"in {wall_s:5.2f} s wall: {sim_s / wall_s:6.0f}x real time, {faults} faults")
+    sim_s, wall_s, rss = over_zenoh(args.moves)
+    print(f"gridnav robot: {args.moves} moves over nav/cmd,          {sim_s:7.1f} s simulated "
+          f"in {wall_s:5.2f} s wall: {sim_s / wall_s:6.0f}x real time; robot RSS {rss:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""``gridnav router`` and ``gridnav robot`` as processes; a client drives nav/cmd over loopback."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+from pathlib import Path
+
+import msgpack
+
+from common.bus import Inbox, SessionOptions, open_bus
+from common.keys import Keys
+from common.messages import Odom, SimTruth
+from common.procs import gridnav_command, spawn, stop, wait_for
+from services.robot.commands import decode_reply
+
+REPO = Path(__file__).resolve().parents[2]
+CELL_M = 0.30
+
+
+def test_nav_cmd_against_sim_truth(router, ns, tmp_path):
+    keys = Keys(ns)
+    log = tmp_path / "robot.log"
+    proc = spawn(gridnav_command("robot", "--map", "config/mappa.yaml", "--connect", router,
+                                 "--ns", ns, "--seed", "11"), log)
+    bus = open_bus(SessionOptions(connect=(router,)))
+    truths = Inbox()
+    odoms = Inbox()
+    try:
+        bus.subscribe(keys.sim_truth, lambda _k, p: truths.post("truth", SimTruth.decode(p)))
+        bus.subscribe(keys.odom, lambda _k, p: odoms.post("odom", Odom.decode(p)))
+        wait_for(lambda: bus.alive(keys.alive("robot"), 0.5) == [keys.alive("robot")], 30,
+                 what="the robot's liveliness token")
+
+        def cmd(**request) -> dict:
+            replies = bus.get(keys.nav_cmd, payload=msgpack.packb(request), timeout_s=60)
+            assert len(replies) == 1, log.read_text()
+            return decode_reply(replies[0])
+
+        def truth_cell() -> tuple[int, int]:
+            """The cell of the newest sim/truth (the role publishes one as it replies)."""
+            item = truths.get(10)
+            assert item is not None, "no sim/truth"
+            latest = item[1]
+            for _, newer in truths.drain():
+                latest = newer
+            return (int(latest.x_m // CELL_M), int(latest.y_m // CELL_M))
+
+        scan = cmd(op="scan")
+        assert scan["ok"] and scan["blocked"] == {"S": False, "E": False, "N": True, "W": False}
+        assert cmd(op="rotate", heading="E")["ok"]
+        moved = cmd(op="advance")
+        assert moved["ok"] and moved["cell"] == [6, 2]
+        assert truth_cell() == (6, 2)
+        again = cmd(op="scan")
+        assert again["blocked"] == {"S": False, "E": True, "N": False, "W": False}
+        assert again["t_s"] > scan["t_s"] + 12  # simulated seconds: 4 x (2 s + 1 s) each
+        assert odoms.get(10) is not None
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0, log.read_text()
+        assert "Traceback" not in log.read_text()
+    finally:
+        bus.close()
+        stop(proc)
+
+
+def test_python_dash_m_and_bad_flags(tmp_path):
+    res = subprocess.run(gridnav_command("robot", "--map", "config/mappa.yaml", "--speed", "-1",
+                                         "--connect", "tcp/127.0.0.1:1"),
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "--speed" in res.stderr
+    res = subprocess.run([*gridnav_command("robot")[:2], "services.robot", "--map", "nope.yaml"],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "nope.yaml: no such file" in res.stderr

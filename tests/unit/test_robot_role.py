@@ -1,0 +1,113 @@
+"""The robot role on the in-memory bus: nav/cmd, busy and stop, teleop's watchdog, bad input."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from common.bus import MemoryBus
+from common.grid import Heading
+from common.keys import Keys
+from common.mapfile import load_map
+from common.messages import Angle, CmdVel
+from common.procs import wait_for
+from services.robot.commands import decode_reply
+from services.robot.primitives import Motion, MotionParams
+from services.robot.service import RobotRole
+from services.robot.sim import SimParams, Simulator
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def robot():
+    spec = load_map(REPO / "config/mappa.yaml")
+    sim = Simulator(spec, SimParams(), seed=3)
+    motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
+                    MotionParams())
+    net = MemoryBus()
+    keys = Keys("unit")
+    role = RobotRole(net.attach(), keys, sim, motion, speed=0.0, simulator=sim)
+    stop = threading.Event()
+    thread = threading.Thread(target=role.run, args=(stop,), daemon=True)
+    thread.start()
+    client = net.attach()
+
+    def cmd(**request) -> dict:
+        replies = client.get(keys.nav_cmd, payload=msgpack.packb(request), timeout_s=60)
+        assert len(replies) == 1
+        return decode_reply(replies[0])
+
+    yield role, sim, client, keys, cmd
+    stop.set()
+    thread.join(10)
+    assert not thread.is_alive()
+
+
+def test_the_issue_scenario_over_nav_cmd(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    first = cmd(op="scan", id=7)
+    assert first["ok"] and first["id"] == 7 and first["cell"] == [5, 2] and first["heading"] == "N"
+    assert first["blocked"] == {"S": False, "E": False, "N": True, "W": False}
+    assert set(first["range_cm"]) == {"S", "E", "N", "W"}
+    assert cmd(op="rotate", heading="E")["heading"] == "E"
+    moved = cmd(op="advance")
+    assert moved["ok"] and moved["cell"] == [6, 2] and sim.true_cell() == (6, 2)
+    assert cmd(op="scan")["blocked"] == {"S": False, "E": True, "N": False, "W": False}
+    assert cmd(op="center")["ok"] and sim.true_cell() == (6, 2)
+
+
+def test_busy_then_stop_cancels_at_once(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    replies: list[dict] = []
+    scan = threading.Thread(target=lambda: replies.append(cmd(op="scan")))
+    scan.start()
+    wait_for(lambda: role._running is not None, 10, what="the scan to start")
+    busy = cmd(op="advance")
+    assert not busy["ok"] and busy["error"] == "busy"
+    stopped = cmd(op="stop")
+    assert stopped["ok"]
+    scan.join(10)
+    assert replies and replies[0]["error"] == "stopped" and not replies[0]["ok"]
+    assert role._running is None
+
+
+def test_bad_requests_get_bad_request_and_nothing_moves(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    before = sim.wheel_tachos_deg()
+    for request in (b"", b"\xff\x00", msgpack.packb([1, 2]), msgpack.packb({"op": "fly"}),
+                    msgpack.packb({"op": "rotate", "heading": "NE"}),
+                    msgpack.packb({"op": "scan", "directions": "NESW"}),
+                    msgpack.packb({"op": "scan", "settle_s": float("nan")})):
+        reply = decode_reply(client.get(keys.nav_cmd, payload=request, timeout_s=10)[0])
+        assert not reply["ok"] and reply["error"] == "bad_request" and reply["detail"]
+    for junk in (b"", b"\x93\x01", msgpack.packb({"_s": "gridnav.CmdVel", "_v": 1,
+                                                  "linear_mps": float("nan"), "angular_radps": 0})):
+        client.put(keys.cmd_vel, junk)
+        client.put(keys.angle, junk)
+    cmd(op="stop")  # a round trip: everything above has been handled
+    assert sim.wheel_tachos_deg() == before and role.bad_messages >= 13
+
+
+def test_cmd_vel_drives_and_the_watchdog_stops_it(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    y0 = sim.state.y_m
+    t0 = sim.t_s
+    client.put(keys.cmd_vel, CmdVel(linear_mps=0.1, angular_radps=0.0).encode())
+    wait_for(lambda: not role._teleop and sim.t_s > t0, 10, what="the watchdog")
+    stopped_at = sim.t_s
+    assert 0.45 <= stopped_at - t0 <= 0.7
+    assert sim._power == [0, 0]
+    assert 0.02 < sim.state.y_m - y0 < 0.1  # ~0.1 m/s for ~0.5 s
+
+
+def test_angle_turns_the_sonar_mount(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    client.put(keys.angle, Angle(target_rad=1.2).encode())
+    wait_for(lambda: abs(math.radians(sim.mount_tacho_deg()) - 1.2) < 0.05, 10,
+             what="the mount to turn")
