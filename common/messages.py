@@ -369,15 +369,22 @@ def _inflate(data: bytes, max_len: int) -> bytes:
 
 @message("gridnav.NavStatus")
 class NavStatus(Message):
-    state: str
+    """The mission as the navigation role sees it; ``outcome`` is set at the end."""
+
+    state: str                       # starting, planning, scanning, moving, shut_in, reached, ...
     cell: CellT
     heading: str
-    t_s: float = 0.0
-    path: tuple[CellT, ...] = ()
+    t_s: float = 0.0                 # simulated (or robot) time since the mission started
+    path: tuple[CellT, ...] = ()     # the planned path from the current cell
     moves: int = 0
     scans: int = 0
     replans: int = 0
-    outcome: str | None = None
+    outcome: str | None = None       # reached, unreachable, timeout, stopped, error
+    visited: tuple[CellT, ...] = ()  # the cells visited, start first (sent with the outcome)
+    start: CellT = (0, 0)
+    goal: CellT = (0, 0)
+    strategy: str = "fast"
+    detail: str | None = None
 
 
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,

@@ -19,7 +19,6 @@ from common.keys import Keys, check_namespace
 logger = logging.getLogger("gridnav")
 
 ROLES_NOT_BUILT = {
-    "navigation": "the navigation role is not built yet: issue 4",
     "viewer": "the viewer role is not built yet: issue 6",
 }
 
@@ -73,11 +72,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not fix the heading on the lines while advancing")
     _common(p)
 
-    p = sub.add_parser("run", help="run a mission: start the roles, plan, drive, stop")
-    p.add_argument("map", metavar="MAP.yaml")
-    p.add_argument("--timeout-s", type=float, default=30.0,
-                   help="wall-clock limit for the roles to come up (default 30)")
+    p = sub.add_parser("navigation", help="run the navigation role: the mission")
+    p.add_argument("--map", required=True, metavar="MAP.yaml")
+    p.add_argument("--strategy", choices=("seed", "fast"), default="fast",
+                   help="seed: scan all four ways at every cell, the seed's timings; "
+                        "fast: look only where needed (default)")
+    p.add_argument("--max-sim-time", type=float, default=3600.0, metavar="S",
+                   help="give up after this much simulated (robot) time (default 3600)")
+    p.add_argument("--start-heading", choices=("N", "E", "S", "W"), default="N")
+    p.add_argument("--wait-s", type=float, default=30.0,
+                   help="how long to wait for the mapping and robot roles (default 30)")
+    p.add_argument("--result", metavar="FILE", help="write the outcome as JSON here too")
     _common(p)
+
+    p = sub.add_parser("run", help="run a mission: start the roles, drive to the goal, stop")
+    p.add_argument("map", metavar="MAP.yaml")
+    p.add_argument("--report", metavar="FILE", help="write a JSON report of the run")
+    p.add_argument("--out", metavar="DIR", help="logs (and, with the viewer, images and video)")
+    p.add_argument("--strategy", choices=("seed", "fast"), default="fast")
+    p.add_argument("--speed", type=float, default=0.0, metavar="X",
+                   help="simulated time per wall second; 0 = as fast as possible (default)")
+    p.add_argument("--realtime", action="store_const", const=1.0, dest="speed",
+                   help="the same as --speed 1")
+    p.add_argument("--max-sim-time", type=float, default=3600.0, metavar="S")
+    p.add_argument("--backend", choices=("sim", "nxt"), default="sim")
+    p.add_argument("--seed", type=int, default=None, help="simulator seed (default: the map's)")
+    p.add_argument("--no-draw", action="store_true", help="do not start the viewer")
+    p.add_argument("--ns", default="", metavar="NAME")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="use this router instead of starting one")
+    p.add_argument("-v", "--verbose", action="store_true")
 
     for role, why in ROLES_NOT_BUILT.items():
         p = sub.add_parser(role, help=f"run the {role} role ({why.split(': ')[-1]})")
@@ -158,6 +182,26 @@ def cmd_robot(args: argparse.Namespace) -> int:
                                       simulator=sim), "robot")
 
 
+def cmd_navigation(args: argparse.Namespace) -> int:
+    from common.bus import open_bus
+    from common.grid import Heading
+    from common.mapfile import load_map
+    from common.role import run_role
+    from services.navigation.navigator import NavParams, Strategy
+    from services.navigation.service import NavigationRole
+
+    spec = load_map(args.map)
+    if args.max_sim_time <= 0:
+        raise ConfigError(f"--max-sim-time: must be positive, got {args.max_sim_time}")
+    params = NavParams(strategy=Strategy(args.strategy), max_sim_time_s=args.max_sim_time,
+                       cell_size_m=spec.cell_size_m, seed=spec.seed)
+    keys = Keys(args.ns)
+    opts = SessionOptions.from_args(args)
+    return run_role(lambda: NavigationRole(open_bus(opts), keys, spec, params,
+                                           Heading[args.start_heading], args.wait_s,
+                                           args.result), "navigation")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from services.mission import run_mission
 
@@ -176,7 +220,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"gridnav {args.command}: {ROLES_NOT_BUILT[args.command]}", file=sys.stderr)
             return 1
         handler = {"check": cmd_check, "router": cmd_router, "mapping": cmd_mapping,
-                   "robot": cmd_robot, "run": cmd_run}[args.command]
+                   "robot": cmd_robot, "navigation": cmd_navigation,
+                   "run": cmd_run}[args.command]
         return handler(args)
     except GridnavError as exc:
         print(f"gridnav {args.command}: {exc}", file=sys.stderr)

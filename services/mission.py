@@ -1,34 +1,48 @@
-"""``gridnav run MAP``: start the roles as separate processes, run the mission, stop them.
+"""``gridnav run MAP``: the whole mission, every role in its own process.
 
-The robot and navigation roles do not exist yet (issues 3 and 4), so for now
-the mission is what the mapping role can do alone: it loads the map, the
-wavefront field is computed in its own process and fetched over Zenoh, and
-the route the step rule would follow is printed. Every process started here
-is stopped here, by PID, also on Ctrl-C and on errors.
+Starts a Zenoh router (unless ``--connect`` names one), then the mapping,
+robot and navigation roles, waits for the navigation role to finish, and
+stops everything it started, by PID, also on Ctrl-C, on SIGTERM and when a
+role crashes. Exit codes: 0 goal reached; 3 goal not reached (unreachable,
+or ``--max-sim-time`` passed); 2 bad map file or flags; 1 anything else.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import signal
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any, TextIO
 
-from common.bus import SessionOptions, open_bus
-from common.errors import GridnavError
+from common.bus import Inbox, SessionOptions, open_bus
+from common.errors import ConfigError, GridnavError
 from common.keys import Keys
-from common.mapfile import load_map
-from common.messages import GridState
-from common.procs import free_port, gridnav_command, spawn, stop
+from common.mapfile import MapSpec, load_map
+from common.messages import GridState, NavStatus, RobotStatus
+from common.procs import free_port, gridnav_command, spawn, stop, wait_for
 from services.mapping.grid import GridModel
-from services.mapping.wavefront import follow
 
 logger = logging.getLogger(__name__)
 
+ROLE_ORDER = ("navigation", "robot", "mapping", "router")  # the order they are stopped in
+
+
+class _Terminated(Exception):
+    """SIGTERM arrived: clean up as on Ctrl-C."""
+
+
+def _raise_terminated(_signum: int, _frame: object) -> None:
+    raise _Terminated()
+
 
 def render_ascii(model: GridModel, path: list[tuple[int, int]]) -> str:
-    """The grid as text, north at the top: S start, G goal, # cone, * route, . free."""
+    """The grid as text, north at the top: S start, G goal, # cone, * path, . free."""
     on_path = set(path)
     blocked = model.wavefront.blocked
     lines = []
@@ -50,55 +64,187 @@ def render_ascii(model: GridModel, path: list[tuple[int, int]]) -> str:
     return "\n".join(lines)
 
 
+class Progress:
+    """One live line on a terminal; a plain line per move elsewhere."""
+
+    def __init__(self, out: TextIO) -> None:
+        self.out = out
+        self.tty = out.isatty()
+        self._last_moves = -1
+        self._shown = False
+
+    def show(self, st: NavStatus) -> None:
+        line = (f"sim {st.t_s:7.1f} s  cell ({st.cell[0]}, {st.cell[1]})  moves {st.moves}  "
+                f"scans {st.scans}  replans {st.replans}  {st.state}")
+        if self.tty:
+            self.out.write("\r" + line.ljust(78)[:78])
+            self.out.flush()
+            self._shown = True
+        elif st.moves != self._last_moves:
+            self.out.write(line + "\n")
+            self.out.flush()
+        self._last_moves = st.moves
+
+    def done(self) -> None:
+        if self.tty and self._shown:
+            self.out.write("\n")
+            self.out.flush()
+
+
+def _check_flags(args: argparse.Namespace, spec: MapSpec) -> None:
+    if args.speed < 0:
+        raise ConfigError(f"--speed: must be 0 (as fast as possible) or more, got {args.speed}")
+    if args.max_sim_time <= 0:
+        raise ConfigError(f"--max-sim-time: must be positive, got {args.max_sim_time}")
+    if args.backend != "sim":
+        raise ConfigError(f"--backend {args.backend}: comes with issue 5; use --backend sim")
+
+
 def run_mission(args: argparse.Namespace) -> int:
     spec = load_map(args.map)  # a bad map fails here, before any process starts
+    _check_flags(args, spec)
     keys = Keys(args.ns)
-    logs = Path(tempfile.mkdtemp(prefix="gridnav-run-"))
-    procs = []
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-run-"))
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    result_file = logs / "navigation-result.json"
+    result_file.unlink(missing_ok=True)
+    procs: dict[str, subprocess.Popen] = {}
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    wall0 = time.monotonic()
+    bus = None
+    progress = Progress(sys.stdout)
     try:
         if args.connect:
             endpoint = args.connect[0]
         else:
             endpoint = f"tcp/127.0.0.1:{free_port()}"
-            procs.append(spawn(gridnav_command("router", "--listen", endpoint),
-                               logs / "router.log"))
+            procs["router"] = spawn(gridnav_command("router", "--listen", endpoint),
+                                    logs / "router.log")
+        bus = _connect(endpoint, procs, logs)
+        statuses: Inbox = Inbox()
+        robot_status: dict[str, RobotStatus] = {}
+        bus.subscribe(keys.nav_status, lambda _k, p: statuses.post("nav", p))
+        bus.subscribe(keys.robot_status, lambda _k, p: _keep(robot_status, p))
         common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
-        procs.append(spawn(gridnav_command("mapping", "--map", str(args.map), *common),
-                           logs / "mapping.log"))
-        bus = open_bus(SessionOptions(connect=(endpoint,)))
-        try:
-            state = _fetch_state(bus, keys, args.timeout_s, procs, logs)
-        finally:
-            bus.close()
-        model = GridModel.from_state(state)
-        path = follow(model.field, spec.start)
-        print(render_ascii(model, path))
-        if spec.unknown_map:
-            print("cones are unknown to the robot (TerzoPunto: 1); the route is planned on an "
-                  "empty map. Scanning and driving need the robot and navigation roles "
-                  "(issues 3 and 4).")
-        if path[-1] != spec.goal:
-            print(f"goal {spec.goal} is unreachable from {spec.start}")
-            return 3
-        print(f"route from {spec.start} to {spec.goal}: {len(path) - 1} moves: "
-              + " ".join(f"({x},{y})" for x, y in path))
-        print(f"role logs: {logs}")
-        return 0
+        robot_args = ["--map", str(args.map), "--speed", str(args.speed)]
+        if args.seed is not None:
+            robot_args += ["--seed", str(args.seed)]
+        procs["mapping"] = spawn(gridnav_command("mapping", "--map", str(args.map), *common),
+                                 logs / "mapping.log")
+        procs["robot"] = spawn(gridnav_command("robot", *robot_args, *common), logs / "robot.log")
+        procs["navigation"] = spawn(gridnav_command(
+            "navigation", "--map", str(args.map), "--strategy", args.strategy,
+            "--max-sim-time", str(args.max_sim_time), "--result", str(result_file), *common),
+            logs / "navigation.log")
+        if spec.draw_map and not args.no_draw:
+            logger.info("the map asks to be drawn: the viewer role comes with issue 6")
+        code = _watch(procs, statuses, progress, logs)
+        progress.done()
+        if code not in (0, 3) or not result_file.exists():
+            raise GridnavError(f"the navigation role ended with code {code}; "
+                               f"see {logs / 'navigation.log'}")
+        result = json.loads(result_file.read_text())
+        report = _report(result, spec, robot_status.get("s"), _known_cones(bus, keys),
+                         time.monotonic() - wall0)
+        if args.report:
+            Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+        _summary(report, spec, logs)
+        return 0 if report["reached"] else 3
+    except (KeyboardInterrupt, _Terminated):
+        progress.done()
+        print("gridnav run: interrupted; stopping the roles", file=sys.stderr)
+        return 1
     finally:
-        for proc in reversed(procs):
-            stop(proc)
+        signal.signal(signal.SIGTERM, previous)
+        if bus is not None:
+            bus.close()
+        for name in ROLE_ORDER:
+            if name in procs:
+                stop(procs[name])
 
 
-def _fetch_state(bus, keys: Keys, timeout_s: float, procs, logs: Path) -> GridState:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        for proc in procs:
-            if proc.poll() is not None:
-                raise GridnavError(f"a role exited early (code {proc.returncode}); "
-                                   f"see the logs in {logs}")
-        replies = bus.get(keys.map_grid, timeout_s=1.0)
-        if replies:
-            return GridState.decode(replies[0])
-        time.sleep(0.05)
-    raise GridnavError(f"the mapping role did not answer within {timeout_s} s; see {logs}")
+def _keep(box: dict[str, RobotStatus], payload: bytes) -> None:
+    try:
+        box["s"] = RobotStatus.decode(payload)
+    except GridnavError:
+        pass
 
+
+def _connect(endpoint: str, procs: dict[str, subprocess.Popen], logs: Path):
+    deadline = time.monotonic() + 20.0
+    while True:
+        try:
+            return open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=0.5))
+        except GridnavError:
+            router = procs.get("router")
+            if router is not None and router.poll() is not None:
+                raise GridnavError(f"the router exited (code {router.returncode}); "
+                                   f"see {logs / 'router.log'}") from None
+            if time.monotonic() > deadline:
+                raise
+
+
+def _watch(procs: dict[str, subprocess.Popen], statuses: Inbox, progress: Progress,
+           logs: Path) -> int:
+    nav = procs["navigation"]
+    while True:
+        item = statuses.get(0.05)
+        if item is not None:
+            try:
+                progress.show(NavStatus.decode(item[1]))
+            except GridnavError:
+                pass
+        code = nav.poll()
+        if code is not None:
+            for _, payload in statuses.drain():
+                try:
+                    progress.show(NavStatus.decode(payload))
+                except GridnavError:
+                    pass
+            return code
+        for name, proc in procs.items():
+            if name != "navigation" and proc.poll() is not None:
+                raise GridnavError(f"the {name} role exited early (code {proc.returncode}); "
+                                   f"see {logs / (name + '.log')}")
+
+
+def _known_cones(bus, keys: Keys) -> list[list[int]]:
+    replies = bus.get(keys.map_grid, timeout_s=5.0)
+    if not replies:
+        return []
+    model = GridModel.from_state(GridState.decode(replies[0]))
+    return [list(c) for c in model.blocked_cells()]
+
+
+def _report(result: dict[str, Any], spec: MapSpec, robot: RobotStatus | None,
+            known: list[list[int]], wall_s: float) -> dict[str, Any]:
+    faults = list(robot.faults) if robot is not None else []
+    outcome = result["outcome"]
+    return {
+        "reached": outcome == "reached",
+        "reason": outcome,
+        "start": list(spec.start),
+        "goal": list(spec.goal),
+        "moves": result["moves"],
+        "path": result["path"],
+        "scans": result["scans"],
+        "replans": result["replans"],
+        "collisions": sum(1 for f in faults if "cone" in f),
+        "faults": faults,
+        "sim_time_s": result["sim_time_s"],
+        "wall_time_s": round(wall_s, 3),
+        "strategy": result["strategy"],
+        "known_obstacles": known,
+        "map": spec.path,
+    }
+
+
+def _summary(report: dict[str, Any], spec: MapSpec, logs: Path) -> None:
+    verdict = "goal reached" if report["reached"] else f"goal not reached ({report['reason']})"
+    print(f"{verdict}: {report['moves']} moves, {report['scans']} scans, "
+          f"{report['replans']} replans, {report['sim_time_s']:.1f} s simulated in "
+          f"{report['wall_time_s']:.2f} s; collisions {report['collisions']}")
+    if report["path"]:
+        print("path: " + " ".join(f"({x},{y})" for x, y in report["path"]))
+    print(f"logs: {logs}")

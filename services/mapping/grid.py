@@ -187,7 +187,13 @@ class GridModel:
         return model
 
     def apply_delta(self, delta: GridDelta) -> bool:
-        """Apply a delta from the owner; False (nothing applied) if it does not follow ours."""
+        """Apply a delta from the owner; False (nothing applied) if it does not follow ours.
+
+        A delta this replica already has (``rev`` not newer) is a no-op that
+        counts as applied.
+        """
+        if delta.rev <= self.rev and delta.base_rev <= self.rev:
+            return True
         if delta.base_rev != self.rev:
             return False
         for x, y, _, _ in delta.cells:

@@ -3,7 +3,10 @@
 Inputs:
 - ``map/observe`` (Observation): cells seen blocked or free;
 - ``map/tick`` (ForgetTick): moves completed, blocked cells age;
-- queries on ``map/grid``: answered with the full GridState.
+- queries on ``map/grid``: answered with the full GridState;
+- queries on ``map/observe`` and ``map/tick`` with the same payloads: applied,
+  and answered with the resulting GridDelta (no cells if nothing changed), so
+  a client knows its replica is up to date before it replans.
 
 Outputs:
 - ``map/grid`` (GridState once at start, then a GridDelta on every change);
@@ -40,9 +43,12 @@ class MappingRole:
         self.inbox = Inbox()
         self.warn = RateLimitedWarning(logger)
         self.bad_messages = 0
+        self._last_delta = b""
         bus.subscribe(keys.map_observe, lambda _k, p: self.inbox.post("observe", p))
         bus.subscribe(keys.map_tick, lambda _k, p: self.inbox.post("tick", p))
         bus.queryable(keys.map_grid, lambda req: self.inbox.post("query", req))
+        bus.queryable(keys.map_observe, lambda req: self.inbox.post("observe_q", req))
+        bus.queryable(keys.map_tick, lambda req: self.inbox.post("tick_q", req))
         self._token = bus.liveliness_token(keys.alive("mapping"))
         bus.put(keys.map_grid, self.model.to_state().encode())
         logger.info("mapping %s: %d x %d, %s, %d cones known, backend %s", spec.path,
@@ -59,6 +65,9 @@ class MappingRole:
 
     def handle(self, kind: str, item: Any) -> None:
         """Handle one inbox event; bad input is logged and dropped."""
+        if kind in ("observe_q", "tick_q"):
+            self.on_update_query(kind, item)
+            return
         try:
             if kind == "observe":
                 self.on_observation(Observation.decode(item))
@@ -70,12 +79,29 @@ class MappingRole:
             self.bad_messages += 1
             self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
 
+    def on_update_query(self, kind: str, req: Request) -> None:
+        """An observation or a tick sent as a query: apply it, reply with the delta."""
+        base = self.model.rev
+        try:
+            if kind == "observe_q":
+                self.on_observation(Observation.decode(req.payload or b""))
+            else:
+                self.on_tick(ForgetTick.decode(req.payload or b""))
+            req.reply(self._last_delta if self.model.rev != base
+                      else self.model.delta(base, 0, []).encode())
+        except (MessageError, ValueError) as exc:
+            self.bad_messages += 1
+            self.warn.warn(kind, "refused a bad %s query: %s", kind[:-2], exc)
+            req.reply_err(str(exc).encode())
+        finally:
+            req.finish()
+
     def on_observation(self, obs: Observation) -> None:
         base = self.model.rev
         changes = self.model.observe(obs.cells)
         if changes:
             logger.debug("observation from %s: %s", obs.source, changes)
-            self.bus.put(self.keys.map_grid, self.model.delta(base, 0, changes).encode())
+            self._publish_delta(self.model.delta(base, 0, changes).encode())
 
     def on_tick(self, tick: ForgetTick) -> None:
         if tick.count < 1 or tick.count > 1_000_000:
@@ -85,7 +111,11 @@ class MappingRole:
         if self.model.rev != base:
             if freed:
                 logger.debug("forgot %s", freed)
-            self.bus.put(self.keys.map_grid, self.model.delta(base, tick.count, []).encode())
+            self._publish_delta(self.model.delta(base, tick.count, []).encode())
+
+    def _publish_delta(self, payload: bytes) -> None:
+        self._last_delta = payload
+        self.bus.put(self.keys.map_grid, payload)
 
     def on_query(self, req: Request) -> None:
         try:

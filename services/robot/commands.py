@@ -3,7 +3,9 @@
 A request is a msgpack map: ``{"op": "rotate", "heading": "N"}``,
 ``{"op": "advance"}``, ``{"op": "center"}``, ``{"op": "scan", "directions":
 ["S", "E", "N", "W"]}`` (directions optional; also ``settle_s`` and
-``window_s`` to override the scan timings), or ``{"op": "stop"}``. An ``id``
+``window_s`` to override the scan timings), or ``{"op": "stop"}``.
+``{"op": "advance", "guard": true}`` watches ahead with the sonar while it
+drives and stops, back in its cell, with ``blocked`` if a cone appears. An ``id``
 of any plain type is echoed back. The reply, sent when the command has
 finished, is a msgpack map with ``ok``, ``cell`` [x, y], ``heading``,
 ``error`` (None or one of ERRORS), ``detail``, ``t_s`` (simulated or wall
@@ -14,13 +16,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgpack
 
 from common.errors import MessageError
 from common.grid import SEED_SCAN_ORDER, Heading
 from common.messages import unpack
+
+if TYPE_CHECKING:
+    from services.robot.primitives import Motion, Outcome, Step
 
 OPS = ("rotate", "advance", "center", "scan", "stop")
 ERRORS = ("bad_request", "busy", "blocked", "fault", "stopped", "no_line", "timeout")
@@ -33,6 +38,7 @@ class NavCommand:
     directions: tuple[Heading, ...] = SEED_SCAN_ORDER
     settle_s: float | None = None
     window_s: float | None = None
+    guard: bool = False
     id: Any = None
 
 
@@ -77,7 +83,39 @@ def parse_command(payload: bytes | None) -> NavCommand:
             raise MessageError("directions: expected a list of 1 to 8 of N, E, S, W")
         return NavCommand(op, directions=dirs, settle_s=_seconds(body, "settle_s"),
                           window_s=_seconds(body, "window_s"), id=ident)
+    if op == "advance":
+        guard = body.get("guard", False)
+        if not isinstance(guard, bool):
+            raise MessageError("guard: expected true or false")
+        return NavCommand(op, guard=guard, id=ident)
     return NavCommand(op, id=ident)
+
+
+def start(motion: "Motion", cmd: NavCommand) -> "Step":
+    """The primitive that carries out ``cmd`` (any op but stop)."""
+    if cmd.op == "rotate":
+        return motion.rotate(cmd.heading or motion.heading)
+    if cmd.op == "advance":
+        return motion.advance(guard=cmd.guard)
+    if cmd.op == "center":
+        return motion.center()
+    if cmd.op == "scan":
+        return motion.scan(cmd.directions, cmd.settle_s, cmd.window_s)
+    raise ValueError(f"no primitive for {cmd.op!r}")
+
+
+def make_reply(outcome: "Outcome", motion: "Motion", cmd: NavCommand | None,
+               t_s: float) -> dict[str, Any]:
+    """The reply map for a finished (or refused) command."""
+    body: dict[str, Any] = {"ok": outcome.ok, "cell": list(motion.cell),
+                            "heading": motion.heading.value, "error": outcome.error,
+                            "detail": outcome.detail, "t_s": round(t_s, 4),
+                            "id": cmd.id if cmd is not None else None,
+                            "op": cmd.op if cmd is not None else None}
+    if outcome.blocked is not None:
+        body["blocked"] = outcome.blocked
+        body["range_cm"] = outcome.range_cm
+    return body
 
 
 def encode_reply(reply: dict[str, Any]) -> bytes:

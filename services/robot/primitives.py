@@ -75,6 +75,8 @@ class MotionParams:
     scan_window_s: float = 1.0            # the seed: then sample for 1 s
     scan_sample_s: float = 0.05
     cone_distance_cm: int = 40
+    guard_sample_s: float = 0.05          # guarded advance: sonar reading period
+    guard_margin_cm: float = 6.0          # closer than the next cell's cone plus this: stop
 
 
 class MotionError(Exception):
@@ -122,6 +124,8 @@ class Motion:
         self.squares = 0
         self.calibration = OdometryCalibration(p.axle_track_m)
         self._missed_fix = False
+        self._guard: tuple[float, float, int, float] | None = None  # centre, sign, axis, next t
+        self._guard_hits = 0
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
@@ -159,6 +163,27 @@ class Motion:
             fault, self.fault = self.fault, None
             self.hw.set_wheel_power(0, 0)
             raise MotionError("fault", fault)
+        if self._guard is not None:
+            self._check_guard()
+
+    def _check_guard(self) -> None:
+        """Guarded advance: stop if the sonar, looking ahead, sees a cone in the next cell."""
+        assert self._guard is not None
+        centre, sign, axis, next_t = self._guard
+        now = self.hw.now()
+        if now < next_t:
+            return
+        self._guard = (centre, sign, axis, now + self.params.guard_sample_s)
+        to_centre_cm = (centre - (self.est.x_m, self.est.y_m)[axis]) * sign * 100.0
+        expected = to_centre_cm - 100.0 * 0.05  # the surface of a cone standing there
+        reading = self.hw.sonar_cm()
+        if reading < 255 and reading < expected + self.params.guard_margin_cm:
+            self._guard_hits += 1
+            if self._guard_hits >= 2:  # two readings in a row: not noise
+                self.hw.set_wheel_power(0, 0)
+                raise MotionError("blocked", "a cone stands in the next cell")
+        else:
+            self._guard_hits = 0
 
     def _wait(self, duration_s: float) -> Generator[None, None, None]:
         end = self.hw.now() + duration_s - 1e-9
@@ -331,8 +356,13 @@ class Motion:
         yield from self._turn_to(nominal, p.rotate_fine_power, p.rotate_final_tol_rad)
         return fixed
 
-    def advance(self, square: bool | None = None) -> Step:
-        """Drive into the next cell along the heading and stop at its middle."""
+    def advance(self, square: bool | None = None, guard: bool = False) -> Step:
+        """Drive into the next cell along the heading and stop at its middle.
+
+        With ``guard`` the sonar looks ahead while the robot drives: a cone
+        that appears in the next cell stops the move, the robot backs to the
+        middle of its cell, and the outcome is ``blocked``.
+        """
         p = self.params
         target = self.heading.step(self.cell)
         if not in_bounds(target, self.rows, self.cols):
@@ -341,15 +371,33 @@ class Motion:
         here = self.cell_center(self.cell)[axis]
         border = here + sign * self.cell_m / 2.0
         near_edge = border - sign * p.line_width_m / 2.0
+        centre = self.cell_center(target)[axis]
         squared = False
         try:
-            yield from self._drive_to_line(self.heading, p.line_search_cells * self.cell_m,
-                                           near_edge)
-            if p.square_on_lines if square is None else square:
-                squared = yield from self._square_on_line(self.heading)
-            centre = self.cell_center(target)[axis]
-            yield from self._straight((centre - (self.est.x_m, self.est.y_m)[axis]) * sign)
+            if guard:
+                if abs(self.mount_rad) > p.mount_tol_rad:
+                    yield from self.point_mount(0.0)
+                    yield from self._wait(0.3)
+                self._guard = (centre, float(sign), axis, self.hw.now())
+                self._guard_hits = 0
+            try:
+                yield from self._drive_to_line(self.heading, p.line_search_cells * self.cell_m,
+                                               near_edge)
+                if p.square_on_lines if square is None else square:
+                    self._guard = None  # sweeping: the sonar looks sideways
+                    squared = yield from self._square_on_line(self.heading)
+                    if guard:
+                        self._guard = (centre, float(sign), axis, self.hw.now())
+                yield from self._straight((centre - (self.est.x_m, self.est.y_m)[axis]) * sign)
+            except MotionError as exc:
+                if exc.code != "blocked":
+                    raise
+                self._guard = None
+                yield from self._brake()
+                yield from self._straight((here - (self.est.x_m, self.est.y_m)[axis]) * sign)
+                return Outcome(ok=False, error="blocked", detail=exc.detail)
         finally:
+            self._guard = None
             self.hw.set_wheel_power(0, 0)
         self.cell = target
         return Outcome(squared=squared)

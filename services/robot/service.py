@@ -38,7 +38,7 @@ from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.messages import (Angle, CmdVel, JointStates, Light, Odom, RobotStatus, SimClock,
                              SimTruth, Sonar)
-from services.robot.commands import NavCommand, encode_reply, parse_command
+from services.robot.commands import NavCommand, encode_reply, make_reply, parse_command, start
 from services.robot.hardware import Hardware
 from services.robot.primitives import Motion, MotionError, Outcome, Step
 
@@ -188,16 +188,7 @@ class RobotRole:
                                      detail=f"{self._running[0].op} is running"), cmd)
             return
         self._teleop = False
-        m = self.motion
-        if cmd.op == "rotate":
-            gen = m.rotate(cmd.heading or m.heading)
-        elif cmd.op == "advance":
-            gen = m.advance()
-        elif cmd.op == "center":
-            gen = m.center()
-        else:
-            gen = m.scan(cmd.directions, cmd.settle_s, cmd.window_s)
-        self._running = (cmd, gen, req)
+        self._running = (cmd, start(self.motion, cmd), req)
 
     def on_cmd_vel(self, msg: CmdVel) -> None:
         if self._running is not None:
@@ -225,15 +216,7 @@ class RobotRole:
         self._reply(req, outcome, cmd)
 
     def _reply(self, req: Request, outcome: Outcome, cmd: NavCommand | None) -> None:
-        m = self.motion
-        body: dict[str, Any] = {"ok": outcome.ok, "cell": list(m.cell), "heading": m.heading.value,
-                                "error": outcome.error, "detail": outcome.detail,
-                                "t_s": round(self.hw.now(), 4),
-                                "id": cmd.id if cmd is not None else None,
-                                "op": cmd.op if cmd is not None else None}
-        if outcome.blocked is not None:
-            body["blocked"] = outcome.blocked
-            body["range_cm"] = outcome.range_cm
+        body = make_reply(outcome, self.motion, cmd, self.hw.now())
         try:
             req.reply(encode_reply(body))
         finally:

@@ -167,3 +167,17 @@ def test_without_line_fixes_the_simulated_robot_drifts_off() -> None:
         if not outcome.ok or sim.true_cell() != m.cell or yaw_error_deg(sim, heading) > 10:
             return
     pytest.fail("200 moves by dead reckoning stayed on course: the simulator has no drift")
+
+
+def test_guarded_advance_stops_for_a_cone_that_appears() -> None:
+    spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 1]\ngoal: [2, 4]\n"
+                     "events: [{t: 0.6, add: [2, 2]}]\n")
+    sim, m = setup(spec, noise=True, seed=2)
+    outcome = run(m, m.advance(guard=True))
+    assert not outcome.ok and outcome.error == "blocked", outcome
+    assert m.cell == (2, 1) == sim.true_cell() and sim.faults() == ()
+    assert max(map(abs, sim.offset_in_cell_m())) < 0.03
+    # Without a cone, a guarded advance is an advance.
+    spec2 = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 1]\ngoal: [2, 4]\nobstacles: [[2, 3]]\n")
+    sim2, m2 = setup(spec2, noise=True, seed=2)
+    assert run(m2, m2.advance(guard=True)).ok and sim2.true_cell() == (2, 2)

@@ -1,0 +1,295 @@
+"""The mission: scan, observe, replan, step. Pure logic over two small links.
+
+The seed's navigation (sections 2.2 and 3): at each cell the robot steps to
+the neighbour with the lowest distance to the goal. With the map known it
+plans first and follows the field; with the map unknown (TerzoPunto: 1) it
+scans its neighbours with the sonar at each cell, reports what it saw, and
+replans. Blocked cells are forgotten after some moves (the mapping role's
+counters, one tick per move and per re-scan while shut in), so dead ends get
+retried; a robot with no way to the goal keeps re-scanning and moving within
+the area it can reach until a way opens or time runs out.
+
+Two scan strategies:
+
+- ``seed``: all four directions at every cell, in the seed's order and with
+  its timings (2 s to settle, 1 s of samples);
+- ``fast``: the sonar stays pointed ahead; at each cell the robot looks only
+  where it is about to drive (the cell must be seen free since the robot last
+  moved), with a short settle when the mount is already still, and marks
+  every cell along the sonar's ray, so several cells are learnt per look. It
+  advances with the guard on, so a cone that appears mid-move stops it.
+
+The robot never drives into a cell it has not seen free since it last moved,
+on an unknown map.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import random
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+from common.grid import SEED_SCAN_ORDER, STEP_ORDER, Cell, Heading, in_bounds
+from services.mapping.grid import GridModel
+from services.mapping.wavefront import next_step
+
+logger = logging.getLogger(__name__)
+
+
+class Strategy(enum.Enum):
+    SEED = "seed"
+    FAST = "fast"
+
+
+@dataclass(frozen=True)
+class NavParams:
+    strategy: Strategy = Strategy.FAST
+    max_sim_time_s: float = 3600.0
+    cone_distance_cm: int = 40           # a reading below this: the next cell holds a cone
+    cell_size_m: float = 0.30
+    cone_radius_m: float = 0.05
+    ray_cells: int = 3                   # fast: cells a clear sonar ray marks free
+    fast_settle_s: float = 0.6           # fast: after the mount turned
+    fast_still_settle_s: float = 0.1     # fast: when the mount did not move
+    fast_window_s: float = 0.3
+    shut_in_rescan_moves: int = 3        # shut in: re-scan after this many moves
+    seed: int = 0
+
+
+class RobotLink(Protocol):
+    def command(self, request: dict) -> dict:
+        """Send a nav/cmd request; the reply (as the robot role sends it)."""
+
+
+class MapLink(Protocol):
+    model: GridModel
+
+    def observe(self, cells: list[tuple[int, int, bool]]) -> None:
+        """Report cells to the mapping role; return once the replica has the result."""
+
+    def tick(self, count: int = 1) -> None:
+        """Moves completed: blocked cells age (the seed's forget counters)."""
+
+
+class NavigationError(Exception):
+    """The robot failed a command in a way the mission cannot go on from."""
+
+
+@dataclass
+class NavResult:
+    reached: bool
+    reason: str                          # reached, unreachable, timeout
+    path: list[Cell]
+    moves: int
+    scans: int
+    replans: int
+    sim_time_s: float
+    start: Cell
+    goal: Cell
+    blocked_moves: int = 0               # advances the guard stopped
+
+
+@dataclass
+class Navigator:
+    robot: RobotLink
+    grid: MapLink
+    start: Cell
+    goal: Cell
+    heading: Heading
+    unknown_map: bool
+    params: NavParams = field(default_factory=NavParams)
+    on_status: Callable[["Navigator", str], None] | None = None
+
+    def __post_init__(self) -> None:
+        self.cell = self.start
+        self.path: list[Cell] = [self.start]
+        self.moves = 0
+        self.scans = 0
+        self.blocked_moves = 0
+        self.t0: float | None = None
+        self.t = 0.0
+        self.state = "starting"
+        self._seen_free: set[Cell] = set()    # seen free since the robot last moved
+        self._mount_rel: Heading | None = None  # fast: where the sonar points, robot-relative
+        self._rng = random.Random(self.params.seed)
+        self._visits: dict[Cell, int] = {self.start: 1}
+        self._shut_in_moves = 0
+
+    # --- helpers -----------------------------------------------------------------
+
+    @property
+    def model(self) -> GridModel:
+        return self.grid.model
+
+    @property
+    def sim_time_s(self) -> float:
+        return 0.0 if self.t0 is None else self.t - self.t0
+
+    def _cmd(self, **request) -> dict:
+        reply = self.robot.command(request)
+        t = float(reply.get("t_s") or 0.0)
+        if self.t0 is None:
+            self.t0 = t
+        self.t = max(self.t, t)
+        if not reply.get("ok") and reply.get("error") not in ("blocked",):
+            raise NavigationError(f"{request.get('op')} failed: {reply.get('error')} "
+                                  f"({reply.get('detail')})")
+        return reply
+
+    def _status(self, state: str) -> None:
+        self.state = state
+        if self.on_status is not None:
+            self.on_status(self, state)
+
+    def planned_path(self) -> list[Cell]:
+        from services.mapping.wavefront import follow
+
+        return follow(self.model.field, self.cell, max_len=self.model.rows * self.model.cols,
+                      prefer=self.heading)
+
+    def _result(self, reason: str) -> NavResult:
+        self._status(reason)
+        return NavResult(reached=reason == "reached", reason=reason, path=list(self.path),
+                         moves=self.moves, scans=self.scans, replans=self.model.replans,
+                         sim_time_s=self.sim_time_s, start=self.start, goal=self.goal,
+                         blocked_moves=self.blocked_moves)
+
+    # --- the mission -------------------------------------------------------------------
+
+    def run(self, stop: Callable[[], bool] = lambda: False) -> NavResult:
+        self._cmd(op="stop")  # a round trip: the robot is there and still; time starts
+        self._status("planning")
+        if self.cell == self.goal:
+            return self._result("reached")
+        if not self.unknown_map and next_step(self.model.field, self.cell) is None:
+            logger.info("the goal %s is unreachable from %s on the known map", self.goal,
+                        self.cell)
+            return self._result("unreachable")
+        while not stop():
+            if self.cell == self.goal:
+                return self._result("reached")
+            if self.sim_time_s > self.params.max_sim_time_s:
+                return self._result("timeout")
+            if self.unknown_map and self.params.strategy is Strategy.SEED:
+                self._scan(list(SEED_SCAN_ORDER))
+            step = next_step(self.model.field, self.cell, prefer=self.heading)
+            if step is None:
+                if not self.unknown_map:
+                    return self._result("unreachable")
+                self._shut_in()
+                continue
+            self._shut_in_moves = 0
+            target = step.step(self.cell)
+            if self.unknown_map and target not in self._seen_free:
+                if self.params.strategy is Strategy.FAST:
+                    self._rotate(step)
+                self._scan([step])
+                if target not in self._seen_free:
+                    continue  # it was blocked: the map knows now, replan
+            self._move(step)
+        return self._result("stopped")
+
+    def _rotate(self, heading: Heading) -> None:
+        if heading is not self.heading:
+            reply = self._cmd(op="rotate", heading=heading.value)
+            self.heading = Heading(reply["heading"])
+
+    def _move(self, heading: Heading) -> None:
+        self._rotate(heading)
+        self._status("moving")
+        guard = self.unknown_map and self.params.strategy is Strategy.FAST
+        reply = self._cmd(op="advance", guard=guard) if guard else self._cmd(op="advance")
+        if not reply["ok"]:  # blocked: the guard saw a cone appear ahead
+            self.blocked_moves += 1
+            target = heading.step(self.cell)
+            self._seen_free.discard(target)
+            self.grid.observe([(target[0], target[1], True)])
+            return
+        self.cell = (int(reply["cell"][0]), int(reply["cell"][1]))
+        self.path.append(self.cell)
+        self.moves += 1
+        self._visits[self.cell] = self._visits.get(self.cell, 0) + 1
+        self._seen_free.clear()
+        self.grid.tick(1)
+
+    def _scan(self, directions: list[Heading]) -> None:
+        """Look in ``directions`` (absolute); report free and blocked cells to the map."""
+        dirs = [d for d in directions if in_bounds(d.step(self.cell), self.model.rows,
+                                                   self.model.cols)]
+        if not dirs:
+            return
+        self._status("scanning")
+        request: dict = {"op": "scan", "directions": [d.value for d in dirs]}
+        if self.params.strategy is Strategy.FAST:
+            still = self._mount_rel is not None and self._relative(dirs[0]) is self._mount_rel
+            request["settle_s"] = self.params.fast_still_settle_s if still else \
+                self.params.fast_settle_s
+            request["window_s"] = self.params.fast_window_s
+        reply = self._cmd(**request)
+        self.scans += 1
+        self._mount_rel = self._relative(dirs[-1])
+        cells: list[tuple[int, int, bool]] = []
+        for d in dirs:
+            blocked = bool(reply["blocked"][d.value])
+            range_cm = int(reply["range_cm"][d.value])
+            cells.extend(self._ray(d, blocked, range_cm))
+        for d in dirs:
+            nxt = d.step(self.cell)
+            if not reply["blocked"][d.value]:
+                self._seen_free.add(nxt)
+            else:
+                self._seen_free.discard(nxt)
+        self.grid.observe(cells)
+
+    def _relative(self, d: Heading) -> Heading:
+        """The direction ``d`` in the robot's frame, as a heading from N = ahead."""
+        order = [Heading.N, Heading.E, Heading.S, Heading.W]
+        return order[(order.index(d) - order.index(self.heading)) % 4]
+
+    def _ray(self, d: Heading, blocked: bool, range_cm: int) -> list[tuple[int, int, bool]]:
+        """Cells a reading along ``d`` tells about: the next one always; more with ``fast``."""
+        first = d.step(self.cell)
+        if blocked:
+            return [(first[0], first[1], True)]
+        if self.params.strategy is Strategy.SEED:
+            return [(first[0], first[1], False)]
+        # The reading is the surface of the nearest cone in the beam: the cells
+        # before its cell are free, and its cell holds it.
+        p = self.params
+        out: list[tuple[int, int, bool]] = []
+        cell = first
+        for k in range(1, p.ray_cells + 1):
+            if not in_bounds(cell, self.model.rows, self.model.cols):
+                break
+            centre_cm = 100.0 * (k * p.cell_size_m - p.cone_radius_m)
+            if range_cm < 255 and range_cm < centre_cm + 100.0 * p.cell_size_m / 2.0:
+                if k > 1:
+                    out.append((cell[0], cell[1], True))
+                break
+            out.append((cell[0], cell[1], False))
+            cell = d.step(cell)
+        return out
+
+    def _shut_in(self) -> None:
+        """No way to the goal: re-scan from time to time, move within the reachable area."""
+        self._status("shut_in")
+        if self._shut_in_moves % self.params.shut_in_rescan_moves == 0:
+            self.grid.tick(1)  # a re-scan while shut in ages the blocked cells too
+            self._scan(list(SEED_SCAN_ORDER))
+            if next_step(self.model.field, self.cell, prefer=self.heading) is not None:
+                return
+        options = [h for h in STEP_ORDER if h.step(self.cell) in self._seen_free]
+        if not options:
+            # Nowhere seen free: look around once more (the forget ticks run on).
+            self.grid.tick(1)
+            self._scan(list(SEED_SCAN_ORDER))
+            options = [h for h in STEP_ORDER if h.step(self.cell) in self._seen_free]
+            if not options:
+                return
+        least = min(self._visits.get(h.step(self.cell), 0) for h in options)
+        heading = self._rng.choice([h for h in options
+                                    if self._visits.get(h.step(self.cell), 0) == least])
+        self._shut_in_moves += 1
+        self._move(heading)
