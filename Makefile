@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 
-.PHONY: demo test bench check clean
+.PHONY: demo test bench check clean .sysdeps
 
 $(VENV)/.runtime: pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is needed")'
@@ -20,15 +20,26 @@ $(VENV)/.test: $(VENV)/.runtime
 	$(PIP) install -q --disable-pip-version-check -e '.[test]'
 	touch $@
 
+# System packages the tests use: iproute2 (ip netns) for the multi-host test.
+.sysdeps:
+	@if ! command -v ip >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q iproute2; \
+	  else echo "iproute2 is missing and cannot be installed here: the netns test will skip"; fi; \
+	fi
+
 demo: $(VENV)/.runtime
 	$(VENV)/bin/gridnav check config/mappa.yaml
-	$(VENV)/bin/gridnav run config/mappa.yaml
+	$(VENV)/bin/gridnav run config/mappa.yaml --out out/demo --report out/demo/report.json
+	@echo "outputs: out/demo/report.json (the run), out/demo/logs/ (each role's log)"
 
-test: $(VENV)/.test
+test: $(VENV)/.test .sysdeps
 	$(PY) -m pytest -q
 
 bench: $(VENV)/.runtime
 	$(PY) bench/planner.py
+	$(PY) bench/sim.py
+	$(PY) bench/mission.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

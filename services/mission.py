@@ -147,6 +147,9 @@ def run_mission(args: argparse.Namespace) -> int:
         result = json.loads(result_file.read_text())
         report = _report(result, spec, robot_status.get("s"), _known_cones(bus, keys),
                          time.monotonic() - wall0)
+        report["peak_rss_mb"] = {"navigation": result.get("peak_rss_mb"),
+                                 **{name: _peak_rss_mb(p) for name, p in procs.items()
+                                    if name != "navigation"}}
         if args.report:
             Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
         _summary(report, spec, logs)
@@ -162,6 +165,17 @@ def run_mission(args: argparse.Namespace) -> int:
         for name in ROLE_ORDER:
             if name in procs:
                 stop(procs[name])
+
+
+def _peak_rss_mb(proc: subprocess.Popen) -> float | None:
+    """A running child's peak resident memory (Linux), or None."""
+    try:
+        for line in Path(f"/proc/{proc.pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return round(int(line.split()[1]) / 1024, 1)
+    except OSError:
+        pass
+    return None
 
 
 def _keep(box: dict[str, RobotStatus], payload: bytes) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import resource
 import threading
 import time
 from pathlib import Path
@@ -198,7 +199,8 @@ class NavigationRole:
         body = {"outcome": final.outcome, "detail": final.detail, "start": list(final.start),
                 "goal": list(final.goal), "moves": final.moves, "scans": final.scans,
                 "replans": final.replans, "sim_time_s": final.t_s,
-                "path": [list(c) for c in final.visited], "strategy": final.strategy}
+                "path": [list(c) for c in final.visited], "strategy": final.strategy,
+                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
         Path(self.result_path).write_text(json.dumps(body))
 
     def close(self) -> None:

@@ -19,7 +19,8 @@ on a real brick. :func:`run` drives a primitive to its end.
   axis, so odometry errors do not pile up. With ``square_on_lines`` the robot
   also sweeps the light sensor across the line both ways: the middle of the
   white stretch is the line's normal, which fixes the heading, the one thing
-  a single light sensor crossing a line head-on cannot see.
+  a single light sensor crossing a line head-on cannot see. It squares after
+  a turn (where heading errors come from) or every few straight advances.
 - ``center()``: face N, drive to the line, back to the middle; the same
   facing E; restore the heading (the seed's 2.3.4).
 - ``scan(directions)``: turn the sonar to each absolute direction, wait for
@@ -63,6 +64,7 @@ class MotionParams:
     straight_tol_m: float = 0.003
     line_search_cells: float = 1.6        # no line within this: error no_line
     square_on_lines: bool = True
+    square_after_straight: int = 3        # square after a turn, or after this many advances
     square_sweep_rad: float = math.radians(38)
     square_power: int = 12
     square_max_fix_rad: float = math.radians(15)
@@ -124,6 +126,8 @@ class Motion:
         self.squares = 0
         self.calibration = OdometryCalibration(p.axle_track_m)
         self._missed_fix = False
+        self._straight_since_fix = 0   # advances since the last heading fix
+        self._turned_since_fix = True  # a turn since the last fix (the start counts as one)
         self._guard: tuple[float, float, int, float] | None = None  # centre, sign, axis, next t
         self._guard_hits = 0
         self.sense()
@@ -208,6 +212,8 @@ class Motion:
                 yield from self._turn_to(target, p.rotate_fine_power, p.rotate_final_tol_rad)
         finally:
             self.hw.set_wheel_power(0, 0)
+        if heading is not self.heading:
+            self._turned_since_fix = True
         self.heading = heading
         return Outcome()
 
@@ -353,6 +359,9 @@ class Motion:
                     self.squares += 1
                     fixed = True
         self._missed_fix = not fixed
+        if fixed:
+            self._straight_since_fix = 0
+            self._turned_since_fix = False
         yield from self._turn_to(nominal, p.rotate_fine_power, p.rotate_final_tol_rad)
         return fixed
 
@@ -383,7 +392,13 @@ class Motion:
             try:
                 yield from self._drive_to_line(self.heading, p.line_search_cells * self.cell_m,
                                                near_edge)
-                if p.square_on_lines if square is None else square:
+                if square is None:
+                    # Every time until the odometry calibration has settled.
+                    square = p.square_on_lines and (
+                        self._turned_since_fix or self._missed_fix
+                        or self.calibration.fixes < 6
+                        or self._straight_since_fix + 1 >= p.square_after_straight)
+                if square:
                     self._guard = None  # sweeping: the sonar looks sideways
                     squared = yield from self._square_on_line(self.heading)
                     if guard:
@@ -400,6 +415,8 @@ class Motion:
             self._guard = None
             self.hw.set_wheel_power(0, 0)
         self.cell = target
+        if not squared:
+            self._straight_since_fix += 1
         return Outcome(squared=squared)
 
     # --- center --------------------------------------------------------------------------------

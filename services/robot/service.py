@@ -16,9 +16,10 @@ Outputs: ``nxt/odom``, ``nxt/sonar``, ``nxt/light``, ``nxt/joint_states``,
 liveliness token ``alive/robot``.
 
 Time: with the simulator, ``speed`` X > 0 runs simulated time at X times the
-wall clock; ``speed`` 0 runs as fast as possible while a command or teleop
-is active, and at wall-clock pace while idle (so that idle time costs no
-CPU and stays short). Telemetry goes out at fixed rates of the robot's time,
+wall clock; ``speed`` 0 runs as fast as possible while a command, teleop or
+the sonar mount is active, and stops time while nothing is (so a mission's
+simulated time, and with the same seed its whole course, does not depend on
+how fast the processes talk). Telemetry goes out at fixed rates of the robot's time,
 but never faster than a wall-clock cap, so a fast simulation does not flood
 the network.
 """
@@ -104,23 +105,33 @@ class RobotRole:
             while not stop.is_set():
                 for kind, item in self.inbox.drain():
                     self.handle(kind, item)
+                if self.speed == 0 and not self._active():
+                    # As fast as possible, and nothing to do: time stands still
+                    # until a command arrives, so a mission's simulated time
+                    # does not depend on how fast its processes talk.
+                    self._publish()
+                    self._wait_inbox(0.05, stop)
+                    continue
                 self._control()
                 self.hw.tick(self.dt)
                 self.motion.sense()
                 self._publish()
-                busy = self._running is not None or self._teleop
                 if self.speed > 0:
                     ahead = wall0 + (self.hw.now() - t0) / self.speed - time.monotonic()
                     if ahead > 0:
                         self._wait_inbox(ahead, stop)
-                elif not busy:
-                    self._wait_inbox(self.dt, stop)
-                    wall0, t0 = time.monotonic(), self.hw.now()
         finally:
             self.hw.stop_all()
             if self._running is not None:
                 self._finish(Outcome(ok=False, error="stopped", detail="the robot role stopped"))
         return 0
+
+    def _active(self) -> bool:
+        """Something is moving or about to: a command, teleop, the sonar mount."""
+        m = self.motion
+        mount_moving = m.mount_active and \
+            abs(m.mount_target_rad - m.mount_rad) > m.params.mount_tol_rad
+        return self._running is not None or self._teleop or mount_moving
 
     def _wait_inbox(self, timeout_s: float, stop: threading.Event) -> None:
         item = self.inbox.get(min(timeout_s, 0.5))

@@ -94,7 +94,13 @@ class Simulator:
         self.p = params or SimParams()
         if not 0.0 < self.p.physics_step_s <= 0.010:
             raise ValueError("the physics step must be at most 10 ms")
-        self.rng = random.Random(spec.seed if seed is None else seed)
+        self.seed = spec.seed if seed is None else seed
+        self.rng = random.Random(self.seed)
+        # Sensor noise has its own stream, reseeded at every tick: reads made
+        # between ticks (telemetry, at wall-clock rates) cannot shift the
+        # noise that later reads, or the physics, get.
+        self._sensor_rng = random.Random()
+        self._ticks = 0
         self.cell_m = spec.cell_size_m
         self.width_m = spec.cols * self.cell_m
         self.height_m = spec.rows * self.cell_m
@@ -111,6 +117,7 @@ class Simulator:
         self.motor_gain = [1.0 + g(0, p.motor_gain_sd), 1.0 + g(0, p.motor_gain_sd)]
         self.true_radius_m = [p.wheel_radius_m * (1.0 + g(0, p.wheel_radius_sd)) for _ in range(2)]
         self.true_track_m = p.axle_track_m * (1.0 + abs(g(0, p.axle_track_sd)))
+        self._sensor_rng.seed(self.seed * 1_000_003)
         self.fault_log: list[tuple[float, str]] = []
         self._touching: Cell | None = None
         self._outside = False
@@ -142,7 +149,7 @@ class Simulator:
         coverage = self.line_coverage(sx, sy)
         level = self.p.light_green + (self.p.light_white - self.p.light_green) * coverage
         if self.p.noise:
-            level += self.rng.gauss(0.0, self.p.light_noise)
+            level += self._sensor_rng.gauss(0.0, self.p.light_noise)
         return int(round(max(0.0, min(100.0, level))))
 
     def sonar_cm(self) -> int:
@@ -151,9 +158,9 @@ class Simulator:
         if true_cm >= 255:
             return 255
         if self.p.noise:
-            if self.rng.random() < self.p.sonar_dropout:
+            if self._sensor_rng.random() < self.p.sonar_dropout:
                 return 255
-            true_cm += self.rng.gauss(0.0, self.p.sonar_noise_cm)
+            true_cm += self._sensor_rng.gauss(0.0, self.p.sonar_noise_cm)
         return int(max(0, min(255, round(true_cm))))
 
     def faults(self) -> tuple[str, ...]:
@@ -202,6 +209,8 @@ class Simulator:
         for _ in range(steps):
             self._step(self.p.physics_step_s)
         self._apply_events()
+        self._ticks += 1
+        self._sensor_rng.seed(self.seed * 1_000_003 + self._ticks)
 
     def now(self) -> float:
         return self.t_s

@@ -1,50 +1,145 @@
-"""``gridnav run`` starts the roles as processes, plans over Zenoh and stops them all."""
+"""``gridnav run``: every role in its own process, the mission end to end, and a clean stop."""
 
 from __future__ import annotations
 
+import json
 import os
+import signal
 import subprocess
+import sys
 from pathlib import Path
 
-from common.procs import gridnav_command
+import pytest
+
+from common.mapfile import load_map
+from common.procs import gridnav_command, stop, wait_for
+from services.mapping.wavefront import distance_field
 
 REPO = Path(__file__).resolve().parents[2]
+REPORT_KEYS = {"reached", "reason", "start", "goal", "moves", "path", "scans", "replans",
+               "collisions", "sim_time_s", "wall_time_s", "strategy", "known_obstacles"}
 
 
-def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(gridnav_command("run", *args), cwd=REPO, capture_output=True,
-                          text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
-
-
-def _children_of(pid: int) -> list[int]:
+def _processes_with(marker: str) -> list[int]:
+    """PIDs whose command line contains ``marker`` (the test's own namespace)."""
     out = []
     for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
             try:
-                stat = (entry / "stat").read_text()
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
             except OSError:
                 continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+            if marker in cmdline:
                 out.append(int(entry.name))
     return out
 
 
-def test_known_map_route_is_optimal_and_exit_0(ns):
-    res = _run("config/maps/known.yaml", "--ns", ns)
-    assert res.returncode == 0, res.stderr
-    assert "route from (5, 2) to (8, 2): 9 moves" in res.stdout
-    assert _children_of(os.getpid()) == []  # nothing left running
+def _run(ns: str, tmp_path: Path, map_path: str, *flags: str) -> tuple[int, dict, str]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    report = tmp_path / "report.json"
+    res = subprocess.run(gridnav_command("run", map_path, "--ns", ns, "--no-draw", "--report",
+                                         str(report), "--out", str(tmp_path / "out"), *flags),
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert _processes_with(ns) == [], "a role outlived gridnav run"
+    body = json.loads(report.read_text()) if report.exists() else {}
+    return res.returncode, body, res.stdout + res.stderr
 
 
-def test_unreachable_goal_exits_3(ns):
-    res = _run("config/maps/unreachable.yaml", "--ns", ns)
-    assert res.returncode == 3, res.stderr
-    assert "goal (8, 3) is unreachable from (0, 0)" in res.stdout
+def _check(report: dict, map_path: str) -> None:
+    spec = load_map(REPO / map_path)
+    assert REPORT_KEYS <= set(report)
+    path = [tuple(c) for c in report["path"]]
+    assert path[0] == spec.start and report["moves"] == len(path) - 1
+    for a, b in zip(path, path[1:]):
+        assert abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1
+    assert all(0 <= x < spec.cols and 0 <= y < spec.rows for x, y in path)
+    fixed = set(spec.cones()) - {e.cell for e in spec.events}
+    assert not set(path) & fixed and report["collisions"] == 0
+    if not spec.unknown_map and report["reached"]:
+        assert report["moves"] == distance_field(spec.blocked_mask(), spec.goal)[
+            spec.start[1], spec.start[0]]
 
 
-def test_bad_map_exits_2(tmp_path):
+@pytest.mark.parametrize("map_path,strategy", [
+    ("config/mappa.yaml", "fast"), ("config/mappa.yaml", "seed"),
+    ("config/maps/free.yaml", "fast"), ("config/maps/known.yaml", "fast"),
+    ("config/maps/maze.yaml", "fast"), ("config/maps/maze_known.yaml", "seed"),
+    ("config/maps/moving.yaml", "fast"), ("config/maps/corridor.yaml", "fast"),
+    ("config/maps/start_is_goal.yaml", "fast"), ("config/maps/field.yaml", "fast"),
+])
+def test_missions_reach_the_goal(map_path: str, strategy: str, ns: str, tmp_path: Path) -> None:
+    code, report, output = _run(ns, tmp_path, map_path, "--strategy", strategy)
+    assert code == 0, output
+    assert report["reached"] and report["reason"] == "reached" and report["strategy"] == strategy
+    _check(report, map_path)
+    assert "goal reached" in output
+    assert all(v is None or v < 100 for v in report["peak_rss_mb"].values())
+
+
+def test_unreachable_exits_3_without_moving(ns: str, tmp_path: Path) -> None:
+    code, report, output = _run(ns, tmp_path, "config/maps/unreachable.yaml")
+    assert code == 3, output
+    assert report["reason"] == "unreachable" and report["moves"] == 0 and not report["reached"]
+
+
+def test_timeout_exits_3(ns: str, tmp_path: Path) -> None:
+    code, report, output = _run(ns, tmp_path, "config/maps/moving.yaml", "--max-sim-time", "60")
+    assert code == 3, output
+    assert report["reason"] == "timeout" and 60 <= report["sim_time_s"] < 120
+
+
+def test_bad_map_and_flags_exit_2(ns: str, tmp_path: Path) -> None:
     bad = tmp_path / "m.yaml"
     bad.write_text("size: {rows: 2, cols: 2}\nstart: [0, 0]\ngoal: [5, 5]\n")
-    res = _run(str(bad))
-    assert res.returncode == 2
-    assert "goal: (5, 5) is outside the map" in res.stderr and "Traceback" not in res.stderr
+    code, _, output = _run(ns, tmp_path, str(bad))
+    assert code == 2 and "goal: (5, 5) is outside the map" in output and "Traceback" not in output
+    code, _, output = _run(ns, tmp_path, "config/mappa.yaml", "--speed", "-2")
+    assert code == 2 and "--speed" in output
+
+
+def _start_run(ns: str, tmp_path: Path, *flags: str) -> subprocess.Popen:
+    return subprocess.Popen(gridnav_command("run", "config/maps/maze.yaml", "--ns", ns,
+                                            "--no-draw", "--out", str(tmp_path / "out"), *flags),
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+def test_ctrl_c_stops_every_role(ns: str, tmp_path: Path) -> None:
+    proc = _start_run(ns, tmp_path, "--realtime")  # real time: the mission takes minutes
+    try:
+        assert proc.stdout is not None
+        wait_for(lambda: "moves" in proc.stdout.readline(), 60, what="the first progress line")
+        assert len(_processes_with(ns)) >= 4  # router, mapping, robot, navigation
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 1
+        assert "interrupted" in proc.stdout.read()
+        assert _processes_with(ns) == []
+    finally:
+        stop(proc)
+
+
+def test_a_crashed_role_ends_the_run_with_exit_1(ns: str, tmp_path: Path) -> None:
+    proc = _start_run(ns, tmp_path, "--realtime")
+    try:
+        assert proc.stdout is not None
+        wait_for(lambda: "moves" in proc.stdout.readline(), 60, what="the first progress line")
+        robots = [p for p in _processes_with(ns) if b"robot" in
+                  Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0")[3:5]]
+        assert len(robots) == 1
+        os.kill(robots[0], signal.SIGKILL)
+        assert proc.wait(60) == 1
+        out = proc.stdout.read()
+        assert "the robot role exited early" in out or "navigation role ended" in out, out
+        assert _processes_with(ns) == []
+    finally:
+        stop(proc)
+
+
+def test_a_mission_is_reproducible_for_its_seed(ns: str, tmp_path: Path) -> None:
+    runs = []
+    for i in range(2):
+        code, report, output = _run(ns, tmp_path / str(i), "config/maps/field.yaml",
+                                    "--seed", "5")
+        assert code == 0, output
+        runs.append(report)
+    assert runs[0]["path"] == runs[1]["path"] and runs[0]["sim_time_s"] == runs[1]["sim_time_s"]

@@ -25,14 +25,15 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
-def robot():
+def robot(request):
+    speed = getattr(request, "param", 0.0)
     spec = load_map(REPO / "config/mappa.yaml")
     sim = Simulator(spec, SimParams(), seed=3)
     motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
                     MotionParams())
     net = MemoryBus()
     keys = Keys("unit")
-    role = RobotRole(net.attach(), keys, sim, motion, speed=0.0, simulator=sim)
+    role = RobotRole(net.attach(), keys, sim, motion, speed=speed, simulator=sim)
     stop = threading.Event()
     thread = threading.Thread(target=role.run, args=(stop,), daemon=True)
     thread.start()
@@ -62,6 +63,7 @@ def test_the_issue_scenario_over_nav_cmd(robot) -> None:
     assert cmd(op="center")["ok"] and sim.true_cell() == (6, 2)
 
 
+@pytest.mark.parametrize("robot", [1.0], indirect=True)  # real time: the scan takes 15 s
 def test_busy_then_stop_cancels_at_once(robot) -> None:
     role, sim, client, keys, cmd = robot
     replies: list[dict] = []
@@ -74,6 +76,7 @@ def test_busy_then_stop_cancels_at_once(robot) -> None:
     assert stopped["ok"]
     scan.join(10)
     assert replies and replies[0]["error"] == "stopped" and not replies[0]["ok"]
+    assert replies[0]["t_s"] < 5.0  # cancelled at once, not after the scan's 15 s
     assert role._running is None
 
 

@@ -1,0 +1,126 @@
+"""Mission benchmark: every scenario map, strategy seed against fast, through ``gridnav run``.
+
+    python bench/mission.py
+
+Each row is one ``gridnav run MAP --no-draw --strategy S`` as a user runs
+it: a router and the mapping, robot and navigation roles as processes, the
+simulator as fast as possible. Columns: simulated time, wall time (process
+start included), real-time factor, moves against the optimal path on the
+known map, and the largest peak RSS of the roles. Below the table:
+fast / seed simulated time and the average moves ratio over the unknown
+maps, and the same over 10 random 10 x 14 fields run in-process (simulator,
+primitives and navigator in one loop), the targets' other half.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from common.grid import Heading  # noqa: E402
+from common.mapfile import MapSpec, load_map, parse_map  # noqa: E402
+from common.procs import gridnav_command  # noqa: E402
+from services.mapping.grid import GridModel  # noqa: E402
+from services.mapping.gridgen import random_grid  # noqa: E402
+from services.mapping.wavefront import distance_field  # noqa: E402
+from services.navigation.local import LocalMap, LocalRobot  # noqa: E402
+from services.navigation.navigator import Navigator, NavParams, Strategy  # noqa: E402
+from services.robot.primitives import Motion  # noqa: E402
+from services.robot.sim import SimParams, Simulator  # noqa: E402
+
+MAPS = ["config/mappa.yaml", "config/maps/free.yaml", "config/maps/known.yaml",
+        "config/maps/unknown.yaml", "config/maps/maze.yaml", "config/maps/maze_known.yaml",
+        "config/maps/field.yaml", "config/maps/corridor.yaml", "config/maps/moving.yaml"]
+
+
+def optimal(spec: MapSpec) -> int | None:
+    d = int(distance_field(spec.blocked_mask(), spec.goal)[spec.start[1], spec.start[0]])
+    return d if d < spec.rows * spec.cols else None
+
+
+def run(map_path: str, strategy: str) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "report.json"
+        subprocess.run(gridnav_command("run", map_path, "--no-draw", "--strategy", strategy,
+                                       "--report", str(report), "--out", tmp),
+                       cwd=ROOT, capture_output=True, check=False, timeout=600)
+        return json.loads(report.read_text())
+
+
+def random_fields(n: int) -> list[MapSpec]:
+    out, seed = [], 100
+    while len(out) < n:
+        seed += 1
+        b = random_grid(10, 14, 0.22, seed)
+        b[0, 0] = b[9, 13] = False
+        if distance_field(b, (13, 9))[0, 0] < b.size:
+            pic = "\n".join("  " + "".join("#" if c else "." for c in row) for row in b[::-1])
+            out.append(parse_map("size: {rows: 10, cols: 14}\nstart: [0, 0]\ngoal: [13, 9]\n"
+                                 f"unknown_map: true\ngrid: |\n{pic}\n", f"field-{seed}"))
+    return out
+
+
+def in_process(spec: MapSpec, strategy: str) -> tuple[float, int, int]:
+    sim = Simulator(spec, SimParams(), seed=1)
+    motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+    nav = Navigator(LocalRobot(motion), LocalMap(GridModel.from_spec(spec)), spec.start,
+                    spec.goal, Heading.N, True, NavParams(strategy=Strategy(strategy)))
+    result = nav.run()
+    return result.sim_time_s, result.moves, len(sim.faults())
+
+
+def main() -> int:
+    header = (f"{'map':<22} {'strategy':<8} {'outcome':<11} {'sim s':>7} {'wall s':>7} "
+              f"{'x real':>7} {'moves':>5} {'optimal':>7} {'ratio':>6} {'rss MB':>7}")
+    print(header)
+    print("-" * len(header))
+    sim_ratio, move_ratio = [], []
+    for map_path in MAPS:
+        spec = load_map(ROOT / map_path)
+        best = optimal(spec)
+        rows = {}
+        for strategy in ("seed", "fast"):
+            r = run(map_path, strategy)
+            rows[strategy] = r
+            ratio = r["moves"] / best if best else None
+            rss = max(v for v in r["peak_rss_mb"].values() if v is not None)
+            rtf = r["sim_time_s"] / r["wall_time_s"]
+            print(f"{Path(map_path).stem:<22} {strategy:<8} {r['reason']:<11} "
+                  f"{r['sim_time_s']:>7.1f} {r['wall_time_s']:>7.2f} {rtf:>6.0f}x "
+                  f"{r['moves']:>5} {best if best is not None else '-':>7} "
+                  f"{format(ratio, '.2f') if ratio else '-':>6} {rss:>7.0f}", flush=True)
+        if spec.unknown_map and rows["seed"]["sim_time_s"] > 0:
+            sim_ratio.append(rows["fast"]["sim_time_s"] / rows["seed"]["sim_time_s"])
+            if best:
+                move_ratio.append(rows["fast"]["moves"] / best)
+    print()
+    print(f"unknown maps, fast / seed simulated time: mean {statistics.mean(sim_ratio):.2f}, "
+          f"max {max(sim_ratio):.2f} (target <= 0.5)")
+    print(f"unknown maps, fast moves / optimal: mean {statistics.mean(move_ratio):.2f}, "
+          f"max {max(move_ratio):.2f} (target: mean <= 1.3)")
+    fields = random_fields(10)
+    times, moves, faults = {"seed": [], "fast": []}, [], 0
+    for spec in fields:
+        best = optimal(spec)
+        for strategy in ("seed", "fast"):
+            t, m, f = in_process(spec, strategy)
+            times[strategy].append(t)
+            faults += f
+            if strategy == "fast":
+                moves.append(m / best)
+    per_field = [f / s for f, s in zip(times["fast"], times["seed"])]
+    print(f"10 random 10 x 14 fields (22% cones), in-process: fast / seed simulated time mean "
+          f"{statistics.mean(per_field):.2f}, max {max(per_field):.2f}; fast moves / optimal "
+          f"mean {statistics.mean(moves):.2f}, max {max(moves):.2f}; faults {faults}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+"""Roles on separate hosts: three network namespaces joined by veth links.
+
+Host A runs the router and the mapping role, host B the robot, host C the
+navigation role; B and C reach the router only over their own veth link to
+A. Every address lives inside the namespaces this test makes, and the
+namespaces (with their links) are removed afterwards.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import uuid
+from pathlib import Path
+
+import pytest
+
+from common.procs import gridnav_command, spawn, stop
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.netns
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=30)
+
+
+@pytest.fixture
+def hosts():
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("needs root and iproute2 (ip netns) to make test hosts")
+    tag = uuid.uuid4().hex[:6]
+    names = {h: f"gridnav-{tag}-{h}" for h in "abc"}
+    try:
+        _ip("netns", "add", names["a"])
+    except subprocess.CalledProcessError as exc:
+        pytest.skip(f"ip netns is not permitted here: {exc.stderr.decode().strip()}")
+    try:
+        for h in "bc":
+            _ip("netns", "add", names[h])
+        # Links a-b on 10.231.1.0/24 and a-c on 10.231.2.0/24, only inside the namespaces.
+        for net, other in ((1, "b"), (2, "c")):
+            left, right = f"gv{tag}{other}0", f"gv{tag}{other}1"
+            _ip("link", "add", left, "type", "veth", "peer", "name", right)
+            _ip("link", "set", left, "netns", names["a"])
+            _ip("link", "set", right, "netns", names[other])
+            _ip("-n", names["a"], "addr", "add", f"10.231.{net}.1/24", "dev", left)
+            _ip("-n", names[other], "addr", "add", f"10.231.{net}.2/24", "dev", right)
+            _ip("-n", names["a"], "link", "set", left, "up")
+            _ip("-n", names[other], "link", "set", right, "up")
+        for name in names.values():
+            _ip("-n", name, "link", "set", "lo", "up")
+        yield names
+    finally:
+        for name in names.values():
+            subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
+        left = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+        assert tag not in left, "a test namespace was left behind"
+
+
+def test_mission_across_three_hosts(hosts, ns, tmp_path):
+    def on(host: str, *args: str) -> list[str]:
+        return ["ip", "netns", "exec", hosts[host], *gridnav_command(*args)]
+
+    result = tmp_path / "result.json"
+    procs = []
+    try:
+        procs.append(spawn(on("a", "router", "--listen", "tcp/10.231.1.1:7447",
+                              "--listen", "tcp/10.231.2.1:7447"), tmp_path / "router.log"))
+        procs.append(spawn(on("a", "mapping", "--map", "config/mappa.yaml", "--ns", ns,
+                              "--connect", "tcp/10.231.1.1:7447"), tmp_path / "mapping.log"))
+        procs.append(spawn(on("b", "robot", "--map", "config/mappa.yaml", "--ns", ns,
+                              "--connect", "tcp/10.231.1.1:7447"), tmp_path / "robot.log"))
+        nav = spawn(on("c", "navigation", "--map", "config/mappa.yaml", "--ns", ns,
+                       "--connect", "tcp/10.231.2.1:7447", "--result", str(result)),
+                    tmp_path / "navigation.log")
+        procs.append(nav)
+        code = nav.wait(120)
+        logs = {p.name: p.read_text() for p in tmp_path.glob("*.log")}
+        assert code == 0, logs
+        body = json.loads(result.read_text())
+        assert body["outcome"] == "reached" and body["path"][-1] == [8, 2]
+        assert body["moves"] == len(body["path"]) - 1
+        # The robot, in its own namespace, cannot reach the navigation host directly:
+        unreachable = subprocess.run(["ip", "netns", "exec", hosts["b"], "ip", "route", "get",
+                                      "10.231.2.2"], capture_output=True, text=True)
+        assert unreachable.returncode != 0
+    finally:
+        for proc in reversed(procs):
+            stop(proc)

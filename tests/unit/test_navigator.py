@@ -1,0 +1,155 @@
+"""Whole missions in one process (simulator, primitives, grid, navigator) on simulated time."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from common.grid import Heading
+from common.mapfile import MapSpec, load_map, parse_map
+from services.mapping.grid import GridModel
+from services.mapping.wavefront import distance_field
+from services.navigation.local import LocalMap, LocalRobot
+from services.navigation.navigator import Navigator, NavParams, NavResult, Strategy
+from services.robot.primitives import Motion
+from services.robot.sim import SimParams, Simulator
+
+REPO = Path(__file__).resolve().parents[2]
+MAPS = REPO / "config" / "maps"
+
+
+class RecordingRobot(LocalRobot):
+    """Checks, for every advance, that its target was seen free since the last move."""
+
+    def __init__(self, motion: Motion) -> None:
+        super().__init__(motion)
+        self.seen_free: set[tuple[int, int]] = set()
+        self.unseen_advances: list[tuple[int, int]] = []
+
+    def command(self, request: dict) -> dict:
+        if request["op"] == "advance":
+            target = self.motion.heading.step(self.motion.cell)
+            if target not in self.seen_free:
+                self.unseen_advances.append(target)
+        reply = super().command(request)
+        if request["op"] == "scan":
+            for d, blocked in reply["blocked"].items():
+                if not blocked:
+                    self.seen_free.add(Heading[d].step(self.motion.cell))
+        if request["op"] == "advance" and reply["ok"]:
+            self.seen_free.clear()
+        return reply
+
+
+def mission(spec: MapSpec, strategy: str, seed: int = 1, max_sim_time_s: float = 3600.0
+            ) -> tuple[NavResult, Simulator, RecordingRobot]:
+    sim = Simulator(spec, SimParams(), seed=seed)
+    motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+    robot = RecordingRobot(motion)
+    nav = Navigator(robot, LocalMap(GridModel.from_spec(spec)), spec.start, spec.goal, Heading.N,
+                    spec.unknown_map, NavParams(strategy=Strategy(strategy),
+                                                max_sim_time_s=max_sim_time_s))
+    return nav.run(), sim, robot
+
+
+def check_path(result: NavResult, spec: MapSpec, sim: Simulator) -> None:
+    path = result.path
+    assert path[0] == spec.start
+    for a, b in zip(path, path[1:]):
+        assert abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1, f"{a} -> {b} is not a 4-step"
+    for x, y in path:
+        assert 0 <= x < spec.cols and 0 <= y < spec.rows
+    fixed = set(spec.cones()) - {e.cell for e in spec.events}  # cones that never move
+    assert not set(path) & fixed, "the path enters a cone"
+    assert sim.faults() == (), sim.faults()
+    assert result.moves == len(path) - 1
+
+
+def optimal(spec: MapSpec) -> int:
+    return int(distance_field(spec.blocked_mask(), spec.goal)[spec.start[1], spec.start[0]])
+
+
+@pytest.mark.parametrize("strategy", ["seed", "fast"])
+@pytest.mark.parametrize("name", ["free", "known", "maze_known"])
+def test_known_maps_follow_the_shortest_path(name: str, strategy: str) -> None:
+    spec = load_map(MAPS / f"{name}.yaml")
+    result, sim, robot = mission(spec, strategy)
+    assert result.reached and result.reason == "reached"
+    check_path(result, spec, sim)
+    assert result.moves == optimal(spec)
+    assert result.scans == 0  # planned, then followed
+
+
+@pytest.mark.parametrize("strategy", ["seed", "fast"])
+@pytest.mark.parametrize("name", ["unknown", "maze", "field"])
+def test_unknown_maps_scan_and_reach_the_goal(name: str, strategy: str) -> None:
+    spec = load_map(MAPS / f"{name}.yaml")
+    result, sim, robot = mission(spec, strategy)
+    assert result.reached, result.reason
+    check_path(result, spec, sim)
+    assert robot.unseen_advances == []  # never into a cell not seen free since it moved
+    assert result.scans >= result.moves and result.replans >= 1
+    assert result.moves >= optimal(spec)
+
+
+def test_seed_strategy_scans_four_ways_and_fast_is_quicker() -> None:
+    spec = load_map(REPO / "config/mappa.yaml")
+    seed, _, _ = mission(spec, "seed")
+    fast, _, _ = mission(spec, "fast")
+    assert seed.reached and fast.reached
+    assert seed.scans == seed.moves  # one four-way scan per cell it stood in before the goal
+    assert fast.sim_time_s < 0.5 * seed.sim_time_s
+
+
+def test_unreachable_goal_ends_without_moving() -> None:
+    spec = load_map(MAPS / "unreachable.yaml")
+    result, sim, _ = mission(spec, "fast")
+    assert not result.reached and result.reason == "unreachable"
+    assert result.moves == 0 and result.path == [spec.start]
+    assert sim.wheel_tachos_deg() == (0, 0)
+
+
+def test_start_equal_to_goal() -> None:
+    result, _, _ = mission(load_map(MAPS / "start_is_goal.yaml"), "fast")
+    assert result.reached and result.moves == 0 and result.scans == 0
+
+
+@pytest.mark.parametrize("strategy", ["seed", "fast"])
+def test_shut_in_a_pocket_that_opens_later(strategy: str) -> None:
+    spec = load_map(MAPS / "moving.yaml")  # the pocket opens at t = 120 s
+    result, sim, robot = mission(spec, strategy)
+    assert result.reached
+    check_path(result, spec, sim)
+    assert result.sim_time_s > 120.0
+    pocket = {(0, 0), (1, 0), (2, 0), (0, 1), (1, 1), (2, 1)}
+    assert sum(1 for c in result.path if c in pocket) > 2  # it kept moving while shut in
+    assert robot.unseen_advances == []
+
+
+def test_shut_in_for_good_times_out() -> None:
+    spec = parse_map("size: {rows: 3, cols: 6}\nstart: [0, 0]\ngoal: [5, 2]\nunknown_map: true\n"
+                     "forget_after_moves: 4\nobstacles: [[2, 0], [2, 1], [2, 2]]\n")
+    result, sim, _ = mission(spec, "fast", max_sim_time_s=300.0)
+    assert not result.reached and result.reason == "timeout"
+    assert 300.0 <= result.sim_time_s < 400.0
+    assert sim.faults() == () and all(c[0] < 2 for c in result.path)
+
+
+@pytest.mark.parametrize("strategy", ["seed", "fast"])
+def test_a_cone_put_on_the_corridor_ahead(strategy: str) -> None:
+    spec = load_map(MAPS / "corridor.yaml")  # (5, 1) gets a cone at t = 12 s
+    result, sim, robot = mission(spec, strategy)
+    assert result.reached
+    check_path(result, spec, sim)
+    assert (5, 1) not in result.path and result.moves > 9
+
+
+def test_guarded_advance_catches_a_cone_appearing_mid_move() -> None:
+    # The cone lands in the next cell while the robot is driving into it.
+    spec = parse_map("size: {rows: 3, cols: 6}\nstart: [0, 1]\ngoal: [5, 1]\nunknown_map: true\n"
+                     "events: [{t: 3.2, add: [1, 1]}]\n")
+    result, sim, _ = mission(spec, "fast")
+    assert result.reached and sim.faults() == ()
+    assert result.blocked_moves == 1  # the guard, not a scan, saw it
+    assert (1, 1) not in result.path
