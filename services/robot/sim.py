@@ -218,19 +218,32 @@ class Simulator:
     def _step(self, dt: float) -> None:
         p = self.p
         s = self.state
+        self.t_s += dt
+        power = self._power
+        wheels = s.wheel_radps
+        if power[0] or power[1] or wheels[0] or wheels[1]:
+            self._step_wheels(dt)
+        if self._mount_power or s.mount_motor_radps or s.head_radps or \
+                s.head_rad != s.mount_motor_rad:
+            self._step_mount(dt)
+
+    def _step_wheels(self, dt: float) -> None:
+        p = self.p
+        s = self.state
         alpha = dt / p.motor_tau_s
-        rng_gauss = self.rng.gauss
         slip = p.slip_sd
         travel = [0.0, 0.0]
         for i in (0, 1):
             target = self._power[i] / 100.0 * p.motor_max_radps * self.motor_gain[i]
             w = s.wheel_radps[i] + (target - s.wheel_radps[i]) * alpha
+            if target == 0.0 and abs(w) < 1e-3:
+                w = 0.0  # stopped: the first-order decay would never reach zero
             s.wheel_radps[i] = w
             dtheta = w * dt
             s.tacho_deg[i] += math.degrees(dtheta)
             ground = dtheta * self.true_radius_m[i]
             if slip > 0.0 and ground != 0.0:
-                ground *= 1.0 + rng_gauss(0.0, slip)
+                ground *= 1.0 + self.rng.gauss(0.0, slip)
             travel[i] = ground
         d_center = 0.5 * (travel[0] + travel[1])
         d_yaw = (travel[1] - travel[0]) / self.true_track_m
@@ -238,17 +251,27 @@ class Simulator:
         s.x_m += d_center * math.cos(mid_yaw)
         s.y_m += d_center * math.sin(mid_yaw)
         s.yaw_rad = (s.yaw_rad + d_yaw + math.pi) % TWO_PI - math.pi
-        # Sonar mount: motor (first order), then the head on a damped spring.
+        if d_center:
+            self._check_faults()
+
+    def _step_mount(self, dt: float) -> None:
+        """The mount's motor (first order), then the head on its damped spring."""
+        p = self.p
+        s = self.state
         mt = self._mount_power / 100.0 * p.mount_max_radps
         s.mount_motor_radps += (mt - s.mount_motor_radps) * (dt / p.mount_tau_s)
+        if mt == 0.0 and abs(s.mount_motor_radps) < 1e-4:
+            s.mount_motor_radps = 0.0
         s.mount_motor_rad += s.mount_motor_radps * dt
         wn = TWO_PI * p.mount_spring_hz
         acc = wn * wn * (s.mount_motor_rad - s.head_rad) + 2.0 * p.mount_damping * wn * (
             s.mount_motor_radps - s.head_radps)
         s.head_radps += acc * dt
         s.head_rad += s.head_radps * dt
-        self.t_s += dt
-        self._check_faults()
+        if mt == 0.0 and s.mount_motor_radps == 0.0 and abs(s.head_radps) < 1e-5 and \
+                abs(s.head_rad - s.mount_motor_rad) < 1e-6:
+            s.head_radps = 0.0  # settled: nothing left to integrate
+            s.head_rad = s.mount_motor_rad
 
     def _check_faults(self) -> None:
         s = self.state
