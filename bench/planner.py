@@ -113,7 +113,7 @@ def mapping_rss_mb() -> tuple[float, float]:
     """RSS now and at its peak of a ``gridnav mapping`` process holding 1000 x 1000, 20% cones."""
     from common.bus import SessionOptions, open_bus
     from common.keys import Keys
-    from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+    from common.procs import free_port, gridnav_command, memory_mb, spawn, stop, wait_for
 
     blocked = random_grid(1000, 1000, 0.2, 1)
     blocked[0, 0] = blocked[999, 999] = False
@@ -135,10 +135,7 @@ def mapping_rss_mb() -> tuple[float, float]:
         wait_for(lambda: bool(bus.alive(keys.alive("mapping"), 1.0)), 120, 0.2, "mapping")
         replies = bus.get(keys.map_grid, timeout_s=30)
         print(f"full GridState for 1000 x 1000: {len(replies[0]) / 1e6:.2f} MB on the wire")
-        status = Path(f"/proc/{mapping.pid}/status").read_text().splitlines()
-        now, peak = (next(int(line.split()[1]) for line in status if line.startswith(tag))
-                     for tag in ("VmRSS:", "VmHWM:"))
-        return now / 1024, peak / 1024
+        return memory_mb(mapping.pid) or 0.0, memory_mb(mapping.pid, "VmHWM") or 0.0
     finally:
         if bus is not None:
             bus.close()

@@ -54,7 +54,7 @@ def in_process(moves: int, seed: int = 1) -> tuple[float, float, int]:
 def over_zenoh(moves: int, seed: int = 1) -> tuple[float, float, float]:
     from common.bus import SessionOptions, open_bus
     from common.keys import Keys
-    from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+    from common.procs import free_port, gridnav_command, memory_mb, spawn, stop, wait_for
 
     tmp = Path(tempfile.mkdtemp(prefix="gridnav-bench-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -87,9 +87,7 @@ def over_zenoh(moves: int, seed: int = 1) -> tuple[float, float, float]:
             last = cmd(op="advance")
             cell = tuple(last["cell"])
         wall = time.perf_counter() - wall_start
-        status = Path(f"/proc/{robot.pid}/status").read_text().splitlines()
-        rss_mb = next(int(line.split()[1]) for line in status if line.startswith("VmRSS:")) / 1024
-        return last["t_s"] - t_start, wall, rss_mb
+        return last["t_s"] - t_start, wall, memory_mb(robot.pid) or 0.0
     finally:
         if bus is not None:
             bus.close()

@@ -58,6 +58,17 @@ def stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> int | None:
     return proc.poll()
 
 
+def memory_mb(pid: int, field: str = "VmRSS") -> float | None:
+    """A process's resident memory [MB]: ``VmRSS`` now, or ``VmHWM`` its peak (Linux)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
+
+
 def wait_for(condition: Callable[[], bool], timeout_s: float, interval_s: float = 0.02,
              what: str = "condition") -> None:
     """Poll ``condition`` until it holds; TimeoutError after ``timeout_s``."""

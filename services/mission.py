@@ -25,7 +25,7 @@ from common.errors import ConfigError, GridnavError
 from common.keys import Keys
 from common.mapfile import MapSpec, load_map
 from common.messages import GridState, NavStatus, RobotStatus
-from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+from common.procs import free_port, gridnav_command, memory_mb, spawn, stop
 from services.mapping.grid import GridModel
 
 logger = logging.getLogger(__name__)
@@ -39,29 +39,6 @@ class _Terminated(Exception):
 
 def _raise_terminated(_signum: int, _frame: object) -> None:
     raise _Terminated()
-
-
-def render_ascii(model: GridModel, path: list[tuple[int, int]]) -> str:
-    """The grid as text, north at the top: S start, G goal, # cone, * path, . free."""
-    on_path = set(path)
-    blocked = model.wavefront.blocked
-    lines = []
-    for y in range(model.rows - 1, -1, -1):
-        row = []
-        for x in range(model.cols):
-            if (x, y) == model.start:
-                row.append("S")
-            elif (x, y) == model.goal:
-                row.append("G")
-            elif blocked[y, x]:
-                row.append("#")
-            elif (x, y) in on_path:
-                row.append("*")
-            else:
-                row.append(".")
-        lines.append(f"{y:3d} " + " ".join(row))
-    lines.append("    " + " ".join(str(x % 10) for x in range(model.cols)))
-    return "\n".join(lines)
 
 
 class Progress:
@@ -148,7 +125,7 @@ def run_mission(args: argparse.Namespace) -> int:
         report = _report(result, spec, robot_status.get("s"), _known_cones(bus, keys),
                          time.monotonic() - wall0)
         report["peak_rss_mb"] = {"navigation": result.get("peak_rss_mb"),
-                                 **{name: _peak_rss_mb(p) for name, p in procs.items()
+                                 **{name: _round(memory_mb(p.pid, "VmHWM")) for name, p in procs.items()
                                     if name != "navigation"}}
         if args.report:
             Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
@@ -167,15 +144,8 @@ def run_mission(args: argparse.Namespace) -> int:
                 stop(procs[name])
 
 
-def _peak_rss_mb(proc: subprocess.Popen) -> float | None:
-    """A running child's peak resident memory (Linux), or None."""
-    try:
-        for line in Path(f"/proc/{proc.pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return round(int(line.split()[1]) / 1024, 1)
-    except OSError:
-        pass
-    return None
+def _round(mb: float | None) -> float | None:
+    return None if mb is None else round(mb, 1)
 
 
 def _keep(box: dict[str, RobotStatus], payload: bytes) -> None:

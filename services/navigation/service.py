@@ -34,8 +34,7 @@ from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
 from common.messages import ForgetTick, GridDelta, GridState, NavStatus, Observation, decode_any
 from services.mapping.grid import GridModel
-from services.navigation.navigator import (NavigationError, Navigator, NavParams, NavResult,
-                                           Strategy)
+from services.navigation.navigator import (NavigationError, Navigator, NavParams, NavResult)
 from services.robot.commands import decode_reply
 
 logger = logging.getLogger(__name__)

@@ -216,7 +216,6 @@ class Simulator:
         return self.t_s
 
     def _step(self, dt: float) -> None:
-        p = self.p
         s = self.state
         self.t_s += dt
         power = self._power
