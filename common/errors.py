@@ -15,8 +15,8 @@ class ConfigError(GridnavError):
     exit_code = 2
 
 
-class MapError(ConfigError):
-    """A map file is wrong; the message names the file, the field and the problem."""
+class FileFieldError(ConfigError):
+    """A config file is wrong; the message names the file, the field and the problem."""
 
     def __init__(self, path: str, field: str | None, problem: str) -> None:
         self.path = path
@@ -24,6 +24,14 @@ class MapError(ConfigError):
         self.problem = problem
         where = f"{path}: {field}: " if field else f"{path}: "
         super().__init__(where + problem)
+
+
+class MapError(FileFieldError):
+    """A map file is wrong."""
+
+
+class RobotConfigError(FileFieldError):
+    """A robot config file is wrong."""
 
 
 class BusError(GridnavError):

@@ -30,21 +30,18 @@ for some keys; that layout is read too. Every mistake raises one
 
 from __future__ import annotations
 
-import difflib
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from common.errors import MapError
 from common.grid import Cell
+from common.validate import FieldValidator, kind as _kind, load_yaml_mapping, read_file
 
 MAX_SIDE = 4096          # cap on rows and on columns [cells]
-MAX_FILE_BYTES = 4 << 20  # a map file larger than this is refused [bytes]
 DEFAULT_CELL_SIZE_M = 0.30
 DEFAULT_FORGET_AFTER_MOVES = 20
 
@@ -124,31 +121,6 @@ class MapSpec:
         return ", ".join(parts)
 
 
-# libyaml's parser when PyYAML was built with it (the wheels are): large maps
-# load several times faster. Same safe constructors either way.
-_SafeBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
-class _UniqueKeyLoader(_SafeBase):  # type: ignore[misc, valid-type]
-    """A safe loader that refuses duplicate keys instead of keeping the last one."""
-
-
-def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
-    seen: set = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if isinstance(key, (list, dict)):
-            raise yaml.constructor.ConstructorError(None, None, "a key must be a plain value",
-                                                    key_node.start_mark)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}",
-                                                    key_node.start_mark)
-        seen.add(key)
-    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
 _DIRECTIVE = re.compile(r"^\s*%YAML[:\s]\s*\d+(\.\d+)?\s*$")
 _KEY_NO_SPACE = re.compile(r"^(\s*)(" + "|".join(map(re.escape, _ALL_KEY_NAMES)) + r"):(?=[^\s])")
 _SECTION_HEADER = re.compile(r"^(" + "|".join(_IT_SECTIONS) + r")\s*:\s*(#.*)?$")
@@ -185,123 +157,19 @@ def _normalise_seed_text(text: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _check_no_aliases(text: str, path: str) -> None:
-    """Refuse YAML aliases before anything is built: an alias bomb is never expanded."""
-    try:
-        for event in yaml.parse(text, Loader=_SafeBase):
-            if isinstance(event, yaml.AliasEvent):
-                line = event.start_mark.line + 1 if event.start_mark else "?"
-                raise MapError(path, None, f"line {line}: YAML aliases (*name) are not allowed "
-                                           "in map files")
-    except yaml.YAMLError as exc:
-        raise MapError(path, None, "not valid YAML: " + _yaml_problem(exc)) from None
-
-
-def _yaml_problem(exc: yaml.YAMLError) -> str:
-    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-    mark = getattr(exc, "problem_mark", None)
-    if mark is not None:
-        return f"{problem} (line {mark.line + 1}, column {mark.column + 1})"
-    return problem
-
-
 def load_map(path: str | Path) -> MapSpec:
     """Read and validate a map file; raise :class:`MapError` with one clear line."""
-    name = str(path)
-    p = Path(path)
-    if not p.exists():
-        raise MapError(name, None, "no such file")
-    if not p.is_file():
-        raise MapError(name, None, "not a regular file")
-    size = p.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise MapError(name, None, f"file is {size} bytes; map files are at most {MAX_FILE_BYTES}")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise MapError(name, None, f"cannot read: {exc.strerror}") from None
-    return parse_map(raw, name)
+    return parse_map(read_file(path, MapError), str(path))
 
 
 def parse_map(raw: bytes | str, path: str = "<map>") -> MapSpec:
     """Validate map-file content (bytes or text); ``path`` names it in errors."""
-    if isinstance(raw, bytes):
-        if b"\x00" in raw:
-            raise MapError(path, None, "not a text file (it contains NUL bytes)")
-        try:
-            text = raw.decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise MapError(path, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
-    else:
-        text = raw
-    if not text.strip():
-        raise MapError(path, None, "file is empty")
-    text = _normalise_seed_text(text)
-    _check_no_aliases(text, path)
-    try:
-        doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
-    except yaml.YAMLError as exc:
-        raise MapError(path, None, "not valid YAML: " + _yaml_problem(exc)) from None
-    if doc is None:
-        raise MapError(path, None, "file is empty")
-    if not isinstance(doc, dict):
-        raise MapError(path, None, f"the top level must be a mapping of keys, got {_kind(doc)}")
+    doc = load_yaml_mapping(raw, path, MapError, "map files", _normalise_seed_text)
     return _Validator(path).map_spec(doc)
 
 
-def _kind(value: Any) -> str:
-    if isinstance(value, bool):
-        return f"a boolean ({value})"
-    if isinstance(value, dict):
-        return "a mapping"
-    if isinstance(value, list):
-        return "a list"
-    if value is None:
-        return "nothing"
-    return repr(value)
-
-
-class _Validator:
-    def __init__(self, path: str) -> None:
-        self.path = path
-
-    def fail(self, field_name: str | None, problem: str) -> MapError:
-        return MapError(self.path, field_name, problem)
-
-    def check_keys(self, where: str | None, doc: dict, allowed: tuple[str, ...],
-                   required: tuple[str, ...]) -> None:
-        for key in doc:
-            if not isinstance(key, str) or key not in allowed:
-                hint = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
-                tip = f" (did you mean '{hint[0]}'?)" if hint else f" (expected one of: {', '.join(allowed)})"
-                name = f"{where}.{key}" if where else str(key)
-                raise self.fail(name, "unknown key" + tip)
-        for key in required:
-            if key not in doc:
-                raise self.fail(where, f"missing key '{key}'") if where else \
-                    self.fail(key, "missing key")
-
-    def integer(self, name: str, value: Any) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(name, f"must be an integer, got {_kind(value)}")
-        return value
-
-    def number(self, name: str, value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(name, f"must be a number, got {_kind(value)}")
-        return float(value)
-
-    def flag(self, name: str, value: Any) -> bool:
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, int) and value in (0, 1):
-            return bool(value)
-        raise self.fail(name, f"must be 0 or 1, got {_kind(value)}")
-
-    def mapping(self, name: str, value: Any) -> dict:
-        if not isinstance(value, dict):
-            raise self.fail(name, f"must be a mapping, got {_kind(value)}")
-        return value
+class _Validator(FieldValidator):
+    error = MapError
 
     def side(self, name: str, value: Any) -> int:
         n = self.integer(name, value)
