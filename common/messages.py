@@ -259,6 +259,7 @@ class RobotStatus(Message):
     faults: tuple[str, ...] = ()
     heading_fixes: int = 0           # line squarings that fixed the heading
     backend: str = "sim"
+    link: str = "up"                 # the brick: connected, connecting, lost (sim: up)
 
 
 # --- mapping ----------------------------------------------------------------

@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 import threading
+from pathlib import Path
 from typing import Sequence
 
 from common.bus import SessionOptions, add_session_flags
@@ -28,6 +29,31 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: {message}\n")
+
+
+def _brick_flags(p: argparse.ArgumentParser, config: bool = True) -> None:
+    g = p.add_argument_group("NXT brick (--backend nxt)")
+    if config:
+        g.add_argument("--config", metavar="ROBOT.yaml",
+                       help="robot config: ports, geometry, gears, thresholds (default: built in)")
+    g.add_argument("--nxt-server", metavar="HOST:PORT",
+                   help="reach the brick through nxt-python's socket backend (an nxt-server, "
+                        "or gridnav virtual-brick)")
+    g.add_argument("--nxt-name", metavar="NAME", help="the brick's name, to pick one of several")
+    g.add_argument("--nxt-host", metavar="BTADDR", help="the brick's Bluetooth address")
+    g.add_argument("--nxt-backends", metavar="LIST",
+                   help="nxt-python backends to try, e.g. usb,bluetooth (default: its own)")
+    g.add_argument("--connect-brick-s", type=float, default=30.0, metavar="S",
+                   help="how long to wait for the brick at start (default 30)")
+
+
+def _connector(args: argparse.Namespace):
+    from services.robot.nxt_backend import locator_connector, socket_connector
+
+    if args.nxt_server:
+        return socket_connector(args.nxt_server)
+    backends = [b.strip() for b in args.nxt_backends.split(",")] if args.nxt_backends else None
+    return locator_connector(args.nxt_name, args.nxt_host, backends)
 
 
 def _common(p: argparse.ArgumentParser, session: bool = True) -> None:
@@ -64,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the same as --speed 1")
     p.add_argument("--seed", type=int, default=None,
                    help="simulator seed (default: the map's seed)")
+    _brick_flags(p)
     p.add_argument("--start-heading", choices=("N", "E", "S", "W"), default="N",
                    help="where the robot faces at the start cell (the seed: N)")
     p.add_argument("--no-noise", action="store_true",
@@ -71,6 +98,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-square", action="store_true",
                    help="do not fix the heading on the lines while advancing")
     _common(p)
+
+    p = sub.add_parser("virtual-brick", help="serve the simulator as an NXT brick (nxt-server)")
+    p.add_argument("--map", required=True, metavar="MAP.yaml")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=2727, help="TCP port (default 2727, nxt-server's)")
+    p.add_argument("--config", metavar="ROBOT.yaml", help="robot config: ports, gears, signs")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--start-heading", choices=("N", "E", "S", "W"), default="N")
+    p.add_argument("--no-noise", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true")
+
+    p = sub.add_parser("calibrate", help="measure green, white and a cone; write the thresholds")
+    p.add_argument("--config", required=True, metavar="ROBOT.yaml",
+                   help="the robot config to update (created from the defaults if missing)")
+    p.add_argument("--dry-run", action="store_true", help="measure and print, write nothing")
+    _brick_flags(p, config=False)
+    p.add_argument("-v", "--verbose", action="store_true")
 
     p = sub.add_parser("navigation", help="run the navigation role: the mission")
     p.add_argument("--map", required=True, metavar="MAP.yaml")
@@ -95,8 +139,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_const", const=1.0, dest="speed",
                    help="the same as --speed 1")
     p.add_argument("--max-sim-time", type=float, default=3600.0, metavar="S")
-    p.add_argument("--backend", choices=("sim", "nxt"), default="sim")
+    p.add_argument("--backend", choices=("sim", "nxt", "virtual-nxt"), default="sim",
+                   help="sim (default); nxt: a real brick (see the robot's brick flags, "
+                        "passed on); virtual-nxt: a virtual brick driven through nxt-python")
     p.add_argument("--seed", type=int, default=None, help="simulator seed (default: the map's)")
+    _brick_flags(p)
     p.add_argument("--no-draw", action="store_true", help="do not start the viewer")
     p.add_argument("--ns", default="", metavar="NAME")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -164,8 +211,8 @@ def cmd_robot(args: argparse.Namespace) -> int:
     from services.robot.sim import SimParams, Simulator
 
     spec = load_map(args.map)
-    if args.backend != "sim":
-        raise ConfigError("--backend nxt: the NXT backend comes with issue 5; use --backend sim")
+    if args.backend == "nxt":
+        return _robot_nxt(args, spec)
     if args.speed < 0:
         raise ConfigError(f"--speed: must be 0 (as fast as possible) or more, got {args.speed}")
     heading = Heading[args.start_heading]
@@ -202,6 +249,90 @@ def cmd_navigation(args: argparse.Namespace) -> int:
                                            args.result), "navigation")
 
 
+def _robot_nxt(args: argparse.Namespace, spec) -> int:
+    from dataclasses import replace
+
+    from common.bus import open_bus
+    from common.grid import Heading
+    from common.role import run_role
+    from services.robot.config import load_robot_config
+    from services.robot.nxt_backend import NxtHardware
+    from services.robot.primitives import Motion, MotionParams
+    from services.robot.service import RobotRole
+
+    config = load_robot_config(args.config)
+    connect = _connector(args)
+    keys = Keys(args.ns)
+    opts = SessionOptions.from_args(args)
+    heading = Heading[args.start_heading]
+    params = replace(MotionParams(), wheel_radius_m=config.wheel_radius_m,
+                     axle_track_m=config.axle_track_m, light_offset_m=config.light_offset_m,
+                     line_threshold=config.line_level, cone_distance_cm=config.cone_distance_cm,
+                     square_on_lines=not args.no_square)
+
+    def build() -> RobotRole:
+        hw = NxtHardware(connect, config)
+        if not hw.wait_connected(args.connect_brick_s):
+            hw.close()
+            raise GridnavError(f"no NXT brick within {args.connect_brick_s} s: {hw.last_error}")
+        motion = Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading, params)
+        role = RobotRole(open_bus(opts), keys, hw, motion, speed=1.0, backend="nxt")
+        role.on_close = hw.close
+        return role
+
+    return run_role(build, "robot")
+
+
+def cmd_virtual_brick(args: argparse.Namespace) -> int:
+    from common.grid import Heading
+    from common.mapfile import load_map
+    from common.role import install_stop_handlers
+    from services.robot.config import load_robot_config
+    from services.robot.sim import SimParams, Simulator
+    from services.robot.virtual_brick import BrickWorld, VirtualBrick
+
+    spec = load_map(args.map)
+    config = load_robot_config(args.config)
+    params = SimParams().quiet() if args.no_noise else SimParams()
+    params = SimParams(**{**params.__dict__, "wheel_radius_m": config.wheel_radius_m,
+                          "axle_track_m": config.axle_track_m,
+                          "light_offset_m": config.light_offset_m})
+    sim = Simulator(spec, params, seed=args.seed,
+                    start_heading_rad=Heading[args.start_heading].yaw_rad)
+    try:
+        brick = VirtualBrick(BrickWorld(sim, config), host=args.host, port=args.port)
+    except OSError as exc:
+        raise ConfigError(f"--port {args.port}: cannot listen on {args.host}: {exc.strerror}") \
+            from None
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    brick.serve(stop)
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from services.robot.calibrate import calibrate
+    from services.robot.config import load_robot_config, write_thresholds
+    from services.robot.nxt_backend import NxtHardware
+
+    config_path = Path(args.config)
+    config = load_robot_config(config_path if config_path.exists() else None)
+    hw = NxtHardware(_connector(args), config)
+    try:
+        if not hw.wait_connected(args.connect_brick_s):
+            raise GridnavError(f"no NXT brick within {args.connect_brick_s} s: {hw.last_error}")
+        result = calibrate(hw, config)
+    finally:
+        hw.close()
+    print(f"green {result.green:.1f} %, white {result.white:.1f} %, cone one cell away "
+          f"{result.cone_cm} cm -> line_level {result.line_level}, "
+          f"cone_distance_cm {result.cone_distance_cm}")
+    if not args.dry_run:
+        write_thresholds(config_path, result.line_level, result.cone_distance_cm)
+        print(f"wrote {config_path}")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from services.mission import run_mission
 
@@ -221,6 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 1
         handler = {"check": cmd_check, "router": cmd_router, "mapping": cmd_mapping,
                    "robot": cmd_robot, "navigation": cmd_navigation,
+                   "virtual-brick": cmd_virtual_brick, "calibrate": cmd_calibrate,
                    "run": cmd_run}[args.command]
         return handler(args)
     except GridnavError as exc:

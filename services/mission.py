@@ -30,7 +30,7 @@ from services.mapping.grid import GridModel
 
 logger = logging.getLogger(__name__)
 
-ROLE_ORDER = ("navigation", "robot", "mapping", "router")  # the order they are stopped in
+ROLE_ORDER = ("navigation", "robot", "mapping", "virtual-brick", "router")  # stop order
 
 
 class _Terminated(Exception):
@@ -73,8 +73,8 @@ def _check_flags(args: argparse.Namespace, spec: MapSpec) -> None:
         raise ConfigError(f"--speed: must be 0 (as fast as possible) or more, got {args.speed}")
     if args.max_sim_time <= 0:
         raise ConfigError(f"--max-sim-time: must be positive, got {args.max_sim_time}")
-    if args.backend != "sim":
-        raise ConfigError(f"--backend {args.backend}: comes with issue 5; use --backend sim")
+    if args.backend != "sim" and args.speed not in (0.0, 1.0):
+        raise ConfigError(f"--speed: a {args.backend} brick runs in real time; drop --speed")
 
 
 def run_mission(args: argparse.Namespace) -> int:
@@ -104,9 +104,7 @@ def run_mission(args: argparse.Namespace) -> int:
         bus.subscribe(keys.nav_status, lambda _k, p: statuses.post("nav", p))
         bus.subscribe(keys.robot_status, lambda _k, p: _keep(robot_status, p))
         common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
-        robot_args = ["--map", str(args.map), "--speed", str(args.speed)]
-        if args.seed is not None:
-            robot_args += ["--seed", str(args.seed)]
+        robot_args = ["--map", str(args.map)] + _robot_backend_args(args, procs, logs)
         procs["mapping"] = spawn(gridnav_command("mapping", "--map", str(args.map), *common),
                                  logs / "mapping.log")
         procs["robot"] = spawn(gridnav_command("robot", *robot_args, *common), logs / "robot.log")
@@ -146,6 +144,29 @@ def run_mission(args: argparse.Namespace) -> int:
 
 def _round(mb: float | None) -> float | None:
     return None if mb is None else round(mb, 1)
+
+
+def _robot_backend_args(args: argparse.Namespace, procs: dict[str, subprocess.Popen],
+                        logs: Path) -> list[str]:
+    """The robot role's flags for ``--backend``; starts a virtual brick for virtual-nxt."""
+    seed = ["--seed", str(args.seed)] if args.seed is not None else []
+    if args.backend == "sim":
+        return ["--speed", str(args.speed)] + seed
+    brick = []
+    for flag in ("config", "nxt_name", "nxt_host", "nxt_backends"):
+        value = getattr(args, flag, None)
+        if value:
+            brick += ["--" + flag.replace("_", "-"), str(value)]
+    if args.backend == "virtual-nxt":
+        port = free_port()
+        procs["virtual-brick"] = spawn(gridnav_command(
+            "virtual-brick", "--map", str(args.map), "--port", str(port), *seed,
+            *(["--config", args.config] if args.config else [])), logs / "virtual-brick.log")
+        brick = [b for b in brick if b not in ("--nxt-name",)] + [
+            "--nxt-server", f"127.0.0.1:{port}"]
+    elif args.nxt_server:
+        brick += ["--nxt-server", args.nxt_server]
+    return ["--backend", "nxt", *brick]
 
 
 def _keep(box: dict[str, RobotStatus], payload: bytes) -> None:

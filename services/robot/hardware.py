@@ -4,7 +4,8 @@ Everything the motion primitives need and nothing more: two wheel motors
 (power -100..100, tacho in degrees), the sonar mount's motor (the same), the
 light sensor (reflected light, %), the ultrasonic sensor (cm, 255 = no echo),
 and time, which the backend owns: ``tick(dt_s)`` lets ``dt_s`` pass (the
-simulator steps its physics, a real brick sleeps on the wall clock).
+simulator steps its physics, a real brick sleeps on the wall clock; it
+raises ``BrickLost`` while a real brick is gone).
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ class Hardware(Protocol):
 
     def sonar_cm(self) -> int:
         """Ultrasonic range [cm], 0..255, 255 = no echo."""
+
+    def last_readings(self) -> tuple[int | None, int | None]:
+        """The latest light and sonar values for telemetry, without asking for new reads."""
 
     def stop_all(self) -> None:
         """Every motor off, at once."""

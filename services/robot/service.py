@@ -41,6 +41,7 @@ from common.messages import (Angle, CmdVel, JointStates, Light, Odom, RobotStatu
                              SimTruth, Sonar)
 from services.robot.commands import NavCommand, encode_reply, make_reply, parse_command, start
 from services.robot.hardware import Hardware
+from services.robot.nxt_backend import BrickLost
 from services.robot.primitives import Motion, MotionError, Outcome, Step
 
 logger = logging.getLogger(__name__)
@@ -83,6 +84,7 @@ class RobotRole:
         self.commands_done = 0
         self.bad_messages = 0
         self._joints_last: tuple[float, tuple[float, float, float]] | None = None
+        self.on_close: Any = None  # the backend's own shutdown (the NXT's owner thread)
         self._throttles = {
             "odom": Throttle(1.0 / odom_rate_hz, 0.02),
             "sensors": Throttle(0.1, 0.05),
@@ -113,7 +115,11 @@ class RobotRole:
                     self._wait_inbox(0.05, stop)
                     continue
                 self._control()
-                self.hw.tick(self.dt)
+                try:
+                    self.hw.tick(self.dt)
+                except BrickLost as exc:
+                    self._brick_lost(str(exc))
+                    continue
                 self.motion.sense()
                 self._publish()
                 if self.speed > 0:
@@ -125,6 +131,14 @@ class RobotRole:
             if self._running is not None:
                 self._finish(Outcome(ok=False, error="stopped", detail="the robot role stopped"))
         return 0
+
+    def _brick_lost(self, why: str) -> None:
+        """The hardware is gone: the running command ends now; new ones wait for it."""
+        if self._running is not None:
+            self._finish(Outcome(ok=False, error="fault", detail=why))
+        self._teleop = False
+        self.warn.warn("link", "%s", why)
+        self._publish(force=True)
 
     def _active(self) -> bool:
         """Something is moving or about to: a command, teleop, the sonar mount."""
@@ -248,9 +262,11 @@ class RobotRole:
             put(k.odom, Odom(t_s=t, x_m=o.x_m, y_m=o.y_m, yaw_rad=o.yaw_rad, v_mps=o.v_mps,
                              w_radps=o.w_radps).encode())
         if th["sensors"].due(t):
-            put(k.light, Light(t_s=t, level=self.hw.light_level()).encode())
-            put(k.sonar, Sonar(t_s=t, range_cm=self.hw.sonar_cm(),
-                               mount_rad=self.motion.mount_rad).encode())
+            light, sonar = self.hw.last_readings()  # ask for nothing new: the NXT is slow
+            if light is not None:
+                put(k.light, Light(t_s=t, level=light).encode())
+            if sonar is not None:
+                put(k.sonar, Sonar(t_s=t, range_cm=sonar, mount_rad=self.motion.mount_rad).encode())
             left, right = self.hw.wheel_tachos_deg()
             pos = (math.radians(left), math.radians(right), self.motion.mount_rad)
             vel = (0.0, 0.0, 0.0)
@@ -271,10 +287,13 @@ class RobotRole:
             put(k.robot_status, RobotStatus(
                 t_s=t, state=state, cell=self.motion.cell, heading=self.motion.heading.value,
                 command=running, commands=self.commands_done, faults=self.hw.faults(),
-                heading_fixes=self.motion.squares, backend=self.backend).encode())
+                heading_fixes=self.motion.squares, backend=self.backend,
+                link=getattr(self.hw, "link", "up")).encode())
 
     def close(self) -> None:
         self.hw.stop_all()
+        if self.on_close is not None:
+            self.on_close()
         self.bus.close()
 
 

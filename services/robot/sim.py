@@ -163,6 +163,9 @@ class Simulator:
             true_cm += self._sensor_rng.gauss(0.0, self.p.sonar_noise_cm)
         return int(max(0, min(255, round(true_cm))))
 
+    def last_readings(self) -> tuple[int | None, int | None]:
+        return self.light_level(), self.sonar_cm()
+
     def faults(self) -> tuple[str, ...]:
         return tuple(what for _, what in self.fault_log)
 

@@ -1,0 +1,24 @@
+# The LEGO NXT the robot role drives (gridnav robot --backend nxt --config FILE).
+# Every key is optional; these are the defaults. `gridnav calibrate` rewrites
+# the two thresholds for your robot, light and arena.
+ports:
+  left_wheel: B        # motor ports A, B, C
+  right_wheel: C
+  sonar_mount: A
+  light: 3             # sensor ports 1-4
+  ultrasonic: 4
+geometry:
+  wheel_radius_m: 0.028
+  axle_track_m: 0.12   # between the wheels' contact points
+  light_offset_m: 0.07 # light sensor ahead of the axle
+gears:
+  wheel_ratio: 1.0     # motor turns per wheel turn
+  mount_ratio: 1.0     # motor turns per sonar-mount turn
+  left_sign: 1         # -1 where a motor is mounted the other way round
+  right_sign: 1
+  mount_sign: 1
+thresholds:
+  line_level: 48       # light [%]: white above, green below
+  cone_distance_cm: 40 # sonar: a cone in the next cell reads below this
+polling:
+  tacho_hz: 30         # wheel and mount tachos (USB: up to ~50, Bluetooth: ~5-8)

@@ -1,0 +1,91 @@
+"""``gridnav calibrate``: measure the arena's green and white and a cone, for the thresholds.
+
+Put the robot in the middle of a cell, facing a white line, with a cone in
+the next cell ahead (on the seed's map: the start cell, facing north). The
+robot then, by itself:
+
+1. reads the light over green, at rest;
+2. creeps forward until the light rises over the line, reads the white, and
+   backs up to where it started (by its tachos);
+3. reads the sonar, looking ahead at the cone.
+
+The line threshold is half-way between green and white; the cone threshold
+half a cell beyond the cone's reading, so a cone two cells away reads well
+above it.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass
+
+from common.errors import GridnavError
+from services.robot.config import RobotConfig
+from services.robot.hardware import Hardware
+
+PERIOD_S = 0.05
+CREEP_POWER = 22
+SEARCH_M = 0.35
+
+
+@dataclass(frozen=True)
+class Calibration:
+    green: float
+    white: float
+    cone_cm: int
+    line_level: int
+    cone_distance_cm: int
+
+
+def _travelled_m(hw: Hardware, start: tuple[int, int], config: RobotConfig) -> float:
+    left, right = hw.wheel_tachos_deg()
+    return math.radians(0.5 * ((left - start[0]) + (right - start[1]))) * config.wheel_radius_m
+
+
+def _samples(hw: Hardware, read, duration_s: float) -> list[int]:
+    out = []
+    for _ in range(max(1, int(duration_s / PERIOD_S))):
+        hw.tick(PERIOD_S)
+        out.append(read())
+    return out
+
+
+def calibrate(hw: Hardware, config: RobotConfig, cell_size_m: float = 0.30) -> Calibration:
+    """Run the procedure above on ``hw``; GridnavError if the arena is not as expected."""
+    hw.stop_all()
+    _samples(hw, hw.light_level, 0.3)  # the sensor's first readings after it is switched on
+    green = statistics.median(_samples(hw, hw.light_level, 1.0))
+    start = hw.wheel_tachos_deg()
+    white_readings: list[int] = []
+    try:
+        hw.set_wheel_power(CREEP_POWER, CREEP_POWER)
+        while _travelled_m(hw, start, config) < SEARCH_M:
+            hw.tick(PERIOD_S / 2)
+            level = hw.light_level()
+            if level > green + 8:
+                white_readings.append(level)
+            elif white_readings:
+                break  # past the line
+    finally:
+        hw.set_wheel_power(0, 0)
+    if not white_readings:
+        raise GridnavError(f"no white line within {SEARCH_M} m ahead (green reads {green:.0f} %): "
+                           "put the robot in a cell, facing a line")
+    white = max(white_readings)
+    try:
+        hw.set_wheel_power(-CREEP_POWER, -CREEP_POWER)
+        while _travelled_m(hw, start, config) > 0.005:
+            hw.tick(PERIOD_S / 2)
+    finally:
+        hw.set_wheel_power(0, 0)
+    _samples(hw, hw.sonar_cm, 0.5)
+    echoes = [r for r in _samples(hw, hw.sonar_cm, 1.0) if r < 255]
+    if not echoes:
+        raise GridnavError("the sonar hears no echo: put a cone in the next cell ahead")
+    cone = int(statistics.median(echoes))
+    if cone > 100 * cell_size_m * 1.5:
+        raise GridnavError(f"the sonar reads {cone} cm: that is not a cone in the next cell")
+    return Calibration(green=green, white=white, cone_cm=cone,
+                       line_level=int(round((green + white) / 2)),
+                       cone_distance_cm=int(round(cone + 100 * cell_size_m / 2)))

@@ -1,0 +1,121 @@
+"""The robot config file: ports, geometry, gears and signs, thresholds of a real NXT.
+
+Every key is optional (``config/robot.yaml`` shows the defaults); a bad
+config gets the same one-line errors as map files.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from common.errors import RobotConfigError
+from common.validate import FieldValidator, load_yaml_mapping, read_file
+
+MOTOR_PORTS = ("A", "B", "C")
+SENSOR_PORTS = (1, 2, 3, 4)
+
+_SCHEMA: dict[str, dict[str, Any]] = {
+    "ports": {"left_wheel": "B", "right_wheel": "C", "sonar_mount": "A", "light": 3,
+              "ultrasonic": 4},
+    "geometry": {"wheel_radius_m": 0.028, "axle_track_m": 0.12, "light_offset_m": 0.07},
+    "gears": {"wheel_ratio": 1.0, "mount_ratio": 1.0, "left_sign": 1, "right_sign": 1,
+              "mount_sign": 1},
+    "thresholds": {"line_level": 48, "cone_distance_cm": 40},
+    "polling": {"tacho_hz": 30.0},
+}
+_RANGES = {"wheel_radius_m": (0.005, 0.2), "axle_track_m": (0.03, 0.5),
+           "light_offset_m": (0.0, 0.3), "wheel_ratio": (0.05, 50.0),
+           "mount_ratio": (0.05, 50.0), "line_level": (1, 99), "cone_distance_cm": (5, 250),
+           "tacho_hz": (1.0, 100.0)}
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    left_wheel: str = "B"
+    right_wheel: str = "C"
+    sonar_mount: str = "A"
+    light: int = 3
+    ultrasonic: int = 4
+    wheel_radius_m: float = 0.028
+    axle_track_m: float = 0.12
+    light_offset_m: float = 0.07
+    wheel_ratio: float = 1.0
+    mount_ratio: float = 1.0
+    left_sign: int = 1
+    right_sign: int = 1
+    mount_sign: int = 1
+    line_level: int = 48
+    cone_distance_cm: int = 40
+    tacho_hz: float = 30.0
+    path: str = field(default="<defaults>", compare=False)
+
+
+class _Validator(FieldValidator):
+    error = RobotConfigError
+
+    def config(self, doc: dict) -> RobotConfig:
+        self.check_keys(None, doc, tuple(_SCHEMA), ())
+        values: dict[str, Any] = {}
+        for section, defaults in _SCHEMA.items():
+            body = doc.get(section) or {}
+            body = self.mapping(section, body)
+            self.check_keys(section, body, tuple(defaults), ())
+            for key, default in defaults.items():
+                values[key] = self.value(f"{section}.{key}", key, body.get(key, default))
+        motors = [values["left_wheel"], values["right_wheel"], values["sonar_mount"]]
+        if len(set(motors)) != 3:
+            raise self.fail("ports", f"the three motors need three ports, got {motors}")
+        if values["light"] == values["ultrasonic"]:
+            raise self.fail("ports", "the light and ultrasonic sensors share a port")
+        return RobotConfig(**values, path=self.path)
+
+    def value(self, name: str, key: str, raw: Any) -> Any:
+        if key in ("left_wheel", "right_wheel", "sonar_mount"):
+            if not isinstance(raw, str) or raw.upper() not in MOTOR_PORTS:
+                raise self.fail(name, f"must be a motor port A, B or C, got {raw!r}")
+            return raw.upper()
+        if key in ("light", "ultrasonic"):
+            port = self.integer(name, raw)
+            if port not in SENSOR_PORTS:
+                raise self.fail(name, f"must be a sensor port 1-4, got {port}")
+            return port
+        if key.endswith("_sign"):
+            sign = self.integer(name, raw)
+            if sign not in (1, -1):
+                raise self.fail(name, f"must be 1 or -1, got {sign}")
+            return sign
+        integer = key in ("line_level", "cone_distance_cm")
+        number = self.integer(name, raw) if integer else self.number(name, raw)
+        low, high = _RANGES[key]
+        if not low <= number <= high:
+            raise self.fail(name, f"must be between {low} and {high}, got {number}")
+        return number
+
+
+def load_robot_config(path: str | Path | None) -> RobotConfig:
+    """The config at ``path`` (None: the defaults); RobotConfigError with one line."""
+    if path is None:
+        return RobotConfig()
+    doc = load_yaml_mapping(read_file(path, RobotConfigError), str(path), RobotConfigError,
+                            "robot configs")
+    return _Validator(str(path)).config(doc)
+
+
+def write_thresholds(path: str | Path, line_level: int, cone_distance_cm: int) -> None:
+    """Set the two thresholds in a config file, keeping its comments and layout."""
+    p = Path(path)
+    text = p.read_text() if p.exists() else Path(__file__).resolve().parents[2].joinpath(
+        "config", "robot.yaml").read_text()
+    for key, value in (("line_level", line_level), ("cone_distance_cm", cone_distance_cm)):
+        pattern = re.compile(rf"^(\s*{key}:\s*)[^\s#]+", re.M)
+        if pattern.search(text):
+            text = pattern.sub(rf"\g<1>{value}", text, count=1)
+        elif re.search(r"^thresholds:\s*$", text, re.M):
+            text = re.sub(r"^(thresholds:\s*)$", rf"\1\n  {key}: {value}", text, count=1, flags=re.M)
+        else:
+            text += f"\nthresholds:\n  {key}: {value}\n"
+    p.write_text(text)
+    load_robot_config(p)  # what was written reads back

@@ -1,0 +1,268 @@
+"""The real-NXT backend: the hardware interface over nxt-python.
+
+The brick is slow (USB ~10-20 ms a request, Bluetooth ~100-150 ms; an
+ultrasonic read is three I2C telegrams) and nxt-python's Brick is not safe
+to share between threads. So one owner thread talks to it:
+
+- motor powers are queued and sent only when they change;
+- the tachos are polled at ``tacho_hz``; the light sensor and the sonar only
+  while someone asks for them (the primitives do while driving or scanning;
+  telemetry reads the last values and asks for nothing);
+- on any error the owner tries to stop the motors, drops the brick, reports
+  the link as lost and reconnects with backoff; after a reconnect it stops
+  every motor first and keeps the tachos continuous, so odometry goes on.
+
+The robot role's loop reads cached values, and :meth:`NxtHardware.tick`
+raises :class:`BrickLost` while the brick is gone, which aborts the running
+command. A lost brick never gets a new motor command; whatever it was doing
+when the link broke, it is told to stop as soon as it is back.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from typing import Any, Callable
+
+from common.errors import GridnavError
+from services.robot.config import RobotConfig
+
+logger = logging.getLogger(__name__)
+
+DEMAND_S = 0.5           # a sensor asked for within this is polled
+RECONNECT_S = (0.2, 5.0)  # first and longest wait between connection attempts
+
+
+class BrickLost(GridnavError):
+    """The brick is not connected (now)."""
+
+
+class NxtHardware:
+    """:class:`services.robot.hardware.Hardware` over an nxt-python Brick."""
+
+    def __init__(self, connect: Callable[[], Any], config: RobotConfig) -> None:
+        self._connect = connect
+        self.cfg = config
+        self._lock = threading.Lock()
+        self._want = [0, 0, 0]               # left, right, mount: powers in robot terms
+        self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
+        self._offset = (0.0, 0.0, 0.0)
+        self._light: int | None = None
+        self._sonar = 255
+        self._asked = {"light": -math.inf, "sonar": -math.inf}
+        self.link = "connecting"
+        self.connects = 0
+        self.last_error: str | None = None
+        self._t0 = time.monotonic()
+        self._next_tick = self._t0
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._connected = threading.Event()
+        self._thread = threading.Thread(target=self._owner, name="nxt-owner", daemon=True)
+        self._thread.start()
+
+    # --- the hardware interface (called from the robot role's loop) -------------------
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def tick(self, dt_s: float) -> None:
+        self._next_tick = max(self._next_tick + dt_s, time.monotonic() - dt_s)
+        delay = self._next_tick - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        if self.link != "connected":
+            raise BrickLost(f"the brick is {self.link}" +
+                            (f" ({self.last_error})" if self.last_error else ""))
+
+    def wait_connected(self, timeout_s: float) -> bool:
+        return self._connected.wait(timeout_s)
+
+    def set_wheel_power(self, left: int, right: int) -> None:
+        with self._lock:
+            self._want[0], self._want[1] = _clamp(left), _clamp(right)
+        self._wake.set()
+
+    def set_mount_power(self, power: int) -> None:
+        with self._lock:
+            self._want[2] = _clamp(power)
+        self._wake.set()
+
+    def stop_all(self) -> None:
+        with self._lock:
+            self._want = [0, 0, 0]
+        self._wake.set()
+
+    def wheel_tachos_deg(self) -> tuple[int, int]:
+        t = self._tachos
+        return (int(math.floor(t[0])), int(math.floor(t[1])))
+
+    def mount_tacho_deg(self) -> int:
+        return int(math.floor(self._tachos[2]))
+
+    def light_level(self) -> int:
+        self._asked["light"] = time.monotonic()
+        return self._light if self._light is not None else 0
+
+    def sonar_cm(self) -> int:
+        self._asked["sonar"] = time.monotonic()
+        return self._sonar
+
+    def last_readings(self) -> tuple[int | None, int | None]:
+        """The last light and sonar values, without asking for new ones."""
+        return self._light, self._sonar
+
+    def faults(self) -> tuple[str, ...]:
+        return ()
+
+    def close(self) -> None:
+        self.stop_all()
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(5)
+
+    # --- the owner thread ----------------------------------------------------------
+
+    def _owner(self) -> None:
+        wait = RECONNECT_S[0]
+        while not self._stop.is_set():
+            try:
+                parts = self._open()
+            except Exception as exc:  # not found, refused, USB errors: all retried
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                if self.link == "connected":
+                    self.link = "lost"
+                logger.debug("no brick yet: %s", self.last_error)
+                self._stop.wait(wait)
+                wait = min(RECONNECT_S[1], wait * 2)
+                continue
+            wait = RECONNECT_S[0]
+            try:
+                self._serve(parts)
+            except Exception as exc:  # the link broke mid-command
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                logger.warning("brick lost: %s", self.last_error)
+                self.link = "lost"
+                self._connected.clear()
+                self._safe_stop(parts)
+            finally:
+                self._close(parts)
+
+    def _open(self) -> dict[str, Any]:
+        import nxt.motor
+        import nxt.sensor
+        import nxt.sensor.generic
+
+        brick = self._connect()
+        c = self.cfg
+        parts: dict[str, Any] = {"brick": brick}
+        try:
+            parts["motors"] = [brick.get_motor(nxt.motor.Port[p])
+                               for p in (c.left_wheel, c.right_wheel, c.sonar_mount)]
+            for motor in parts["motors"]:  # whatever it did before, it stops now
+                motor.brake()
+            parts["light"] = nxt.sensor.generic.Light(brick, nxt.sensor.Port(c.light - 1))
+            parts["sonar"] = nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port(c.ultrasonic - 1))
+            raw = self._read_raw(parts)
+        except Exception:
+            self._close(parts)
+            raise
+        # Continuous tachos across reconnects: a restarted brick counts from 0.
+        now = self._convert(raw)
+        self._offset = tuple(t - n for t, n in zip(self._tachos, now))  # type: ignore[assignment]
+        self._sent = [None, None, None]
+        self.connects += 1
+        self.link = "connected"
+        self.last_error = None
+        self._connected.set()
+        logger.info("brick connected (%d)", self.connects)
+        return parts
+
+    def _serve(self, parts: dict[str, Any]) -> None:
+        period = 1.0 / self.cfg.tacho_hz
+        while not self._stop.is_set():
+            start = time.monotonic()
+            self._send_motors(parts)
+            raw = self._read_raw(parts)
+            self._tachos = tuple(n + o for n, o in zip(self._convert(raw), self._offset))  # type: ignore
+            if start - self._asked["light"] < DEMAND_S:
+                self._light = round(parts["light"].get_lightness() / 10.23)
+            if start - self._asked["sonar"] < DEMAND_S:
+                self._sonar = int(parts["sonar"].get_distance())
+            self._wake.wait(max(0.0, period - (time.monotonic() - start)))
+            self._wake.clear()
+        self._safe_stop(parts)
+
+    def _send_motors(self, parts: dict[str, Any]) -> None:
+        c = self.cfg
+        with self._lock:
+            want = list(self._want)
+        signs = (c.left_sign, c.right_sign, c.mount_sign)
+        for i, motor in enumerate(parts["motors"]):
+            power = want[i] * signs[i]
+            if power != self._sent[i]:
+                if power == 0:
+                    motor.brake()
+                else:
+                    motor.run(power)
+                self._sent[i] = power
+
+    def _read_raw(self, parts: dict[str, Any]) -> tuple[int, int, int]:
+        return tuple(m.get_tacho().tacho_count for m in parts["motors"])  # type: ignore[return-value]
+
+    def _convert(self, raw: tuple[int, int, int]) -> tuple[float, float, float]:
+        c = self.cfg
+        return (raw[0] * c.left_sign / c.wheel_ratio, raw[1] * c.right_sign / c.wheel_ratio,
+                raw[2] * c.mount_sign / c.mount_ratio)
+
+    def _safe_stop(self, parts: dict[str, Any]) -> None:
+        for motor in parts.get("motors", []):
+            try:
+                motor.idle()
+            except Exception:  # the link is gone: the brick is told again on reconnect
+                pass
+
+    def _close(self, parts: dict[str, Any]) -> None:
+        brick = parts["brick"]
+        try:
+            brick.close()
+        except Exception:  # the link is already broken
+            pass
+        brick.close = lambda: None  # nxt-python closes again when collected: once is enough
+
+
+def _clamp(power: int) -> int:
+    return max(-100, min(100, int(power)))
+
+
+def socket_connector(server: str) -> Callable[[], Any]:
+    """Connect through nxt-python's socket backend to HOST:PORT (an nxt-server, a virtual brick)."""
+    host, _, port = server.rpartition(":")
+    if not host or not port.isdigit():
+        from common.errors import ConfigError
+
+        raise ConfigError(f"--nxt-server: expected HOST:PORT, got {server!r}")
+
+    def connect() -> Any:
+        import nxt.locator
+
+        # Pinned backend, config files off: a refused connection must not fall
+        # through to the USB backend (NXT-FACTS).
+        return nxt.locator.find(backends=["socket"], config=None, server_host=host,
+                                server_port=int(port))
+
+    return connect
+
+
+def locator_connector(name: str | None, host: str | None,
+                      backends: list[str] | None) -> Callable[[], Any]:
+    """Find the brick over USB or Bluetooth with ``nxt.locator.find``."""
+
+    def connect() -> Any:
+        import nxt.locator
+
+        return nxt.locator.find(backends=backends or None, name=name, host=host)
+
+    return connect

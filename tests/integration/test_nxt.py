@@ -1,0 +1,259 @@
+"""The real-NXT code path without hardware: nxt-python's own classes against the virtual brick.
+
+The brick is emulated at the byte level behind nxt-python's socket backend
+(pinned, config files off); nothing inside nxt-python or our backend is
+mocked.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import struct
+import subprocess
+import threading
+from pathlib import Path
+from typing import Iterator
+
+import msgpack
+import pytest
+
+from common.bus import Inbox, SessionOptions, open_bus
+from common.keys import Keys
+from common.mapfile import load_map
+from common.messages import RobotStatus
+from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+from services.robot.commands import decode_reply
+from services.robot.config import RobotConfig, load_robot_config
+from services.robot.nxt_backend import BrickLost, NxtHardware, socket_connector
+from services.robot.sim import SimParams, Simulator
+from services.robot.virtual_brick import BrickWorld, VirtualBrick
+
+REPO = Path(__file__).resolve().parents[2]
+SEED_MAP = load_map(REPO / "config/mappa.yaml")
+
+
+class BrickThread:
+    """A virtual brick in this process, on a free port."""
+
+    def __init__(self, port: int = 0, seed: int = 1) -> None:
+        self.world = BrickWorld(Simulator(SEED_MAP, SimParams(), seed=seed), RobotConfig())
+        self.brick = VirtualBrick(self.world, port=port)
+        self.port = self.brick.address[1]
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.brick.serve, args=(self.stop,), daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+
+
+@pytest.fixture
+def brick() -> Iterator[BrickThread]:
+    b = BrickThread()
+    yield b
+    b.close()
+
+
+def _find(port: int):
+    import nxt.locator
+
+    return nxt.locator.find(backends=["socket"], config=None, server_host="127.0.0.1",
+                            server_port=port, name="gridnav-vnxt")
+
+
+def test_plain_nxt_python_reads_the_virtual_world(brick: BrickThread) -> None:
+    import nxt.motor
+    import nxt.sensor
+    import nxt.sensor.generic
+
+    b = _find(brick.port)  # the name filter makes nxt-python ask for the device info
+    try:
+        assert b.get_firmware_version() == ((1, 124), (1, 31))
+        assert b.keep_alive() > 0
+        us = nxt.sensor.generic.Ultrasonic(b, nxt.sensor.Port.S4)
+        assert us.get_sensor_info().product_id == "LEGO"
+        assert us.get_measurement_units() == "10E-2m"  # overlapping registers, read apart
+        assert 21 <= us.get_distance() <= 29  # facing north at (5, 2): the cone at (5, 3)
+        light = nxt.sensor.generic.Light(b, nxt.sensor.Port.S3)  # invalid at first: retried
+        assert 300 <= light.get_lightness() <= 420  # green, ~35 %
+        left = b.get_motor(nxt.motor.Port.B)
+        start = left.get_tacho().tacho_count
+        left.run(60)
+        wait_for(lambda: left.get_tacho().tacho_count > start + 90, 10, what="the tacho to move")
+        left.brake()
+        assert brick.world.sim.state.tacho_deg[0] > 90  # it was the world's left wheel
+        left.reset_position(relative=True)
+        assert abs(left.get_tacho().block_tacho_count) < 5
+    finally:
+        b.close()
+
+
+def test_stream_splitting_and_unknown_opcodes(brick: BrickThread) -> None:
+    with socket.create_connection(("127.0.0.1", brick.port), timeout=5) as s:
+        s.sendall(b"\x98")
+        assert s.recv(16) == b"usb"
+        # A no-reply SET_OUTPUT_STATE and a GET_OUTPUT_STATE in one segment.
+        set_b = struct.pack("<BBBbBBbBI", 0x80, 0x04, 1, 40, 1, 0, 0, 0x20, 0)
+        s.sendall(set_b + bytes((0x00, 0x06, 1)))
+        reply = s.recv(64)
+        assert reply[:3] == bytes((0x02, 0x06, 0x00)) and struct.unpack("<b", reply[4:5])[0] == 40
+        s.sendall(bytes((0x00, 0x77)))
+        assert s.recv(16) == bytes((0x02, 0x77, 0xBE))
+        s.sendall(bytes((0x00, 0x06, 9)))  # no port 9
+        assert s.recv(16)[:3] == bytes((0x02, 0x06, 0xC0))
+        s.sendall(b"\x99")
+
+
+def test_backend_through_nxt_python(brick: BrickThread) -> None:
+    hw = NxtHardware(socket_connector(f"127.0.0.1:{brick.port}"), RobotConfig())
+    try:
+        assert hw.wait_connected(10) and hw.link == "connected"
+        for _ in range(10):
+            hw.tick(0.05)  # the owner polls the sensors asked for
+            hw.light_level()
+            hw.sonar_cm()
+        sim = brick.world.sim
+        assert abs(hw.light_level() - sim.light_level()) <= 4
+        assert abs(hw.sonar_cm() - round(sim.sonar_true_cm(sim.state.x_m, sim.state.y_m,
+                                                          sim.state.yaw_rad))) <= 4
+        hw.set_wheel_power(50, 50)
+        wait_for(lambda: min(hw.wheel_tachos_deg()) > 120, 10, what="the wheels to turn")
+        hw.stop_all()
+        wait_for(lambda: sim._power == [0, 0], 5, what="the motors to stop")
+        assert sim.state.y_m > 0.75 + 0.02  # power reached the world: it drove north
+        hw.set_mount_power(40)
+        wait_for(lambda: hw.mount_tacho_deg() > 30, 10, what="the mount to turn")
+    finally:
+        hw.close()
+    sim = brick.world.sim  # closing stops every motor (the telegrams may still be in flight)
+    wait_for(lambda: sim._power == [0, 0] and sim._mount_power == 0, 5, what="all motors off")
+
+
+def test_a_lost_brick_stops_the_command_and_a_restarted_one_is_picked_up() -> None:
+    first = BrickThread()
+    port = first.port
+    hw = NxtHardware(socket_connector(f"127.0.0.1:{port}"), RobotConfig())
+    second = None
+    try:
+        assert hw.wait_connected(10)
+        hw.set_wheel_power(40, 40)
+        wait_for(lambda: min(hw.wheel_tachos_deg()) > 60, 10, what="the wheels to turn")
+        before = hw.wheel_tachos_deg()
+        first.close()  # the brick dies mid-move
+        wait_for(lambda: hw.link == "lost", 10, what="the loss to be noticed")
+        with pytest.raises(BrickLost):
+            hw.tick(0.02)
+        second = BrickThread(port=port)  # a brick comes back on the same port
+        second.world.outputs[1] = [70, 1, 0, 0, 0x20, 0]  # left running from before
+        second.world.apply_outputs()
+        assert hw.wait_connected(15) or hw.link == "connected"
+        wait_for(lambda: hw.link == "connected", 15, what="the reconnect")
+        wait_for(lambda: second.world.sim._power == [0, 0], 5,
+                 what="the motors stopped on reconnect")
+        assert hw.connects == 2
+        after = hw.wheel_tachos_deg()
+        assert min(a - b for a, b in zip(after, before)) > -5  # odometry went on, no jump back
+        hw.tick(0.02)  # no BrickLost any more
+    finally:
+        hw.close()
+        if second is not None:
+            second.close()
+
+
+def test_robot_role_over_nxt_reconnects(router: str, ns: str, tmp_path: Path) -> None:
+    port = free_port()
+    vb_cmd = gridnav_command("virtual-brick", "--map", "config/mappa.yaml", "--port", str(port))
+    vb = spawn(vb_cmd, tmp_path / "vb1.log")
+    robot = spawn(gridnav_command("robot", "--map", "config/mappa.yaml", "--backend", "nxt",
+                                  "--nxt-server", f"127.0.0.1:{port}", "--connect", router,
+                                  "--ns", ns), tmp_path / "robot.log")
+    bus = open_bus(SessionOptions(connect=(router,)))
+    keys = Keys(ns)
+    status = Inbox()
+    vb2 = None
+    try:
+        bus.subscribe(keys.robot_status, lambda _k, p: status.post("s", RobotStatus.decode(p)))
+        wait_for(lambda: bool(bus.alive(keys.alive("robot"), 0.5)), 40, what="the robot")
+
+        def cmd(**request) -> dict:
+            return decode_reply(bus.get(keys.nav_cmd, payload=msgpack.packb(request),
+                                        timeout_s=60)[0])
+
+        scan = cmd(op="scan", directions=["N"], settle_s=0.5, window_s=0.3)
+        assert scan["ok"] and scan["blocked"] == {"N": True}
+        replies: list[dict] = []
+        moving = threading.Thread(target=lambda: replies.append(cmd(op="rotate", heading="S")))
+        moving.start()
+        wait_for(lambda: _latest(status) == "busy", 20, what="the rotation to start")
+        os.kill(vb.pid, 9)  # the brick dies mid-move
+        moving.join(20)
+        assert replies and not replies[0]["ok"] and replies[0]["error"] == "fault"
+        assert "brick" in replies[0]["detail"]
+        vb2 = spawn(vb_cmd, tmp_path / "vb2.log")
+        wait_for(lambda: _latest(status, "link") == "connected", 30, what="the reconnect")
+        again = cmd(op="scan", directions=["N"], settle_s=0.5, window_s=0.3)
+        assert again["ok"] and again["blocked"] == {"N": True}  # a fresh world, a fresh robot
+        robot.send_signal(2)
+        assert robot.wait(15) == 0
+    finally:
+        bus.close()
+        for proc in (robot, vb, vb2):
+            if proc is not None:
+                stop(proc)
+
+
+_last: dict[str, RobotStatus] = {}
+
+
+def _latest(inbox: Inbox, field: str = "state") -> str | None:
+    for _, st in inbox.drain():
+        _last["s"] = st
+    return getattr(_last["s"], field) if "s" in _last else None
+
+
+def test_short_mission_on_the_virtual_nxt(ns: str, tmp_path: Path) -> None:
+    report = tmp_path / "report.json"
+    res = subprocess.run(gridnav_command("run", "config/maps/short.yaml", "--backend",
+                                         "virtual-nxt", "--ns", ns, "--report", str(report),
+                                         "--out", str(tmp_path)),
+                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    body = json.loads(report.read_text())
+    assert body["reached"] and body["path"] == [[0, 0], [0, 1], [1, 1], [2, 1], [3, 1]]
+    assert 10 < body["sim_time_s"] < 90 and body["wall_time_s"] >= body["sim_time_s"]  # real time
+
+
+def test_calibrate_against_the_virtual_brick(tmp_path: Path) -> None:
+    port = free_port()
+    vb = spawn(gridnav_command("virtual-brick", "--map", "config/mappa.yaml", "--port", str(port)),
+               tmp_path / "vb.log")
+    config = tmp_path / "robot.yaml"
+    config.write_text("thresholds:\n  line_level: 80\n  cone_distance_cm: 100\n")
+    try:
+        res = subprocess.run(gridnav_command("calibrate", "--config", str(config), "--nxt-server",
+                                             f"127.0.0.1:{port}"),
+                             cwd=REPO, capture_output=True, text=True, timeout=90)
+        assert res.returncode == 0, res.stderr
+    finally:
+        stop(vb)
+    c = load_robot_config(config)
+    assert 44 <= c.line_level <= 52  # half-way between green (~35) and white (~60)
+    assert 35 <= c.cone_distance_cm <= 45  # the cone at ~25 cm, plus half a cell
+
+
+@pytest.mark.hardware
+def test_a_real_brick_answers() -> None:
+    """Run with --hardware and an NXT on USB or Bluetooth."""
+    import nxt.locator
+
+    b = nxt.locator.find()
+    try:
+        prot, _fw = b.get_firmware_version()
+        assert prot[0] == 1
+        assert math.isfinite(b.get_battery_level())
+    finally:
+        b.close()
