@@ -43,6 +43,8 @@ def _brick_flags(p: argparse.ArgumentParser, config: bool = True) -> None:
     g.add_argument("--nxt-host", metavar="BTADDR", help="the brick's Bluetooth address")
     g.add_argument("--nxt-backends", metavar="LIST",
                    help="nxt-python backends to try, e.g. usb,bluetooth (default: its own)")
+    g.add_argument("--nxt-devfile", metavar="PATH",
+                   help="a paired brick's serial device, e.g. /dev/rfcomm0 (devfile backend)")
     g.add_argument("--connect-brick-s", type=float, default=30.0, metavar="S",
                    help="how long to wait for the brick at start (default 30)")
 
@@ -53,7 +55,9 @@ def _connector(args: argparse.Namespace):
     if args.nxt_server:
         return socket_connector(args.nxt_server)
     backends = [b.strip() for b in args.nxt_backends.split(",")] if args.nxt_backends else None
-    return locator_connector(args.nxt_name, args.nxt_host, backends)
+    if args.nxt_devfile and backends is None:
+        backends = ["devfile"]
+    return locator_connector(args.nxt_name, args.nxt_host, backends, args.nxt_devfile)
 
 
 def _common(p: argparse.ArgumentParser, session: bool = True) -> None:

@@ -153,7 +153,7 @@ def _robot_backend_args(args: argparse.Namespace, procs: dict[str, subprocess.Po
     if args.backend == "sim":
         return ["--speed", str(args.speed)] + seed
     brick = []
-    for flag in ("config", "nxt_name", "nxt_host", "nxt_backends"):
+    for flag in ("config", "nxt_name", "nxt_host", "nxt_backends", "nxt_devfile"):
         value = getattr(args, flag, None)
         if value:
             brick += ["--" + flag.replace("_", "-"), str(value)]
@@ -162,7 +162,7 @@ def _robot_backend_args(args: argparse.Namespace, procs: dict[str, subprocess.Po
         procs["virtual-brick"] = spawn(gridnav_command(
             "virtual-brick", "--map", str(args.map), "--port", str(port), *seed,
             *(["--config", args.config] if args.config else [])), logs / "virtual-brick.log")
-        brick = [b for b in brick if b not in ("--nxt-name",)] + [
+        brick = (["--config", args.config] if args.config else []) + [
             "--nxt-server", f"127.0.0.1:{port}"]
     elif args.nxt_server:
         brick += ["--nxt-server", args.nxt_server]

@@ -256,13 +256,14 @@ def socket_connector(server: str) -> Callable[[], Any]:
     return connect
 
 
-def locator_connector(name: str | None, host: str | None,
-                      backends: list[str] | None) -> Callable[[], Any]:
-    """Find the brick over USB or Bluetooth with ``nxt.locator.find``."""
+def locator_connector(name: str | None, host: str | None, backends: list[str] | None,
+                      devfile: str | None = None) -> Callable[[], Any]:
+    """Find the brick over USB or Bluetooth (or a paired serial device) with ``nxt.locator.find``."""
+    filters = {"filename": devfile} if devfile else {}
 
     def connect() -> Any:
         import nxt.locator
 
-        return nxt.locator.find(backends=backends or None, name=name, host=host)
+        return nxt.locator.find(backends=backends or None, name=name, host=host, **filters)
 
     return connect
