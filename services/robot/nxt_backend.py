@@ -146,6 +146,7 @@ class NxtHardware:
                 logger.warning("brick lost: %s", self.last_error)
                 self.link = "lost"
                 self._connected.clear()
+                self._forget_wishes()
                 self._safe_stop(parts)
             finally:
                 self._close(parts)
@@ -172,7 +173,8 @@ class NxtHardware:
         # Continuous tachos across reconnects: a restarted brick counts from 0.
         now = self._convert(raw)
         self._offset = tuple(t - n for t, n in zip(self._tachos, now))  # type: ignore[assignment]
-        self._sent = [None, None, None]
+        self._forget_wishes()  # asked of a brick that was gone: not to be resumed now
+        self._sent = [0, 0, 0]  # what the brakes above just did
         self.connects += 1
         self.link = "connected"
         self.last_error = None
@@ -194,6 +196,10 @@ class NxtHardware:
             self._wake.wait(max(0.0, period - (time.monotonic() - start)))
             self._wake.clear()
         self._safe_stop(parts)
+
+    def _forget_wishes(self) -> None:
+        with self._lock:
+            self._want = [0, 0, 0]
 
     def _send_motors(self, parts: dict[str, Any]) -> None:
         c = self.cfg

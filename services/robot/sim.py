@@ -100,6 +100,7 @@ class Simulator:
         # between ticks (telemetry, at wall-clock rates) cannot shift the
         # noise that later reads, or the physics, get.
         self._sensor_rng = random.Random()
+        self._telemetry_rng = random.Random(self.seed + 1)
         self._ticks = 0
         self.cell_m = spec.cell_size_m
         self.width_m = spec.cols * self.cell_m
@@ -143,28 +144,35 @@ class Simulator:
         return int(math.floor(math.degrees(self.state.mount_motor_rad)))
 
     def light_level(self) -> int:
+        return self._light(self._sensor_rng)
+
+    def sonar_cm(self) -> int:
+        return self._sonar(self._sensor_rng)
+
+    def last_readings(self) -> tuple[int | None, int | None]:
+        """Readings for telemetry, from their own noise stream: they change nothing else."""
+        return self._light(self._telemetry_rng), self._sonar(self._telemetry_rng)
+
+    def _light(self, rng: random.Random) -> int:
         s = self.state
         sx = s.x_m + self.p.light_offset_m * math.cos(s.yaw_rad)
         sy = s.y_m + self.p.light_offset_m * math.sin(s.yaw_rad)
         coverage = self.line_coverage(sx, sy)
         level = self.p.light_green + (self.p.light_white - self.p.light_green) * coverage
         if self.p.noise:
-            level += self._sensor_rng.gauss(0.0, self.p.light_noise)
+            level += rng.gauss(0.0, self.p.light_noise)
         return int(round(max(0.0, min(100.0, level))))
 
-    def sonar_cm(self) -> int:
+    def _sonar(self, rng: random.Random) -> int:
         s = self.state
         true_cm = self.sonar_true_cm(s.x_m, s.y_m, s.yaw_rad + s.head_rad)
         if true_cm >= 255:
             return 255
         if self.p.noise:
-            if self._sensor_rng.random() < self.p.sonar_dropout:
+            if rng.random() < self.p.sonar_dropout:
                 return 255
-            true_cm += self._sensor_rng.gauss(0.0, self.p.sonar_noise_cm)
+            true_cm += rng.gauss(0.0, self.p.sonar_noise_cm)
         return int(max(0, min(255, round(true_cm))))
-
-    def last_readings(self) -> tuple[int | None, int | None]:
-        return self.light_level(), self.sonar_cm()
 
     def faults(self) -> tuple[str, ...]:
         return tuple(what for _, what in self.fault_log)

@@ -38,8 +38,11 @@ SEED_MAP = load_map(REPO / "config/mappa.yaml")
 class BrickThread:
     """A virtual brick in this process, on a free port."""
 
-    def __init__(self, port: int = 0, seed: int = 1) -> None:
+    def __init__(self, port: int = 0, seed: int = 1, left_running: int = 0) -> None:
         self.world = BrickWorld(Simulator(SEED_MAP, SimParams(), seed=seed), RobotConfig())
+        if left_running:  # a brick whose left motor still runs from before
+            self.world.outputs[1] = [left_running, 1, 0, 0, 0x20, 0]
+            self.world.apply_outputs()
         self.brick = VirtualBrick(self.world, port=port)
         self.port = self.brick.address[1]
         self.stop = threading.Event()
@@ -147,14 +150,14 @@ def test_a_lost_brick_stops_the_command_and_a_restarted_one_is_picked_up() -> No
         wait_for(lambda: hw.link == "lost", 10, what="the loss to be noticed")
         with pytest.raises(BrickLost):
             hw.tick(0.02)
-        second = BrickThread(port=port)  # a brick comes back on the same port
-        second.world.outputs[1] = [70, 1, 0, 0, 0x20, 0]  # left running from before
-        second.world.apply_outputs()
-        assert hw.wait_connected(15) or hw.link == "connected"
+        second = BrickThread(port=port, left_running=70)  # back on the same port, still driving
         wait_for(lambda: hw.link == "connected", 15, what="the reconnect")
         wait_for(lambda: second.world.sim._power == [0, 0], 5,
                  what="the motors stopped on reconnect")
         assert hw.connects == 2
+        for _ in range(15):  # several owner cycles later: nothing from before is resumed
+            hw.tick(0.02)
+        assert second.world.sim._power == [0, 0]
         after = hw.wheel_tachos_deg()
         assert min(a - b for a, b in zip(after, before)) > -5  # odometry went on, no jump back
         hw.tick(0.02)  # no BrickLost any more
