@@ -260,3 +260,36 @@ def test_a_real_brick_answers() -> None:
         assert math.isfinite(b.get_battery_level())
     finally:
         b.close()
+
+
+def test_plain_nxt_python_against_the_virtual_brick_command(tmp_path: Path) -> None:
+    import nxt.error
+    import nxt.motor
+    import nxt.sensor
+    import nxt.sensor.generic
+
+    port = free_port()
+    vb = spawn(gridnav_command("virtual-brick", "--map", "config/mappa.yaml", "--port", str(port)),
+               tmp_path / "vb.log")
+    brick = None
+    try:
+        def connected() -> bool:
+            nonlocal brick
+            try:
+                brick = _find(port)
+                return True
+            except nxt.error.BrickNotFoundError:
+                return False
+
+        wait_for(connected, 30, 0.1, what="gridnav virtual-brick to listen")
+        assert 21 <= nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port.S4).get_distance() <= 29
+        assert 300 <= nxt.sensor.generic.Light(brick, nxt.sensor.Port.S3).get_lightness() <= 420
+        mount = brick.get_motor(nxt.motor.Port.A)
+        start = mount.get_tacho().tacho_count
+        mount.run(30)
+        wait_for(lambda: mount.get_tacho().tacho_count > start + 20, 10, what="moving tachos")
+        mount.brake()
+    finally:
+        if brick is not None:
+            brick.close()
+        stop(vb)
