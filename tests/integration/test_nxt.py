@@ -263,7 +263,7 @@ def test_a_real_brick_answers() -> None:
 
 
 def test_plain_nxt_python_against_the_virtual_brick_command(tmp_path: Path) -> None:
-    import nxt.error
+    import nxt.locator
     import nxt.motor
     import nxt.sensor
     import nxt.sensor.generic
@@ -278,7 +278,7 @@ def test_plain_nxt_python_against_the_virtual_brick_command(tmp_path: Path) -> N
             try:
                 brick = _find(port)
                 return True
-            except nxt.error.BrickNotFoundError:
+            except nxt.locator.BrickNotFoundError:
                 return False
 
         wait_for(connected, 30, 0.1, what="gridnav virtual-brick to listen")
