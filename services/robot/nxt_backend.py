@@ -43,6 +43,9 @@ class NxtHardware:
     """:class:`services.robot.hardware.Hardware` over an nxt-python Brick."""
 
     def __init__(self, connect: Callable[[], Any], config: RobotConfig) -> None:
+        # nxt-python logs a traceback for every refused connection; while the
+        # brick is away that is every retry. The loss is reported here instead.
+        logging.getLogger("nxt.backend.socket").setLevel(logging.CRITICAL)
         self._connect = connect
         self.cfg = config
         self._lock = threading.Lock()
