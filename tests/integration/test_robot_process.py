@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import msgpack
@@ -37,21 +38,21 @@ def test_nav_cmd_against_sim_truth(router, ns, tmp_path):
             assert len(replies) == 1, log.read_text()
             return decode_reply(replies[0])
 
-        def truth_cell() -> tuple[int, int]:
-            """The cell of the newest sim/truth (the role publishes one as it replies)."""
-            item = truths.get(10)
-            assert item is not None, "no sim/truth"
-            latest = item[1]
-            for _, newer in truths.drain():
-                latest = newer
-            return (int(latest.x_m // CELL_M), int(latest.y_m // CELL_M))
+        def truth_cell(at_s: float) -> tuple[int, int]:
+            """The cell in the sim/truth the role published with its reply at ``at_s``."""
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:
+                item = truths.get(0.5)
+                if item is not None and item[1].t_s >= at_s - 1e-3:
+                    return (int(item[1].x_m // CELL_M), int(item[1].y_m // CELL_M))
+            raise AssertionError(f"no sim/truth at {at_s} s")
 
         scan = cmd(op="scan")
         assert scan["ok"] and scan["blocked"] == {"S": False, "E": False, "N": True, "W": False}
         assert cmd(op="rotate", heading="E")["ok"]
         moved = cmd(op="advance")
         assert moved["ok"] and moved["cell"] == [6, 2]
-        assert truth_cell() == (6, 2)
+        assert truth_cell(moved["t_s"]) == (6, 2)
         again = cmd(op="scan")
         assert again["blocked"] == {"S": False, "E": True, "N": False, "W": False}
         assert again["t_s"] > scan["t_s"] + 12  # simulated seconds: 4 x (2 s + 1 s) each
