@@ -20,18 +20,22 @@ $(VENV)/.test: $(VENV)/.runtime
 	$(PIP) install -q --disable-pip-version-check -e '.[test]'
 	touch $@
 
-# System packages the tests use: iproute2 (ip netns) for the multi-host test.
+# System packages the tests use: iproute2 (ip netns) for the multi-host test,
+# Debian's chromium for the live page's browser test.
 .sysdeps:
-	@if ! command -v ip >/dev/null 2>&1; then \
+	@need=""; \
+	command -v ip >/dev/null 2>&1 || need="$$need iproute2"; \
+	command -v chromium >/dev/null 2>&1 || need="$$need chromium"; \
+	if [ -n "$$need" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q iproute2; \
-	  else echo "iproute2 is missing and cannot be installed here: the netns test will skip"; fi; \
+	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$need; \
+	  else echo "missing:$$need (not root: the tests that need them will skip)"; fi; \
 	fi
 
 demo: $(VENV)/.runtime
 	$(VENV)/bin/gridnav check config/mappa.yaml
 	$(VENV)/bin/gridnav run config/mappa.yaml --out out/demo --report out/demo/report.json
-	@echo "outputs: out/demo/report.json (the run), out/demo/logs/ (each role's log)"
+	@echo "outputs: out/demo/map.png (the map drawn), out/demo/run.mp4 (the video), out/demo/report.json (the run), out/demo/logs/ (each role's log)"
 
 test: $(VENV)/.test .sysdeps
 	$(PY) -m pytest -q

@@ -19,11 +19,6 @@ from common.keys import Keys, check_namespace
 
 logger = logging.getLogger("gridnav")
 
-ROLES_NOT_BUILT = {
-    "viewer": "the viewer role is not built yet: issue 6",
-}
-
-
 class _Parser(argparse.ArgumentParser):
     """argparse that exits 2 with one line, as every other bad input does."""
 
@@ -120,6 +115,20 @@ def build_parser() -> argparse.ArgumentParser:
     _brick_flags(p, config=False)
     p.add_argument("-v", "--verbose", action="store_true")
 
+    p = sub.add_parser("viewer", help="run the viewer role: the live map as images, video, a page")
+    p.add_argument("--out", metavar="DIR", help="write map.png, run.mp4 (and snapshots) here")
+    p.add_argument("--serve", type=int, metavar="PORT", help="serve a live page on this port")
+    p.add_argument("--serve-host", default="127.0.0.1",
+                   help="address for the live page (default 127.0.0.1)")
+    p.add_argument("--snapshots", action="store_true", help="a PNG whenever the map changes")
+    p.add_argument("--video-rate", type=float, default=2.0, metavar="HZ",
+                   help="video frames per simulated second (default 2)")
+    p.add_argument("--video-fps", type=int, default=20, help="video playback rate (default 20)")
+    p.add_argument("--cell-size-m", type=float, default=0.30)
+    p.add_argument("--wait-s", type=float, default=30.0,
+                   help="how long to wait for the mapping role (default 30)")
+    _common(p)
+
     p = sub.add_parser("navigation", help="run the navigation role: the mission")
     p.add_argument("--map", required=True, metavar="MAP.yaml")
     p.add_argument("--strategy", choices=("seed", "fast"), default="fast",
@@ -149,14 +158,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="simulator seed (default: the map's)")
     _brick_flags(p)
     p.add_argument("--no-draw", action="store_true", help="do not start the viewer")
+    p.add_argument("--draw", action="store_true",
+                   help="start the viewer even if the map does not ask for it (DrawMap: 0)")
+    p.add_argument("--serve", type=int, metavar="PORT",
+                   help="the viewer's live page on 127.0.0.1:PORT (starts the viewer)")
+    p.add_argument("--snapshots", action="store_true", help="the viewer's PNG per map change")
     p.add_argument("--ns", default="", metavar="NAME")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
                    help="use this router instead of starting one")
     p.add_argument("-v", "--verbose", action="store_true")
 
-    for role, why in ROLES_NOT_BUILT.items():
-        p = sub.add_parser(role, help=f"run the {role} role ({why.split(': ')[-1]})")
-        _common(p)
     return parser
 
 
@@ -337,6 +348,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_viewer(args: argparse.Namespace) -> int:
+    from common.bus import open_bus
+    from common.role import run_role
+    from services.viewer.service import ViewerRole
+
+    if args.video_rate <= 0 or args.video_fps <= 0:
+        raise ConfigError("--video-rate and --video-fps must be positive")
+    keys = Keys(args.ns)
+    opts = SessionOptions.from_args(args)
+    out = Path(args.out) if args.out else None
+    return run_role(lambda: ViewerRole(open_bus(opts), keys, out, args.serve, args.serve_host,
+                                       args.video_rate, args.video_fps, args.snapshots,
+                                       wait_s=args.wait_s, cell_size_m=args.cell_size_m),
+                    "viewer")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from services.mission import run_mission
 
@@ -351,12 +378,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if hasattr(args, "ns"):
             check_namespace(args.ns)
-        if args.command in ROLES_NOT_BUILT:
-            print(f"gridnav {args.command}: {ROLES_NOT_BUILT[args.command]}", file=sys.stderr)
-            return 1
         handler = {"check": cmd_check, "router": cmd_router, "mapping": cmd_mapping,
                    "robot": cmd_robot, "navigation": cmd_navigation,
                    "virtual-brick": cmd_virtual_brick, "calibrate": cmd_calibrate,
+                   "viewer": cmd_viewer,
                    "run": cmd_run}[args.command]
         return handler(args)
     except GridnavError as exc:

@@ -30,7 +30,8 @@ from services.mapping.grid import GridModel
 
 logger = logging.getLogger(__name__)
 
-ROLE_ORDER = ("navigation", "robot", "mapping", "virtual-brick", "router")  # stop order
+# Stop order: the viewer right after navigation, while the others still answer.
+ROLE_ORDER = ("navigation", "viewer", "robot", "mapping", "virtual-brick", "router")
 
 
 class _Terminated(Exception):
@@ -108,12 +109,17 @@ def run_mission(args: argparse.Namespace) -> int:
         procs["mapping"] = spawn(gridnav_command("mapping", "--map", str(args.map), *common),
                                  logs / "mapping.log")
         procs["robot"] = spawn(gridnav_command("robot", *robot_args, *common), logs / "robot.log")
+        draw = (spec.draw_map or args.draw or args.serve is not None) and not args.no_draw
+        if draw:
+            viewer = ["--out", str(out), "--cell-size-m", str(spec.cell_size_m)]
+            viewer += ["--serve", str(args.serve)] if args.serve is not None else []
+            viewer += ["--snapshots"] if args.snapshots else []
+            procs["viewer"] = spawn(gridnav_command("viewer", *viewer, *common),
+                                    logs / "viewer.log")
         procs["navigation"] = spawn(gridnav_command(
             "navigation", "--map", str(args.map), "--strategy", args.strategy,
             "--max-sim-time", str(args.max_sim_time), "--result", str(result_file), *common),
             logs / "navigation.log")
-        if spec.draw_map and not args.no_draw:
-            logger.info("the map asks to be drawn: the viewer role comes with issue 6")
         code = _watch(procs, statuses, progress, logs)
         progress.done()
         if code not in (0, 3) or not result_file.exists():
@@ -127,7 +133,9 @@ def run_mission(args: argparse.Namespace) -> int:
                                     if name != "navigation"}}
         if args.report:
             Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
-        _summary(report, spec, logs)
+        if "viewer" in procs:
+            stop(procs["viewer"], timeout_s=30)  # it writes map.png and closes the video
+        _summary(report, spec, logs, out if "viewer" in procs else None)
         return 0 if report["reached"] else 3
     except (KeyboardInterrupt, _Terminated):
         progress.done()
@@ -245,11 +253,13 @@ def _report(result: dict[str, Any], spec: MapSpec, robot: RobotStatus | None,
     }
 
 
-def _summary(report: dict[str, Any], spec: MapSpec, logs: Path) -> None:
+def _summary(report: dict[str, Any], spec: MapSpec, logs: Path, drawn: Path | None) -> None:
     verdict = "goal reached" if report["reached"] else f"goal not reached ({report['reason']})"
     print(f"{verdict}: {report['moves']} moves, {report['scans']} scans, "
           f"{report['replans']} replans, {report['sim_time_s']:.1f} s simulated in "
           f"{report['wall_time_s']:.2f} s; collisions {report['collisions']}")
     if report["path"]:
         print("path: " + " ".join(f"({x},{y})" for x, y in report["path"]))
+    if drawn is not None:
+        print(f"map: {drawn / 'map.png'}  video: {drawn / 'run.mp4'}")
     print(f"logs: {logs}")

@@ -1,0 +1,287 @@
+"""The viewer role: the live map, as images, a video and a web page.
+
+Inputs: ``map/grid`` (queried at start so it can join late, then the deltas),
+``nav/status``, ``nxt/odom``, ``sim/truth`` and ``sim/clock`` when present.
+
+Outputs, with ``--out DIR``: ``map.png`` (the last frame, written at the end
+and whenever the mission ends), ``run.mp4`` (a frame every
+``1 / video_rate`` simulated seconds, played at ``video_fps``), and with
+``--snapshots`` a PNG in ``snapshots/`` whenever the map changes. With
+``--serve PORT``, a page on 127.0.0.1 (``/``) that refreshes the picture
+(``/frame.jpg``) and the status (``/status``); ``/stream`` is the same
+picture as an MJPEG stream.
+
+It never slows the mission: it only listens, keeps the newest state, and
+renders at most ``max_fps`` frames a wall second; when simulated time runs
+ahead of it, the video repeats the newest frame for the slots it skipped
+instead of rendering each one.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from common.bus import Bus, Inbox
+from common.errors import GridnavError, MessageError
+from common.keys import Keys
+from common.logs import RateLimitedWarning
+from common.messages import (GridDelta, GridState, NavStatus, Odom, SimClock, SimTruth,
+                             decode_any)
+from services.mapping.grid import GridModel
+from services.viewer.render import Scene, render
+
+logger = logging.getLogger(__name__)
+
+PAGE = """<!doctype html>
+<html><head><meta charset="utf-8"><title>nxt-gridnav</title>
+<style>body{background:#1e1e1e;color:#ddd;font-family:sans-serif;margin:12px}
+img{max-width:100%;image-rendering:pixelated}</style></head>
+<body><h3>nxt-gridnav: live map</h3><div id="status">waiting for the mission...</div>
+<img id="map" src="/frame.jpg" alt="map">
+<script>
+let n = 0;
+function tick() {
+  const img = new Image();
+  img.onload = () => { document.getElementById('map').src = img.src; };
+  img.src = '/frame.jpg?n=' + (n++);
+  fetch('/status').then(r => r.json()).then(s => {
+    document.getElementById('status').textContent =
+      `t ${s.t_s.toFixed(1)} s, cell (${s.cell}), moves ${s.moves}, scans ${s.scans}, ` +
+      `replans ${s.replans}` + (s.outcome ? `, ${s.outcome}` : `, ${s.state}`);
+  }).catch(() => {});
+}
+setInterval(tick, 250);
+</script></body></html>
+"""
+
+
+class ViewerRole:
+    def __init__(self, bus: Bus, keys: Keys, out: Path | None = None, serve_port: int | None = None,
+                 serve_host: str = "127.0.0.1", video_rate: float = 2.0, video_fps: int = 20,
+                 snapshots: bool = False, max_fps: float = 15.0, wait_s: float = 30.0,
+                 cell_size_m: float = 0.30) -> None:
+        self.bus, self.keys = bus, keys
+        self.out = out
+        self.video_rate, self.video_fps = video_rate, video_fps
+        self.snapshots = snapshots
+        self.min_frame_wall_s = 1.0 / max_fps
+        self.cell_size_m = cell_size_m
+        self.inbox = Inbox(maxsize=100_000)
+        self.warn = RateLimitedWarning(logger)
+        self.model: GridModel | None = None
+        self.status: NavStatus | None = None
+        self.odom: Odom | None = None
+        self.truth: SimTruth | None = None
+        self.t_s = 0.0  # the robot's clock (sim/clock, odometry, truth) [s]
+        self._trail: list[tuple[int, int]] = []  # cells seen in nav/status, in order
+        self.frames_rendered = 0
+        self.video_frames = 0
+        self._dirty = True
+        self._map_changed = False
+        self._frame: np.ndarray | None = None
+        self._jpeg = b""
+        self._frame_lock = threading.Lock()
+        self._writer: cv2.VideoWriter | None = None
+        self._next_video_t = 0.0
+        self._snap = 0
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            if snapshots:
+                (out / "snapshots").mkdir(exist_ok=True)
+        for key, kind in ((keys.map_grid, "grid"), (keys.nav_status, "status"),
+                          (keys.odom, "odom"), (keys.sim_truth, "truth"),
+                          (keys.sim_clock, "clock")):
+            bus.subscribe(key, lambda _k, p, kind=kind: self.inbox.post(kind, p))
+        self._token = bus.liveliness_token(keys.alive("viewer"))
+        self._fetch_grid(wait_s)
+        self.http: ThreadingHTTPServer | None = None
+        if serve_port is not None:
+            self.http = _serve(self, serve_host, serve_port)
+            logger.info("live page on http://%s:%d/", serve_host, self.http.server_address[1])
+
+    # --- state ----------------------------------------------------------------------
+
+    def _fetch_grid(self, wait_s: float) -> None:
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            replies = self.bus.get(self.keys.map_grid, timeout_s=1.0)
+            if replies:
+                self.model = GridModel.from_state(GridState.decode(replies[0]))
+                return
+        raise GridnavError(f"no mapping role answered map/grid within {wait_s} s")
+
+    def handle(self, kind: str, payload: bytes) -> None:
+        try:
+            if kind == "grid":
+                msg = decode_any(payload, GridDelta, GridState)
+                if isinstance(msg, GridState):
+                    self.model = GridModel.from_state(msg)
+                elif self.model is not None and not self.model.apply_delta(msg):
+                    self._fetch_grid(5.0)
+                self._map_changed = True
+            elif kind == "status":
+                # Mission time, shown in the panel; the video follows the robot's clock.
+                self.status = NavStatus.decode(payload)
+                if not self._trail or self._trail[-1] != tuple(self.status.cell):
+                    self._trail.append(tuple(self.status.cell))
+            elif kind == "odom":
+                self.odom = Odom.decode(payload)
+                self.t_s = max(self.t_s, self.odom.t_s)
+            elif kind == "truth":
+                self.truth = SimTruth.decode(payload)
+                self.t_s = max(self.t_s, self.truth.t_s)
+            elif kind == "clock":
+                self.t_s = max(self.t_s, SimClock.decode(payload).t_s)
+            self._dirty = True
+        except (MessageError, ValueError) as exc:
+            self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
+
+    def scene(self) -> Scene:
+        m = self.model
+        assert m is not None
+        st = self.status
+        travelled = list(st.visited) if st and st.visited else list(self._trail)
+        return Scene(rows=m.rows, cols=m.cols, cell_size_m=self.cell_size_m, start=m.start,
+                     goal=m.goal, blocked=m.wavefront.blocked, counters=m.counters(),
+                     forget_after=m.forget_after_moves,
+                     true_cones=set(self.truth.cones) if self.truth else set(),
+                     planned=list(st.path) if st else [], travelled=travelled,
+                     odom=(self.odom.x_m, self.odom.y_m, self.odom.yaw_rad) if self.odom else None,
+                     truth=(self.truth.x_m, self.truth.y_m, self.truth.yaw_rad)
+                     if self.truth else None,
+                     moves=st.moves if st else 0, scans=st.scans if st else 0,
+                     replans=m.replans, t_s=st.t_s if st else 0.0,
+                     state=st.state if st else "waiting", outcome=st.outcome if st else None)
+
+    # --- frames ---------------------------------------------------------------------------
+
+    def _render(self) -> np.ndarray:
+        frame = render(self.scene())
+        self.frames_rendered += 1
+        ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        with self._frame_lock:
+            self._frame = frame
+            if ok:
+                self._jpeg = jpeg.tobytes()
+        self._dirty = False
+        return frame
+
+    def _video(self, frame: np.ndarray) -> None:
+        if self.out is None:
+            return
+        if self._writer is None:
+            h, w = frame.shape[:2]
+            self._writer = cv2.VideoWriter(str(self.out / "run.mp4"),
+                                           cv2.VideoWriter_fourcc(*"mp4v"), self.video_fps, (w, h))
+            self._next_video_t = self.t_s
+        # One frame per slot of simulated time; slots we were too slow for get the newest frame.
+        while self._next_video_t <= self.t_s:
+            self._writer.write(frame)
+            self.video_frames += 1
+            self._next_video_t += 1.0 / self.video_rate
+
+    def _snapshot(self, frame: np.ndarray) -> None:
+        if self.out is not None and self.snapshots:
+            self._snap += 1
+            cv2.imwrite(str(self.out / "snapshots" / f"{self._snap:05d}.png"), frame)
+
+    def run(self, stop: threading.Event) -> int:
+        last_frame = 0.0
+        while not stop.is_set():
+            item = self.inbox.get(0.05)
+            if item is not None:
+                self.handle(*item)
+                for kind, payload in self.inbox.drain():
+                    self.handle(kind, payload)
+            now = time.monotonic()
+            if self._dirty and self.model is not None and now - last_frame >= self.min_frame_wall_s:
+                frame = self._render()
+                last_frame = now
+                self._video(frame)
+                if self._map_changed:
+                    self._snapshot(frame)
+                    self._map_changed = False
+                if self.status is not None and self.status.outcome and self.out is not None:
+                    cv2.imwrite(str(self.out / "map.png"), frame)
+        return 0
+
+    def close(self) -> None:
+        try:
+            for kind, payload in self.inbox.drain():  # what arrived before the stop
+                self.handle(kind, payload)
+            if self.model is not None:
+                frame = self._render()
+                self._video(frame)
+                if self.out is not None:
+                    cv2.imwrite(str(self.out / "map.png"), frame)
+        finally:
+            if self._writer is not None:
+                self._writer.release()
+            if self.http is not None:
+                self.http.shutdown()
+                self.http.server_close()
+            self.bus.close()
+
+    def status_json(self) -> dict[str, Any]:
+        st = self.status
+        if st is None:
+            return {"t_s": 0.0, "cell": [], "moves": 0, "scans": 0, "replans": 0,
+                    "state": "waiting", "outcome": None}
+        return {"t_s": st.t_s, "cell": list(st.cell), "moves": st.moves, "scans": st.scans,
+                "replans": st.replans, "state": st.state, "outcome": st.outcome}
+
+    def jpeg(self) -> bytes:
+        with self._frame_lock:
+            return self._jpeg
+
+
+def _serve(viewer: ViewerRole, host: str, port: int) -> ThreadingHTTPServer:
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, fmt: str, *args: Any) -> None:  # quiet: one line per request
+            logger.debug("http: " + fmt, *args)
+
+        def _send(self, body: bytes, content_type: str) -> None:
+            self.send_response(200)
+            self.send_header("Content-Type", content_type)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.end_headers()
+            self.wfile.write(body)
+
+        def do_GET(self) -> None:  # noqa: N802 - the http.server API
+            path = self.path.split("?", 1)[0]
+            if path == "/":
+                self._send(PAGE.encode(), "text/html; charset=utf-8")
+            elif path == "/frame.jpg":
+                self._send(viewer.jpeg(), "image/jpeg")
+            elif path == "/status":
+                self._send(json.dumps(viewer.status_json()).encode(), "application/json")
+            elif path == "/stream":
+                self.send_response(200)
+                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+                self.end_headers()
+                try:
+                    while True:
+                        jpeg = viewer.jpeg()
+                        self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\n"
+                                         + f"Content-Length: {len(jpeg)}\r\n\r\n".encode()
+                                         + jpeg + b"\r\n")
+                        time.sleep(0.1)
+                except (BrokenPipeError, ConnectionResetError):
+                    return
+            else:
+                self.send_error(404)
+
+    server = ThreadingHTTPServer((host, port), Handler)
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, name="http", daemon=True).start()
+    return server
