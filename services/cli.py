@@ -140,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-s", type=float, default=30.0,
                    help="how long to wait for the mapping and robot roles (default 30)")
     p.add_argument("--result", metavar="FILE", help="write the outcome as JSON here too")
+    p.add_argument("--wait-for", default="mapping,robot", metavar="ROLES",
+                   help="roles to wait for before starting (default mapping,robot; add viewer "
+                        "to record the whole run)")
     _common(p)
 
     p = sub.add_parser("run", help="run a mission: start the roles, drive to the goal, stop")
@@ -261,7 +264,9 @@ def cmd_navigation(args: argparse.Namespace) -> int:
     opts = SessionOptions.from_args(args)
     return run_role(lambda: NavigationRole(open_bus(opts), keys, spec, params,
                                            Heading[args.start_heading], args.wait_s,
-                                           args.result), "navigation")
+                                           args.result,
+                                           tuple(r for r in args.wait_for.split(",") if r)),
+                    "navigation")
 
 
 def _robot_nxt(args: argparse.Namespace, spec) -> int:

@@ -118,7 +118,8 @@ def run_mission(args: argparse.Namespace) -> int:
                                     logs / "viewer.log")
         procs["navigation"] = spawn(gridnav_command(
             "navigation", "--map", str(args.map), "--strategy", args.strategy,
-            "--max-sim-time", str(args.max_sim_time), "--result", str(result_file), *common),
+            "--max-sim-time", str(args.max_sim_time), "--result", str(result_file),
+            "--wait-for", "mapping,robot" + (",viewer" if draw else ""), *common),
             logs / "navigation.log")
         code = _watch(procs, statuses, progress, logs)
         progress.done()

@@ -114,22 +114,22 @@ class ZenohMapLink:
 class NavigationRole:
     def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, params: NavParams,
                  heading: Heading = Heading.N, wait_s: float = 30.0,
-                 result_path: str | None = None) -> None:
+                 result_path: str | None = None,
+                 wait_for: tuple[str, ...] = ("mapping", "robot")) -> None:
         self.bus, self.keys, self.spec, self.params = bus, keys, spec, params
         self.heading = heading
         self.result_path = result_path
         self.result: NavResult | None = None
         self._token = bus.liveliness_token(keys.alive("navigation"))
-        self._wait_for_roles(wait_s)
+        self._wait_for_roles(wait_s, list(wait_for))
         self.robot = ZenohRobotLink(bus, keys)
         self.grid = ZenohMapLink(bus, keys)
         self.navigator = Navigator(self.robot, self.grid, spec.start, spec.goal, heading,
                                    spec.unknown_map, params, on_status=self._on_status)
         self.error: str | None = None
 
-    def _wait_for_roles(self, wait_s: float) -> None:
+    def _wait_for_roles(self, wait_s: float, missing: list[str]) -> None:
         deadline = time.monotonic() + wait_s
-        missing = ["mapping", "robot"]
         while missing:
             missing = [r for r in missing if not self.bus.alive(self.keys.alive(r), 0.5)]
             if missing and time.monotonic() > deadline:
