@@ -150,6 +150,8 @@ class Bus(Protocol):
 
     def alive(self, key: str, timeout_s: float = 1.0) -> list[str]: ...
 
+    def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> Any: ...
+
     def close(self) -> None: ...
 
 
@@ -250,6 +252,20 @@ class ZenohBus:
         """The keys of the liveliness tokens matching ``key`` now."""
         replies = self._session.liveliness().get(key, timeout=timeout_s)
         return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+    def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> Any:
+        """Call ``callback(key, alive)`` as tokens matching ``key`` come (True) and go (False)."""
+        zenoh = self._zenoh
+
+        def on_sample(sample: Any) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                logger.exception("liveliness callback for %s failed", key)
+
+        sub = self._session.liveliness().declare_subscriber(key, on_sample, history=True)
+        self._declared.append(sub)
+        return sub
 
     def close(self) -> None:
         for item in reversed(self._declared):
@@ -356,15 +372,39 @@ class MemoryBus:
                 out.extend(req.replies)
         return out
 
-    def liveliness_token(self, key: str) -> Any:
+    def liveliness_token(self, key: str) -> "_MemToken":
+        token = _MemToken(self._net, key)
         self._net.tokens.append(key)
-        return key
+        for pattern, cb in list(self._net.watchers):
+            if key_matches(pattern, key):
+                cb(key, True)
+        return token
 
     def alive(self, key: str, timeout_s: float = 1.0) -> list[str]:
         return sorted(t for t in self._net.tokens if key_matches(key, t))
 
+    def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> Any:
+        entry = (key, callback)
+        self._net.watchers.append(entry)
+        for token in list(self._net.tokens):
+            if key_matches(key, token):
+                callback(token, True)
+        return entry
+
     def close(self) -> None:
         pass
+
+
+class _MemToken:
+    def __init__(self, net: "_MemNet", key: str) -> None:
+        self._net, self.key = net, key
+
+    def undeclare(self) -> None:
+        if self.key in self._net.tokens:
+            self._net.tokens.remove(self.key)
+            for pattern, cb in list(self._net.watchers):
+                if key_matches(pattern, self.key):
+                    cb(self.key, False)
 
 
 class _MemNet:
@@ -372,6 +412,7 @@ class _MemNet:
         self.subs: list[tuple[str, Callable[[str, bytes], None]]] = []
         self.queryables: list[tuple[str, Callable[[Request], None]]] = []
         self.tokens: list[str] = []
+        self.watchers: list[tuple[str, Callable[[str, bool], None]]] = []
 
 
 class Inbox:

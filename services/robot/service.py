@@ -7,6 +7,8 @@ period, lets the period pass on the hardware, and publishes telemetry.
 Inputs:
 - ``nav/cmd`` (queryable): rotate, advance, center, scan, stop. One at a
   time: a second gets ``busy``; ``stop`` cancels the running one at once.
+- liveliness of ``alive/navigation``: when that token goes (the navigation
+  role died or lost its link), the running command is cancelled at once.
 - ``nxt/cmd_vel`` (CmdVel): teleop; the wheels stop after 0.5 s without one
   (as ros2_control's ``cmd_vel_timeout``). Ignored while a command runs.
 - ``nxt/angle`` (Angle): the sonar mount's target, while no scan runs.
@@ -95,6 +97,8 @@ class RobotRole:
         bus.subscribe(keys.cmd_vel, lambda _k, p: self.inbox.post("cmd_vel", p))
         bus.subscribe(keys.angle, lambda _k, p: self.inbox.post("angle", p))
         bus.queryable(keys.nav_cmd, lambda req: self.inbox.post("cmd", req))
+        # A navigation role that dies mid-command must not leave the robot driving.
+        bus.watch_alive(keys.alive("navigation"), lambda _k, up: self.inbox.post("navigation", up))
         self._token = bus.liveliness_token(keys.alive("robot"))
         logger.info("robot: %s backend, cell %s facing %s, speed %s", backend, motion.cell,
                     motion.heading.value, "as fast as possible" if speed == 0 else f"{speed}x")
@@ -181,6 +185,12 @@ class RobotRole:
     # --- inputs ---------------------------------------------------------------------------
 
     def handle(self, kind: str, item: Any) -> None:
+        if kind == "navigation":
+            if not item and self._running is not None:
+                logger.warning("the navigation role is gone: %s stopped", self._running[0].op)
+                self._running[1].close()
+                self._finish(Outcome(ok=False, error="stopped", detail="the navigation role is gone"))
+            return
         try:
             if kind == "cmd":
                 self.on_command(item)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import time
@@ -11,7 +12,7 @@ import msgpack
 
 from common.bus import Inbox, SessionOptions, open_bus
 from common.keys import Keys
-from common.messages import Odom, SimTruth
+from common.messages import Odom, RobotStatus, SimClock, SimTruth
 from common.procs import gridnav_command, spawn, stop, wait_for
 from services.robot.commands import decode_reply
 
@@ -73,3 +74,53 @@ def test_python_dash_m_and_bad_flags(tmp_path):
     res = subprocess.run([*gridnav_command("robot")[:2], "services.robot", "--map", "nope.yaml"],
                          cwd=REPO, capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "nope.yaml: no such file" in res.stderr
+
+
+def test_killing_navigation_halts_the_robot(router, ns, tmp_path):
+    """kill -9 the navigation role mid-mission: the robot halts within 0.5 s and stays still."""
+    keys = Keys(ns)
+    common = ["--connect", router, "--ns", ns]
+    procs = [spawn(gridnav_command("mapping", "--map", "config/mappa.yaml", *common),
+                   tmp_path / "mapping.log"),
+             spawn(gridnav_command("robot", "--map", "config/mappa.yaml", "--realtime", *common),
+                   tmp_path / "robot.log")]
+    bus = open_bus(SessionOptions(connect=(router,)))
+    clock, truths, status = Inbox(), Inbox(), Inbox()
+    try:
+        bus.subscribe(keys.sim_clock, lambda _k, p: clock.post("t", SimClock.decode(p).t_s))
+        bus.subscribe(keys.sim_truth, lambda _k, p: truths.post("truth", SimTruth.decode(p)))
+        bus.subscribe(keys.robot_status, lambda _k, p: status.post("s", RobotStatus.decode(p)))
+        nav = spawn(gridnav_command("navigation", "--map", "config/mappa.yaml", "--strategy",
+                                    "seed", *common), tmp_path / "navigation.log")
+        procs.append(nav)
+        last = {"s": None}
+
+        def state() -> str | None:
+            for _, st in status.drain():
+                last["s"] = st
+            return last["s"].state if last["s"] else None
+
+        wait_for(lambda: state() == "busy", 60, what="the mission to start")
+        newest = [t for _, t in clock.drain()]
+        t_kill = newest[-1] if newest else 0.0
+        os.kill(nav.pid, signal.SIGKILL)
+        wait_for(lambda: state() == "idle", 10, what="the robot to halt")
+        assert last["s"].t_s - t_kill <= 0.5 + 0.1  # half a second, plus the clock's spacing
+        for _, _ in truths.drain():
+            pass
+        first = truths.get(5)[1]
+        newest = {"truth": first}
+
+        def a_second_later() -> bool:
+            for _, truth in truths.drain():
+                newest["truth"] = truth
+            return newest["truth"].t_s > first.t_s + 1.0
+
+        wait_for(a_second_later, 10, what="a second of simulated time")
+        later = newest["truth"]
+        assert later.t_s > first.t_s + 1.0
+        assert abs(later.x_m - first.x_m) < 1e-3 and abs(later.yaw_rad - first.yaw_rad) < 1e-3
+    finally:
+        bus.close()
+        for proc in procs:
+            stop(proc)

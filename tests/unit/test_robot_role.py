@@ -113,3 +113,24 @@ def test_angle_turns_the_sonar_mount(robot) -> None:
     client.put(keys.angle, Angle(target_rad=1.2).encode())
     wait_for(lambda: abs(math.radians(sim.mount_tacho_deg()) - 1.2) < 0.05, 10,
              what="the mount to turn")
+
+
+@pytest.mark.parametrize("robot", [1.0], indirect=True)
+def test_the_robot_halts_when_navigation_goes(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    token = client.liveliness_token(keys.alive("navigation"))
+    replies: list[dict] = []
+    advance = threading.Thread(target=lambda: replies.append(cmd(op="rotate", heading="S")))
+    advance.start()
+    wait_for(lambda: role._running is not None and abs(sim.state.wheel_radps[0]) > 1, 10,
+             what="the robot to turn")
+    t_gone = sim.t_s
+    token.undeclare()  # as when the navigation process dies
+    advance.join(10)
+    assert replies and replies[0]["error"] == "stopped"
+    assert replies[0]["t_s"] - t_gone <= 0.5  # halted within half a second of robot time
+    wait_for(lambda: sim.t_s > replies[0]["t_s"] + 0.3, 5, what="the coast to end")
+    yaw = sim.state.yaw_rad
+    wait_for(lambda: sim.t_s > replies[0]["t_s"] + 1.3, 5, what="another second of robot time")
+    assert sim._power == [0, 0]  # and it stays still
+    assert abs(sim.state.yaw_rad - yaw) < 0.01
