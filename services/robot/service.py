@@ -49,6 +49,8 @@ from services.robot.primitives import Motion, MotionError, Outcome, Step
 logger = logging.getLogger(__name__)
 
 CMD_VEL_TIMEOUT_S = 0.5
+MAX_LINEAR_MPS = 1.0       # beyond what an NXT drives: refused, not clamped
+MAX_ANGULAR_RADPS = 20.0
 
 
 class Throttle:
@@ -226,6 +228,9 @@ class RobotRole:
         self._running = (cmd, start(self.motion, cmd), req)
 
     def on_cmd_vel(self, msg: CmdVel) -> None:
+        if abs(msg.linear_mps) > MAX_LINEAR_MPS or abs(msg.angular_radps) > MAX_ANGULAR_RADPS:
+            raise MessageError(f"cmd_vel out of range: {msg.linear_mps} m/s, "
+                               f"{msg.angular_radps} rad/s")
         if self._running is not None:
             self.warn.warn("cmd_vel_busy", "cmd_vel ignored while %s runs", self._running[0].op)
             return
@@ -234,9 +239,12 @@ class RobotRole:
         self._teleop = True
 
     def on_angle(self, msg: Angle) -> None:
+        if abs(msg.target_rad) > math.pi + 1e-6:
+            raise MessageError(f"angle out of range: {msg.target_rad} rad (the mount turns "
+                               "-pi..pi)")
         if self._running is not None and self._running[0].op == "scan":
             return
-        self.motion.mount_target_rad = max(-math.pi, min(math.pi, msg.target_rad))
+        self.motion.mount_target_rad = msg.target_rad
         self.motion.mount_active = True
 
     # --- replies and telemetry --------------------------------------------------------

@@ -134,3 +134,13 @@ def test_the_robot_halts_when_navigation_goes(robot) -> None:
     wait_for(lambda: sim.t_s > replies[0]["t_s"] + 1.3, 5, what="another second of robot time")
     assert sim._power == [0, 0]  # and it stays still
     assert abs(sim.state.yaw_rad - yaw) < 0.01
+
+
+def test_out_of_range_teleop_is_refused(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    before = role.bad_messages
+    client.put(keys.cmd_vel, CmdVel(linear_mps=50.0, angular_radps=0.0).encode())
+    client.put(keys.angle, Angle(target_rad=100.0).encode())
+    cmd(op="stop")  # a round trip: both were handled
+    assert role.bad_messages == before + 2
+    assert not role._teleop and sim._power == [0, 0] and sim.mount_tacho_deg() == 0
