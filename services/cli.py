@@ -78,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", required=True, metavar="MAP.yaml")
     p.add_argument("--planner", choices=("auto", "python", "jit"), default="auto",
                    help="planner kernels: plain Python, numba JIT, or by grid size (default)")
+    p.add_argument("--state", metavar="FILE",
+                   help="save the grid here on every change, and start from it if it exists")
     _common(p)
 
     p = sub.add_parser("robot", help="run the robot role: simulator or NXT, primitives, nav/cmd")
@@ -213,8 +215,9 @@ def cmd_mapping(args: argparse.Namespace) -> int:
     trim_heap()  # the YAML parse of a large map leaves freed heap behind
     keys = Keys(args.ns)
     opts = SessionOptions.from_args(args)
-    return run_role(lambda: MappingRole(open_bus(opts), keys, spec, backend=args.planner),
-                    "mapping")
+    state = Path(args.state) if args.state else None
+    return run_role(lambda: MappingRole(open_bus(opts), keys, spec, backend=args.planner,
+                                        state_path=state), "mapping")
 
 
 def cmd_robot(args: argparse.Namespace) -> int:

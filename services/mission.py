@@ -34,6 +34,14 @@ logger = logging.getLogger(__name__)
 ROLE_ORDER = ("navigation", "viewer", "robot", "mapping", "virtual-brick", "router")
 
 
+# Roles gridnav run brings back after a crash, at most MAX_RESTARTS times each:
+# the mapping role picks its grid up from its state file, the viewer from the
+# network. The robot and navigation roles hold the mission itself (where the
+# robot is, what it is doing), so their crash ends the run.
+RESTARTABLE = ("mapping", "viewer")
+MAX_RESTARTS = 2
+
+
 class _Terminated(Exception):
     """SIGTERM arrived: clean up as on Ctrl-C."""
 
@@ -62,6 +70,14 @@ class Progress:
             self.out.write(line + "\n")
             self.out.flush()
         self._last_moves = st.moves
+
+    def note(self, text: str) -> None:
+        """A line of its own, between progress updates."""
+        if self.tty and self._shown:
+            self.out.write("\n")
+            self._shown = False
+        self.out.write(text + "\n")
+        self.out.flush()
 
     def done(self) -> None:
         if self.tty and self._shown:
@@ -106,22 +122,25 @@ def run_mission(args: argparse.Namespace) -> int:
         bus.subscribe(keys.robot_status, lambda _k, p: _keep(robot_status, p))
         common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
         robot_args = ["--map", str(args.map)] + _robot_backend_args(args, procs, logs)
-        procs["mapping"] = spawn(gridnav_command("mapping", "--map", str(args.map), *common),
-                                 logs / "mapping.log")
+        commands: dict[str, list[str]] = {
+            "mapping": gridnav_command("mapping", "--map", str(args.map), "--state",
+                                       str(logs / "mapping-state.bin"), *common)}
+        (logs / "mapping-state.bin").unlink(missing_ok=True)
+        procs["mapping"] = spawn(commands["mapping"], logs / "mapping.log")
         procs["robot"] = spawn(gridnav_command("robot", *robot_args, *common), logs / "robot.log")
         draw = (spec.draw_map or args.draw or args.serve is not None) and not args.no_draw
         if draw:
             viewer = ["--out", str(out), "--cell-size-m", str(spec.cell_size_m)]
             viewer += ["--serve", str(args.serve)] if args.serve is not None else []
             viewer += ["--snapshots"] if args.snapshots else []
-            procs["viewer"] = spawn(gridnav_command("viewer", *viewer, *common),
-                                    logs / "viewer.log")
+            commands["viewer"] = gridnav_command("viewer", *viewer, *common)
+            procs["viewer"] = spawn(commands["viewer"], logs / "viewer.log")
         procs["navigation"] = spawn(gridnav_command(
             "navigation", "--map", str(args.map), "--strategy", args.strategy,
             "--max-sim-time", str(args.max_sim_time), "--result", str(result_file),
             "--wait-for", "mapping,robot" + (",viewer" if draw else ""), *common),
             logs / "navigation.log")
-        code = _watch(procs, statuses, progress, logs)
+        code = _watch(procs, commands, statuses, progress, logs)
         progress.done()
         if code not in (0, 3) or not result_file.exists():
             raise GridnavError(f"the navigation role ended with code {code}; "
@@ -199,9 +218,10 @@ def _connect(endpoint: str, procs: dict[str, subprocess.Popen], logs: Path):
                 raise
 
 
-def _watch(procs: dict[str, subprocess.Popen], statuses: Inbox, progress: Progress,
-           logs: Path) -> int:
+def _watch(procs: dict[str, subprocess.Popen], commands: dict[str, list[str]], statuses: Inbox,
+           progress: Progress, logs: Path) -> int:
     nav = procs["navigation"]
+    restarts: dict[str, int] = {}
     while True:
         item = statuses.get(0.05)
         if item is not None:
@@ -217,10 +237,19 @@ def _watch(procs: dict[str, subprocess.Popen], statuses: Inbox, progress: Progre
                 except GridnavError:
                     pass
             return code
-        for name, proc in procs.items():
-            if name != "navigation" and proc.poll() is not None:
-                raise GridnavError(f"the {name} role exited early (code {proc.returncode}); "
-                                   f"see {logs / (name + '.log')}")
+        for name, proc in list(procs.items()):
+            if name == "navigation" or proc.poll() is None:
+                continue
+            log = logs / (name + ".log")
+            if name in RESTARTABLE and restarts.get(name, 0) < MAX_RESTARTS:
+                restarts[name] = restarts.get(name, 0) + 1
+                progress.note(f"the {name} role exited (code {proc.returncode}): restarting it "
+                              f"({restarts[name]} of {MAX_RESTARTS})")
+                procs[name] = spawn(commands[name], log)
+                continue
+            tried = f" after {restarts[name]} restarts" if restarts.get(name) else ""
+            raise GridnavError(f"the {name} role exited early (code {proc.returncode}){tried}; "
+                               f"see {log}")
 
 
 def _known_cones(bus, keys: Keys) -> list[list[int]]:

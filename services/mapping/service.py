@@ -13,12 +13,16 @@ Outputs:
 - liveliness token ``alive/mapping``.
 
 Bad messages are dropped with a rate-limited warning; nothing crashes the role.
+With ``--state FILE`` every change is saved (atomically), and a restarted
+role picks the grid up again from there.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
+from pathlib import Path
 from typing import Any
 
 from common.bus import Bus, Inbox, Request
@@ -27,7 +31,7 @@ from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.memory import trim_heap
 from common.mapfile import MapSpec
-from common.messages import ForgetTick, Observation
+from common.messages import ForgetTick, GridState, Observation
 from services.mapping.grid import GridModel
 
 logger = logging.getLogger(__name__)
@@ -36,10 +40,12 @@ logger = logging.getLogger(__name__)
 class MappingRole:
     """Holds a :class:`GridModel` and keeps the network up to date with it."""
 
-    def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, backend: str = "auto") -> None:
+    def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, backend: str = "auto",
+                 state_path: Path | None = None) -> None:
         self.bus = bus
         self.keys = keys
-        self.model = GridModel.from_spec(spec, backend=backend)
+        self.state_path = state_path
+        self.model = self._restore(spec, backend) or GridModel.from_spec(spec, backend=backend)
         self.inbox = Inbox()
         self.warn = RateLimitedWarning(logger)
         self.bad_messages = 0
@@ -55,6 +61,32 @@ class MappingRole:
                     spec.rows, spec.cols, "unknown map" if spec.unknown_map else "known map",
                     self.model.blocked_count(), self.model.wavefront.backend)
         trim_heap()
+
+    def _restore(self, spec: MapSpec, backend: str) -> GridModel | None:
+        """The grid saved by an earlier run of this role, if it is of this map."""
+        if self.state_path is None or not self.state_path.exists():
+            return None
+        try:
+            state = GridState.decode(self.state_path.read_bytes())
+            model = GridModel.from_state(state, backend=backend)
+        except (MessageError, OSError) as exc:
+            logger.warning("ignoring the saved state %s: %s", self.state_path, exc)
+            return None
+        if (model.rows, model.cols, model.start, model.goal) != (spec.rows, spec.cols, spec.start,
+                                                                 spec.goal):
+            logger.warning("ignoring the saved state %s: it is of another map", self.state_path)
+            return None
+        logger.info("restored the grid from %s (revision %d, %d blocked)", self.state_path,
+                    model.rev, model.blocked_count())
+        return model
+
+    def _save(self) -> None:
+        """Write the grid where a restarted role will find it (atomically)."""
+        if self.state_path is None:
+            return
+        tmp = self.state_path.with_suffix(self.state_path.suffix + ".tmp")
+        tmp.write_bytes(self.model.to_state().encode())
+        os.replace(tmp, self.state_path)
 
     def run(self, stop: threading.Event) -> int:
         while not stop.is_set():
@@ -115,6 +147,7 @@ class MappingRole:
 
     def _publish_delta(self, payload: bytes) -> None:
         self._last_delta = payload
+        self._save()
         self.bus.put(self.keys.map_grid, payload)
 
     def on_query(self, req: Request) -> None:

@@ -96,9 +96,17 @@ class ZenohMapLink:
             self._model = self._fetch()
 
     def _update(self, key: str, payload: bytes) -> None:
-        replies = self.bus.get(key, payload=payload, timeout_s=self.timeout_s)
-        if not replies:
-            raise NavigationError(f"the mapping role did not answer {key}")
+        # Retried while the mapping role is away (restarting): it answers again,
+        # or the mission ends after timeout_s.
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            replies = self.bus.get(key, payload=payload, timeout_s=2.0)
+            if replies:
+                break
+            if time.monotonic() > deadline:
+                raise NavigationError(f"the mapping role did not answer {key} for "
+                                      f"{self.timeout_s} s")
+            self.warn.warn("mapping_away", "the mapping role does not answer %s: retrying", key)
         self.model  # apply what others published first  # noqa: B018
         self._apply(GridDelta.decode(replies[0]))
 

@@ -142,3 +142,40 @@ def test_a_mission_is_reproducible_for_its_seed(ns: str, tmp_path: Path) -> None
         assert code == 0, output
         runs.append(report)
     assert runs[0]["path"] == runs[1]["path"] and runs[0]["sim_time_s"] == runs[1]["sim_time_s"]
+
+
+def test_a_killed_mapping_role_is_restarted_and_recovers_the_map(ns: str, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.Popen(gridnav_command("run", "config/maps/field.yaml", "--ns", ns,
+                                            "--no-draw", "--out", str(out),
+                                            "--report", str(tmp_path / "r.json")),
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        assert proc.stdout is not None
+        # By the third move the mapping role holds cones seen so far.
+        wait_for(lambda: "moves 3" in proc.stdout.readline(), 120, what="three moves")
+        state = out / "logs" / "mapping-state.bin"
+        from common.messages import GridState
+        from services.mapping.grid import GridModel
+
+        saved = GridModel.from_state(GridState.decode(state.read_bytes()))
+        assert saved.blocked_cells()  # cones seen before the kill
+        mapping = [p for p in _processes_with(ns) if b"mapping" in
+                   Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0")[3:5]]
+        assert len(mapping) == 1
+        os.kill(mapping[0], signal.SIGKILL)
+        rest = proc.communicate(timeout=600)[0]
+    finally:
+        stop(proc)
+    assert proc.returncode == 0, rest
+    assert "the mapping role exited (code -9): restarting it (1 of 2)" in rest
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["reached"] and report["collisions"] == 0
+    # The restarted role took the grid up where the killed one left it (a fresh
+    # one would start at revision 1 with nothing blocked).
+    import re
+
+    restored = re.search(r"restored the grid from \S+ \(revision (\d+), (\d+) blocked\)",
+                         (out / "logs" / "mapping.log").read_text())
+    assert restored and int(restored.group(1)) >= saved.rev and int(restored.group(2)) > 0
