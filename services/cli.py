@@ -131,6 +131,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how long to wait for the mapping role (default 30)")
     _common(p)
 
+    p = sub.add_parser("record", help="record everything the roles publish into an MCAP file")
+    p.add_argument("--out", required=True, metavar="RUN.mcap")
+    _common(p)
+
+    p = sub.add_parser("replay", help="publish a recorded MCAP file again")
+    p.add_argument("file", metavar="RUN.mcap")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="replay pace: 1 as recorded (default), 0 as fast as possible")
+    p.add_argument("--wait-for", default="", metavar="ROLES",
+                   help="roles to wait for before replaying, e.g. viewer")
+    _common(p)
+
     p = sub.add_parser("navigation", help="run the navigation role: the mission")
     p.add_argument("--map", required=True, metavar="MAP.yaml")
     p.add_argument("--strategy", choices=("seed", "fast"), default="fast",
@@ -372,6 +384,30 @@ def cmd_viewer(args: argparse.Namespace) -> int:
                     "viewer")
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from common.bus import open_bus
+    from common.role import run_role
+    from services.recorder import Recorder
+
+    keys = Keys(args.ns)
+    opts = SessionOptions.from_args(args)
+    return run_role(lambda: Recorder(open_bus(opts), keys, Path(args.out)), "record")
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from common.bus import open_bus
+    from common.role import run_role
+    from services.recorder import Replayer
+
+    if args.speed < 0:
+        raise ConfigError(f"--speed: must be 0 (as fast as possible) or more, got {args.speed}")
+    keys = Keys(args.ns)
+    opts = SessionOptions.from_args(args)
+    wait = tuple(r for r in args.wait_for.split(",") if r)
+    return run_role(lambda: Replayer(open_bus(opts), keys, Path(args.file), args.speed, wait),
+                    "replay")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from services.mission import run_mission
 
@@ -389,7 +425,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         handler = {"check": cmd_check, "router": cmd_router, "mapping": cmd_mapping,
                    "robot": cmd_robot, "navigation": cmd_navigation,
                    "virtual-brick": cmd_virtual_brick, "calibrate": cmd_calibrate,
-                   "viewer": cmd_viewer,
+                   "viewer": cmd_viewer, "record": cmd_record, "replay": cmd_replay,
                    "run": cmd_run}[args.command]
         return handler(args)
     except GridnavError as exc:
