@@ -143,6 +143,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="roles to wait for before replaying, e.g. viewer")
     _common(p)
 
+    p = sub.add_parser("secure", help="make credentials and configs for a secured network")
+    p.add_argument("action", choices=("init",))
+    p.add_argument("dir", metavar="DIR", help="a new directory for the credentials and configs")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the router's endpoint")
+    p.add_argument("--connect", default=None, help="what the clients connect to "
+                   "(default: the --listen endpoint)")
+
     p = sub.add_parser("navigation", help="run the navigation role: the mission")
     p.add_argument("--map", required=True, metavar="MAP.yaml")
     p.add_argument("--strategy", choices=("seed", "fast"), default="fast",
@@ -210,7 +217,9 @@ def cmd_router(args: argparse.Namespace) -> int:
     opts = SessionOptions.from_args(args)
     stop = threading.Event()
     install_stop_handlers(stop)
-    logger.info("router listening on %s", ", ".join(opts.listen) or "tcp/127.0.0.1:7447")
+    where = ", ".join(opts.listen) or (f"the endpoints in {opts.config_file}" if opts.config_file
+                                       else "tcp/127.0.0.1:7447")
+    logger.info("router listening on %s", where)
     run_router(opts, stop)
     return 0
 
@@ -408,6 +417,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
                     "replay")
 
 
+def cmd_secure(args: argparse.Namespace) -> int:
+    from services.secure import init
+
+    out = Path(args.dir)
+    users = init(out, args.listen, args.connect or args.listen)
+    print(f"wrote {out}: router.json5, users.txt and a client config per user "
+          f"({', '.join(users)}); keep the directory private")
+    print(f"router: gridnav router --zenoh-config {out / 'router.json5'}")
+    print(f"a role: gridnav navigation ... --zenoh-config {out / 'navigation.json5'}")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from services.mission import run_mission
 
@@ -426,6 +447,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    "robot": cmd_robot, "navigation": cmd_navigation,
                    "virtual-brick": cmd_virtual_brick, "calibrate": cmd_calibrate,
                    "viewer": cmd_viewer, "record": cmd_record, "replay": cmd_replay,
+                   "secure": cmd_secure,
                    "run": cmd_run}[args.command]
         return handler(args)
     except GridnavError as exc:

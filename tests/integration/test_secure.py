@@ -1,0 +1,116 @@
+"""The secured mode: user/password authentication and an access-control policy on the router.
+
+Without credentials a session cannot join; with a role's credentials but not
+the navigation role's, nav/cmd gets no answer and nxt/cmd_vel does not move
+the robot; the navigation user can drive it and a teleop user can steer it.
+"""
+
+from __future__ import annotations
+
+import math
+import stat
+import subprocess
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from common.bus import Inbox, SessionOptions, open_bus
+from common.errors import BusError
+from common.keys import Keys
+from common.messages import CmdVel, SimTruth
+from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _session(conf: Path):
+    return open_bus(SessionOptions(mode="client", config_file=str(conf), connect_timeout_s=5))
+
+
+def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path) -> None:
+    creds = tmp_path / "secure"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    res = subprocess.run(gridnav_command("secure", "init", str(creds), "--listen", endpoint),
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    for f in creds.iterdir():
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
+    users = dict(line.split(":", 1) for line in (creds / "users.txt").read_text().split())
+    assert set(users) >= {"navigation", "robot", "viewer", "teleop"}
+    assert len(set(users.values())) == len(users) and all(len(p) >= 20 for p in users.values())
+    tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True).stdout
+    assert not any(p in tracked for p in users.values())  # no secret committed
+
+    keys = Keys(ns)
+    procs = [spawn(gridnav_command("router", "--zenoh-config", str(creds / "router.json5")),
+                   tmp_path / "router.log")]
+    sessions = []
+    try:
+        def up() -> bool:
+            try:
+                sessions.append(_session(creds / "monitor.json5"))
+                return True
+            except BusError:
+                return False
+
+        wait_for(up, 30, 0.2, what="the secured router")
+        watcher = sessions[-1]
+        procs.append(spawn(gridnav_command("robot", "--map", "config/mappa.yaml", "--realtime",
+                                           "--ns", ns, "--zenoh-config", str(creds / "robot.json5")),
+                           tmp_path / "robot.log"))
+        wait_for(lambda: bool(watcher.alive(keys.alive("robot"), 0.5)), 30, what="the robot")
+        truths = Inbox()
+        watcher.subscribe(keys.sim_truth, lambda _k, p: truths.post("t", SimTruth.decode(p)))
+
+        def newest() -> SimTruth:
+            item = truths.get(5)
+            assert item is not None, "no sim/truth"
+            latest = item[1]
+            for _, newer in truths.drain():
+                latest = newer
+            return latest
+
+        def pose() -> tuple[float, float, float]:
+            t = newest()
+            return t.x_m, t.y_m, t.yaw_rad
+
+        start = pose()
+        rotate = msgpack.packb({"op": "rotate", "heading": "E"})
+        # 1. No credentials: no session at all.
+        with pytest.raises(BusError):
+            open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=2))
+        # 2. A role's credentials, not navigation's: nav/cmd and cmd_vel are dropped.
+        viewer = _session(creds / "viewer.json5")
+        sessions.append(viewer)
+        assert viewer.get(keys.nav_cmd, payload=rotate, timeout_s=3) == []
+        for _ in range(10):
+            viewer.put(keys.cmd_vel, CmdVel(linear_mps=0.1, angular_radps=0.0).encode())
+        t_sent = newest().t_s
+        later = {"truth": newest()}
+
+        def a_second_on() -> bool:
+            later["truth"] = newest()
+            return later["truth"].t_s > t_sent + 1.0
+
+        wait_for(a_second_on, 10, what="a second of robot time")
+        t = later["truth"]
+        assert math.dist((t.x_m, t.y_m), start[:2]) < 1e-3 and t.yaw_rad == pytest.approx(start[2])
+        # 3. The navigation user drives it.
+        nav = _session(creds / "navigation.json5")
+        sessions.append(nav)
+        reply = msgpack.unpackb(nav.get(keys.nav_cmd, payload=rotate, timeout_s=30)[0])
+        assert reply["ok"] and reply["heading"] == "E"
+        assert abs(pose()[2]) < 0.1  # facing east now
+        # 4. A teleop user steers it.
+        teleop = _session(creds / "teleop.json5")
+        sessions.append(teleop)
+        before = pose()
+        for _ in range(10):
+            teleop.put(keys.cmd_vel, CmdVel(linear_mps=0.1, angular_radps=0.0).encode())
+        wait_for(lambda: pose()[0] > before[0] + 0.01, 10, what="teleop to move the robot")
+    finally:
+        for s in sessions:
+            s.close()
+        for p in reversed(procs):
+            stop(p)
