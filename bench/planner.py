@@ -111,9 +111,8 @@ def bench_grid(blocked: np.ndarray, repeat: int, updates: int) -> dict:
 
 def mapping_rss_mb() -> tuple[float, float]:
     """RSS now and at its peak of a ``gridnav mapping`` process holding 1000 x 1000, 20% cones."""
-    from common.bus import SessionOptions, open_bus
-    from common.keys import Keys
-    from common.procs import free_port, gridnav_command, memory_mb, spawn, stop, wait_for
+    from bench.harness import one_role
+    from common.procs import memory_mb
 
     blocked = random_grid(1000, 1000, 0.2, 1)
     blocked[0, 0] = blocked[999, 999] = False
@@ -122,26 +121,10 @@ def mapping_rss_mb() -> tuple[float, float]:
     picture = "\n".join("  " + "".join("#" if c else "." for c in row) for row in blocked[::-1])
     big.write_text("size: {rows: 1000, cols: 1000}\nstart: [0, 0]\ngoal: [999, 999]\n"
                    "grid: |\n" + picture + "\n")
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = spawn(gridnav_command("router", "--listen", endpoint), tmp / "router.log")
-    mapping = None
-    bus = None
-    try:
-        time.sleep(0.5)  # a benchmark, not a test: let the router bind
-        mapping = spawn(gridnav_command("mapping", "--map", str(big), "--connect", endpoint,
-                                        "--ns", "bench"), tmp / "mapping.log")
-        bus = open_bus(SessionOptions(connect=(endpoint,)))
-        keys = Keys("bench")
-        wait_for(lambda: bool(bus.alive(keys.alive("mapping"), 1.0)), 120, 0.2, "mapping")
+    with one_role("mapping", "--map", str(big), wait_s=120) as (mapping, bus, keys):
         replies = bus.get(keys.map_grid, timeout_s=30)
         print(f"full GridState for 1000 x 1000: {len(replies[0]) / 1e6:.2f} MB on the wire")
         return memory_mb(mapping.pid) or 0.0, memory_mb(mapping.pid, "VmHWM") or 0.0
-    finally:
-        if bus is not None:
-            bus.close()
-        if mapping is not None:
-            stop(mapping)
-        stop(router)
 
 
 def jit_start_cost_s() -> float:

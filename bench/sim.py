@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import random
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -52,22 +51,10 @@ def in_process(moves: int, seed: int = 1) -> tuple[float, float, int]:
 
 
 def over_zenoh(moves: int, seed: int = 1) -> tuple[float, float, float]:
-    from common.bus import SessionOptions, open_bus
-    from common.keys import Keys
-    from common.procs import free_port, gridnav_command, memory_mb, spawn, stop, wait_for
+    from bench.harness import one_role
+    from common.procs import memory_mb
 
-    tmp = Path(tempfile.mkdtemp(prefix="gridnav-bench-"))
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = spawn(gridnav_command("router", "--listen", endpoint), tmp / "router.log")
-    robot = None
-    bus = None
-    try:
-        time.sleep(0.5)  # a benchmark, not a test: let the router bind
-        robot = spawn(gridnav_command("robot", "--map", str(SEED_MAP), "--connect", endpoint,
-                                      "--ns", "bench", "--seed", str(seed)), tmp / "robot.log")
-        bus = open_bus(SessionOptions(connect=(endpoint,)))
-        keys = Keys("bench")
-        wait_for(lambda: bool(bus.alive(keys.alive("robot"), 1.0)), 60, 0.2, "robot")
+    with one_role("robot", "--map", str(SEED_MAP), "--seed", str(seed)) as (robot, bus, keys):
         spec = load_map(SEED_MAP)
         rng = random.Random(seed)
 
@@ -88,12 +75,6 @@ def over_zenoh(moves: int, seed: int = 1) -> tuple[float, float, float]:
             cell = tuple(last["cell"])
         wall = time.perf_counter() - wall_start
         return last["t_s"] - t_start, wall, memory_mb(robot.pid) or 0.0
-    finally:
-        if bus is not None:
-            bus.close()
-        if robot is not None:
-            stop(robot)
-        stop(router)
 
 
 def main() -> int:
