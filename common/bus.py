@@ -98,6 +98,9 @@ def zenoh_config(opts: SessionOptions) -> Any:
         conf.insert_json5("scouting/gossip/enabled", "false")
         # Roles mostly talk across hosts; the shared-memory pool costs ~10 MB a process.
         conf.insert_json5("transport/shared_memory/enabled", "false")
+        # A broken link is noticed in ~3 s (zenoh's default lease is 10 s): the
+        # robot halts that much sooner when it loses sight of the navigation role.
+        conf.insert_json5("transport/link/tx/lease", "3000")
     conf.insert_json5("mode", _json(opts.mode))
     connect = list(opts.connect)
     if not connect and not opts.config_file and opts.mode != "router":

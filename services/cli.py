@@ -127,8 +127,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="video frames per simulated second (default 2)")
     p.add_argument("--video-fps", type=int, default=20, help="video playback rate (default 20)")
     p.add_argument("--cell-size-m", type=float, default=0.30)
-    p.add_argument("--wait-s", type=float, default=30.0,
-                   help="how long to wait for the mapping role (default 30)")
     _common(p)
 
     p = sub.add_parser("record", help="record everything the roles publish into an MCAP file")
@@ -389,7 +387,7 @@ def cmd_viewer(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     return run_role(lambda: ViewerRole(open_bus(opts), keys, out, args.serve, args.serve_host,
                                        args.video_rate, args.video_fps, args.snapshots,
-                                       wait_s=args.wait_s, cell_size_m=args.cell_size_m),
+                                       cell_size_m=args.cell_size_m),
                     "viewer")
 
 

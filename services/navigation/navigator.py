@@ -34,6 +34,7 @@ from typing import Callable, Protocol
 from common.grid import SEED_SCAN_ORDER, STEP_ORDER, Cell, Heading, in_bounds
 from services.mapping.grid import GridModel
 from services.mapping.wavefront import next_step
+from services.robot.commands import NAVIGATION_GONE
 
 logger = logging.getLogger(__name__)
 
@@ -129,6 +130,11 @@ class Navigator:
 
     def _cmd(self, **request) -> dict:
         reply = self.robot.command(request)
+        while reply.get("error") == "stopped" and reply.get("detail") == NAVIGATION_GONE:
+            # The robot lost sight of us (a broken link) and halted; it is back:
+            # the same command again (it first returns to its cell's middle).
+            logger.info("the robot halted while out of reach: %s again", request.get("op"))
+            reply = self.robot.command(request)
         t = float(reply.get("t_s") or 0.0)
         if self.t0 is None:
             self.t0 = t
@@ -208,6 +214,7 @@ class Navigator:
             self.grid.observe([(target[0], target[1], True)])
             return
         self.cell = (int(reply["cell"][0]), int(reply["cell"][1]))
+        logger.info("moved to %s", self.cell)
         self.path.append(self.cell)
         self.moves += 1
         self._visits[self.cell] = self._visits.get(self.cell, 0) + 1

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import resource
 import threading
 import time
@@ -43,16 +44,41 @@ EXIT_CODES = {"reached": 0, "stopped": 0, "unreachable": 3, "timeout": 3}
 
 
 class ZenohRobotLink:
-    """nav/cmd over Zenoh."""
+    """nav/cmd over Zenoh, with retries that cannot run a command twice.
 
-    def __init__(self, bus: Bus, keys: Keys, timeout_s: float = 900.0) -> None:
-        self.bus, self.keys, self.timeout_s = bus, keys, timeout_s
+    Every command carries an id; without a reply within ``retry_s`` (a
+    link that broke, a robot that restarted its session) the same request
+    is sent again. The robot answers a finished id from its memory and
+    attaches a repeated one to the command still running, so a retry never
+    moves the robot twice.
+    """
+
+    def __init__(self, bus: Bus, keys: Keys, timeout_s: float = 900.0,
+                 retry_s: float = 5.0) -> None:
+        self.bus, self.keys, self.timeout_s, self.retry_s = bus, keys, timeout_s, retry_s
+        self._prefix = f"{os.getpid()}-{time.monotonic_ns()}"
+        self._count = 0
+        self.warn = RateLimitedWarning(logger)
 
     def command(self, request: dict) -> dict:
-        replies = self.bus.get(self.keys.nav_cmd, payload=msgpack.packb(request),
-                               timeout_s=self.timeout_s)
-        if not replies:
-            raise NavigationError(f"no reply from the robot to {request.get('op')}")
+        self._count += 1
+        payload = msgpack.packb({**request, "id": f"{self._prefix}-{self._count}"})
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            sent = time.monotonic()
+            replies = self.bus.get(self.keys.nav_cmd, payload=payload, timeout_s=self.retry_s)
+            if replies:
+                break
+            waited = time.monotonic() - (deadline - self.timeout_s)
+            if time.monotonic() > deadline:
+                raise NavigationError(f"no reply from the robot to {request.get('op')}")
+            if waited > 30.0:  # a long scan in real time takes ~13 s: that is no news
+                self.warn.warn("retry", "no reply from the robot to %s for %.0f s: still asking",
+                               request.get("op"), waited)
+            else:
+                logger.debug("no reply from the robot to %s yet: asking again", request.get("op"))
+            # With the robot out of reach a query ends at once: pace the retries.
+            time.sleep(max(0.0, min(0.5, self.retry_s - (time.monotonic() - sent))))
         try:
             return decode_reply(replies[0])
         except MessageError as exc:

@@ -28,6 +28,9 @@ if TYPE_CHECKING:
     from services.robot.primitives import Motion, Outcome, Step
 
 OPS = ("rotate", "advance", "center", "scan", "stop")
+# The robot's reason when it cancels a command because the navigation role's
+# liveliness token went: the navigation role asks again once it is back.
+NAVIGATION_GONE = "the navigation role is gone"
 ERRORS = ("bad_request", "busy", "blocked", "fault", "stopped", "no_line", "timeout")
 
 

@@ -419,6 +419,16 @@ class Motion:
             self._straight_since_fix += 1
         return Outcome(squared=squared)
 
+    def back_to_cell(self) -> Step:
+        """Back to the middle of the believed cell along the heading (after a cut-short advance)."""
+        axis, sign = self._axis(self.heading)
+        here = self.cell_center(self.cell)[axis]
+        try:
+            yield from self._straight((here - (self.est.x_m, self.est.y_m)[axis]) * sign)
+        finally:
+            self.hw.set_wheel_power(0, 0)
+        return Outcome()
+
     # --- center --------------------------------------------------------------------------------
 
     def center(self) -> Step:

@@ -32,6 +32,7 @@ import logging
 import math
 import threading
 import time
+from collections import OrderedDict
 from typing import Any
 
 from common.bus import Bus, Inbox, Request
@@ -41,7 +42,8 @@ from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.messages import (Angle, CmdVel, JointStates, Light, Odom, RobotStatus, SimClock,
                              SimTruth, Sonar)
-from services.robot.commands import NavCommand, encode_reply, make_reply, parse_command, start
+from services.robot.commands import (NAVIGATION_GONE, NavCommand, encode_reply, make_reply,
+                                     parse_command, start)
 from services.robot.hardware import Hardware
 from services.robot.nxt_backend import BrickLost
 from services.robot.primitives import Motion, MotionError, Outcome, Step
@@ -82,6 +84,9 @@ class RobotRole:
         self.inbox = Inbox()
         self.warn = RateLimitedWarning(logger)
         self._running: tuple[NavCommand, Step, Request] | None = None
+        self._waiting: list[Request] = []  # re-sent requests for the running command's id
+        self._results: OrderedDict[Any, dict[str, Any]] = OrderedDict()  # recent outcomes by id
+        self._recenter = False  # an advance was cut short: back to the cell's middle first
         self._cmd_vel: CmdVel | None = None
         self._cmd_vel_t = -math.inf
         self._teleop = False
@@ -188,10 +193,15 @@ class RobotRole:
 
     def handle(self, kind: str, item: Any) -> None:
         if kind == "navigation":
-            if not item and self._running is not None:
+            if item:
+                logger.info("the navigation role is here")
+            elif self._running is None:
+                logger.warning("the navigation role is gone (the robot was idle)")
+            else:
                 logger.warning("the navigation role is gone: %s stopped", self._running[0].op)
+                self._recenter = self._running[0].op == "advance"
                 self._running[1].close()
-                self._finish(Outcome(ok=False, error="stopped", detail="the navigation role is gone"))
+                self._finish(Outcome(ok=False, error="stopped", detail=NAVIGATION_GONE))
             return
         try:
             if kind == "cmd":
@@ -212,6 +222,12 @@ class RobotRole:
             self.warn.warn("cmd", "refused a bad nav/cmd request: %s", exc)
             self._reply(req, Outcome(ok=False, error="bad_request", detail=str(exc)), None)
             return
+        if cmd.id is not None and cmd.id in self._results:  # a retry of a finished command
+            self._answer(req, self._results[cmd.id])
+            return
+        if cmd.id is not None and self._running is not None and self._running[0].id == cmd.id:
+            self._waiting.append(req)  # a retry of the running one: answered when it ends
+            return
         if cmd.op == "stop":
             if self._running is not None:
                 self._running[1].close()  # its finally stops the motors
@@ -225,7 +241,11 @@ class RobotRole:
                                      detail=f"{self._running[0].op} is running"), cmd)
             return
         self._teleop = False
-        self._running = (cmd, start(self.motion, cmd), req)
+        gen = start(self.motion, cmd)
+        if self._recenter and cmd.op != "scan":
+            self._recenter = False
+            gen = _then(self.motion.back_to_cell(), gen)
+        self._running = (cmd, gen, req)
 
     def on_cmd_vel(self, msg: CmdVel) -> None:
         if abs(msg.linear_mps) > MAX_LINEAR_MPS or abs(msg.angular_radps) > MAX_ANGULAR_RADPS:
@@ -256,17 +276,28 @@ class RobotRole:
         self.hw.set_wheel_power(0, 0)
         self.commands_done += 1
         self._publish(force=True)
-        self._reply(req, outcome, cmd)
+        body = self._reply(req, outcome, cmd)
+        for waiter in self._waiting:
+            self._answer(waiter, body)
+        self._waiting.clear()
+        if cmd.id is not None:
+            self._results[cmd.id] = body
+            while len(self._results) > 256:
+                self._results.popitem(last=False)
 
-    def _reply(self, req: Request, outcome: Outcome, cmd: NavCommand | None) -> None:
-        body = make_reply(outcome, self.motion, cmd, self.hw.now())
+    def _answer(self, req: Request, body: dict[str, Any]) -> None:
         try:
             req.reply(encode_reply(body))
         finally:
             req.finish()
+
+    def _reply(self, req: Request, outcome: Outcome, cmd: NavCommand | None) -> dict[str, Any]:
+        body = make_reply(outcome, self.motion, cmd, self.hw.now())
+        self._answer(req, body)
         if not outcome.ok and outcome.error not in ("busy", "bad_request"):
             logger.warning("%s ended: %s (%s)", cmd.op if cmd else "command", outcome.error,
                            outcome.detail)
+        return body
 
     def _publish(self, force: bool = False) -> None:
         t = self.hw.now()
@@ -317,3 +348,9 @@ class RobotRole:
 
 def start_heading(value: str) -> Heading:
     return Heading[value.upper()]
+
+
+def _then(first: Step, second: Step) -> Step:
+    """Run ``first`` to its end, then ``second``; the outcome is ``second``'s."""
+    yield from first
+    return (yield from second)

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from common.bus import Bus, Inbox
-from common.errors import GridnavError, MessageError
+from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.messages import (GridDelta, GridState, NavStatus, Odom, SimClock, SimTruth,
@@ -67,7 +67,7 @@ setInterval(tick, 250);
 class ViewerRole:
     def __init__(self, bus: Bus, keys: Keys, out: Path | None = None, serve_port: int | None = None,
                  serve_host: str = "127.0.0.1", video_rate: float = 2.0, video_fps: int = 20,
-                 snapshots: bool = False, max_fps: float = 15.0, wait_s: float = 30.0,
+                 snapshots: bool = False, max_fps: float = 15.0,
                  cell_size_m: float = 0.30) -> None:
         self.bus, self.keys = bus, keys
         self.out = out
@@ -102,7 +102,8 @@ class ViewerRole:
                           (keys.sim_clock, "clock")):
             bus.subscribe(key, lambda _k, p, kind=kind: self.inbox.post(kind, p))
         self._token = bus.liveliness_token(keys.alive("viewer"))
-        self._fetch_grid(wait_s)
+        self._last_fetch = 0.0
+        self._try_fetch(1.0)  # once now; the loop keeps trying (or a GridState arrives)
         self.http: ThreadingHTTPServer | None = None
         if serve_port is not None:
             self.http = _serve(self, serve_host, serve_port)
@@ -110,14 +111,17 @@ class ViewerRole:
 
     # --- state ----------------------------------------------------------------------
 
-    def _fetch_grid(self, wait_s: float) -> None:
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
-            replies = self.bus.get(self.keys.map_grid, timeout_s=1.0)
-            if replies:
-                self.model = GridModel.from_state(GridState.decode(replies[0]))
+    def _try_fetch(self, timeout_s: float) -> None:
+        """Ask for the full grid (a late joiner's way in); no answer is not an error."""
+        self._last_fetch = time.monotonic()
+        replies = self.bus.get(self.keys.map_grid, timeout_s=timeout_s)
+        for payload in replies:
+            try:
+                self.model = GridModel.from_state(GridState.decode(payload))
+                self._dirty = True
                 return
-        raise GridnavError(f"no mapping role answered map/grid within {wait_s} s")
+            except MessageError as exc:
+                self.warn.warn("grid", "dropped a bad map/grid reply: %s", exc)
 
     def handle(self, kind: str, payload: bytes) -> None:
         try:
@@ -126,7 +130,8 @@ class ViewerRole:
                 if isinstance(msg, GridState):
                     self.model = GridModel.from_state(msg)
                 elif self.model is not None and not self.model.apply_delta(msg):
-                    self._fetch_grid(5.0)
+                    self.model = None  # a gap: ask for the whole grid again
+                    self._try_fetch(2.0)
                 self._map_changed = True
             elif kind == "status":
                 # Mission time, shown in the panel; the video follows the robot's clock.
@@ -203,6 +208,8 @@ class ViewerRole:
                 for kind, payload in self.inbox.drain():
                     self.handle(kind, payload)
             now = time.monotonic()
+            if self.model is None and now - self._last_fetch > 1.0:
+                self._try_fetch(0.5)
             if self._dirty and self.model is not None and now - last_frame >= self.min_frame_wall_s:
                 frame = self._render()
                 last_frame = now

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from common.procs import gridnav_command, spawn, stop
+from common.procs import gridnav_command, spawn, stop, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.netns
@@ -87,6 +87,48 @@ def test_mission_across_three_hosts(hosts, ns, tmp_path):
         unreachable = subprocess.run(["ip", "netns", "exec", hosts["b"], "ip", "route", "get",
                                       "10.231.2.2"], capture_output=True, text=True)
         assert unreachable.returncode != 0
+    finally:
+        for proc in reversed(procs):
+            stop(proc)
+
+
+def test_a_cut_link_halts_the_robot_and_the_mission_resumes(hosts, ns, tmp_path):
+    """Pull the robot's link down mid-mission, put it back: the robot halted, then it goes on."""
+    def on(host: str, *args: str) -> list[str]:
+        return ["ip", "netns", "exec", hosts[host], *gridnav_command(*args)]
+
+    result = tmp_path / "result.json"
+    common = ["--ns", ns, "--map", "config/mappa.yaml"]
+    procs = []
+    try:
+        procs.append(spawn(on("a", "router", "--listen", "tcp/10.231.1.1:7447",
+                              "--listen", "tcp/10.231.2.1:7447"), tmp_path / "router.log"))
+        procs.append(spawn(on("a", "mapping", *common, "--connect", "tcp/10.231.1.1:7447"),
+                           tmp_path / "mapping.log"))
+        procs.append(spawn(on("b", "robot", *common, "--speed", "2", "--connect",
+                              "tcp/10.231.1.1:7447", "--connect-timeout-s", "60"),
+                           tmp_path / "robot.log"))
+        nav = spawn(on("c", "navigation", *common, "--strategy", "seed", "--connect",
+                       "tcp/10.231.2.1:7447", "--result", str(result)),
+                    tmp_path / "navigation.log")
+        procs.append(nav)
+        nav_log = tmp_path / "navigation.log"
+        wait_for(lambda: "moved to" in nav_log.read_text(), 60, 0.1, what="a first move")
+        link = f"gv{list(hosts.values())[0].split('-')[1]}b1"
+        _ip("-n", hosts["b"], "link", "set", link, "down")
+        robot_log = tmp_path / "robot.log"
+        wait_for(lambda: "the navigation role is gone: scan stopped" in robot_log.read_text(), 30,
+                 0.2, what="the robot to halt its scan without its link")
+        _ip("-n", hosts["b"], "link", "set", link, "up")
+        code = nav.wait(180)
+        logs = {p.name: p.read_text()[-3000:] for p in tmp_path.glob("*.log")}
+        assert code == 0, logs
+        body = json.loads(result.read_text())
+        assert body["outcome"] == "reached" and body["path"][-1] == [8, 2]
+        path = [tuple(c) for c in body["path"]]
+        for a, b in zip(path, path[1:]):
+            assert abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1
+        assert "touched" not in robot_log.read_text() and "left the arena" not in robot_log.read_text()
     finally:
         for proc in reversed(procs):
             stop(proc)
