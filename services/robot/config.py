@@ -17,14 +17,13 @@ from common.validate import FieldValidator, load_yaml_mapping, read_file
 MOTOR_PORTS = ("A", "B", "C")
 SENSOR_PORTS = (1, 2, 3, 4)
 
-_SCHEMA: dict[str, dict[str, Any]] = {
-    "ports": {"left_wheel": "B", "right_wheel": "C", "sonar_mount": "A", "light": 3,
-              "ultrasonic": 4},
-    "geometry": {"wheel_radius_m": 0.028, "axle_track_m": 0.12, "light_offset_m": 0.07},
-    "gears": {"wheel_ratio": 1.0, "mount_ratio": 1.0, "left_sign": 1, "right_sign": 1,
-              "mount_sign": 1},
-    "thresholds": {"line_level": 48, "cone_distance_cm": 40},
-    "polling": {"tacho_hz": 30.0},
+# The file's sections and the RobotConfig fields each holds (defaults: the dataclass's).
+_SECTIONS: dict[str, tuple[str, ...]] = {
+    "ports": ("left_wheel", "right_wheel", "sonar_mount", "light", "ultrasonic"),
+    "geometry": ("wheel_radius_m", "axle_track_m", "light_offset_m"),
+    "gears": ("wheel_ratio", "mount_ratio", "left_sign", "right_sign", "mount_sign"),
+    "thresholds": ("line_level", "cone_distance_cm"),
+    "polling": ("tacho_hz",),
 }
 _RANGES = {"wheel_radius_m": (0.005, 0.2), "axle_track_m": (0.03, 0.5),
            "light_offset_m": (0.0, 0.3), "wheel_ratio": (0.05, 50.0),
@@ -57,14 +56,15 @@ class _Validator(FieldValidator):
     error = RobotConfigError
 
     def config(self, doc: dict) -> RobotConfig:
-        self.check_keys(None, doc, tuple(_SCHEMA), ())
+        self.check_keys(None, doc, tuple(_SECTIONS), ())
+        defaults = RobotConfig()
         values: dict[str, Any] = {}
-        for section, defaults in _SCHEMA.items():
-            body = doc.get(section) or {}
-            body = self.mapping(section, body)
-            self.check_keys(section, body, tuple(defaults), ())
-            for key, default in defaults.items():
-                values[key] = self.value(f"{section}.{key}", key, body.get(key, default))
+        for section, keys in _SECTIONS.items():
+            body = self.mapping(section, doc.get(section) or {})
+            self.check_keys(section, body, keys, ())
+            for key in keys:
+                values[key] = self.value(f"{section}.{key}", key,
+                                         body.get(key, getattr(defaults, key)))
         motors = [values["left_wheel"], values["right_wheel"], values["sonar_mount"]]
         if len(set(motors)) != 3:
             raise self.fail("ports", f"the three motors need three ports, got {motors}")
