@@ -269,6 +269,12 @@ class Motion:
 
     # --- advance -------------------------------------------------------------------------------
 
+    def _to_middle(self, cell: Cell, heading: Heading) -> Generator[None, None, None]:
+        """Drive along ``heading`` (forward or back) to the middle of ``cell`` on that axis."""
+        axis, sign = self._axis(heading)
+        target = self.cell_center(cell)[axis]
+        yield from self._straight((target - (self.est.x_m, self.est.y_m)[axis]) * sign)
+
     def _axis(self, heading: Heading) -> tuple[int, float]:
         """0 for x, 1 for y; and the sign of motion along it."""
         return (0, float(heading.dx)) if heading.dx else (1, float(heading.dy))
@@ -403,13 +409,13 @@ class Motion:
                     squared = yield from self._square_on_line(self.heading)
                     if guard:
                         self._guard = (centre, float(sign), axis, self.hw.now())
-                yield from self._straight((centre - (self.est.x_m, self.est.y_m)[axis]) * sign)
+                yield from self._to_middle(target, self.heading)
             except MotionError as exc:
                 if exc.code != "blocked":
                     raise
                 self._guard = None
                 yield from self._brake()
-                yield from self._straight((here - (self.est.x_m, self.est.y_m)[axis]) * sign)
+                yield from self._to_middle(self.cell, self.heading)
                 return Outcome(ok=False, error="blocked", detail=exc.detail)
         finally:
             self._guard = None
@@ -421,10 +427,8 @@ class Motion:
 
     def back_to_cell(self) -> Step:
         """Back to the middle of the believed cell along the heading (after a cut-short advance)."""
-        axis, sign = self._axis(self.heading)
-        here = self.cell_center(self.cell)[axis]
         try:
-            yield from self._straight((here - (self.est.x_m, self.est.y_m)[axis]) * sign)
+            yield from self._to_middle(self.cell, self.heading)
         finally:
             self.hw.set_wheel_power(0, 0)
         return Outcome()
@@ -444,7 +448,7 @@ class Motion:
                 yield from self._drive_to_line(heading, self.cell_m, near_edge)
                 if p.square_on_lines:
                     yield from self._square_on_line(heading)
-                yield from self._straight((here - (self.est.x_m, self.est.y_m)[axis]) * sign)
+                yield from self._to_middle(self.cell, heading)
             yield from self.rotate(start)
         finally:
             self.hw.set_wheel_power(0, 0)
