@@ -41,8 +41,3 @@ class BusError(GridnavError):
 class MessageError(GridnavError):
     """Bytes on the wire that are not a valid message of the expected schema."""
 
-
-class Unreachable(GridnavError):
-    """No path to the goal exists on the current map."""
-
-    exit_code = 3

@@ -7,8 +7,6 @@ Coordinates follow the seed's map file: x = column (east), y = row (north),
 from __future__ import annotations
 
 import enum
-from typing import Iterator
-
 Cell = tuple[int, int]
 
 
@@ -37,21 +35,8 @@ class Heading(enum.Enum):
         """The cell one move from ``cell`` in this direction."""
         return (cell[0] + self.dx, cell[1] + self.dy)
 
-    def opposite(self) -> "Heading":
-        return _OPPOSITE[self]
-
-    @classmethod
-    def between(cls, a: Cell, b: Cell) -> "Heading":
-        """The heading that moves from ``a`` to its 4-neighbour ``b``."""
-        delta = (b[0] - a[0], b[1] - a[1])
-        for heading, d in _DELTA.items():
-            if d == delta:
-                return heading
-        raise ValueError(f"cells {a} and {b} are not 4-neighbours")
-
 
 _DELTA = {Heading.N: (0, 1), Heading.E: (1, 0), Heading.S: (0, -1), Heading.W: (-1, 0)}
-_OPPOSITE = {Heading.N: Heading.S, Heading.S: Heading.N, Heading.E: Heading.W, Heading.W: Heading.E}
 _YAW = {Heading.E: 0.0, Heading.N: 1.5707963267948966, Heading.W: 3.141592653589793,
         Heading.S: -1.5707963267948966}
 
@@ -63,12 +48,3 @@ STEP_ORDER: tuple[Heading, ...] = (Heading.N, Heading.E, Heading.S, Heading.W)
 
 def in_bounds(cell: Cell, rows: int, cols: int) -> bool:
     return 0 <= cell[0] < cols and 0 <= cell[1] < rows
-
-
-def neighbours(cell: Cell, rows: int, cols: int,
-               order: tuple[Heading, ...] = STEP_ORDER) -> Iterator[tuple[Heading, Cell]]:
-    """The in-bounds 4-neighbours of ``cell``, in ``order``."""
-    for heading in order:
-        nxt = heading.step(cell)
-        if in_bounds(nxt, rows, cols):
-            yield heading, nxt

@@ -85,7 +85,7 @@ class Progress:
             self.out.flush()
 
 
-def _check_flags(args: argparse.Namespace, spec: MapSpec) -> None:
+def _check_flags(args: argparse.Namespace) -> None:
     if args.speed < 0:
         raise ConfigError(f"--speed: must be 0 (as fast as possible) or more, got {args.speed}")
     if args.max_sim_time <= 0:
@@ -96,7 +96,7 @@ def _check_flags(args: argparse.Namespace, spec: MapSpec) -> None:
 
 def run_mission(args: argparse.Namespace) -> int:
     spec = load_map(args.map)  # a bad map fails here, before any process starts
-    _check_flags(args, spec)
+    _check_flags(args)
     keys = Keys(args.ns)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-run-"))
     logs = out / "logs"
@@ -155,7 +155,7 @@ def run_mission(args: argparse.Namespace) -> int:
             Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
         if "viewer" in procs:
             stop(procs["viewer"], timeout_s=30)  # it writes map.png and closes the video
-        _summary(report, spec, logs, out if "viewer" in procs else None)
+        _summary(report, logs, out if "viewer" in procs else None)
         return 0 if report["reached"] else 3
     except (KeyboardInterrupt, _Terminated):
         progress.done()
@@ -283,7 +283,7 @@ def _report(result: dict[str, Any], spec: MapSpec, robot: RobotStatus | None,
     }
 
 
-def _summary(report: dict[str, Any], spec: MapSpec, logs: Path, drawn: Path | None) -> None:
+def _summary(report: dict[str, Any], logs: Path, drawn: Path | None) -> None:
     verdict = "goal reached" if report["reached"] else f"goal not reached ({report['reason']})"
     print(f"{verdict}: {report['moves']} moves, {report['scans']} scans, "
           f"{report['replans']} replans, {report['sim_time_s']:.1f} s simulated in "

@@ -326,10 +326,6 @@ class Wavefront:
         self._queue[0] = idx
         self._k["bfs"](self._blocked, self._w, self._dist, self._queue, 1)
 
-    def set_goal(self, goal: Cell) -> None:
-        self._goal = self._index(goal)
-        self.recompute()
-
     def set_blocked(self, cell: Cell, blocked: bool) -> bool:
         """Block or free one cell and update the field; True if the cell changed."""
         idx = self._index(cell)
@@ -369,14 +365,6 @@ class Wavefront:
         if self._stamp >= 2**31 - 1:
             self._mark[:] = 0
             self._stamp = 1
-
-    def next_step(self, cell: Cell, prefer: Heading | None = None) -> Heading | None:
-        """The step rule; see :func:`next_step`."""
-        return next_step(self.field, cell, prefer)
-
-    def path(self, start: Cell, max_len: int | None = None) -> list[Cell]:
-        """The cells the step rule visits from ``start``; see :func:`follow`."""
-        return follow(self.field, start, max_len=max_len)
 
 
 def distance_field(blocked: np.ndarray, goal: Cell) -> np.ndarray:

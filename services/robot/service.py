@@ -37,7 +37,6 @@ from typing import Any
 
 from common.bus import Bus, Inbox, Request
 from common.errors import MessageError
-from common.grid import Heading
 from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.messages import (Angle, CmdVel, JointStates, Light, Odom, RobotStatus, SimClock,
@@ -123,7 +122,7 @@ class RobotRole:
                     # until a command arrives, so a mission's simulated time
                     # does not depend on how fast its processes talk.
                     self._publish()
-                    self._wait_inbox(0.05, stop)
+                    self._wait_inbox(0.05)
                     continue
                 self._control()
                 try:
@@ -136,7 +135,7 @@ class RobotRole:
                 if self.speed > 0:
                     ahead = wall0 + (self.hw.now() - t0) / self.speed - time.monotonic()
                     if ahead > 0:
-                        self._wait_inbox(ahead, stop)
+                        self._wait_inbox(ahead)
         finally:
             self.hw.stop_all()
             if self._running is not None:
@@ -158,7 +157,7 @@ class RobotRole:
             abs(m.mount_target_rad - m.mount_rad) > m.params.mount_tol_rad
         return self._running is not None or self._teleop or mount_moving
 
-    def _wait_inbox(self, timeout_s: float, stop: threading.Event) -> None:
+    def _wait_inbox(self, timeout_s: float) -> None:
         item = self.inbox.get(min(timeout_s, 0.5))
         if item is not None:
             self.handle(*item)
@@ -344,10 +343,6 @@ class RobotRole:
         if self.on_close is not None:
             self.on_close()
         self.bus.close()
-
-
-def start_heading(value: str) -> Heading:
-    return Heading[value.upper()]
 
 
 def _then(first: Step, second: Step) -> Step:

@@ -46,7 +46,7 @@ HANDSHAKE, CLOSE = 0x98, 0x99
 STATUS_OK, STATUS_UNKNOWN, STATUS_RANGE = 0x00, 0xBE, 0xC0
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
-MODE_ON, MODE_BRAKE = 0x01, 0x02
+MODE_ON = 0x01
 RUN_IDLE = 0x00
 
 # The ultrasonic sensor's I2C registers, keyed by start address: the type
