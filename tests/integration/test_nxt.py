@@ -15,7 +15,7 @@ import struct
 import subprocess
 import threading
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import msgpack
 import pytest
@@ -61,6 +61,24 @@ def brick() -> Iterator[BrickThread]:
     b.close()
 
 
+def _echoes(read: Callable[[], int], n: int = 5, every_s: float = 0.01) -> list[int]:
+    """Read the sonar until ``n`` echoes came back; the world drops about 2 % of them (255).
+
+    Returns the echoes; fails if the misses outnumber them, as one bad reading
+    is normal for an NXT ultrasonic sensor but a run of them is not.
+    """
+    readings: list[int] = []
+
+    def enough() -> bool:
+        readings.append(read())
+        return sum(r < 255 for r in readings) >= n
+
+    wait_for(enough, 10, every_s, what=f"{n} sonar echoes")
+    echoes = [r for r in readings if r < 255]
+    assert len(readings) - len(echoes) < len(echoes), readings
+    return echoes
+
+
 def _find(port: int):
     import nxt.locator
 
@@ -80,7 +98,8 @@ def test_plain_nxt_python_reads_the_virtual_world(brick: BrickThread) -> None:
         us = nxt.sensor.generic.Ultrasonic(b, nxt.sensor.Port.S4)
         assert us.get_sensor_info().product_id == "LEGO"
         assert us.get_measurement_units() == "10E-2m"  # overlapping registers, read apart
-        assert 21 <= us.get_distance() <= 29  # facing north at (5, 2): the cone at (5, 3)
+        # facing north at (5, 2): the cone at (5, 3)
+        assert all(21 <= cm <= 29 for cm in _echoes(us.get_distance))
         light = nxt.sensor.generic.Light(b, nxt.sensor.Port.S3)  # invalid at first: retried
         assert 300 <= light.get_lightness() <= 420  # green, ~35 %
         left = b.get_motor(nxt.motor.Port.B)
@@ -121,8 +140,13 @@ def test_backend_through_nxt_python(brick: BrickThread) -> None:
             hw.sonar_cm()
         sim = brick.world.sim
         assert abs(hw.light_level() - sim.light_level()) <= 4
-        assert abs(hw.sonar_cm() - round(sim.sonar_true_cm(sim.state.x_m, sim.state.y_m,
-                                                          sim.state.yaw_rad))) <= 4
+        true_cm = round(sim.sonar_true_cm(sim.state.x_m, sim.state.y_m, sim.state.yaw_rad))
+
+        def polled() -> int:
+            hw.tick(0.05)
+            return hw.sonar_cm()
+
+        assert all(abs(cm - true_cm) <= 4 for cm in _echoes(polled, every_s=0.1))
         hw.set_wheel_power(50, 50)
         wait_for(lambda: min(hw.wheel_tachos_deg()) > 120, 10, what="the wheels to turn")
         hw.stop_all()
@@ -282,7 +306,8 @@ def test_plain_nxt_python_against_the_virtual_brick_command(tmp_path: Path) -> N
                 return False
 
         wait_for(connected, 30, 0.1, what="gridnav virtual-brick to listen")
-        assert 21 <= nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port.S4).get_distance() <= 29
+        us = nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port.S4)
+        assert all(21 <= cm <= 29 for cm in _echoes(us.get_distance))
         assert 300 <= nxt.sensor.generic.Light(brick, nxt.sensor.Port.S3).get_lightness() <= 420
         mount = brick.get_motor(nxt.motor.Port.A)
         start = mount.get_tacho().tacho_count
