@@ -1,8 +1,11 @@
 """Clocks: the wall clock, and a simulated clock that follows ``sim/clock``.
 
-Roles take a :class:`Clock` and never call ``time`` directly, so the same code
-runs on the wall clock (a real robot) or on the simulator's time, which runs
-faster than the wall (as ROS's ``use_sim_time``).
+Time is the robot role's: its hardware's ``now()`` (the simulator's clock, or
+the wall clock beside a real brick) runs the primitives and stamps the
+telemetry and every ``nav/cmd`` reply. Other roles follow it: a
+:class:`SimClock` advanced by ``sim/clock`` (see :func:`follow_sim_clock`) or
+by message stamps, so they run on simulated time, which may be faster than
+the wall (as ROS's ``use_sim_time``). Timeouts on the network stay on the wall.
 """
 
 from __future__ import annotations

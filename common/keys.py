@@ -30,6 +30,7 @@ NAV_STATUS = "nav/status"        # NavStatus, navigation -> all
 SIM_CLOCK = "sim/clock"          # SimClock, simulator -> all
 SIM_TRUTH = "sim/truth"          # SimTruth, simulator -> tests and viewers
 ALIVE = "alive"                  # liveliness tokens: alive/<role>
+VIEWER_READY = "viewer/ready"    # a viewer's token once its first frame is drawn
 
 ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
        MAP_TICK, NAV_CMD, NAV_STATUS, SIM_CLOCK, SIM_TRUTH)

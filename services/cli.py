@@ -160,8 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how long to wait for the mapping and robot roles (default 30)")
     p.add_argument("--result", metavar="FILE", help="write the outcome as JSON here too")
     p.add_argument("--wait-for", default="mapping,robot", metavar="ROLES",
-                   help="roles to wait for before starting (default mapping,robot; add viewer "
-                        "to record the whole run)")
+                   help="liveliness tokens to wait for before starting (default "
+                        "mapping,robot; add viewer/ready to have the video start with the run)")
     _common(p)
 
     p = sub.add_parser("run", help="run a mission: start the roles, drive to the goal, stop")

@@ -22,7 +22,7 @@ from typing import Any, TextIO
 
 from common.bus import Inbox, SessionOptions, open_bus
 from common.errors import ConfigError, GridnavError
-from common.keys import Keys
+from common.keys import VIEWER_READY, Keys
 from common.mapfile import MapSpec, load_map
 from common.messages import GridState, NavStatus, RobotStatus
 from common.procs import free_port, gridnav_command, memory_mb, spawn, stop
@@ -138,7 +138,7 @@ def run_mission(args: argparse.Namespace) -> int:
         procs["navigation"] = spawn(gridnav_command(
             "navigation", "--map", str(args.map), "--strategy", args.strategy,
             "--max-sim-time", str(args.max_sim_time), "--result", str(result_file),
-            "--wait-for", "mapping,robot" + (",viewer" if draw else ""), *common),
+            "--wait-for", "mapping,robot" + (f",{VIEWER_READY}" if draw else ""), *common),
             logs / "navigation.log")
         code = _watch(procs, commands, statuses, progress, logs)
         progress.done()

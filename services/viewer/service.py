@@ -31,11 +31,11 @@ import cv2
 import numpy as np
 
 from common.bus import Bus, Inbox
+from common.clock import SimClock, follow_sim_clock
 from common.errors import MessageError
-from common.keys import Keys
+from common.keys import VIEWER_READY, Keys
 from common.logs import RateLimitedWarning
-from common.messages import (GridDelta, GridState, NavStatus, Odom, SimClock, SimTruth,
-                             decode_any)
+from common.messages import GridDelta, GridState, NavStatus, Odom, SimTruth, decode_any
 from services.mapping.grid import GridModel
 from services.viewer.render import Scene, render
 
@@ -81,7 +81,9 @@ class ViewerRole:
         self.status: NavStatus | None = None
         self.odom: Odom | None = None
         self.truth: SimTruth | None = None
-        self.t_s = 0.0  # the robot's clock (sim/clock, odometry, truth) [s]
+        # The robot's clock: sim/clock with the simulator, and the stamps of
+        # odometry and truth (a real robot publishes no sim/clock).
+        self.clock = SimClock()
         self._trail: list[tuple[int, int]] = []  # cells seen in nav/status, in order
         self.frames_rendered = 0
         self.video_frames = 0
@@ -98,10 +100,14 @@ class ViewerRole:
             if snapshots:
                 (out / "snapshots").mkdir(exist_ok=True)
         for key, kind in ((keys.map_grid, "grid"), (keys.nav_status, "status"),
-                          (keys.odom, "odom"), (keys.sim_truth, "truth"),
-                          (keys.sim_clock, "clock")):
+                          (keys.odom, "odom"), (keys.sim_truth, "truth")):
             bus.subscribe(key, lambda _k, p, kind=kind: self.inbox.post(kind, p))
+        follow_sim_clock(bus, keys.sim_clock, self.clock,
+                         lambda exc: self.warn.warn("clock", "dropped a bad clock message: %s", exc))
         self._token = bus.liveliness_token(keys.alive("viewer"))
+        # Ready once its first frame is out: `gridnav run` has navigation wait for
+        # this, so the video and the live page start with the mission.
+        self._ready: object | None = None
         self._last_fetch = 0.0
         self._try_fetch(1.0)  # once now; the loop keeps trying (or a GridState arrives)
         self.http: ThreadingHTTPServer | None = None
@@ -140,12 +146,10 @@ class ViewerRole:
                     self._trail.append(tuple(self.status.cell))
             elif kind == "odom":
                 self.odom = Odom.decode(payload)
-                self.t_s = max(self.t_s, self.odom.t_s)
+                self.clock.advance(self.odom.t_s)
             elif kind == "truth":
                 self.truth = SimTruth.decode(payload)
-                self.t_s = max(self.t_s, self.truth.t_s)
-            elif kind == "clock":
-                self.t_s = max(self.t_s, SimClock.decode(payload).t_s)
+                self.clock.advance(self.truth.t_s)
             self._dirty = True
         except (MessageError, ValueError) as exc:
             self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
@@ -187,9 +191,9 @@ class ViewerRole:
             h, w = frame.shape[:2]
             self._writer = cv2.VideoWriter(str(self.out / "run.mp4"),
                                            cv2.VideoWriter_fourcc(*"mp4v"), self.video_fps, (w, h))
-            self._next_video_t = self.t_s
+            self._next_video_t = self.clock.now()
         # One frame per slot of simulated time; slots we were too slow for get the newest frame.
-        while self._next_video_t <= self.t_s:
+        while self._next_video_t <= self.clock.now():
             self._writer.write(frame)
             self.video_frames += 1
             self._next_video_t += 1.0 / self.video_rate
@@ -208,7 +212,7 @@ class ViewerRole:
                 for kind, payload in self.inbox.drain():
                     self.handle(kind, payload)
             now = time.monotonic()
-            if self.model is None and now - self._last_fetch > 1.0:
+            if self.model is None and now - self._last_fetch > 0.2:
                 self._try_fetch(0.5)
             if self._dirty and self.model is not None and now - last_frame >= self.min_frame_wall_s:
                 frame = self._render()
@@ -219,6 +223,10 @@ class ViewerRole:
                     self._map_changed = False
                 if self.status is not None and self.status.outcome and self.out is not None:
                     cv2.imwrite(str(self.out / "map.png"), frame)
+            elif self._frame is not None and self._writer is not None:
+                self._video(self._frame)  # time went on, the picture did not change
+            if self._frame is not None and self._ready is None:
+                self._ready = self.bus.liveliness_token(self.keys.alive(VIEWER_READY))
         return 0
 
     def close(self) -> None:

@@ -123,3 +123,36 @@ def test_viewer_role_writes_map_png_and_a_video(tmp_path: Path) -> None:
     assert frames >= 20  # 10 s of simulated time at 2 frames a second
     assert frames == viewer.video_frames
     assert list((tmp_path / "snapshots").glob("*.png"))
+
+
+def test_viewer_follows_the_sim_clock_and_is_ready_after_its_first_frame(tmp_path: Path) -> None:
+    from common.keys import VIEWER_READY
+    from common.messages import SimClock
+
+    net = MemoryBus()
+    keys = Keys("unit")
+    viewer = ViewerRole(net.attach(), keys, out=tmp_path, video_rate=2.0, max_fps=1000)
+    stop = threading.Event()
+    thread = threading.Thread(target=viewer.run, args=(stop,), daemon=True)
+    thread.start()
+    watcher = net.attach()
+    map_stop = threading.Event()
+    try:
+        assert watcher.alive(keys.alive("viewer"), 0.1)  # up, listening
+        assert not watcher.alive(keys.alive(VIEWER_READY), 0.1)  # no map yet: nothing drawn
+        mapping = MappingRole(net.attach(), keys, load_map(REPO / "config/mappa.yaml"))
+        threading.Thread(target=mapping.run, args=(map_stop,), daemon=True).start()
+        wait_for(lambda: bool(watcher.alive(keys.alive(VIEWER_READY), 0.1)), 10,
+                 what="the viewer to be ready")
+        assert viewer.frames_rendered >= 1
+        for t in (0.0, 1.0, 2.0, 3.0, 4.0):  # only the clock moves: the video still runs
+            watcher.put(keys.sim_clock, SimClock(t_s=t).encode())
+        watcher.put(keys.sim_clock, b"\x01garbage")  # dropped with a warning
+        wait_for(lambda: viewer.video_frames >= 9, 10, what="a frame every half second")
+        assert viewer.clock.now() == 4.0
+    finally:
+        stop.set()
+        thread.join(10)
+        viewer.close()
+        map_stop.set()
+    assert viewer.video_frames == 9  # slots at 0, 0.5, ... 4.0 s
