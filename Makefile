@@ -21,11 +21,12 @@ $(VENV)/.test: $(VENV)/.runtime
 	touch $@
 
 # System packages the tests use: iproute2 (ip netns) for the multi-host test,
-# Debian's chromium for the live page's browser test.
+# Debian's chromium for the live page's browser test, openssl for the TLS secured mode.
 .sysdeps:
 	@need=""; \
 	command -v ip >/dev/null 2>&1 || need="$$need iproute2"; \
 	command -v chromium >/dev/null 2>&1 || need="$$need chromium"; \
+	command -v openssl >/dev/null 2>&1 || need="$$need openssl"; \
 	if [ -n "$$need" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$need; \

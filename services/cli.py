@@ -144,9 +144,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("secure", help="make credentials and configs for a secured network")
     p.add_argument("action", choices=("init",))
     p.add_argument("dir", metavar="DIR", help="a new directory for the credentials and configs")
-    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the router's endpoint")
+    p.add_argument("--auth", choices=("usrpwd", "tls"), default="usrpwd",
+                   help="how sessions prove who they are: user and password (default), or "
+                        "TLS client certificates from a CA made for DIR (needs openssl)")
+    p.add_argument("--listen", default=None, help="the router's endpoint (default "
+                   "tcp/127.0.0.1:7447, or tls/127.0.0.1:7447 with --auth tls)")
     p.add_argument("--connect", default=None, help="what the clients connect to "
                    "(default: the --listen endpoint)")
+    p.add_argument("--host", action="append", default=[], metavar="NAME",
+                   help="with --auth tls: another name or address the router's certificate "
+                        "is valid for (repeatable)")
 
     p = sub.add_parser("navigation", help="run the navigation role: the mission")
     p.add_argument("--map", required=True, metavar="MAP.yaml")
@@ -419,8 +426,11 @@ def cmd_secure(args: argparse.Namespace) -> int:
     from services.secure import init
 
     out = Path(args.dir)
-    users = init(out, args.listen, args.connect or args.listen)
-    print(f"wrote {out}: router.json5, users.txt and a client config per user "
+    listen = args.listen or ("tls" if args.auth == "tls" else "tcp") + "/127.0.0.1:7447"
+    users = init(out, listen, args.connect or listen, args.auth, tuple(args.host))
+    what = "a CA (ca.pem, ca.key)" if args.auth == "tls" else "users.txt"
+    carry = " carrying its certificate" if args.auth == "tls" else ""
+    print(f"wrote {out}: router.json5, {what} and a client config per user{carry} "
           f"({', '.join(users)}); keep the directory private")
     print(f"router: gridnav router --zenoh-config {out / 'router.json5'}")
     print(f"a role: gridnav navigation ... --zenoh-config {out / 'navigation.json5'}")

@@ -1,45 +1,154 @@
 """``gridnav secure init DIR``: credentials and configs for a secured network.
 
-Zenoh's user/password authentication plus an access-control policy on the
-router: every session must log in; only the ``navigation`` user may put or
-query ``nav/cmd``; only ``teleop`` users may put ``nxt/cmd_vel``. The
-templates are in ``config/secure/``; this writes, into DIR (mode 0700):
+Every session must prove who it is, and an access-control policy on the
+router decides what it may do: only the ``navigation`` user may put or query
+``nav/cmd``; only ``teleop`` users may put ``nxt/cmd_vel``. Two ways to prove
+it (``--auth``):
 
-- ``users.txt``: the router's dictionary, ``user:password`` per line (0600);
-- ``router.json5``: the router's config;
-- ``<user>.json5``: one client config per user (0600), for ``--zenoh-config``.
+- ``usrpwd``: zenoh's user/password authentication. DIR gets ``users.txt``,
+  the router's dictionary (``user:password`` per line, random passwords from
+  ``secrets``).
+- ``tls``: mutual TLS. DIR gets its own certificate authority (``ca.pem``,
+  and ``ca.key`` to sign more certificates later), a server certificate for
+  the router (valid for the hosts of ``--listen``, ``--connect`` and
+  ``--host``) and a client certificate per user whose common name is the
+  user, all made by the ``openssl`` command. The link is encrypted, and a
+  session without a certificate from that CA cannot join.
 
-Passwords come from ``secrets``; nothing secret is written anywhere else.
+Both write ``router.json5`` and a client config per user (``<user>.json5``,
+for ``--zenoh-config``) from the templates in ``config/secure/``. With TLS
+each config carries its certificate and key inline (base64), so one file is
+all a machine needs. DIR is mode 0700 and every file in it 0600; nothing
+secret is written anywhere else.
 """
 
 from __future__ import annotations
 
+import base64
+import ipaddress
 import os
 import secrets
+import shutil
+import subprocess
 from pathlib import Path
 
-from common.errors import ConfigError
+from common.errors import ConfigError, GridnavError
 
 USERS = ("navigation", "robot", "mapping", "viewer", "teleop", "monitor")
+AUTH_MODES = ("usrpwd", "tls")
 TEMPLATES = Path(__file__).resolve().parent.parent / "config" / "secure"
+CA_DAYS, CERT_DAYS = 3650, 825
 
 
-def init(out: Path, listen: str, connect: str) -> dict[str, str]:
-    """Write the files above; return the users' passwords (for the caller to show or use)."""
+def init(out: Path, listen: str, connect: str, auth: str = "usrpwd",
+         hosts: tuple[str, ...] = ()) -> dict[str, str]:
+    """Write the files above; return each user's credential (a password, or a certificate)."""
+    if auth not in AUTH_MODES:
+        raise ConfigError(f"--auth: {auth!r} is not one of {', '.join(AUTH_MODES)}")
+    scheme = "tls" if auth == "tls" else "tcp"
+    for flag, endpoint in (("--listen", listen), ("--connect", connect)):
+        if not endpoint.startswith(f"{scheme}/"):
+            raise ConfigError(f"{flag}: {endpoint!r}: --auth {auth} needs a "
+                              f"{scheme}/HOST:PORT endpoint")
     if out.exists() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not empty; pick a new directory")
     out.mkdir(parents=True, exist_ok=True, mode=0o700)
     os.chmod(out, 0o700)
-    passwords = {user: secrets.token_urlsafe(18) for user in USERS}
-    _write(out / "users.txt", "".join(f"{u}:{p}\n" for u, p in passwords.items()))
+    if auth == "tls":
+        _make_certificates(out, _hosts(listen, connect, hosts))
+        creds = {user: "a client certificate" for user in USERS}
+        router_auth = _tls_block(out, "listen", "router")
+        identity = "cert_common_names"
+    else:
+        creds = {user: secrets.token_urlsafe(18) for user in USERS}
+        _write(out / "users.txt", "".join(f"{u}:{p}\n" for u, p in creds.items()))
+        router_auth = f'auth: {{ usrpwd: {{ dictionary_file: "{out / "users.txt"}" }} }},'
+        identity = "usernames"
     router = (TEMPLATES / "router.json5.template").read_text()
-    router = router.replace("@LISTEN@", listen).replace("@DICTIONARY@", str(out / "users.txt"))
-    _write(out / "router.json5", router)
-    client = (TEMPLATES / "client.json5.template").read_text()
-    for user, password in passwords.items():
-        _write(out / f"{user}.json5", client.replace("@CONNECT@", connect)
-               .replace("@USER@", user).replace("@PASSWORD@", password))
-    return passwords
+    _write(out / "router.json5", router.replace("@LISTEN@", listen)
+           .replace("@AUTH@", router_auth).replace("@IDENTITY@", identity))
+    client = (TEMPLATES / "client.json5.template").read_text().replace("@CONNECT@", connect)
+    for user, secret in creds.items():
+        block = _tls_block(out, "connect", user) if auth == "tls" else \
+            f'auth: {{ usrpwd: {{ user: "{user}", password: "{secret}" }} }},'
+        _write(out / f"{user}.json5", client.replace("@AUTH@", block))
+    if auth == "tls":
+        for name in ("router", *USERS):  # inline in the configs now
+            (out / f"{name}.key").unlink()
+            (out / f"{name}.pem").unlink()
+    return creds
+
+
+def _tls_block(out: Path, side: str, name: str) -> str:
+    """The ``transport/link/tls`` settings of the router (``listen``) or a client, inline."""
+    def b64(file: str) -> str:
+        return base64.b64encode((out / file).read_bytes()).decode()
+
+    return (f'link: {{ tls: {{ enable_mtls: true,\n'
+            f'      root_ca_certificate_base64: "{b64("ca.pem")}",\n'
+            f'      {side}_certificate_base64: "{b64(name + ".pem")}",\n'
+            f'      {side}_private_key_base64: "{b64(name + ".key")}" }} }},')
+
+
+def _hosts(listen: str, connect: str, extra: tuple[str, ...]) -> list[str]:
+    """The names the router's certificate must be valid for."""
+    names = ["localhost", "127.0.0.1"]
+    for endpoint in (listen, connect):
+        host = endpoint.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
+        names.append(host)
+    names.extend(extra)
+    return [h for i, h in enumerate(names) if h and h not in names[:i]
+            and h not in ("0.0.0.0", "::")]
+
+
+def _san(host: str) -> str:
+    try:
+        ipaddress.ip_address(host)
+        return f"IP:{host}"
+    except ValueError:
+        return f"DNS:{host}"
+
+
+def _make_certificates(out: Path, hosts: list[str]) -> None:
+    if shutil.which("openssl") is None:
+        raise GridnavError("--auth tls: the openssl command is needed "
+                           "(Debian: apt-get install openssl)")
+    _openssl(out, "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+             "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", str(CA_DAYS),
+             "-subj", "/CN=nxt-gridnav CA", "-addext", "basicConstraints=critical,CA:TRUE",
+             "-addext", "keyUsage=critical,keyCertSign,cRLSign")
+    _leaf(out, "router", "serverAuth", hosts)
+    for user in USERS:
+        _leaf(out, user, "clientAuth", [])
+    for f in out.iterdir():
+        os.chmod(f, 0o600)
+
+
+def _leaf(out: Path, name: str, usage: str, hosts: list[str]) -> None:
+    """A key and a certificate signed by DIR's CA, with common name ``name``."""
+    csr, ext = out / f"{name}.csr", out / f"{name}.ext"
+    lines = ["basicConstraints=critical,CA:FALSE", "keyUsage=critical,digitalSignature",
+             f"extendedKeyUsage={usage}"]
+    if hosts:
+        lines.append("subjectAltName=" + ",".join(_san(h) for h in hosts))
+    _write(ext, "\n".join(lines) + "\n")
+    try:
+        _openssl(out, "req", "-new", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+                 "-nodes", "-keyout", f"{name}.key", "-out", csr.name, "-subj", f"/CN={name}")
+        _openssl(out, "x509", "-req", "-in", csr.name, "-CA", "ca.pem", "-CAkey", "ca.key",
+                 "-set_serial", str(secrets.randbits(63)), "-days", str(CERT_DAYS),
+                 "-extfile", ext.name, "-out", f"{name}.pem")
+    finally:
+        csr.unlink(missing_ok=True)
+        ext.unlink(missing_ok=True)
+
+
+def _openssl(cwd: Path, *args: str) -> None:
+    res = subprocess.run(["openssl", *args], cwd=cwd, capture_output=True, text=True,
+                         timeout=60, env={**os.environ, "OPENSSL_CONF": os.devnull})
+    if res.returncode != 0:
+        last = (res.stderr.strip().splitlines() or ["no output"])[-1]
+        raise GridnavError(f"openssl {args[0]} failed: {last}")
 
 
 def _write(path: Path, text: str) -> None:

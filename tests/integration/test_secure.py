@@ -1,13 +1,17 @@
-"""The secured mode: user/password authentication and an access-control policy on the router.
+"""The secured mode: authentication and an access-control policy on the router.
 
-Without credentials a session cannot join; with a role's credentials but not
-the navigation role's, nav/cmd gets no answer and nxt/cmd_vel does not move
-the robot; the navigation user can drive it and a teleop user can steer it.
+Both ways of proving who a session is, user/password and TLS client
+certificates: without credentials a session cannot join; with a role's
+credentials but not the navigation role's, nav/cmd gets no answer and
+nxt/cmd_vel does not move the robot; the navigation user can drive it and a
+teleop user can steer it.
 """
 
 from __future__ import annotations
 
 import math
+import re
+import shutil
 import stat
 import subprocess
 from pathlib import Path
@@ -28,19 +32,35 @@ def _session(conf: Path):
     return open_bus(SessionOptions(mode="client", config_file=str(conf), connect_timeout_s=5))
 
 
-def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path) -> None:
+def _secrets(creds: Path, auth: str) -> list[str]:
+    if auth == "usrpwd":
+        users = dict(line.split(":", 1) for line in (creds / "users.txt").read_text().split())
+        assert set(users) >= {"navigation", "robot", "viewer", "teleop"}
+        assert len(set(users.values())) == len(users) and all(len(p) >= 20 for p in users.values())
+        return list(users.values())
+    keys = re.findall(r'_private_key_base64: "([^"]+)"', "".join(
+        f.read_text() for f in creds.glob("*.json5")))
+    assert len(keys) == 7 and len(set(keys)) == 7  # the router's and one per user
+    assert "PRIVATE KEY" in (creds / "ca.key").read_text()
+    return keys + [(creds / "ca.key").read_text().splitlines()[1]]
+
+
+@pytest.mark.parametrize("auth", ["usrpwd", "tls"])
+def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path, auth: str) -> None:
+    if auth == "tls" and shutil.which("openssl") is None:
+        pytest.skip("needs the openssl command")
     creds = tmp_path / "secure"
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    res = subprocess.run(gridnav_command("secure", "init", str(creds), "--listen", endpoint),
+    endpoint = f"{'tls' if auth == 'tls' else 'tcp'}/127.0.0.1:{free_port()}"
+    res = subprocess.run(gridnav_command("secure", "init", str(creds), "--auth", auth,
+                                         "--listen", endpoint),
                          cwd=REPO, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
+    assert stat.S_IMODE(creds.stat().st_mode) == 0o700
     for f in creds.iterdir():
         assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
-    users = dict(line.split(":", 1) for line in (creds / "users.txt").read_text().split())
-    assert set(users) >= {"navigation", "robot", "viewer", "teleop"}
-    assert len(set(users.values())) == len(users) and all(len(p) >= 20 for p in users.values())
-    tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True).stdout
-    assert not any(p in tracked for p in users.values())  # no secret committed
+    for secret in _secrets(creds, auth):  # no secret committed
+        found = subprocess.run(["git", "grep", "-q", "-F", "-e", secret], cwd=REPO)
+        assert found.returncode == 1, "a secret is in the repository"
 
     keys = Keys(ns)
     procs = [spawn(gridnav_command("router", "--zenoh-config", str(creds / "router.json5")),
@@ -80,6 +100,28 @@ def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path) -> Non
         # 1. No credentials: no session at all.
         with pytest.raises(BusError):
             open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=2))
+        if auth == "tls":  # trusting the router is not enough: no client certificate
+            anonymous = tmp_path / "anonymous.json5"
+            ca = re.search(r'root_ca_certificate_base64: "([^"]+)"',
+                           (creds / "viewer.json5").read_text()).group(1)
+            anonymous.write_text('{ mode: "client", connect: { endpoints: ["%s"] }, transport: '
+                                 '{ link: { tls: { root_ca_certificate_base64: "%s" } } } }'
+                                 % (endpoint, ca))
+            with pytest.raises(BusError):
+                open_bus(SessionOptions(mode="client", config_file=str(anonymous),
+                                        connect_timeout_s=2))
+            # nor a certificate named "navigation" from another CA
+            other = tmp_path / "other"
+            res = subprocess.run(gridnav_command("secure", "init", str(other), "--auth", "tls",
+                                                 "--listen", endpoint),
+                                 cwd=REPO, capture_output=True, text=True, timeout=60)
+            assert res.returncode == 0, res.stderr
+            forged = (other / "navigation.json5").read_text()
+            forged = re.sub(r'root_ca_certificate_base64: "[^"]+"',
+                            f'root_ca_certificate_base64: "{ca}"', forged)
+            (other / "forged.json5").write_text(forged)
+            with pytest.raises(BusError):
+                _session(other / "forged.json5")
         # 2. A role's credentials, not navigation's: nav/cmd and cmd_vel are dropped.
         viewer = _session(creds / "viewer.json5")
         sessions.append(viewer)
