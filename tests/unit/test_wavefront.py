@@ -94,13 +94,17 @@ def test_jit_incremental_on_a_large_grid_with_fallbacks(kind: str) -> None:
     wf = Wavefront(blocked, goal, backend="jit")
     rng = np.random.default_rng(4)
     free = np.argwhere(~blocked)
+    blocks = 0
     for _ in range(60):
         y, x = free[rng.integers(len(free))]
         value = bool(rng.random() < 0.6)
-        wf.set_blocked((int(x), int(y)), value)
+        blocks += wf.set_blocked((int(x), int(y)), value) and value
         blocked[y, x] = value
         np.testing.assert_array_equal(wf.field, reference_distance_field(blocked, goal))
-    assert wf.full_recomputes >= 1  # the construction, at least
+    fallbacks = wf.full_recomputes - 1  # the construction is one
+    if kind == "maze":
+        assert fallbacks > 0  # some blocks cut off a subtree too large to repair
+    assert fallbacks < blocks / 2  # most were repaired in place
 
 
 def test_set_blocked_reports_change_and_checks_bounds() -> None:
