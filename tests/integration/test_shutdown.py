@@ -10,7 +10,7 @@ import msgpack
 import pytest
 
 from common.bus import Inbox, SessionOptions, open_bus
-from common.keys import Keys
+from common.keys import VIEWER_READY, Keys
 from common.messages import RobotStatus
 from common.procs import free_port, gridnav_command, spawn, stop, wait_for
 
@@ -59,6 +59,9 @@ def test_each_role_stops_cleanly(role: str, sig: signal.Signals, router: str, ns
             wait_for(lambda: _listening(port), 30, what=f"the {role} to listen")
         else:
             wait_for(lambda: bool(bus.alive(keys.alive(role), 0.5)), 30, what=f"the {role}")
+        if role == "viewer":  # it has the map and drew it: there is a map.png to write
+            wait_for(lambda: bool(bus.alive(keys.alive(VIEWER_READY), 0.5)), 30,
+                     what="the viewer's first frame")
         if role == "robot":  # something moving when the signal comes
             bus.put(keys.cmd_vel, msgpack.packb({"_s": "gridnav.CmdVel", "_v": 1,
                                                  "linear_mps": 0.05, "angular_radps": 0.0}))
