@@ -44,6 +44,9 @@ def test_record_then_replay_into_a_fresh_viewer(router: str, ns: str, tmp_path: 
                                              "--ns", replayed.ns),
                              cwd=REPO, capture_output=True, text=True, timeout=120)
         assert rep.returncode == 0, rep.stderr
+        # The outcome reached the viewer (it draws map.png then), so the run is in.
+        wait_for(lambda: (tmp_path / "replayed" / "map.png").exists(), 30,
+                 what="the replayed outcome to reach the viewer")
         viewer.send_signal(signal.SIGTERM)
         assert viewer.wait(30) == 0
     finally:
