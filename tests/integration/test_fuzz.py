@@ -18,7 +18,7 @@ from pathlib import Path
 
 import msgpack
 
-from common.bus import SessionOptions, open_bus
+from common.bus import Inbox, SessionOptions, open_bus
 from common.keys import Keys
 from common.procs import gridnav_command, wait_for
 
@@ -63,20 +63,28 @@ def fuzz(router: str, keys: Keys, stop: threading.Event, sent: list[int]) -> Non
     listened = [keys.map_observe, keys.map_tick, keys.map_grid, keys.cmd_vel, keys.angle,
                 keys.nav_status, keys.odom, keys.sim_truth, keys.sim_clock, keys.robot_status]
     huge = os.urandom(2 << 20)
+
+    def spray() -> None:  # every listened key, every payload: a few ms
+        for key in listened:
+            for p in payloads(rng):
+                bus.put(key, p)
+                sent[0] += 1
+
     try:
         while not stop.is_set() and sent[0] < 6000:
-            for key in listened:
-                for p in payloads(rng):
-                    bus.put(key, p)
-                    sent[0] += 1
+            spray()
             bus.put(rng.choice(listened), huge)
+            # Queries wait for their answers: spray between them, so the puts
+            # keep coming all through the mission.
             for key in (keys.map_observe, keys.map_tick, keys.map_grid):
                 bus.get(key, payload=rng.choice(payloads(rng)), timeout_s=1.0)
+                spray()
             for c in COMMANDS:
                 replies = bus.get(keys.nav_cmd, payload=c, timeout_s=2.0)
                 for r in replies:
                     assert msgpack.unpackb(r)["error"] == "bad_request"
                 sent[0] += 1
+                spray()
     finally:
         bus.close()
 
@@ -99,9 +107,12 @@ def test_fuzz_during_a_mission(router: str, ns: str, tmp_path: Path) -> None:
     proc = _run(router, ns + "b", tmp_path / "fuzzed")
     stop, sent = threading.Event(), [0]
     watcher = open_bus(SessionOptions(connect=(router,)))
+    status = Inbox()
+    watcher.subscribe(keys.nav_status, lambda _k, p: status.post("s", p))
     try:
-        wait_for(lambda: bool(watcher.alive(keys.alive("navigation"), 0.5)), 60,
-                 what="the fuzzed mission to start")
+        # nav/status comes once navigation has the grid and follows map/grid:
+        # from then on every role listens to what the fuzzer sends.
+        wait_for(lambda: status.get(0.5) is not None, 60, what="the fuzzed mission to start")
         fuzzer = threading.Thread(target=fuzz, args=(router, keys, stop, sent), daemon=True)
         fuzzer.start()
         code = proc.wait(300)
