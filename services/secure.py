@@ -62,7 +62,8 @@ def init(out: Path, listen: str, connect: str, auth: str = "usrpwd",
     else:
         creds = {user: secrets.token_urlsafe(18) for user in USERS}
         _write(out / "users.txt", "".join(f"{u}:{p}\n" for u, p in creds.items()))
-        router_auth = f'auth: {{ usrpwd: {{ dictionary_file: "{out / "users.txt"}" }} }},'
+        # Absolute, so the router finds it from any working directory.
+        router_auth = f'auth: {{ usrpwd: {{ dictionary_file: "{out.resolve() / "users.txt"}" }} }},'
         identity = "usernames"
     router = (TEMPLATES / "router.json5.template").read_text()
     _write(out / "router.json5", router.replace("@LISTEN@", listen)

@@ -56,5 +56,11 @@ def test_bad_flags_and_a_used_directory(tmp_path: Path) -> None:
     (used / "x").write_text("")
     with pytest.raises(ConfigError, match="not empty"):
         init(used, "tcp/127.0.0.1:7447", "tcp/127.0.0.1:7447")
-    init(tmp_path / "d", "tcp/127.0.0.1:7447", "tcp/127.0.0.1:7447")
-    assert "usernames" in (tmp_path / "d" / "router.json5").read_text()
+
+
+def test_usrpwd_router_finds_its_dictionary_from_anywhere(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    init(Path("d"), "tcp/127.0.0.1:7447", "tcp/127.0.0.1:7447")
+    router = (tmp_path / "d" / "router.json5").read_text()
+    assert f'dictionary_file: "{tmp_path / "d" / "users.txt"}"' in router
+    assert "usernames" in router
