@@ -423,10 +423,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_secure(args: argparse.Namespace) -> int:
-    from services.secure import init
+    from services.secure import default_endpoint, init
 
     out = Path(args.dir)
-    listen = args.listen or ("tls" if args.auth == "tls" else "tcp") + "/127.0.0.1:7447"
+    listen = args.listen or default_endpoint(args.auth)
     users = init(out, listen, args.connect or listen, args.auth, tuple(args.host))
     what = "a CA (ca.pem, ca.key)" if args.auth == "tls" else "users.txt"
     carry = " carrying its certificate" if args.auth == "tls" else ""

@@ -35,17 +35,21 @@ from pathlib import Path
 from common.errors import ConfigError, GridnavError
 
 USERS = ("navigation", "robot", "mapping", "viewer", "teleop", "monitor")
-AUTH_MODES = ("usrpwd", "tls")
+SCHEMES = {"usrpwd": "tcp", "tls": "tls"}  # --auth -> the endpoints' scheme
 TEMPLATES = Path(__file__).resolve().parent.parent / "config" / "secure"
 CA_DAYS, CERT_DAYS = 3650, 825
 
 
+def default_endpoint(auth: str) -> str:
+    return f"{SCHEMES.get(auth, 'tcp')}/127.0.0.1:7447"
+
+
 def init(out: Path, listen: str, connect: str, auth: str = "usrpwd",
-         hosts: tuple[str, ...] = ()) -> dict[str, str]:
-    """Write the files above; return each user's credential (a password, or a certificate)."""
-    if auth not in AUTH_MODES:
-        raise ConfigError(f"--auth: {auth!r} is not one of {', '.join(AUTH_MODES)}")
-    scheme = "tls" if auth == "tls" else "tcp"
+         hosts: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """Write the files above; return the users."""
+    if auth not in SCHEMES:
+        raise ConfigError(f"--auth: {auth!r} is not one of {', '.join(SCHEMES)}")
+    scheme = SCHEMES[auth]
     for flag, endpoint in (("--listen", listen), ("--connect", connect)):
         if not endpoint.startswith(f"{scheme}/"):
             raise ConfigError(f"{flag}: {endpoint!r}: --auth {auth} needs a "
@@ -55,40 +59,36 @@ def init(out: Path, listen: str, connect: str, auth: str = "usrpwd",
     out.mkdir(parents=True, exist_ok=True, mode=0o700)
     os.chmod(out, 0o700)
     if auth == "tls":
-        _make_certificates(out, _hosts(listen, connect, hosts))
-        creds = {user: "a client certificate" for user in USERS}
-        router_auth = _tls_block(out, "listen", "router")
+        ca, pems = _make_certificates(out, _hosts(listen, connect, hosts))
+        router_auth = _tls_block("listen", ca, *pems["router"])
+        client_auth = {u: _tls_block("connect", ca, *pems[u]) for u in USERS}
         identity = "cert_common_names"
     else:
-        creds = {user: secrets.token_urlsafe(18) for user in USERS}
-        _write(out / "users.txt", "".join(f"{u}:{p}\n" for u, p in creds.items()))
+        passwords = {user: secrets.token_urlsafe(18) for user in USERS}
+        _write(out / "users.txt", "".join(f"{u}:{p}\n" for u, p in passwords.items()))
         # Absolute, so the router finds it from any working directory.
         router_auth = f'auth: {{ usrpwd: {{ dictionary_file: "{out.resolve() / "users.txt"}" }} }},'
+        client_auth = {u: f'auth: {{ usrpwd: {{ user: "{u}", password: "{p}" }} }},'
+                       for u, p in passwords.items()}
         identity = "usernames"
     router = (TEMPLATES / "router.json5.template").read_text()
     _write(out / "router.json5", router.replace("@LISTEN@", listen)
            .replace("@AUTH@", router_auth).replace("@IDENTITY@", identity))
     client = (TEMPLATES / "client.json5.template").read_text().replace("@CONNECT@", connect)
-    for user, secret in creds.items():
-        block = _tls_block(out, "connect", user) if auth == "tls" else \
-            f'auth: {{ usrpwd: {{ user: "{user}", password: "{secret}" }} }},'
+    for user, block in client_auth.items():
         _write(out / f"{user}.json5", client.replace("@AUTH@", block))
-    if auth == "tls":
-        for name in ("router", *USERS):  # inline in the configs now
-            (out / f"{name}.key").unlink()
-            (out / f"{name}.pem").unlink()
-    return creds
+    return USERS
 
 
-def _tls_block(out: Path, side: str, name: str) -> str:
+def _tls_block(side: str, ca_pem: bytes, cert_pem: bytes, key_pem: bytes) -> str:
     """The ``transport/link/tls`` settings of the router (``listen``) or a client, inline."""
-    def b64(file: str) -> str:
-        return base64.b64encode((out / file).read_bytes()).decode()
+    def b64(pem: bytes) -> str:
+        return base64.b64encode(pem).decode()
 
     return (f'link: {{ tls: {{ enable_mtls: true,\n'
-            f'      root_ca_certificate_base64: "{b64("ca.pem")}",\n'
-            f'      {side}_certificate_base64: "{b64(name + ".pem")}",\n'
-            f'      {side}_private_key_base64: "{b64(name + ".key")}" }} }},')
+            f'      root_ca_certificate_base64: "{b64(ca_pem)}",\n'
+            f'      {side}_certificate_base64: "{b64(cert_pem)}",\n'
+            f'      {side}_private_key_base64: "{b64(key_pem)}" }} }},')
 
 
 def _hosts(listen: str, connect: str, extra: tuple[str, ...]) -> list[str]:
@@ -110,7 +110,13 @@ def _san(host: str) -> str:
         return f"DNS:{host}"
 
 
-def _make_certificates(out: Path, hosts: list[str]) -> None:
+def _make_certificates(out: Path,
+                       hosts: list[str]) -> tuple[bytes, dict[str, tuple[bytes, bytes]]]:
+    """Make DIR's CA (kept in DIR) and the router's and users' certificates.
+
+    Returns the CA's certificate and ``{name: (certificate, key)}``, all PEM;
+    only the CA's files stay in DIR, the others go inline into the configs.
+    """
     if shutil.which("openssl") is None:
         raise GridnavError("--auth tls: the openssl command is needed "
                            "(Debian: apt-get install openssl)")
@@ -118,30 +124,34 @@ def _make_certificates(out: Path, hosts: list[str]) -> None:
              "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", str(CA_DAYS),
              "-subj", "/CN=nxt-gridnav CA", "-addext", "basicConstraints=critical,CA:TRUE",
              "-addext", "keyUsage=critical,keyCertSign,cRLSign")
-    _leaf(out, "router", "serverAuth", hosts)
-    for user in USERS:
-        _leaf(out, user, "clientAuth", [])
     for f in out.iterdir():
         os.chmod(f, 0o600)
+    pems = {name: _leaf(out, name, usage, names)
+            for name, usage, names in (("router", "serverAuth", hosts),
+                                       *((user, "clientAuth", []) for user in USERS))}
+    return (out / "ca.pem").read_bytes(), pems
 
 
-def _leaf(out: Path, name: str, usage: str, hosts: list[str]) -> None:
-    """A key and a certificate signed by DIR's CA, with common name ``name``."""
-    csr, ext = out / f"{name}.csr", out / f"{name}.ext"
+def _leaf(out: Path, name: str, usage: str, hosts: list[str]) -> tuple[bytes, bytes]:
+    """A certificate signed by DIR's CA with common name ``name``, and its key (PEM)."""
+    files = {kind: out / f"{name}.{kind}" for kind in ("csr", "ext", "key", "pem")}
     lines = ["basicConstraints=critical,CA:FALSE", "keyUsage=critical,digitalSignature",
              f"extendedKeyUsage={usage}"]
     if hosts:
         lines.append("subjectAltName=" + ",".join(_san(h) for h in hosts))
-    _write(ext, "\n".join(lines) + "\n")
+    _write(files["ext"], "\n".join(lines) + "\n")
     try:
         _openssl(out, "req", "-new", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
-                 "-nodes", "-keyout", f"{name}.key", "-out", csr.name, "-subj", f"/CN={name}")
-        _openssl(out, "x509", "-req", "-in", csr.name, "-CA", "ca.pem", "-CAkey", "ca.key",
-                 "-set_serial", str(secrets.randbits(63)), "-days", str(CERT_DAYS),
-                 "-extfile", ext.name, "-out", f"{name}.pem")
+                 "-nodes", "-keyout", files["key"].name, "-out", files["csr"].name,
+                 "-subj", f"/CN={name}")
+        _openssl(out, "x509", "-req", "-in", files["csr"].name, "-CA", "ca.pem",
+                 "-CAkey", "ca.key", "-set_serial", str(secrets.randbits(63)),
+                 "-days", str(CERT_DAYS), "-extfile", files["ext"].name,
+                 "-out", files["pem"].name)
+        return files["pem"].read_bytes(), files["key"].read_bytes()
     finally:
-        csr.unlink(missing_ok=True)
-        ext.unlink(missing_ok=True)
+        for f in files.values():
+            f.unlink(missing_ok=True)
 
 
 def _openssl(cwd: Path, *args: str) -> None:

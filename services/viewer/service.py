@@ -223,7 +223,7 @@ class ViewerRole:
                     self._map_changed = False
                 if self.status is not None and self.status.outcome and self.out is not None:
                     cv2.imwrite(str(self.out / "map.png"), frame)
-            elif self._frame is not None and self._writer is not None:
+            elif self._frame is not None:
                 self._video(self._frame)  # time went on, the picture did not change
             if self._frame is not None and self._ready is None:
                 self._ready = self.bus.liveliness_token(self.keys.alive(VIEWER_READY))
