@@ -13,7 +13,7 @@ $(VENV)/.runtime: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --disable-pip-version-check -e .
 	# Compile the planner's JIT kernels once here, not at a mission's start.
-	$(PY) -c 'from services.mapping.wavefront import warm_up; warm_up()'
+	$(PY) -c 'from common.wavefront import warm_up; warm_up()'
 	touch $@
 
 $(VENV)/.test: $(VENV)/.runtime

@@ -8,8 +8,10 @@ simulator as fast as possible. Columns: simulated time, wall time (process
 start included), real-time factor, moves against the optimal path on the
 known map, and the largest peak RSS of the roles. Below the table:
 fast / seed simulated time and the average moves ratio over the unknown
-maps, and the same over 10 random 10 x 14 fields run in-process (simulator,
-primitives and navigator in one loop), the targets' other half.
+maps, each distinct mission counted once (``unknown.yaml`` is the seed's
+``mappa.yaml`` in the English schema: its rows are shown, not counted
+again), and the same over 10 random 10 x 14 fields run in-process
+(simulator, primitives and navigator in one loop), the targets' other half.
 """
 
 from __future__ import annotations
@@ -24,20 +26,26 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from common.grid import Heading  # noqa: E402
+from common.cells import Heading  # noqa: E402
+from common.grid_model import GridModel  # noqa: E402
 from common.mapfile import MapSpec, load_map, parse_map  # noqa: E402
 from common.procs import gridnav_command  # noqa: E402
-from services.mapping.grid import GridModel  # noqa: E402
-from services.mapping.gridgen import random_grid  # noqa: E402
-from services.mapping.wavefront import distance_field  # noqa: E402
-from services.navigation.local import LocalMap, LocalRobot  # noqa: E402
+from common.simworld import SimParams, Simulator  # noqa: E402
+from common.wavefront import distance_field  # noqa: E402
 from services.navigation.navigator import Navigator, NavParams, Strategy  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
-from services.robot.sim import SimParams, Simulator  # noqa: E402
+from tests.support.grids import random_grid  # noqa: E402
+from tests.support.inprocess import LocalMap, LocalRobot  # noqa: E402
 
 MAPS = ["config/mappa.yaml", "config/maps/free.yaml", "config/maps/known.yaml",
         "config/maps/unknown.yaml", "config/maps/maze.yaml", "config/maps/maze_known.yaml",
         "config/maps/field.yaml", "config/maps/corridor.yaml", "config/maps/moving.yaml"]
+
+
+def mission_of(spec: MapSpec) -> tuple:
+    """What the robot meets: two files that give the same tuple are the same mission."""
+    return (spec.rows, spec.cols, spec.start, spec.goal, tuple(sorted(spec.cones())),
+            spec.unknown_map, spec.events, spec.cell_size_m, spec.forget_after_moves, spec.seed)
 
 
 def optimal(spec: MapSpec) -> int | None:
@@ -82,9 +90,11 @@ def main() -> int:
     print(header)
     print("-" * len(header))
     sim_ratio, move_ratio = [], []
+    counted: dict[tuple, str] = {}
     for map_path in MAPS:
         spec = load_map(ROOT / map_path)
         best = optimal(spec)
+        twin = counted.setdefault(mission_of(spec), Path(map_path).stem)
         rows = {}
         for strategy in ("seed", "fast"):
             r = run(map_path, strategy)
@@ -96,15 +106,17 @@ def main() -> int:
                   f"{r['sim_time_s']:>7.1f} {r['wall_time_s']:>7.2f} {rtf:>6.0f}x "
                   f"{r['moves']:>5} {best if best is not None else '-':>7} "
                   f"{format(ratio, '.2f') if ratio else '-':>6} {rss:>7.0f}", flush=True)
-        if spec.unknown_map and rows["seed"]["sim_time_s"] > 0:
+        if twin != Path(map_path).stem:
+            print(f"{'':<22} (the same mission as {twin}: not counted again below)")
+        elif spec.unknown_map and rows["seed"]["sim_time_s"] > 0:
             sim_ratio.append(rows["fast"]["sim_time_s"] / rows["seed"]["sim_time_s"])
             if best:
                 move_ratio.append(rows["fast"]["moves"] / best)
     print()
-    print(f"unknown maps, fast / seed simulated time: mean {statistics.mean(sim_ratio):.2f}, "
-          f"max {max(sim_ratio):.2f} (target <= 0.5)")
-    print(f"unknown maps, fast moves / optimal: mean {statistics.mean(move_ratio):.2f}, "
-          f"max {max(move_ratio):.2f} (target: mean <= 1.3)")
+    print(f"{len(sim_ratio)} distinct unknown-map missions, fast / seed simulated time: mean "
+          f"{statistics.mean(sim_ratio):.2f}, max {max(sim_ratio):.2f} (target <= 0.5)")
+    print(f"{len(move_ratio)} of them with a known optimum, fast moves / optimal: mean "
+          f"{statistics.mean(move_ratio):.2f}, max {max(move_ratio):.2f} (target: mean <= 1.3)")
     fields = random_fields(10)
     times, moves, faults = {"seed": [], "fast": []}, [], 0
     for spec in fields:

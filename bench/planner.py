@@ -13,7 +13,7 @@ and the five Moving AI maps in ../shared/bench-maps (when present). For each:
   how many blocks fell back to a full recompute (the invalidated region
   grew past 1/64 of the grid), and what such a block cost against a full
   recompute (median);
-- ref: a plain-Python deque BFS (services.mapping.wavefront.
+- ref: a plain-Python deque BFS (common.wavefront.
   reference_distance_field) timed in the same run, and ref / full.
 
 Memory: RSS of a real ``gridnav mapping`` process holding a 1000 x 1000 map
@@ -35,8 +35,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from services.mapping.gridgen import far_free_cells, perfect_maze, random_grid, read_movingai  # noqa: E402
-from services.mapping.wavefront import (Wavefront, follow, jit_kernels,  # noqa: E402
+from tests.support.grids import far_free_cells, perfect_maze, random_grid, read_movingai  # noqa: E402
+from common.wavefront import (Wavefront, follow, jit_kernels,  # noqa: E402
                                         reference_distance_field)
 
 BENCH_MAPS = ROOT.parent / "shared" / "bench-maps"
@@ -130,7 +130,7 @@ def mapping_rss_mb() -> tuple[float, float]:
 def jit_start_cost_s() -> float:
     """Wall time, in a fresh process, to import numba and load the cached kernels."""
     code = ("import time; t = time.perf_counter(); "
-            "from services.mapping.wavefront import jit_kernels; jit_kernels(); "
+            "from common.wavefront import jit_kernels; jit_kernels(); "
             "print(time.perf_counter() - t)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True)

@@ -20,15 +20,15 @@ import sys
 import time
 from pathlib import Path
 
-import msgpack
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from common.grid import Heading, in_bounds  # noqa: E402
+from common.cells import Heading, in_bounds  # noqa: E402
 from common.mapfile import load_map  # noqa: E402
-from services.robot.primitives import Motion, run  # noqa: E402
-from services.robot.sim import SimParams, Simulator  # noqa: E402
+from common.messages import NavOp, NavReply, NavRequest  # noqa: E402
+from common.simworld import SimParams, Simulator  # noqa: E402
+from services.robot.drive import run  # noqa: E402
+from services.robot.primitives import Motion  # noqa: E402
 
 SEED_MAP = ROOT / "config" / "mappa.yaml"
 
@@ -42,7 +42,7 @@ def in_process(moves: int, seed: int = 1) -> tuple[float, float, int]:
     for _ in range(moves):
         scan = run(m, m.scan())
         free = [h for h in Heading if in_bounds(h.step(m.cell), spec.rows, spec.cols)
-                and not scan.blocked[h.value]]
+                and not scan.blocked[h]]
         heading = rng.choice(free)
         run(m, m.rotate(heading))
         run(m, m.advance())
@@ -58,23 +58,24 @@ def over_zenoh(moves: int, seed: int = 1) -> tuple[float, float, float]:
         spec = load_map(SEED_MAP)
         rng = random.Random(seed)
 
-        def cmd(**request) -> dict:
-            return msgpack.unpackb(bus.get(keys.nav_cmd, payload=msgpack.packb(request),
+        def cmd(request: NavRequest) -> NavReply:
+            return NavReply.decode(bus.get(keys.nav_cmd, payload=request.encode(),
                                            timeout_s=120)[0])
 
-        first = cmd(op="stop")
-        t_start, wall_start = first["t_s"], time.perf_counter()
-        cell = tuple(first["cell"])
+        first = cmd(NavRequest(op=NavOp.STOP))
+        t_start, wall_start = first.t_s, time.perf_counter()
+        cell = first.cell
         last = first
         for _ in range(moves):
-            scan = cmd(op="scan")
+            scan = cmd(NavRequest(op=NavOp.SCAN))
+            assert scan.blocked is not None
             free = [h for h in Heading if in_bounds(h.step(cell), spec.rows, spec.cols)
-                    and not scan["blocked"][h.value]]
-            cmd(op="rotate", heading=rng.choice(free).value)
-            last = cmd(op="advance")
-            cell = tuple(last["cell"])
+                    and not scan.blocked[h]]
+            cmd(NavRequest(op=NavOp.ROTATE, heading=rng.choice(free)))
+            last = cmd(NavRequest(op=NavOp.ADVANCE))
+            cell = last.cell
         wall = time.perf_counter() - wall_start
-        return last["t_s"] - t_start, wall, memory_mb(robot.pid) or 0.0
+        return last.t_s - t_start, wall, memory_mb(robot.pid) or 0.0
 
 
 def main() -> int:

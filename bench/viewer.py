@@ -20,7 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from services.mapping.gridgen import random_grid  # noqa: E402
+from tests.support.grids import random_grid  # noqa: E402
 from services.viewer.render import Scene, render  # noqa: E402
 
 

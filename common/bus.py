@@ -1,10 +1,17 @@
 """The message bus: the only module that imports zenoh.
 
 Roles talk to a small API (put, subscribe, queryable, get, liveliness) so that
-unit tests can swap in :class:`MemoryBus`, an in-process bus with the same
-API. Callbacks run on Zenoh's threads: they must not block and must not call
-back into the bus; hand the item to an :class:`Inbox` and handle it in the
-role's own loop (the zenoh-python docs' rule).
+unit tests can swap in an in-process bus with the same API
+(``tests/support/memory_bus.py``). Callbacks run on Zenoh's threads: they must
+not block and must not call back into the bus; hand the item to an
+:class:`Inbox` and handle it in the role's own loop (the zenoh-python docs'
+rule).
+
+Puts are droppable by default (zenoh's congestion control ``DROP``): telemetry
+that a newer sample replaces anyway must never stall the robot's control loop.
+State that is not repeated (map deltas, the mission's status, a replayed
+recording) is put ``lossless``: when the network is congested the sender waits
+instead of dropping it.
 
 Sessions default to client mode, multicast scouting off, connecting to
 ``tcp/127.0.0.1:7447``: nothing leaves the machine unless a flag says so.
@@ -13,12 +20,11 @@ Sessions default to client mode, multicast scouting off, connecting to
 from __future__ import annotations
 
 import argparse
-import fnmatch
 import logging
 import queue
 import re
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Protocol
 
@@ -45,23 +51,6 @@ class SessionOptions:
         return cls(mode=args.mode or "client", connect=tuple(args.connect or ()),
                    listen=tuple(args.listen or ()), config_file=args.zenoh_config,
                    connect_timeout_s=args.connect_timeout_s)
-
-
-def add_session_flags(parser: argparse.ArgumentParser, default_mode: str = "client") -> None:
-    """The flags every command shares: --connect, --listen, --mode, --zenoh-config."""
-    g = parser.add_argument_group("zenoh session")
-    g.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
-                   help=f"endpoint to connect to, e.g. tcp/HOST:7447 (default {DEFAULT_ENDPOINT}); "
-                        "repeatable")
-    g.add_argument("--listen", "-l", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on, e.g. tcp/127.0.0.1:7448; repeatable")
-    g.add_argument("--mode", "-m", choices=MODES, default=None,
-                   help=f"zenoh session mode (default {default_mode})")
-    g.add_argument("--connect-timeout-s", type=float, default=10.0, metavar="S",
-                   help="how long to keep trying to reach the router at start (default 10)")
-    g.add_argument("--zenoh-config", metavar="FILE",
-                   help="a zenoh json5 config file (TLS, auth, multicast on a real LAN); "
-                        "the flags above override it")
 
 
 def zenoh_error_text(exc: BaseException) -> str:
@@ -140,7 +129,7 @@ class Request(Protocol):
 
 
 class Bus(Protocol):
-    def put(self, key: str, payload: bytes) -> None: ...
+    def put(self, key: str, payload: bytes, lossless: bool = False) -> None: ...
 
     def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any: ...
 
@@ -197,19 +186,22 @@ class ZenohBus:
                 hint = " (is a router running there? start one with: gridnav router --listen ENDPOINT)"
             raise BusError(f"cannot open a zenoh session: {zenoh_error_text(exc)}{hint}") from None
         self._declared: list[Any] = []
-        self._publishers: dict[str, Any] = {}
+        self._publishers: dict[tuple[str, bool], Any] = {}
         self._lock = threading.Lock()
 
     @property
     def session(self) -> Any:
         return self._session
 
-    def put(self, key: str, payload: bytes) -> None:
+    def put(self, key: str, payload: bytes, lossless: bool = False) -> None:
+        """Publish ``payload`` on ``key``; ``lossless`` waits out congestion instead of dropping."""
         with self._lock:
-            pub = self._publishers.get(key)
+            pub = self._publishers.get((key, lossless))
             if pub is None:
-                pub = self._session.declare_publisher(key)
-                self._publishers[key] = pub
+                cc = self._zenoh.CongestionControl
+                pub = self._session.declare_publisher(
+                    key, congestion_control=cc.BLOCK if lossless else cc.DROP)
+                self._publishers[(key, lossless)] = pub
         pub.put(payload)
 
     def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any:
@@ -291,131 +283,6 @@ class ZenohBus:
 
 def open_bus(opts: SessionOptions) -> ZenohBus:
     return ZenohBus(opts)
-
-
-def run_router(opts: SessionOptions, stop: threading.Event) -> None:
-    """Run a Zenoh router until ``stop`` is set."""
-    bus = ZenohBus(SessionOptions(mode="router", connect=opts.connect, listen=opts.listen,
-                                  config_file=opts.config_file))
-    try:
-        stop.wait()
-    finally:
-        bus.close()
-
-
-# --- in-memory bus for unit tests ------------------------------------------
-
-def key_matches(pattern: str, key: str) -> bool:
-    """Zenoh key-expression matching for ``*`` (one chunk) and ``**`` (any chunks)."""
-    p = pattern.split("/")
-    k = key.split("/")
-
-    def match(i: int, j: int) -> bool:
-        if i == len(p):
-            return j == len(k)
-        if p[i] == "**":
-            return any(match(i + 1, jj) for jj in range(j, len(k) + 1))
-        if j == len(k):
-            return False
-        return fnmatch.fnmatchcase(k[j], p[i].replace("$*", "*")) and match(i + 1, j + 1)
-
-    return match(0, 0)
-
-
-@dataclass
-class _MemRequest:
-    key: str
-    parameters: str
-    payload: bytes | None
-    replies: list[bytes] = field(default_factory=list)
-    done: threading.Event = field(default_factory=threading.Event)
-
-    def reply(self, payload: bytes) -> None:
-        self.replies.append(payload)
-
-    def reply_err(self, payload: bytes) -> None:
-        pass
-
-    def finish(self) -> None:
-        self.done.set()
-
-
-class MemoryBus:
-    """An in-process :class:`Bus`; buses made with :meth:`attach` share one network."""
-
-    def __init__(self, network: "MemoryBus | None" = None) -> None:
-        self._net = network._net if network is not None else _MemNet()
-
-    def attach(self) -> "MemoryBus":
-        return MemoryBus(self)
-
-    def put(self, key: str, payload: bytes) -> None:
-        for pattern, cb in list(self._net.subs):
-            if key_matches(pattern, key):
-                cb(key, bytes(payload))
-
-    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any:
-        entry = (key, callback)
-        self._net.subs.append(entry)
-        return entry
-
-    def queryable(self, key: str, callback: Callable[[Request], None]) -> Any:
-        entry = (key, callback)
-        self._net.queryables.append(entry)
-        return entry
-
-    def get(self, key: str, payload: bytes | None = None, timeout_s: float = 2.0,
-            parameters: str = "") -> list[bytes]:
-        out: list[bytes] = []
-        for pattern, cb in list(self._net.queryables):
-            if key_matches(pattern, key) or key_matches(key, pattern):
-                req = _MemRequest(key, parameters, payload)
-                cb(req)
-                req.done.wait(timeout_s)
-                out.extend(req.replies)
-        return out
-
-    def liveliness_token(self, key: str) -> "_MemToken":
-        token = _MemToken(self._net, key)
-        self._net.tokens.append(key)
-        for pattern, cb in list(self._net.watchers):
-            if key_matches(pattern, key):
-                cb(key, True)
-        return token
-
-    def alive(self, key: str, timeout_s: float = 1.0) -> list[str]:
-        return sorted(t for t in self._net.tokens if key_matches(key, t))
-
-    def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> Any:
-        entry = (key, callback)
-        self._net.watchers.append(entry)
-        for token in list(self._net.tokens):
-            if key_matches(key, token):
-                callback(token, True)
-        return entry
-
-    def close(self) -> None:
-        pass
-
-
-class _MemToken:
-    def __init__(self, net: "_MemNet", key: str) -> None:
-        self._net, self.key = net, key
-
-    def undeclare(self) -> None:
-        if self.key in self._net.tokens:
-            self._net.tokens.remove(self.key)
-            for pattern, cb in list(self._net.watchers):
-                if key_matches(pattern, self.key):
-                    cb(self.key, False)
-
-
-class _MemNet:
-    def __init__(self) -> None:
-        self.subs: list[tuple[str, Callable[[str, bytes], None]]] = []
-        self.queryables: list[tuple[str, Callable[[Request], None]]] = []
-        self.tokens: list[str] = []
-        self.watchers: list[tuple[str, Callable[[str, bool], None]]] = []
 
 
 class Inbox:

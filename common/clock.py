@@ -1,10 +1,10 @@
-"""Clocks: the wall clock, and a simulated clock that follows ``sim/clock``.
+"""Clocks: the wall clock, and a clock that follows the robot's time.
 
 Time is the robot role's: its hardware's ``now()`` (the simulator's clock, or
 the wall clock beside a real brick) runs the primitives and stamps the
 telemetry and every ``nav/cmd`` reply. Other roles follow it: a
-:class:`SimClock` advanced by ``sim/clock`` (see :func:`follow_sim_clock`) or
-by message stamps, so they run on simulated time, which may be faster than
+:class:`FollowingClock` advanced by ``sim/clock`` (see :func:`follow_sim_clock`)
+or by message stamps, so they run on simulated time, which may be faster than
 the wall (as ROS's ``use_sim_time``). Timeouts on the network stay on the wall.
 """
 
@@ -45,8 +45,8 @@ class WallClock:
         return self.sleep(t_s - self.now(), stop)
 
 
-class SimClock:
-    """Simulated time, advanced by :meth:`advance` (from ``sim/clock`` messages).
+class FollowingClock:
+    """Another's time (the robot's), advanced by :meth:`advance` from its messages.
 
     Waits end when simulated time reaches their target. ``stall_timeout_s`` of
     wall time without an update raises :class:`ClockStalled`, so a role whose
@@ -98,7 +98,7 @@ class ClockStalled(RuntimeError):
     """The simulated clock stopped advancing."""
 
 
-def follow_sim_clock(bus: "BusLike", key: str, clock: SimClock,
+def follow_sim_clock(bus: "BusLike", key: str, clock: FollowingClock,
                      on_bad: "Callable[[Exception], None] | None" = None) -> object:
     """Subscribe ``key`` (``sim/clock``) on ``bus`` and advance ``clock`` from it.
 
@@ -106,11 +106,11 @@ def follow_sim_clock(bus: "BusLike", key: str, clock: SimClock,
     nothing. Returns the subscription.
     """
     from common.errors import MessageError
-    from common.messages import SimClock as SimClockMsg
+    from common.messages import SimClock
 
     def on_sample(_key: str, payload: bytes) -> None:
         try:
-            clock.advance(SimClockMsg.decode(payload).t_s)
+            clock.advance(SimClock.decode(payload).t_s)
         except MessageError as exc:
             if on_bad is not None:
                 on_bad(exc)

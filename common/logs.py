@@ -9,11 +9,23 @@ import threading
 import time
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to ``sys.stderr`` as it is when a record comes, not as it was at set-up."""
+
+    @property  # type: ignore[override]
+    def stream(self):  # noqa: ANN201 - the StreamHandler attribute
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value: object) -> None:
+        pass
+
+
 def setup_logging(role: str, verbose: bool = False) -> None:
     """One line per record on stderr: time, role, level, logger, message."""
     level = logging.DEBUG if verbose else getattr(logging, os.environ.get("GRIDNAV_LOG", "INFO"),
                                                   logging.INFO)
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _StderrHandler()
     handler.setFormatter(logging.Formatter(f"%(asctime)s {role} %(levelname)s %(name)s: %(message)s",
                                            "%H:%M:%S"))
     root = logging.getLogger()

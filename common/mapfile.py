@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from common.errors import MapError
-from common.grid import Cell
+from common.cells import Cell
 from common.validate import FieldValidator, kind as _kind, load_yaml_mapping, read_file
 
 MAX_SIDE = 4096          # cap on rows and on columns [cells]
@@ -165,10 +165,10 @@ def load_map(path: str | Path) -> MapSpec:
 def parse_map(raw: bytes | str, path: str = "<map>") -> MapSpec:
     """Validate map-file content (bytes or text); ``path`` names it in errors."""
     doc = load_yaml_mapping(raw, path, MapError, "map files", _normalise_seed_text)
-    return _Validator(path).map_spec(doc)
+    return _MapValidator(path).map_spec(doc)
 
 
-class _Validator(FieldValidator):
+class _MapValidator(FieldValidator):
     error = MapError
 
     def side(self, name: str, value: Any) -> int:

@@ -13,6 +13,7 @@ Units are in the field names (``range_cm``, ``yaw_rad``); cells are [x, y].
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import types
 import typing
@@ -22,6 +23,7 @@ from typing import Any, ClassVar, TypeVar, Union, get_args, get_origin, get_type
 import msgpack
 import numpy as np
 
+from common.cells import Heading
 from common.errors import MessageError
 
 MAX_PAYLOAD_BYTES = 64 << 20  # larger payloads are refused before decoding [bytes]
@@ -102,12 +104,12 @@ def _hints_of(cls: type) -> dict[str, Any]:
 
 
 def _to_wire(value: Any) -> Any:
-    if isinstance(value, tuple):
-        return [_to_wire(v) for v in value]
-    if isinstance(value, list):
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, (tuple, list)):
         return [_to_wire(v) for v in value]
     if isinstance(value, dict):
-        return {k: _to_wire(v) for k, v in value.items()}
+        return {_to_wire(k): _to_wire(v) for k, v in value.items()}
     return value
 
 
@@ -129,6 +131,12 @@ def _check(tp: Any, value: Any, where: str) -> Any:
             except MessageError as exc:
                 errors.append(str(exc))
         raise MessageError(errors[0] if errors else f"{where}: bad value")
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        try:
+            return tp(value)
+        except (ValueError, TypeError):
+            names = ", ".join(str(m.value) for m in tp)
+            raise MessageError(f"{where}: expected one of {names}, got {value!r}") from None
     if tp is bool:
         if not isinstance(value, bool):
             raise MessageError(f"{where}: expected a boolean, got {type(value).__name__}")
@@ -288,7 +296,7 @@ class GridDelta(Message):
     Apply ``ticks`` forget ticks first (every blocked cell's counter drops by
     one per tick; cells that reach zero are free), then ``cells``: each
     [x, y, blocked, counter]. The distance field is not sent; it follows from
-    the blocked mask and the goal (services.mapping.grid.GridModel applies a
+    the blocked mask and the goal (common.grid_model.GridModel applies a
     delta and updates its field incrementally). A receiver whose revision is
     not ``base_rev`` queries the full state instead.
     """
@@ -388,6 +396,90 @@ class NavStatus(Message):
     detail: str | None = None
 
 
+# --- nav/cmd: the robot's motion commands ------------------------------------------
+
+class NavOp(enum.Enum):
+    """What a ``nav/cmd`` request asks the robot to do (the seed's primitives, and stop)."""
+
+    ROTATE = "rotate"      # turn in place to an absolute heading
+    ADVANCE = "advance"    # into the next cell along the heading, to its middle
+    CENTER = "center"      # re-centre in the cell on its lines
+    SCAN = "scan"          # look at neighbouring cells with the sonar
+    STOP = "stop"          # cancel the running command, halt the motors
+
+
+class NavError(enum.Enum):
+    """Why a ``nav/cmd`` command did not succeed; each says what a client may do next."""
+
+    BAD_REQUEST = "bad_request"          # not a valid request: nothing moved
+    BUSY = "busy"                        # another command is running: wait for it
+    BLOCKED = "blocked"                  # a cone (or the arena's edge) in the way
+    FAULT = "fault"                      # the hardware failed: a collision, a lost brick
+    STOPPED = "stopped"                  # cancelled by a stop request or the robot's shutdown
+    NAVIGATION_GONE = "navigation_gone"  # cancelled because the navigation role went out of
+    #                                      sight (a broken link): send it again once back
+    NO_LINE = "no_line"                  # no white line where one was expected
+    TIMEOUT = "timeout"                  # the primitive ran past its time limit
+
+
+MAX_SCAN_DIRECTIONS = 8
+MAX_SCAN_TIMING_S = 30.0
+
+
+@message("gridnav.NavRequest")
+class NavRequest(Message):
+    """A motion command, sent as a query on ``nav/cmd``; the reply is a :class:`NavReply`.
+
+    ``rotate`` needs ``heading``; ``scan`` takes ``directions`` (absolute, the
+    seed's S, E, N, W when absent) and may override the seed's 2 s settle and
+    1 s window; ``advance`` with ``guard`` watches ahead with the sonar and
+    stops, back in its cell, if a cone appears. ``id`` makes a retry safe: the
+    robot answers a repeated id from memory, or attaches it to the running
+    command, and never runs it twice.
+    """
+
+    op: NavOp
+    id: int | str | None = None
+    heading: Heading | None = None
+    directions: tuple[Heading, ...] | None = None
+    settle_s: float | None = None
+    window_s: float | None = None
+    guard: bool = False
+
+    def __post_init__(self) -> None:
+        if self.op is NavOp.ROTATE and self.heading is None:
+            raise ValueError("rotate needs a heading (N, E, S or W)")
+        if self.directions is not None and not 0 < len(self.directions) <= MAX_SCAN_DIRECTIONS:
+            raise ValueError(f"directions: expected 1 to {MAX_SCAN_DIRECTIONS} of N, E, S, W")
+        for name in ("settle_s", "window_s"):
+            value = getattr(self, name)
+            if value is not None and not 0.0 <= value <= MAX_SCAN_TIMING_S:
+                raise ValueError(f"{name}: expected seconds between 0 and {MAX_SCAN_TIMING_S:g}, "
+                                 f"got {value}")
+
+
+@message("gridnav.NavReply")
+class NavReply(Message):
+    """The answer to a :class:`NavRequest`, sent once the command has finished (or was refused).
+
+    ``cell`` and ``heading`` are what the robot believes after the command;
+    ``t_s`` its time (simulated, or the wall clock beside a real brick). A
+    scan's reply has, per direction asked, ``blocked`` and ``range_cm`` (the
+    minimum reading, 255 = no echo).
+    """
+
+    ok: bool
+    cell: CellT
+    heading: Heading
+    t_s: float
+    op: NavOp | None = None
+    id: int | str | None = None
+    error: NavError | None = None
+    detail: str | None = None
+    blocked: dict[Heading, bool] | None = None
+    range_cm: dict[Heading, int] | None = None
+
+
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
                                       SimTruth, RobotStatus, Observation, ForgetTick, GridDelta,
-                                      GridState, NavStatus)
+                                      GridState, NavStatus, NavRequest, NavReply)

@@ -58,6 +58,25 @@ def stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> int | None:
     return proc.poll()
 
 
+def reap(proc: subprocess.Popen) -> tuple[int, float | None] | None:
+    """If ``proc`` has exited, collect it: its exit code and its peak RSS [MB]; None while it runs.
+
+    The peak comes from the kernel's accounting of the child (``wait4``), so it
+    is known although the process is gone (None if it was collected before).
+    ``proc.returncode`` is set too.
+    """
+    if proc.returncode is not None:
+        return proc.returncode, None
+    try:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+    except ChildProcessError:  # collected elsewhere: no accounting left
+        return (proc.poll() or 0), None
+    if pid == 0:
+        return None
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, usage.ru_maxrss / 1024  # ru_maxrss is in KiB on Linux
+
+
 def memory_mb(pid: int, field: str = "VmRSS") -> float | None:
     """A process's resident memory [MB]: ``VmRSS`` now, or ``VmHWM`` its peak (Linux)."""
     try:

@@ -2,6 +2,7 @@
 
 import sys
 
-from services.cli import main
+from common.flags import command_line, dispatch
+from services.mapping import add_commands
 
-sys.exit(main(["mapping", *sys.argv[1:]]))
+sys.exit(dispatch(command_line(add_commands), ["mapping", *sys.argv[1:]]))

@@ -31,10 +31,10 @@ import random
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
-from common.grid import SEED_SCAN_ORDER, STEP_ORDER, Cell, Heading, in_bounds
-from services.mapping.grid import GridModel
-from services.mapping.wavefront import next_step
-from services.robot.commands import NAVIGATION_GONE
+from common.cells import SEED_SCAN_ORDER, STEP_ORDER, Cell, Heading, in_bounds
+from common.grid_model import GridModel
+from common.messages import NavError, NavOp, NavReply, NavRequest
+from common.wavefront import follow, next_step
 
 logger = logging.getLogger(__name__)
 
@@ -60,8 +60,8 @@ class NavParams:
 
 
 class RobotLink(Protocol):
-    def command(self, request: dict) -> dict:
-        """Send a nav/cmd request; the reply (as the robot role sends it)."""
+    def command(self, request: NavRequest) -> NavReply:
+        """Send a nav/cmd request; the robot's reply once the command has finished."""
 
 
 class MapLink(Protocol):
@@ -128,20 +128,19 @@ class Navigator:
     def sim_time_s(self) -> float:
         return 0.0 if self.t0 is None else self.t - self.t0
 
-    def _cmd(self, **request) -> dict:
+    def _cmd(self, request: NavRequest) -> NavReply:
         reply = self.robot.command(request)
-        while reply.get("error") == "stopped" and reply.get("detail") == NAVIGATION_GONE:
+        while reply.error is NavError.NAVIGATION_GONE:
             # The robot lost sight of us (a broken link) and halted; it is back:
             # the same command again (it first returns to its cell's middle).
-            logger.info("the robot halted while out of reach: %s again", request.get("op"))
+            logger.info("the robot halted while out of reach: %s again", request.op.value)
             reply = self.robot.command(request)
-        t = float(reply.get("t_s") or 0.0)
         if self.t0 is None:
-            self.t0 = t
-        self.t = max(self.t, t)
-        if not reply.get("ok") and reply.get("error") not in ("blocked",):
-            raise NavigationError(f"{request.get('op')} failed: {reply.get('error')} "
-                                  f"({reply.get('detail')})")
+            self.t0 = reply.t_s
+        self.t = max(self.t, reply.t_s)
+        if not reply.ok and reply.error is not NavError.BLOCKED:
+            raise NavigationError(f"{request.op.value} failed: "
+                                  f"{reply.error.value if reply.error else 'error'} ({reply.detail})")
         return reply
 
     def _status(self, state: str) -> None:
@@ -150,8 +149,6 @@ class Navigator:
             self.on_status(self, state)
 
     def planned_path(self) -> list[Cell]:
-        from services.mapping.wavefront import follow
-
         return follow(self.model.field, self.cell, max_len=self.model.rows * self.model.cols,
                       prefer=self.heading)
 
@@ -165,7 +162,7 @@ class Navigator:
     # --- the mission -------------------------------------------------------------------
 
     def run(self, stop: Callable[[], bool] = lambda: False) -> NavResult:
-        self._cmd(op="stop")  # a round trip: the robot is there and still; time starts
+        self._cmd(NavRequest(op=NavOp.STOP))  # a round trip: the robot is there and still
         self._status("planning")
         if self.cell == self.goal:
             return self._result("reached")
@@ -199,21 +196,20 @@ class Navigator:
 
     def _rotate(self, heading: Heading) -> None:
         if heading is not self.heading:
-            reply = self._cmd(op="rotate", heading=heading.value)
-            self.heading = Heading(reply["heading"])
+            self.heading = self._cmd(NavRequest(op=NavOp.ROTATE, heading=heading)).heading
 
     def _move(self, heading: Heading) -> None:
         self._rotate(heading)
         self._status("moving")
         guard = self.unknown_map and self.params.strategy is Strategy.FAST
-        reply = self._cmd(op="advance", guard=guard) if guard else self._cmd(op="advance")
-        if not reply["ok"]:  # blocked: the guard saw a cone appear ahead
+        reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard))
+        if not reply.ok:  # blocked: the guard saw a cone appear ahead
             self.blocked_moves += 1
             target = heading.step(self.cell)
             self._seen_free.discard(target)
             self.grid.observe([(target[0], target[1], True)])
             return
-        self.cell = (int(reply["cell"][0]), int(reply["cell"][1]))
+        self.cell = reply.cell
         logger.info("moved to %s", self.cell)
         self.path.append(self.cell)
         self.moves += 1
@@ -228,23 +224,24 @@ class Navigator:
         if not dirs:
             return
         self._status("scanning")
-        request: dict = {"op": "scan", "directions": [d.value for d in dirs]}
+        settle_s = window_s = None
         if self.params.strategy is Strategy.FAST:
             still = self._mount_rel is not None and self._relative(dirs[0]) is self._mount_rel
-            request["settle_s"] = self.params.fast_still_settle_s if still else \
-                self.params.fast_settle_s
-            request["window_s"] = self.params.fast_window_s
-        reply = self._cmd(**request)
+            settle_s = self.params.fast_still_settle_s if still else self.params.fast_settle_s
+            window_s = self.params.fast_window_s
+        reply = self._cmd(NavRequest(op=NavOp.SCAN, directions=tuple(dirs), settle_s=settle_s,
+                                     window_s=window_s))
+        if reply.blocked is None or reply.range_cm is None or \
+                not all(d in reply.blocked and d in reply.range_cm for d in dirs):
+            raise NavigationError(f"the robot's scan reply lacks some of {[d.value for d in dirs]}")
         self.scans += 1
         self._mount_rel = self._relative(dirs[-1])
         cells: list[tuple[int, int, bool]] = []
         for d in dirs:
-            blocked = bool(reply["blocked"][d.value])
-            range_cm = int(reply["range_cm"][d.value])
-            cells.extend(self._ray(d, blocked, range_cm))
+            cells.extend(self._ray(d, reply.blocked[d], reply.range_cm[d]))
         for d in dirs:
             nxt = d.step(self.cell)
-            if not reply["blocked"][d.value]:
+            if not reply.blocked[d]:
                 self._seen_free.add(nxt)
             else:
                 self._seen_free.discard(nxt)

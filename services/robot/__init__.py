@@ -1,0 +1,140 @@
+"""The robot role: the bridge beside the robot (``gridnav robot``), and ``gridnav calibrate``.
+
+It owns the hardware (the simulator, or a real NXT through nxt-python), runs
+the seed's motion primitives next to it and serves them on ``nav/cmd``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, Callable
+
+from common import flags
+from common.flags import Parents
+
+HEADINGS = ("N", "E", "S", "W")
+
+
+def brick_flags(config: bool = True) -> argparse.ArgumentParser:
+    """How to reach a brick: a parent parser for ``robot``, ``calibrate`` and ``run``."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("NXT brick (--backend nxt)")
+    if config:
+        g.add_argument("--config", metavar="ROBOT.yaml",
+                       help="robot config: ports, geometry, gears, thresholds (default: built in)")
+    g.add_argument("--nxt-server", metavar="HOST:PORT",
+                   help="reach the brick through nxt-python's socket backend (an nxt-server, "
+                        "or gridnav virtual-brick)")
+    g.add_argument("--nxt-name", metavar="NAME", help="the brick's name, to pick one of several")
+    g.add_argument("--nxt-host", metavar="BTADDR", help="the brick's Bluetooth address")
+    g.add_argument("--nxt-backends", metavar="LIST",
+                   help="nxt-python backends to try, e.g. usb,bluetooth (default: its own)")
+    g.add_argument("--nxt-devfile", metavar="PATH",
+                   help="a paired brick's serial device, e.g. /dev/rfcomm0 (devfile backend)")
+    g.add_argument("--connect-brick-s", type=flags.positive_seconds, default=30.0, metavar="S",
+                   help="how long to wait for the brick at start (default 30)")
+    return p
+
+
+def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
+    p = sub.add_parser("robot", parents=[parents.session, brick_flags()],
+                       help="run the robot role: simulator or NXT, primitives, nav/cmd")
+    p.add_argument("--map", required=True, metavar="MAP.yaml", help="the arena (and the start cell)")
+    p.add_argument("--backend", choices=("sim", "nxt"), default="sim")
+    p.add_argument("--speed", type=flags.speed, default=0.0, metavar="X",
+                   help="simulated time per wall second; 0 = as fast as possible (default)")
+    p.add_argument("--realtime", action="store_const", const=1.0, dest="speed",
+                   help="the same as --speed 1")
+    p.add_argument("--seed", type=int, default=None,
+                   help="simulator seed (default: the map's seed)")
+    p.add_argument("--start-heading", choices=HEADINGS, default="N",
+                   help="where the robot faces at the start cell (the seed: N)")
+    p.add_argument("--no-noise", action="store_true",
+                   help="simulate a perfect robot: no slip, no mismatch, no sensor noise")
+    p.add_argument("--no-square", action="store_true",
+                   help="do not fix the heading on the lines while advancing")
+    p.set_defaults(func=robot)
+
+    p = sub.add_parser("calibrate", parents=[parents.verbose, brick_flags(config=False)],
+                       help="measure green, white and a cone; write the thresholds")
+    p.add_argument("--config", required=True, metavar="ROBOT.yaml",
+                   help="the robot config to update (created from the defaults if missing)")
+    p.add_argument("--dry-run", action="store_true", help="measure and print, write nothing")
+    p.set_defaults(func=calibrate)
+
+
+def brick_connector(args: argparse.Namespace) -> Callable[[], Any]:
+    """How to reach the brick the flags name (``--nxt-server``, or nxt-python's locator)."""
+    from services.robot.nxt_backend import locator_connector, socket_connector
+
+    if args.nxt_server:
+        return socket_connector(args.nxt_server)
+    backends = [b.strip() for b in args.nxt_backends.split(",")] if args.nxt_backends else None
+    if args.nxt_devfile and backends is None:
+        backends = ["devfile"]
+    return locator_connector(args.nxt_name, args.nxt_host, backends, args.nxt_devfile)
+
+
+def robot(args: argparse.Namespace) -> int:
+    from common.bus import SessionOptions, open_bus
+    from common.cells import Heading
+    from common.keys import Keys
+    from common.lifecycle import run_role
+    from common.mapfile import load_map
+    from common.robot_config import load_robot_config
+    from common.simworld import SimParams
+    from services.robot.motion_params import MotionParams
+    from services.robot.nxt_backend import NxtHardware
+    from services.robot.primitives import Motion
+    from services.robot.robot_role import RobotRole
+    from services.robot.sim_backend import SimBackend
+
+    spec = load_map(args.map)
+    heading = Heading(args.start_heading)
+    keys, opts = Keys(args.ns), SessionOptions.from_args(args)
+
+    def motion(hw: Any, params: MotionParams) -> Motion:
+        return Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading, params)
+
+    if args.backend == "nxt":
+        config = load_robot_config(args.config)
+        connect = brick_connector(args)
+
+        def build() -> RobotRole:
+            hw = NxtHardware(connect, config, args.connect_brick_s)
+            params = MotionParams.for_robot(config, square_on_lines=not args.no_square)
+            return RobotRole(open_bus(opts), keys, hw, motion(hw, params), speed=1.0,
+                             backend="nxt")
+    else:
+        def build() -> RobotRole:
+            sim = SimBackend(spec, SimParams().quiet() if args.no_noise else SimParams(),
+                             seed=args.seed, start_heading_rad=heading.yaw_rad)
+            params = MotionParams(square_on_lines=not args.no_square)
+            return RobotRole(open_bus(opts), keys, sim, motion(sim, params), speed=args.speed,
+                             simulator=sim)
+
+    return run_role(build, "robot")
+
+
+def calibrate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from common.robot_config import load_robot_config, write_thresholds
+    from services.robot.calibrate import calibrate as measure
+    from services.robot.nxt_backend import NxtHardware
+
+    config_path = Path(args.config)
+    config = load_robot_config(config_path if config_path.exists() else None)
+    hw = NxtHardware(brick_connector(args), config, args.connect_brick_s)
+    try:
+        hw.open()
+        result = measure(hw, config)
+    finally:
+        hw.close()
+    print(f"green {result.green:.1f} %, white {result.white:.1f} %, cone one cell away "
+          f"{result.cone_cm} cm -> line_level {result.line_level}, "
+          f"cone_distance_cm {result.cone_distance_cm}")
+    if not args.dry_run:
+        write_thresholds(config_path, result.line_level, result.cone_distance_cm)
+        print(f"wrote {config_path}")
+    return 0

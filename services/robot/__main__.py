@@ -2,6 +2,7 @@
 
 import sys
 
-from services.cli import main
+from common.flags import command_line, dispatch
+from services.robot import add_commands
 
-sys.exit(main(["robot", *sys.argv[1:]]))
+sys.exit(dispatch(command_line(add_commands), ["robot", *sys.argv[1:]]))

@@ -21,7 +21,7 @@ import statistics
 from dataclasses import dataclass
 
 from common.errors import GridnavError
-from services.robot.config import RobotConfig
+from common.robot_config import RobotConfig
 from services.robot.hardware import Hardware
 
 PERIOD_S = 0.05

@@ -5,15 +5,27 @@ Everything the motion primitives need and nothing more: two wheel motors
 light sensor (reflected light, %), the ultrasonic sensor (cm, 255 = no echo),
 and time, which the backend owns: ``tick(dt_s)`` lets ``dt_s`` pass (the
 simulator steps its physics, a real brick sleeps on the wall clock; it
-raises ``BrickLost`` while a real brick is gone).
+raises ``BrickLost`` while a real brick is gone). A backend opens and closes
+itself: :meth:`Hardware.open` when the robot role starts to run, and
+:meth:`Hardware.close` when it closes.
 """
 
 from __future__ import annotations
 
+import threading
 from typing import Protocol
 
 
 class Hardware(Protocol):
+    link: str
+    """``up`` for the simulator; ``connecting``, ``connected`` or ``lost`` for a brick."""
+
+    def open(self, stop: threading.Event) -> None:
+        """Get ready to drive: a brick connects (``GridnavError`` if it does not answer in time)."""
+
+    def close(self) -> None:
+        """Every motor off and the connection released."""
+
     def now(self) -> float:
         """The backend's time [s]: simulated, or wall since start."""
 

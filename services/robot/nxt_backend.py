@@ -16,6 +16,10 @@ The robot role's loop reads cached values, and :meth:`NxtHardware.tick`
 raises :class:`BrickLost` while the brick is gone, which aborts the running
 command. A lost brick never gets a new motor command; whatever it was doing
 when the link broke, it is told to stop as soon as it is back.
+
+Nothing talks to the brick before :meth:`NxtHardware.open`, which starts the
+owner thread and waits for the first connection; :meth:`NxtHardware.close`
+stops the motors and the thread.
 """
 
 from __future__ import annotations
@@ -26,8 +30,8 @@ import threading
 import time
 from typing import Any, Callable
 
-from common.errors import GridnavError
-from services.robot.config import RobotConfig
+from common.errors import ConfigError, GridnavError
+from common.robot_config import RobotConfig
 
 logger = logging.getLogger(__name__)
 
@@ -42,12 +46,14 @@ class BrickLost(GridnavError):
 class NxtHardware:
     """:class:`services.robot.hardware.Hardware` over an nxt-python Brick."""
 
-    def __init__(self, connect: Callable[[], Any], config: RobotConfig) -> None:
+    def __init__(self, connect: Callable[[], Any], config: RobotConfig,
+                 connect_timeout_s: float = 30.0) -> None:
         # nxt-python logs a traceback for every refused connection; while the
         # brick is away that is every retry. The loss is reported here instead.
         logging.getLogger("nxt.backend.socket").setLevel(logging.CRITICAL)
         self._connect = connect
         self.cfg = config
+        self.connect_timeout_s = connect_timeout_s
         self._lock = threading.Lock()
         self._want = [0, 0, 0]               # left, right, mount: powers in robot terms
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
@@ -64,7 +70,18 @@ class NxtHardware:
         self._wake = threading.Event()
         self._connected = threading.Event()
         self._thread = threading.Thread(target=self._owner, name="nxt-owner", daemon=True)
-        self._thread.start()
+
+    def open(self, stop: threading.Event | None = None) -> None:
+        """Start the owner thread and wait for the brick; GridnavError if it does not answer."""
+        if not self._thread.is_alive():
+            self._thread.start()
+        deadline = time.monotonic() + self.connect_timeout_s
+        while not self._connected.wait(0.1):
+            if stop is not None and stop.is_set():
+                return
+            if time.monotonic() > deadline:
+                raise GridnavError(f"no NXT brick within {self.connect_timeout_s:g} s: "
+                                   f"{self.last_error}")
 
     # --- the hardware interface (called from the robot role's loop) -------------------
 
@@ -79,9 +96,6 @@ class NxtHardware:
         if self.link != "connected":
             raise BrickLost(f"the brick is {self.link}" +
                             (f" ({self.last_error})" if self.last_error else ""))
-
-    def wait_connected(self, timeout_s: float) -> bool:
-        return self._connected.wait(timeout_s)
 
     def set_wheel_power(self, left: int, right: int) -> None:
         with self._lock:
@@ -124,7 +138,8 @@ class NxtHardware:
         self.stop_all()
         self._stop.set()
         self._wake.set()
-        self._thread.join(5)
+        if self._thread.is_alive():
+            self._thread.join(5)
 
     # --- the owner thread ----------------------------------------------------------
 
@@ -250,8 +265,6 @@ def socket_connector(server: str) -> Callable[[], Any]:
     """Connect through nxt-python's socket backend to HOST:PORT (an nxt-server, a virtual brick)."""
     host, _, port = server.rpartition(":")
     if not host or not port.isdigit():
-        from common.errors import ConfigError
-
         raise ConfigError(f"--nxt-server: expected HOST:PORT, got {server!r}")
 
     def connect() -> Any:

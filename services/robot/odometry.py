@@ -1,7 +1,10 @@
-"""Wheel odometry from tacho counts, as the NXT ROS stacks compute it.
+"""Wheel odometry from tacho counts, as the NXT ROS stacks compute it, and its calibration.
 
 Wheel travel d = dtheta * r for each wheel; heading += (d_r - d_l) / track;
-position += (d_r + d_l) / 2 along the mid-step heading. Pure code.
+position += (d_r + d_l) / 2 along the mid-step heading. The robot learns the
+two errors that make this drift (the effective axle track, and the
+curvature unequal wheels give "straight" driving) from the heading fixes it
+makes on the lines (:class:`OdometryCalibration`). Pure code.
 """
 
 from __future__ import annotations
@@ -61,3 +64,63 @@ class Odometry:
             self.y_m = y_m
         if yaw_rad is not None:
             self.yaw_rad = wrap_rad(yaw_rad)
+
+
+class OdometryCalibration:
+    """Learns the two systematic odometry errors from the heading fixes.
+
+    Between two fixes the estimate turns R and drives D (both as it sees
+    them); the yaw error that piles up is e = R * (a_true - a) + D * (b_true
+    - b): ``a`` is the effective axle track's relative error (tyres touch the
+    floor off their middle), ``b`` the curvature per metre of "straight"
+    driving that unequal wheel radii cause. Each fix is one equation;
+    recursive least squares with a slow forgetting factor tracks a and b,
+    and :meth:`apply` puts them into the estimate's track and wheel radii.
+    """
+
+    def __init__(self, axle_track_m: float, forgetting: float = 0.98) -> None:
+        self.nominal_track_m = axle_track_m
+        self.a = 0.0
+        self.b = 0.0
+        self.fixes = 0
+        self._lam = forgetting
+        self._p = [[0.04 ** 2, 0.0], [0.0, 0.12 ** 2]]  # prior spread of a [1] and b [rad/m]
+        self._turn = 0.0
+        self._dist = 0.0
+        self._base = (0.0, 0.0)
+
+    def moved(self, turn_rad: float, step_m: float) -> None:
+        self._turn += turn_rad
+        self._dist += step_m
+
+    def since_fix(self) -> tuple[float, float]:
+        return (self._turn, self._dist)
+
+    def restart(self, at: tuple[float, float]) -> None:
+        """A fix at running totals ``at``: the next segment starts there."""
+        self._base = at
+
+    def fix(self, error_rad: float, at: tuple[float, float]) -> None:
+        x = (at[0] - self._base[0], at[1] - self._base[1])
+        self.restart(at)
+        if abs(x[0]) + abs(x[1]) < 0.05:
+            return
+        y = error_rad + x[0] * self.a + x[1] * self.b  # = x . (a_true, b_true)
+        p = self._p
+        px = (p[0][0] * x[0] + p[0][1] * x[1], p[1][0] * x[0] + p[1][1] * x[1])
+        noise = math.radians(1.5) ** 2  # a fix's own spread
+        denom = self._lam * noise + x[0] * px[0] + x[1] * px[1]
+        k = (px[0] / denom, px[1] / denom)
+        resid = y - (x[0] * self.a + x[1] * self.b)
+        self.a += k[0] * resid
+        self.b += k[1] * resid
+        self.a = max(-0.12, min(0.12, self.a))
+        self.b = max(-0.4, min(0.4, self.b))
+        self._p = [[(p[0][0] - k[0] * px[0]) / self._lam, (p[0][1] - k[0] * px[1]) / self._lam],
+                   [(p[1][0] - k[1] * px[0]) / self._lam, (p[1][1] - k[1] * px[1]) / self._lam]]
+        self.fixes += 1
+
+    def apply(self, odom: Odometry) -> None:
+        odom.axle_track_m = self.nominal_track_m * (1.0 + self.a)
+        delta = -self.b * self.nominal_track_m  # right radius minus left, relative
+        odom.radius_scale = (1.0 - 0.5 * delta, 1.0 + 0.5 * delta)

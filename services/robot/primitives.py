@@ -6,7 +6,7 @@ control period; whoever drives it lets the period pass on the hardware
 odometry and runs the sonar mount's position loop. One thread thus owns the
 hardware, a running primitive is cancelled by closing its generator (its
 ``finally`` stops the motors), and the same code runs on simulated time or
-on a real brick. :func:`run` drives a primitive to its end.
+on a real brick. ``services.robot.drive`` drives them.
 
 - ``rotate(heading)``: absolute N/E/S/W, the short way round, in two phases
   (the seed's 2.3.1): coarse until within 0.1 rad or the error changes sign,
@@ -35,68 +35,35 @@ import math
 from dataclasses import dataclass, field
 from typing import Generator, Iterable
 
-from common.grid import SEED_SCAN_ORDER, Cell, Heading, in_bounds
+from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
+from common.messages import NavError
+from services.robot.guard import AdvanceGuard
 from services.robot.hardware import Hardware
-from services.robot.odometry import Odometry, wrap_rad
+from services.robot.line_squaring import Edge, Sample, crossing, heading_error
+from services.robot.motion_params import MotionParams
+from services.robot.odometry import Odometry, OdometryCalibration, wrap_rad
 
 Step = Generator[None, None, "Outcome"]
 
 
-@dataclass(frozen=True)
-class MotionParams:
-    """Tuning of the primitives. The scan timings default to the seed's."""
-
-    control_period_s: float = 0.02
-    wheel_radius_m: float = 0.028
-    axle_track_m: float = 0.12
-    light_offset_m: float = 0.07          # light sensor ahead of the axle
-    line_width_m: float = 0.02
-    line_threshold: int = 48              # white above, green below [%]
-    rotate_coarse_power: int = 40
-    rotate_fine_power: int = 12
-    rotate_coarse_tol_rad: float = 0.1    # the seed's 0.1
-    rotate_final_tol_rad: float = math.radians(0.8)
-    coast_s: float = 0.05                 # how long the robot coasts after power off
-    drive_power: int = 50
-    approach_power: int = 25              # near the expected line, for a precise fix
-    approach_window_m: float = 0.05
-    heading_gain: float = 150.0           # power per rad of heading error
-    straight_tol_m: float = 0.003
-    line_search_cells: float = 1.6        # no line within this: error no_line
-    square_on_lines: bool = True
-    square_after_straight: int = 3        # square after a turn, or after this many advances
-    square_sweep_rad: float = math.radians(38)
-    square_power: int = 12
-    square_max_fix_rad: float = math.radians(15)
-    learn_odometry: bool = True           # learn track and wheel-radius errors from fixes
-    mount_kp: float = 90.0                # mount power per rad of error
-    mount_max_power: int = 70
-    mount_tol_rad: float = math.radians(2.5)
-    mount_timeout_s: float = 4.0
-    scan_settle_s: float = 2.0            # the seed: wait 2 s for the mount to settle
-    scan_window_s: float = 1.0            # the seed: then sample for 1 s
-    scan_sample_s: float = 0.05
-    cone_distance_cm: int = 40
-    guard_sample_s: float = 0.05          # guarded advance: sonar reading period
-    guard_margin_cm: float = 6.0          # closer than the next cell's cone plus this: stop
-
-
 class MotionError(Exception):
-    """A primitive could not finish; ``code`` is the nav/cmd error."""
+    """A primitive could not finish; ``code`` says why, as nav/cmd replies do."""
 
-    def __init__(self, code: str, detail: str) -> None:
-        super().__init__(f"{code}: {detail}")
+    def __init__(self, code: NavError, detail: str) -> None:
+        super().__init__(f"{code.value}: {detail}")
         self.code = code
         self.detail = detail
 
 
 @dataclass
 class Outcome:
+    """How a primitive ended; a scan's reading per direction."""
+
     ok: bool = True
-    error: str | None = None
+    error: NavError | None = None
     detail: str | None = None
-    blocked: dict[str, bool] | None = None
-    range_cm: dict[str, int] | None = None
+    blocked: dict[Heading, bool] | None = None
+    range_cm: dict[Heading, int] | None = None
     squared: bool = False
 
 
@@ -128,8 +95,7 @@ class Motion:
         self._missed_fix = False
         self._straight_since_fix = 0   # advances since the last heading fix
         self._turned_since_fix = True  # a turn since the last fix (the start counts as one)
-        self._guard: tuple[float, float, int, float] | None = None  # centre, sign, axis, next t
-        self._guard_hits = 0
+        self._guard: AdvanceGuard | None = None  # set while a guarded advance drives
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
@@ -166,28 +132,14 @@ class Motion:
         if self.fault is not None:
             fault, self.fault = self.fault, None
             self.hw.set_wheel_power(0, 0)
-            raise MotionError("fault", fault)
-        if self._guard is not None:
-            self._check_guard()
-
-    def _check_guard(self) -> None:
-        """Guarded advance: stop if the sonar, looking ahead, sees a cone in the next cell."""
-        assert self._guard is not None
-        centre, sign, axis, next_t = self._guard
-        now = self.hw.now()
-        if now < next_t:
-            return
-        self._guard = (centre, sign, axis, now + self.params.guard_sample_s)
-        to_centre_cm = (centre - (self.est.x_m, self.est.y_m)[axis]) * sign * 100.0
-        expected = to_centre_cm - 100.0 * 0.05  # the surface of a cone standing there
-        reading = self.hw.sonar_cm()
-        if reading < 255 and reading < expected + self.params.guard_margin_cm:
-            self._guard_hits += 1
-            if self._guard_hits >= 2:  # two readings in a row: not noise
+            raise MotionError(NavError.FAULT, fault)
+        guard = self._guard
+        if guard is not None and guard.due(self.hw.now()):
+            # Guarded advance: stop if the sonar, looking ahead, sees a cone in the next cell.
+            along = (self.est.x_m, self.est.y_m)[guard.axis]
+            if guard.blocked(self.hw.now(), along, self.hw.sonar_cm()):
                 self.hw.set_wheel_power(0, 0)
-                raise MotionError("blocked", "a cone stands in the next cell")
-        else:
-            self._guard_hits = 0
+                raise MotionError(NavError.BLOCKED, "a cone stands in the next cell")
 
     def _wait(self, duration_s: float) -> Generator[None, None, None]:
         end = self.hw.now() + duration_s - 1e-9
@@ -289,7 +241,7 @@ class Motion:
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
-                raise MotionError("no_line", f"no white line within {max_m:.2f} m")
+                raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m")
             if self.hw.light_level() >= p.line_threshold:
                 break
             sensor = pos + sign * p.light_offset_m
@@ -309,67 +261,46 @@ class Motion:
     def _square_on_line(self, heading: Heading) -> Generator[None, None, bool]:
         """Sweep the sensor across the line both ways; fix the heading from the two edges.
 
-        Turning in place, the sensor (``light_offset_m`` ahead of the axle)
-        draws an arc; it leaves the line's near edge at two angles, one each
-        side of the line's normal. Were the axle still, the normal would lie
-        half-way. But unequal motors make the axle creep forward while the
-        robot turns one way and back the other way, which skews the arc.
-        Odometry sees that creep, so with the axle's positions s1, s2 along
-        the normal at the two crossings, psi1 and psi2 (their headings,
-        relative to the nominal one), half-gap h and middle m, the normal
-        lies at e = m - asin((s2 - s1) / (2 r sin h)).
+        The geometry is in ``services.robot.line_squaring``; a fix also feeds
+        the odometry calibration, which then corrects the estimate.
         """
         p = self.params
         nominal = heading.yaw_rad
         axis, sign = self._axis(heading)
         sweep = p.square_sweep_rad * (1.6 if self._missed_fix else 1.0)
-        # Where the light crosses the threshold, interpolated between two
-        # periods: (heading - nominal, axle along the normal, calibration totals).
-        edges: list[tuple[float, float, tuple[float, float]]] = []
+        edges: list[Edge] = []
         try:
             for target in (nominal + sweep, nominal - sweep):
                 turn = 1 if wrap_rad(target - self.est.yaw_rad) > 0 else -1
-                last: tuple[int, float, float, tuple[float, float]] | None = None
+                last: Sample | None = None
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
-                    now = (self.hw.light_level(), wrap_rad(self.est.yaw_rad - nominal),
-                           (self.est.x_m, self.est.y_m)[axis] * sign,
-                           self.calibration.since_fix())
+                    now: Sample = (self.hw.light_level(), wrap_rad(self.est.yaw_rad - nominal),
+                                   (self.est.x_m, self.est.y_m)[axis] * sign,
+                                   self.calibration.since_fix())
                     if last is not None and (last[0] >= p.line_threshold) != \
                             (now[0] >= p.line_threshold):
-                        edges.append(_crossing(last, now, p.line_threshold))
+                        edges.append(crossing(last, now, p.line_threshold))
                     last = now
                     self.hw.set_wheel_power(-turn * p.square_power, turn * p.square_power)
                     yield from self._period()
                 yield from self._brake()
         finally:
             self.hw.set_wheel_power(0, 0)
-        edge = sweep - math.radians(3)
-        fixed = False
-        if len(edges) >= 2:
-            psi1, s1, at1 = min(edges)
-            psi2, s2, at2 = max(edges)
-            half = 0.5 * (psi2 - psi1)
-            if -edge < psi1 and psi2 < edge and half > math.radians(3):
-                skew = (s2 - s1) / (2.0 * p.light_offset_m * math.sin(half))
-                error = 0.5 * (psi1 + psi2) - math.asin(max(-1.0, min(1.0, skew)))
-                if abs(error) <= p.square_max_fix_rad:
-                    # The error stands at the sweep's middle: what turned and
-                    # drove since then belongs to the next segment.
-                    mid = (0.5 * (at1[0] + at2[0]), 0.5 * (at1[1] + at2[1]))
-                    if p.learn_odometry:
-                        self.calibration.fix(error, mid)
-                        self.calibration.apply(self.est)
-                    else:
-                        self.calibration.restart(mid)
-                    self.est.correct(yaw_rad=self.est.yaw_rad - error)
-                    self.squares += 1
-                    fixed = True
-        self._missed_fix = not fixed
-        if fixed:
+        fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
+        if fix is not None:
+            error, mid = fix
+            if p.learn_odometry:
+                self.calibration.fix(error, mid)
+                self.calibration.apply(self.est)
+            else:
+                self.calibration.restart(mid)
+            self.est.correct(yaw_rad=self.est.yaw_rad - error)
+            self.squares += 1
             self._straight_since_fix = 0
             self._turned_since_fix = False
+        self._missed_fix = fix is None
         yield from self._turn_to(nominal, p.rotate_fine_power, p.rotate_final_tol_rad)
-        return fixed
+        return fix is not None
 
     def advance(self, square: bool | None = None, guard: bool = False) -> Step:
         """Drive into the next cell along the heading and stop at its middle.
@@ -381,7 +312,7 @@ class Motion:
         p = self.params
         target = self.heading.step(self.cell)
         if not in_bounds(target, self.rows, self.cols):
-            return Outcome(ok=False, error="blocked", detail=f"{target} is outside the arena")
+            return Outcome(ok=False, error=NavError.BLOCKED, detail=f"{target} is outside the arena")
         axis, sign = self._axis(self.heading)
         here = self.cell_center(self.cell)[axis]
         border = here + sign * self.cell_m / 2.0
@@ -393,8 +324,8 @@ class Motion:
                 if abs(self.mount_rad) > p.mount_tol_rad:
                     yield from self.point_mount(0.0)
                     yield from self._wait(0.3)
-                self._guard = (centre, float(sign), axis, self.hw.now())
-                self._guard_hits = 0
+                self._guard = AdvanceGuard(centre, float(sign), axis, p.guard_sample_s,
+                                           p.guard_margin_cm)
             try:
                 yield from self._drive_to_line(self.heading, p.line_search_cells * self.cell_m,
                                                near_edge)
@@ -405,18 +336,19 @@ class Motion:
                         or self.calibration.fixes < 6
                         or self._straight_since_fix + 1 >= p.square_after_straight)
                 if square:
-                    self._guard = None  # sweeping: the sonar looks sideways
+                    if self._guard is not None:
+                        self._guard.paused = True  # sweeping: the sonar looks sideways
                     squared = yield from self._square_on_line(self.heading)
-                    if guard:
-                        self._guard = (centre, float(sign), axis, self.hw.now())
+                    if self._guard is not None:
+                        self._guard.resume(self.hw.now())
                 yield from self._to_middle(target, self.heading)
             except MotionError as exc:
-                if exc.code != "blocked":
+                if exc.code is not NavError.BLOCKED:
                     raise
                 self._guard = None
                 yield from self._brake()
                 yield from self._to_middle(self.cell, self.heading)
-                return Outcome(ok=False, error="blocked", detail=exc.detail)
+                return Outcome(ok=False, error=NavError.BLOCKED, detail=exc.detail)
         finally:
             self._guard = None
             self.hw.set_wheel_power(0, 0)
@@ -465,7 +397,7 @@ class Motion:
         end = self.hw.now() + p.mount_timeout_s
         while abs(self.mount_target_rad - self.mount_rad) > p.mount_tol_rad:
             if self.hw.now() > end:
-                raise MotionError("fault", "the sonar mount did not reach its target")
+                raise MotionError(NavError.FAULT, "the sonar mount did not reach its target")
             yield from self._period()
 
     def scan(self, directions: Iterable[Heading] = SEED_SCAN_ORDER,
@@ -474,8 +406,8 @@ class Motion:
         p = self.params
         settle = p.scan_settle_s if settle_s is None else settle_s
         window = p.scan_window_s if window_s is None else window_s
-        blocked: dict[str, bool] = {}
-        ranges: dict[str, int] = {}
+        blocked: dict[Heading, bool] = {}
+        ranges: dict[Heading, int] = {}
         for d in directions:
             rel = wrap_rad(d.yaw_rad - self.est.yaw_rad)
             if rel >= math.pi - 1e-6:
@@ -489,95 +421,6 @@ class Motion:
                 if self.hw.now() >= end:
                     break
                 yield from self._wait(p.scan_sample_s)
-            blocked[d.value] = low < p.cone_distance_cm
-            ranges[d.value] = low
+            blocked[d] = low < p.cone_distance_cm
+            ranges[d] = low
         return Outcome(blocked=blocked, range_cm=ranges)
-
-
-def _crossing(a: tuple, b: tuple, threshold: int) -> tuple[float, float, tuple[float, float]]:
-    """Linear interpolation between two samples at the light threshold."""
-    span = b[0] - a[0]
-    f = 0.5 if span == 0 else max(0.0, min(1.0, (threshold - a[0]) / span))
-    lerp = lambda u, v: u + f * (v - u)  # noqa: E731
-    return (lerp(a[1], b[1]), lerp(a[2], b[2]), (lerp(a[3][0], b[3][0]), lerp(a[3][1], b[3][1])))
-
-
-class OdometryCalibration:
-    """Learns the two systematic odometry errors from the heading fixes.
-
-    Between two fixes the estimate turns R and drives D (both as it sees
-    them); the yaw error that piles up is e = R * (a_true - a) + D * (b_true
-    - b): ``a`` is the effective axle track's relative error (tyres touch the
-    floor off their middle), ``b`` the curvature per metre of "straight"
-    driving that unequal wheel radii cause. Each fix is one equation;
-    recursive least squares with a slow forgetting factor tracks a and b,
-    and :meth:`apply` puts them into the estimate's track and wheel radii.
-    """
-
-    def __init__(self, axle_track_m: float, forgetting: float = 0.98) -> None:
-        self.nominal_track_m = axle_track_m
-        self.a = 0.0
-        self.b = 0.0
-        self.fixes = 0
-        self._lam = forgetting
-        self._p = [[0.04 ** 2, 0.0], [0.0, 0.12 ** 2]]  # prior spread of a [1] and b [rad/m]
-        self._turn = 0.0
-        self._dist = 0.0
-        self._base = (0.0, 0.0)
-
-    def moved(self, turn_rad: float, step_m: float) -> None:
-        self._turn += turn_rad
-        self._dist += step_m
-
-    def since_fix(self) -> tuple[float, float]:
-        return (self._turn, self._dist)
-
-    def restart(self, at: tuple[float, float]) -> None:
-        """A fix at running totals ``at``: the next segment starts there."""
-        self._base = at
-
-    def fix(self, error_rad: float, at: tuple[float, float]) -> None:
-        x = (at[0] - self._base[0], at[1] - self._base[1])
-        self.restart(at)
-        if abs(x[0]) + abs(x[1]) < 0.05:
-            return
-        y = error_rad + x[0] * self.a + x[1] * self.b  # = x . (a_true, b_true)
-        p = self._p
-        px = (p[0][0] * x[0] + p[0][1] * x[1], p[1][0] * x[0] + p[1][1] * x[1])
-        noise = math.radians(1.5) ** 2  # a fix's own spread
-        denom = self._lam * noise + x[0] * px[0] + x[1] * px[1]
-        k = (px[0] / denom, px[1] / denom)
-        resid = y - (x[0] * self.a + x[1] * self.b)
-        self.a += k[0] * resid
-        self.b += k[1] * resid
-        self.a = max(-0.12, min(0.12, self.a))
-        self.b = max(-0.4, min(0.4, self.b))
-        self._p = [[(p[0][0] - k[0] * px[0]) / self._lam, (p[0][1] - k[0] * px[1]) / self._lam],
-                   [(p[1][0] - k[1] * px[0]) / self._lam, (p[1][1] - k[1] * px[1]) / self._lam]]
-        self.fixes += 1
-
-    def apply(self, odom: Odometry) -> None:
-        odom.axle_track_m = self.nominal_track_m * (1.0 + self.a)
-        delta = -self.b * self.nominal_track_m  # right radius minus left, relative
-        odom.radius_scale = (1.0 - 0.5 * delta, 1.0 + 0.5 * delta)
-
-
-def run(motion: Motion, primitive: Step, max_s: float = 600.0) -> Outcome:
-    """Drive a primitive to its end on ``motion.hw`` (tests, benches, the robot loop)."""
-    dt = motion.params.control_period_s
-    deadline = motion.hw.now() + max_s
-    try:
-        while True:
-            try:
-                next(primitive)
-            except StopIteration as done:
-                return done.value
-            except MotionError as exc:
-                return Outcome(ok=False, error=exc.code, detail=exc.detail)
-            motion.hw.tick(dt)
-            motion.sense()
-            if motion.hw.now() > deadline:
-                primitive.close()
-                return Outcome(ok=False, error="timeout", detail=f"over {max_s} s")
-    finally:
-        motion.hw.set_wheel_power(0, 0)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from common.grid import Cell
+from common.cells import Cell
 
 # BGR colours
 GREEN = (60, 140, 40)

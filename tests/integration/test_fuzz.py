@@ -50,11 +50,15 @@ def payloads(rng: random.Random) -> list[bytes]:
     return out
 
 
-COMMANDS = [msgpack.packb(c) for c in (
+_BAD_REQUESTS = (
     {"op": "fly"}, {"op": "rotate", "heading": "Q"}, {"op": "rotate"}, {"op": None},
     {"op": "scan", "directions": "NESW"}, {"op": "scan", "directions": []},
-    {"op": "scan", "settle_s": -1}, {"op": "advance", "guard": "yes"}, {"op": "stop", "id": [1]},
-    [1, 2], "stop")] + [b"", b"\xc1\xc1", os.urandom(64)]
+    {"op": "scan", "settle_s": -1}, {"op": "advance", "guard": "yes"}, {"op": "stop", "id": [1]})
+# Each bad request bare and with the schema tag (so the checks past the tag run too).
+COMMANDS = [msgpack.packb(c) for c in _BAD_REQUESTS] + [
+    msgpack.packb({"_s": "gridnav.NavRequest", "_v": 1, **c}) for c in _BAD_REQUESTS] + [
+    msgpack.packb({"_s": "gridnav.NavRequest", "_v": 9, "op": "stop"}), msgpack.packb([1, 2]),
+    msgpack.packb("stop"), b"", b"\xc1\xc1", os.urandom(64)]
 
 
 def fuzz(router: str, keys: Keys, stop: threading.Event, sent: list[int]) -> None:

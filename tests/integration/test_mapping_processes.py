@@ -16,8 +16,8 @@ from common.bus import Inbox, SessionOptions, ZenohBus, open_bus
 from common.keys import Keys
 from common.messages import GridDelta, GridState, Observation, decode_any
 from common.procs import gridnav_command, spawn, stop, wait_for
-from services.mapping.grid import GridModel
-from services.mapping.wavefront import reference_distance_field
+from common.grid_model import GridModel
+from common.wavefront import reference_distance_field
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -8,8 +8,8 @@ namespaces (with their links) are removed afterwards.
 
 from __future__ import annotations
 
-import json
 import os
+import signal
 import shutil
 import subprocess
 import uuid
@@ -17,7 +17,9 @@ from pathlib import Path
 
 import pytest
 
+from common.messages import NavStatus
 from common.procs import gridnav_command, spawn, stop, wait_for
+from services.recording.record import messages_of
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.netns
@@ -25,6 +27,25 @@ pytestmark = pytest.mark.netns
 
 def _ip(*args: str) -> None:
     subprocess.run(["ip", *args], check=True, capture_output=True, timeout=30)
+
+
+def _recorder(on, tmp_path: Path, ns: str):
+    """``gridnav record`` beside the router on host A, once it records."""
+    log = tmp_path / "record.log"
+    proc = spawn(on("a", "record", "--out", str(tmp_path / "run.mcap"), "--ns", ns,
+                    "--connect", "tcp/10.231.1.1:7447"), log)
+    wait_for(lambda: "recording" in log.read_text(), 60, 0.1, what="the recorder")
+    return proc
+
+
+def _outcome(recorder, tmp_path: Path) -> NavStatus:
+    """The mission's final nav/status, as the recorder on host A kept it."""
+    recorder.send_signal(signal.SIGINT)
+    assert recorder.wait(15) == 0
+    finals = [NavStatus.decode(data) for data in messages_of(tmp_path / "run.mcap", "nav/status")]
+    finals = [st for st in finals if st.outcome is not None]
+    assert len(finals) == 1, finals
+    return finals[0]
 
 
 @pytest.fixture
@@ -64,25 +85,24 @@ def test_mission_across_three_hosts(hosts, ns, tmp_path):
     def on(host: str, *args: str) -> list[str]:
         return ["ip", "netns", "exec", hosts[host], *gridnav_command(*args)]
 
-    result = tmp_path / "result.json"
     procs = []
     try:
         procs.append(spawn(on("a", "router", "--listen", "tcp/10.231.1.1:7447",
                               "--listen", "tcp/10.231.2.1:7447"), tmp_path / "router.log"))
+        procs.append(recorder := _recorder(on, tmp_path, ns))
         procs.append(spawn(on("a", "mapping", "--map", "config/mappa.yaml", "--ns", ns,
                               "--connect", "tcp/10.231.1.1:7447"), tmp_path / "mapping.log"))
         procs.append(spawn(on("b", "robot", "--map", "config/mappa.yaml", "--ns", ns,
                               "--connect", "tcp/10.231.1.1:7447"), tmp_path / "robot.log"))
         nav = spawn(on("c", "navigation", "--map", "config/mappa.yaml", "--ns", ns,
-                       "--connect", "tcp/10.231.2.1:7447", "--result", str(result)),
-                    tmp_path / "navigation.log")
+                       "--connect", "tcp/10.231.2.1:7447"), tmp_path / "navigation.log")
         procs.append(nav)
         code = nav.wait(120)
         logs = {p.name: p.read_text() for p in tmp_path.glob("*.log")}
         assert code == 0, logs
-        body = json.loads(result.read_text())
-        assert body["outcome"] == "reached" and body["path"][-1] == [8, 2]
-        assert body["moves"] == len(body["path"]) - 1
+        final = _outcome(recorder, tmp_path)
+        assert final.outcome == "reached" and final.visited[-1] == (8, 2)
+        assert final.moves == len(final.visited) - 1
         # The robot, in its own namespace, cannot reach the navigation host directly:
         unreachable = subprocess.run(["ip", "netns", "exec", hosts["b"], "ip", "route", "get",
                                       "10.231.2.2"], capture_output=True, text=True)
@@ -97,20 +117,19 @@ def test_a_cut_link_halts_the_robot_and_the_mission_resumes(hosts, ns, tmp_path)
     def on(host: str, *args: str) -> list[str]:
         return ["ip", "netns", "exec", hosts[host], *gridnav_command(*args)]
 
-    result = tmp_path / "result.json"
     common = ["--ns", ns, "--map", "config/mappa.yaml"]
     procs = []
     try:
         procs.append(spawn(on("a", "router", "--listen", "tcp/10.231.1.1:7447",
                               "--listen", "tcp/10.231.2.1:7447"), tmp_path / "router.log"))
+        procs.append(recorder := _recorder(on, tmp_path, ns))
         procs.append(spawn(on("a", "mapping", *common, "--connect", "tcp/10.231.1.1:7447"),
                            tmp_path / "mapping.log"))
         procs.append(spawn(on("b", "robot", *common, "--speed", "2", "--connect",
                               "tcp/10.231.1.1:7447", "--connect-timeout-s", "60"),
                            tmp_path / "robot.log"))
         nav = spawn(on("c", "navigation", *common, "--strategy", "seed", "--connect",
-                       "tcp/10.231.2.1:7447", "--result", str(result)),
-                    tmp_path / "navigation.log")
+                       "tcp/10.231.2.1:7447"), tmp_path / "navigation.log")
         procs.append(nav)
         nav_log = tmp_path / "navigation.log"
         wait_for(lambda: "moved to" in nav_log.read_text(), 60, 0.1, what="a first move")
@@ -123,9 +142,9 @@ def test_a_cut_link_halts_the_robot_and_the_mission_resumes(hosts, ns, tmp_path)
         code = nav.wait(180)
         logs = {p.name: p.read_text()[-3000:] for p in tmp_path.glob("*.log")}
         assert code == 0, logs
-        body = json.loads(result.read_text())
-        assert body["outcome"] == "reached" and body["path"][-1] == [8, 2]
-        path = [tuple(c) for c in body["path"]]
+        final = _outcome(recorder, tmp_path)
+        assert final.outcome == "reached" and final.visited[-1] == (8, 2)
+        path = list(final.visited)
         for a, b in zip(path, path[1:]):
             assert abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1
         assert "touched" not in robot_log.read_text() and "left the arena" not in robot_log.read_text()

@@ -17,19 +17,19 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
-import msgpack
 import pytest
 
 from common.bus import Inbox, SessionOptions, open_bus
 from common.keys import Keys
 from common.mapfile import load_map
-from common.messages import RobotStatus
+from common.messages import NavError, NavReply, RobotStatus
 from common.procs import free_port, gridnav_command, spawn, stop, wait_for
-from services.robot.commands import decode_reply
-from services.robot.config import RobotConfig, load_robot_config
+from common.robot_config import RobotConfig, load_robot_config
+from common.simworld import SimParams, Simulator
 from services.robot.nxt_backend import BrickLost, NxtHardware, socket_connector
-from services.robot.sim import SimParams, Simulator
-from services.robot.virtual_brick import BrickWorld, VirtualBrick
+from services.virtual_brick.brick_server import VirtualBrick
+from services.virtual_brick.brick_world import BrickWorld
+from tests.support.nav import letters, nav_payload
 
 REPO = Path(__file__).resolve().parents[2]
 SEED_MAP = load_map(REPO / "config/mappa.yaml")
@@ -44,14 +44,17 @@ class BrickThread:
             self.world.outputs[1] = [left_running, 1, 0, 0, 0x20, 0]
             self.world.apply_outputs()
         self.brick = VirtualBrick(self.world, port=port)
-        self.port = self.brick.address[1]
         self.stop = threading.Event()
-        self.thread = threading.Thread(target=self.brick.serve, args=(self.stop,), daemon=True)
+        self.thread = threading.Thread(target=self.brick.run, args=(self.stop,), daemon=True)
         self.thread.start()
+        assert self.brick.listening.wait(10), "the virtual brick did not listen"
+        assert self.brick.address is not None
+        self.port = self.brick.address[1]
 
     def close(self) -> None:
         self.stop.set()
         self.thread.join(5)
+        self.brick.close()
 
 
 @pytest.fixture
@@ -131,9 +134,11 @@ def test_stream_splitting_and_unknown_opcodes(brick: BrickThread) -> None:
 
 
 def test_backend_through_nxt_python(brick: BrickThread) -> None:
-    hw = NxtHardware(socket_connector(f"127.0.0.1:{brick.port}"), RobotConfig())
+    hw = NxtHardware(socket_connector(f"127.0.0.1:{brick.port}"), RobotConfig(),
+                     connect_timeout_s=10)
     try:
-        assert hw.wait_connected(10) and hw.link == "connected"
+        hw.open()
+        assert hw.link == "connected"
         for _ in range(10):
             hw.tick(0.05)  # the owner polls the sensors asked for
             hw.light_level()
@@ -163,10 +168,10 @@ def test_backend_through_nxt_python(brick: BrickThread) -> None:
 def test_a_lost_brick_stops_the_command_and_a_restarted_one_is_picked_up() -> None:
     first = BrickThread()
     port = first.port
-    hw = NxtHardware(socket_connector(f"127.0.0.1:{port}"), RobotConfig())
+    hw = NxtHardware(socket_connector(f"127.0.0.1:{port}"), RobotConfig(), connect_timeout_s=10)
     second = None
     try:
-        assert hw.wait_connected(10)
+        hw.open()
         hw.set_wheel_power(40, 40)
         wait_for(lambda: min(hw.wheel_tachos_deg()) > 60, 10, what="the wheels to turn")
         before = hw.wheel_tachos_deg()
@@ -206,24 +211,24 @@ def test_robot_role_over_nxt_reconnects(router: str, ns: str, tmp_path: Path) ->
         bus.subscribe(keys.robot_status, lambda _k, p: status.post("s", RobotStatus.decode(p)))
         wait_for(lambda: bool(bus.alive(keys.alive("robot"), 0.5)), 40, what="the robot")
 
-        def cmd(**request) -> dict:
-            return decode_reply(bus.get(keys.nav_cmd, payload=msgpack.packb(request),
-                                        timeout_s=60)[0])
+        def cmd(**request) -> NavReply:
+            return NavReply.decode(bus.get(keys.nav_cmd, payload=nav_payload(**request),
+                                           timeout_s=60)[0])
 
         scan = cmd(op="scan", directions=["N"], settle_s=0.5, window_s=0.3)
-        assert scan["ok"] and scan["blocked"] == {"N": True}
-        replies: list[dict] = []
+        assert scan.ok and letters(scan.blocked) == {"N": True}
+        replies: list[NavReply] = []
         moving = threading.Thread(target=lambda: replies.append(cmd(op="rotate", heading="S")))
         moving.start()
         wait_for(lambda: _latest(status) == "busy", 20, what="the rotation to start")
         os.kill(vb.pid, 9)  # the brick dies mid-move
         moving.join(20)
-        assert replies and not replies[0]["ok"] and replies[0]["error"] == "fault"
-        assert "brick" in replies[0]["detail"]
+        assert replies and not replies[0].ok and replies[0].error is NavError.FAULT
+        assert "brick" in (replies[0].detail or "")
         vb2 = spawn(vb_cmd, tmp_path / "vb2.log")
         wait_for(lambda: _latest(status, "link") == "connected", 30, what="the reconnect")
         again = cmd(op="scan", directions=["N"], settle_s=0.5, window_s=0.3)
-        assert again["ok"] and again["blocked"] == {"N": True}  # a fresh world, a fresh robot
+        assert again.ok and letters(again.blocked) == {"N": True}  # a fresh world, a fresh robot
         robot.send_signal(2)
         assert robot.wait(15) == 0
     finally:

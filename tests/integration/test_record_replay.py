@@ -12,7 +12,7 @@ import numpy as np
 from common.bus import SessionOptions, open_bus
 from common.keys import Keys
 from common.procs import gridnav_command, spawn, stop, wait_for
-from services.recorder import channels_of
+from services.recording.record import channels_of
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -8,13 +8,11 @@ import subprocess
 import time
 from pathlib import Path
 
-import msgpack
-
 from common.bus import Inbox, SessionOptions, open_bus
 from common.keys import Keys
-from common.messages import Odom, RobotStatus, SimClock, SimTruth
+from common.messages import NavReply, Odom, RobotStatus, SimClock, SimTruth
 from common.procs import gridnav_command, spawn, stop, wait_for
-from services.robot.commands import decode_reply
+from tests.support.nav import letters, nav_payload
 
 REPO = Path(__file__).resolve().parents[2]
 CELL_M = 0.30
@@ -34,10 +32,10 @@ def test_nav_cmd_against_sim_truth(router, ns, tmp_path):
         wait_for(lambda: bus.alive(keys.alive("robot"), 0.5) == [keys.alive("robot")], 30,
                  what="the robot's liveliness token")
 
-        def cmd(**request) -> dict:
-            replies = bus.get(keys.nav_cmd, payload=msgpack.packb(request), timeout_s=60)
+        def cmd(**request) -> NavReply:
+            replies = bus.get(keys.nav_cmd, payload=nav_payload(**request), timeout_s=60)
             assert len(replies) == 1, log.read_text()
-            return decode_reply(replies[0])
+            return NavReply.decode(replies[0])
 
         def truth_cell(at_s: float) -> tuple[int, int]:
             """The cell in the sim/truth the role published with its reply at ``at_s``."""
@@ -49,14 +47,14 @@ def test_nav_cmd_against_sim_truth(router, ns, tmp_path):
             raise AssertionError(f"no sim/truth at {at_s} s")
 
         scan = cmd(op="scan")
-        assert scan["ok"] and scan["blocked"] == {"S": False, "E": False, "N": True, "W": False}
-        assert cmd(op="rotate", heading="E")["ok"]
+        assert scan.ok and letters(scan.blocked) == {"S": False, "E": False, "N": True, "W": False}
+        assert cmd(op="rotate", heading="E").ok
         moved = cmd(op="advance")
-        assert moved["ok"] and moved["cell"] == [6, 2]
-        assert truth_cell(moved["t_s"]) == (6, 2)
+        assert moved.ok and moved.cell == (6, 2)
+        assert truth_cell(moved.t_s) == (6, 2)
         again = cmd(op="scan")
-        assert again["blocked"] == {"S": False, "E": True, "N": False, "W": False}
-        assert again["t_s"] > scan["t_s"] + 12  # simulated seconds: 4 x (2 s + 1 s) each
+        assert letters(again.blocked) == {"S": False, "E": True, "N": False, "W": False}
+        assert again.t_s > scan.t_s + 12  # simulated seconds: 4 x (2 s + 1 s) each
         assert odoms.get(10) is not None
         proc.send_signal(signal.SIGINT)
         assert proc.wait(10) == 0, log.read_text()

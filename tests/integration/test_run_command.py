@@ -12,7 +12,7 @@ import pytest
 
 from common.mapfile import load_map
 from common.procs import gridnav_command, stop, wait_for
-from services.mapping.wavefront import distance_field
+from common.wavefront import distance_field
 
 REPO = Path(__file__).resolve().parents[2]
 REPORT_KEYS = {"reached", "reason", "start", "goal", "moves", "path", "scans", "replans",
@@ -157,7 +157,7 @@ def test_a_killed_mapping_role_is_restarted_and_recovers_the_map(ns: str, tmp_pa
         wait_for(lambda: "moves 3" in proc.stdout.readline(), 120, what="three moves")
         state = out / "logs" / "mapping-state.bin"
         from common.messages import GridState
-        from services.mapping.grid import GridModel
+        from common.grid_model import GridModel
 
         saved = GridModel.from_state(GridState.decode(state.read_bytes()))
         assert saved.blocked_cells()  # cones seen before the kill

@@ -24,6 +24,7 @@ from common.errors import BusError
 from common.keys import Keys
 from common.messages import CmdVel, SimTruth
 from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+from tests.support.nav import nav_payload
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -96,7 +97,7 @@ def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path, auth: 
             return t.x_m, t.y_m, t.yaw_rad
 
         start = pose()
-        rotate = msgpack.packb({"op": "rotate", "heading": "E"})
+        rotate = nav_payload(op="rotate", heading="E")
         # 1. No credentials: no session at all.
         with pytest.raises(BusError):
             open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=2))

@@ -15,6 +15,7 @@ import pytest
 from common.bus import SessionOptions, open_bus
 from common.keys import Keys
 from common.procs import gridnav_command, spawn, stop, wait_for
+from tests.support.nav import nav_payload
 
 REPO = Path(__file__).resolve().parents[2]
 ZENOH = shutil.which("zenoh", path=str(Path(sys.executable).parent))
@@ -39,8 +40,7 @@ def test_zenoh_subscribe_prints_decoded_odometry(router: str, ns: str, tmp_path:
     bus = open_bus(SessionOptions(connect=(router,)))
     try:
         wait_for(lambda: bool(bus.alive(keys.alive("robot"), 0.5)), 30, what="the robot")
-        done = bus.get(keys.nav_cmd, payload=msgpack.packb({"op": "rotate", "heading": "E"}),
-                       timeout_s=60)
+        done = bus.get(keys.nav_cmd, payload=nav_payload(op="rotate", heading="E"), timeout_s=60)
         assert done and msgpack.unpackb(done[0])["ok"]
         wait_for(lambda: any('"gridnav.Odom"' in line for line in lines), 30,
                  what="a decoded nxt/odom line")
@@ -49,9 +49,9 @@ def test_zenoh_subscribe_prints_decoded_odometry(router: str, ns: str, tmp_path:
         assert abs(odom["x_m"] - 1.65) < 0.05  # the start cell's middle, (5 + 0.5) * 0.30 m
         # The encoder too: a nav/cmd from the command line, the reply decoded.
         res = subprocess.run(_zenoh(router, "get", "-s", keys.nav_cmd, "--value",
-                                    '{"op": "scan", "directions": ["N"], "settle_s": 0.2, '
-                                    '"window_s": 0.2}', "--encoder", "msgpack",
-                                    "--decoder", "msgpack"),
+                                    '{"_s": "gridnav.NavRequest", "_v": 1, "op": "scan", '
+                                    '"directions": ["N"], "settle_s": 0.2, "window_s": 0.2}',
+                                    "--encoder", "msgpack", "--decoder", "msgpack"),
                              capture_output=True, text=True, timeout=60)
         reply = json.loads(res.stdout.strip().splitlines()[-1])
         assert reply["ok"] and reply["blocked"] == {"N": True}

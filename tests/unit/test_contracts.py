@@ -7,8 +7,9 @@ import threading
 import pytest
 
 from common import keys as K
-from common.bus import Inbox, MemoryBus, key_matches
-from common.clock import ClockStalled, SimClock, WallClock
+from common.bus import Inbox
+from tests.support.memory_bus import MemoryBus, key_matches
+from common.clock import ClockStalled, FollowingClock, WallClock
 from common.errors import ConfigError
 from common.keys import Keys
 
@@ -34,7 +35,7 @@ def test_key_matching() -> None:
 
 
 def test_sim_clock_waits_on_simulated_time() -> None:
-    clock = SimClock(stall_timeout_s=5)
+    clock = FollowingClock(stall_timeout_s=5)
     done = threading.Event()
 
     def waiter() -> None:
@@ -53,7 +54,7 @@ def test_sim_clock_waits_on_simulated_time() -> None:
 
 
 def test_sim_clock_stall_and_stop() -> None:
-    clock = SimClock(stall_timeout_s=0.2)
+    clock = FollowingClock(stall_timeout_s=0.2)
     with pytest.raises(ClockStalled):
         clock.sleep(1.0)
     stop = threading.Event()
@@ -85,7 +86,7 @@ def test_sim_clock_follows_the_bus() -> None:
     from common.messages import SimClock as SimClockMsg
 
     net = MemoryBus()
-    clock = SimClock()
+    clock = FollowingClock()
     bad: list[Exception] = []
     follow_sim_clock(net.attach(), Keys("u").sim_clock, clock, bad.append)
     sender = net.attach()

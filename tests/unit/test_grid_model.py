@@ -9,9 +9,9 @@ import pytest
 
 from common.mapfile import load_map
 from common.messages import GridDelta, GridState
-from services.mapping.grid import PERMANENT, GridModel
-from services.mapping.gridgen import random_grid
-from services.mapping.wavefront import reference_distance_field
+from common.grid_model import PERMANENT, GridModel
+from tests.support.grids import random_grid
+from common.wavefront import reference_distance_field
 
 REPO = Path(__file__).resolve().parents[2]
 

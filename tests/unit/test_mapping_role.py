@@ -10,12 +10,13 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.bus import Inbox, MemoryBus
+from common.bus import Inbox
+from tests.support.memory_bus import MemoryBus
 from common.keys import Keys
 from common.mapfile import load_map
 from common.messages import ForgetTick, GridDelta, GridState, Observation, Odom, decode_any
-from services.mapping.grid import GridModel
-from services.mapping.service import MappingRole
+from common.grid_model import GridModel
+from services.mapping.mapping_role import MappingRole
 
 REPO = Path(__file__).resolve().parents[2]
 

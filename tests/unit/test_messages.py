@@ -8,10 +8,11 @@ import msgpack
 import numpy as np
 import pytest
 
+from common.cells import Heading
 from common.errors import MessageError
 from common.messages import (SCHEMAS, Angle, CmdVel, ForgetTick, GridDelta, GridState,
-                             JointStates, Light, NavStatus, Observation, Odom, RobotStatus, SimClock,
-                             SimTruth, Sonar, decode_any)
+                             JointStates, Light, NavError, NavOp, NavReply, NavRequest, NavStatus,
+                             Observation, Odom, RobotStatus, SimClock, SimTruth, Sonar, decode_any)
 
 SAMPLES = [
     Odom(t_s=1.5, x_m=0.3, y_m=-0.6, yaw_rad=1.57, v_mps=0.1, w_radps=-0.2),
@@ -32,6 +33,11 @@ SAMPLES = [
               field=b"", replans=0),
     NavStatus(state="moving", cell=(1, 2), heading="N", path=((1, 2), (1, 3)), moves=4,
               outcome=None),
+    NavRequest(op=NavOp.SCAN, id="nav-7", directions=(Heading.S, Heading.N), settle_s=0.1,
+               window_s=0.3),
+    NavReply(ok=False, cell=(5, 2), heading=Heading.E, t_s=12.5, op=NavOp.SCAN, id=7,
+             error=NavError.NAVIGATION_GONE, detail="the navigation role is gone",
+             blocked={Heading.S: False, Heading.N: True}, range_cm={Heading.S: 255, Heading.N: 24}),
 ]
 
 
@@ -103,3 +109,34 @@ def test_grid_state_guards_its_arrays() -> None:
         bomb.distance_field()
     with pytest.raises(MessageError):
         GridState.decode(msgpack.packb(_body(state) | {"rows": 0}))
+
+
+def test_nav_cmd_requests_are_checked() -> None:
+    def request(**fields) -> NavRequest:
+        return NavRequest.decode(msgpack.packb({"_s": "gridnav.NavRequest", "_v": 1, **fields}))
+
+    assert request(op="rotate", heading="e").heading is Heading.E  # typed by hand: lower case
+    assert request(op="advance", guard=True).guard
+    assert request(op="scan").directions is None  # the robot's default: the seed's S, E, N, W
+    for fields, why in (({"op": "fly"}, "expected one of rotate, advance"),
+                        ({"op": "rotate"}, "rotate needs a heading"),
+                        ({"op": "rotate", "heading": "NE"}, "expected one of N, E, S, W"),
+                        ({"op": "scan", "directions": []}, "directions"),
+                        ({"op": "scan", "directions": ["N"] * 9}, "directions"),
+                        ({"op": "scan", "settle_s": -1.0}, "settle_s"),
+                        ({"op": "scan", "window_s": 31}, "window_s"),
+                        ({"op": "stop", "id": [1]}, "NavRequest.id"),
+                        ({"op": "stop", "id": True}, "NavRequest.id")):
+        with pytest.raises(MessageError, match=why):
+            request(**fields)
+
+
+def test_nav_cmd_replies_carry_codes_not_prose() -> None:
+    reply = next(m for m in SAMPLES if isinstance(m, NavReply))
+    body = _body(reply)
+    # On the wire: plain strings a client in any language reads.
+    assert body["error"] == "navigation_gone" and body["heading"] == "E"
+    assert body["blocked"] == {"S": False, "N": True}
+    assert list(NavReply.decode(reply.encode()).blocked) == [Heading.S, Heading.N]  # in order
+    with pytest.raises(MessageError, match="expected one of bad_request"):
+        NavReply.decode(msgpack.packb(body | {"error": "the navigation role is gone"}))

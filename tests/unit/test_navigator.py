@@ -6,14 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from common.grid import Heading
+from common.cells import Heading
+from common.grid_model import GridModel
 from common.mapfile import MapSpec, load_map, parse_map
-from services.mapping.grid import GridModel
-from services.mapping.wavefront import distance_field
-from services.navigation.local import LocalMap, LocalRobot
+from common.messages import NavOp, NavReply, NavRequest
+from common.simworld import SimParams, Simulator
+from common.wavefront import distance_field
 from services.navigation.navigator import Navigator, NavParams, NavResult, Strategy
 from services.robot.primitives import Motion
-from services.robot.sim import SimParams, Simulator
+from tests.support.inprocess import LocalMap, LocalRobot
 
 REPO = Path(__file__).resolve().parents[2]
 MAPS = REPO / "config" / "maps"
@@ -27,17 +28,17 @@ class RecordingRobot(LocalRobot):
         self.seen_free: set[tuple[int, int]] = set()
         self.unseen_advances: list[tuple[int, int]] = []
 
-    def command(self, request: dict) -> dict:
-        if request["op"] == "advance":
+    def command(self, request: NavRequest) -> NavReply:
+        if request.op is NavOp.ADVANCE:
             target = self.motion.heading.step(self.motion.cell)
             if target not in self.seen_free:
                 self.unseen_advances.append(target)
         reply = super().command(request)
-        if request["op"] == "scan":
-            for d, blocked in reply["blocked"].items():
+        if request.op is NavOp.SCAN and reply.blocked is not None:
+            for d, blocked in reply.blocked.items():
                 if not blocked:
-                    self.seen_free.add(Heading[d].step(self.motion.cell))
-        if request["op"] == "advance" and reply["ok"]:
+                    self.seen_free.add(d.step(self.motion.cell))
+        if request.op is NavOp.ADVANCE and reply.ok:
             self.seen_free.clear()
         return reply
 

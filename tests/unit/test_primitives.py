@@ -8,11 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from common.grid import Heading, in_bounds
+from common.cells import Heading, in_bounds
 from common.mapfile import load_map, parse_map
+from common.messages import NavError
+from common.simworld import SimParams, Simulator
+from services.robot.drive import run
+from services.robot.motion_params import MotionParams
 from services.robot.odometry import wrap_rad
-from services.robot.primitives import Motion, MotionParams, run
-from services.robot.sim import SimParams, Simulator
+from services.robot.primitives import Motion
+from tests.support.nav import letters
 
 REPO = Path(__file__).resolve().parents[2]
 SEED_MAP = load_map(REPO / "config/mappa.yaml")
@@ -81,14 +85,14 @@ def test_advance_refuses_to_leave_the_arena() -> None:
     spec = parse_map("size: {rows: 2, cols: 2}\nstart: [0, 1]\ngoal: [1, 0]\n")
     sim, m = setup(spec, noise=False)
     outcome = run(m, m.advance())
-    assert not outcome.ok and outcome.error == "blocked"
+    assert not outcome.ok and outcome.error is NavError.BLOCKED
     assert sim.true_cell() == (0, 1) and sim.state.wheel_radps == [0.0, 0.0]
 
 
 def test_advance_without_a_line_stops_with_no_line() -> None:
     sim, m = setup(OPEN, noise=False, line_threshold=99)
     outcome = run(m, m.advance())
-    assert not outcome.ok and outcome.error == "no_line"
+    assert not outcome.ok and outcome.error is NavError.NO_LINE
     assert sim.faults() == ()
 
 
@@ -97,21 +101,21 @@ def test_scan_on_the_seed_map_as_the_issue_says() -> None:
     sim, m = setup(SEED_MAP, noise=True, seed=2)
     t0 = sim.t_s
     first = run(m, m.scan())
-    assert first.blocked == {"S": False, "E": False, "N": True, "W": False}
-    assert list(first.blocked) == ["S", "E", "N", "W"]  # the seed's order
+    assert letters(first.blocked) == {"S": False, "E": False, "N": True, "W": False}
+    assert list(letters(first.blocked)) == ["S", "E", "N", "W"]  # the seed's order
     assert 4 * 3.0 <= sim.t_s - t0 < 4 * 3.0 + 4  # 2 s settle + 1 s window each
-    assert first.range_cm["N"] < 30
+    assert first.range_cm[Heading.N] < 30
     assert run(m, m.rotate(Heading.E)).ok and run(m, m.advance()).ok
     assert m.cell == (6, 2) == sim.true_cell()
     second = run(m, m.scan())
-    assert second.blocked == {"S": False, "E": True, "N": False, "W": False}
+    assert letters(second.blocked) == {"S": False, "E": True, "N": False, "W": False}
 
 
 def test_scan_timings_are_parameters() -> None:
     sim, m = setup(SEED_MAP, noise=True, seed=2)
     t0 = sim.t_s
     quick = run(m, m.scan([Heading.N], settle_s=0.3, window_s=0.2))
-    assert quick.blocked == {"N": True} and sim.t_s - t0 < 1.5
+    assert quick.blocked == {Heading.N: True} and sim.t_s - t0 < 1.5
 
 
 def test_center_recovers_an_offset() -> None:
@@ -127,7 +131,7 @@ def test_a_fault_stops_the_primitive() -> None:
     spec = parse_map("size: {rows: 3, cols: 3}\nstart: [1, 0]\ngoal: [0, 0]\nobstacles: [[1, 1]]\n")
     sim, m = setup(spec, noise=False)
     outcome = run(m, m.advance())  # drives into the cone: the sim sees the touch
-    assert not outcome.ok and outcome.error == "fault" and "cone" in outcome.detail
+    assert not outcome.ok and outcome.error is NavError.FAULT and "cone" in outcome.detail
     sim.tick(0.3)  # the motors were cut: after a short coast the wheels stand still
     assert sim.state.wheel_radps == pytest.approx([0.0, 0.0], abs=0.05)
 
@@ -174,7 +178,7 @@ def test_guarded_advance_stops_for_a_cone_that_appears() -> None:
                      "events: [{t: 0.6, add: [2, 2]}]\n")
     sim, m = setup(spec, noise=True, seed=2)
     outcome = run(m, m.advance(guard=True))
-    assert not outcome.ok and outcome.error == "blocked", outcome
+    assert not outcome.ok and outcome.error is NavError.BLOCKED, outcome
     assert m.cell == (2, 1) == sim.true_cell() and sim.faults() == ()
     assert max(map(abs, sim.offset_in_cell_m())) < 0.03
     # Without a cone, a guarded advance is an advance.

@@ -8,7 +8,7 @@ import pytest
 
 from common.errors import RobotConfigError
 from services.cli import main
-from services.robot.config import RobotConfig, load_robot_config, write_thresholds
+from common.robot_config import RobotConfig, load_robot_config, write_thresholds
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -9,7 +9,7 @@ import pytest
 
 from common.mapfile import load_map, parse_map
 from services.robot.odometry import Odometry, wrap_rad
-from services.robot.sim import SimParams, Simulator
+from common.simworld import SimParams, Simulator
 
 REPO = Path(__file__).resolve().parents[2]
 OPEN = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n")

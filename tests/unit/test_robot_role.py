@@ -9,16 +9,18 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from common.bus import MemoryBus
-from common.grid import Heading
+from common.cells import Heading
 from common.keys import Keys
 from common.mapfile import load_map
-from common.messages import Angle, CmdVel
+from common.messages import Angle, CmdVel, NavError, NavReply
 from common.procs import wait_for
-from services.robot.commands import decode_reply
-from services.robot.primitives import Motion, MotionParams
-from services.robot.service import RobotRole
-from services.robot.sim import SimParams, Simulator
+from common.simworld import SimParams
+from services.robot.motion_params import MotionParams
+from services.robot.primitives import Motion
+from services.robot.robot_role import RobotRole
+from services.robot.sim_backend import SimBackend
+from tests.support.memory_bus import MemoryBus
+from tests.support.nav import letters, nav_payload
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -27,7 +29,7 @@ REPO = Path(__file__).resolve().parents[2]
 def robot(request):
     speed = getattr(request, "param", 0.0)
     spec = load_map(REPO / "config/mappa.yaml")
-    sim = Simulator(spec, SimParams(), seed=3)
+    sim = SimBackend(spec, SimParams(), seed=3)
     motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
                     MotionParams())
     net = MemoryBus()
@@ -38,10 +40,10 @@ def robot(request):
     thread.start()
     client = net.attach()
 
-    def cmd(**request) -> dict:
-        replies = client.get(keys.nav_cmd, payload=msgpack.packb(request), timeout_s=60)
+    def cmd(**request) -> NavReply:
+        replies = client.get(keys.nav_cmd, payload=nav_payload(**request), timeout_s=60)
         assert len(replies) == 1
-        return decode_reply(replies[0])
+        return NavReply.decode(replies[0])
 
     yield role, sim, client, keys, cmd
     stop.set()
@@ -52,48 +54,51 @@ def robot(request):
 def test_the_issue_scenario_over_nav_cmd(robot) -> None:
     role, sim, client, keys, cmd = robot
     first = cmd(op="scan", id=7)
-    assert first["ok"] and first["id"] == 7 and first["cell"] == [5, 2] and first["heading"] == "N"
-    assert first["blocked"] == {"S": False, "E": False, "N": True, "W": False}
-    assert set(first["range_cm"]) == {"S", "E", "N", "W"}
-    assert cmd(op="rotate", heading="E")["heading"] == "E"
+    assert first.ok and first.id == 7 and first.cell == (5, 2) and first.heading is Heading.N
+    assert letters(first.blocked) == {"S": False, "E": False, "N": True, "W": False}
+    assert set(letters(first.range_cm)) == {"S", "E", "N", "W"}
+    assert cmd(op="rotate", heading="E").heading is Heading.E
     moved = cmd(op="advance")
-    assert moved["ok"] and moved["cell"] == [6, 2] and sim.true_cell() == (6, 2)
-    assert cmd(op="scan")["blocked"] == {"S": False, "E": True, "N": False, "W": False}
-    assert cmd(op="center")["ok"] and sim.true_cell() == (6, 2)
+    assert moved.ok and moved.cell == (6, 2) and sim.true_cell() == (6, 2)
+    assert letters(cmd(op="scan").blocked) == {"S": False, "E": True, "N": False, "W": False}
+    assert cmd(op="center").ok and sim.true_cell() == (6, 2)
 
 
 @pytest.mark.parametrize("robot", [1.0], indirect=True)  # real time: the scan takes 15 s
 def test_busy_then_stop_cancels_at_once(robot) -> None:
     role, sim, client, keys, cmd = robot
-    replies: list[dict] = []
+    replies: list[NavReply] = []
     scan = threading.Thread(target=lambda: replies.append(cmd(op="scan")))
     scan.start()
     wait_for(lambda: role._running is not None, 10, what="the scan to start")
     busy = cmd(op="advance")
-    assert not busy["ok"] and busy["error"] == "busy"
+    assert not busy.ok and busy.error is NavError.BUSY
     stopped = cmd(op="stop")
-    assert stopped["ok"]
+    assert stopped.ok
     scan.join(10)
-    assert replies and replies[0]["error"] == "stopped" and not replies[0]["ok"]
-    assert replies[0]["t_s"] < 5.0  # cancelled at once, not after the scan's 15 s
+    assert replies and replies[0].error is NavError.STOPPED and not replies[0].ok
+    assert replies[0].t_s < 5.0  # cancelled at once, not after the scan's 15 s
     assert role._running is None
 
 
 def test_bad_requests_get_bad_request_and_nothing_moves(robot) -> None:
     role, sim, client, keys, cmd = robot
     before = sim.wheel_tachos_deg()
-    for request in (b"", b"\xff\x00", msgpack.packb([1, 2]), msgpack.packb({"op": "fly"}),
-                    msgpack.packb({"op": "rotate", "heading": "NE"}),
-                    msgpack.packb({"op": "scan", "directions": "NESW"}),
-                    msgpack.packb({"op": "scan", "settle_s": float("nan")})):
-        reply = decode_reply(client.get(keys.nav_cmd, payload=request, timeout_s=10)[0])
-        assert not reply["ok"] and reply["error"] == "bad_request" and reply["detail"]
+    for request in (b"", b"\xff\x00", msgpack.packb([1, 2]), nav_payload(op="fly"),
+                    nav_payload(op="rotate", heading="NE"), nav_payload(op="rotate"),
+                    nav_payload(op="scan", directions="NESW"),
+                    nav_payload(op="scan", settle_s=float("nan")),
+                    nav_payload(op="scan", settle_s=31.0), nav_payload(op="advance", guard="yes"),
+                    msgpack.packb({"op": "scan"}),  # no schema: not a request
+                    msgpack.packb({"_s": "gridnav.NavRequest", "_v": 2, "op": "scan"})):
+        reply = NavReply.decode(client.get(keys.nav_cmd, payload=request, timeout_s=10)[0])
+        assert not reply.ok and reply.error is NavError.BAD_REQUEST and reply.detail
     for junk in (b"", b"\x93\x01", msgpack.packb({"_s": "gridnav.CmdVel", "_v": 1,
                                                   "linear_mps": float("nan"), "angular_radps": 0})):
         client.put(keys.cmd_vel, junk)
         client.put(keys.angle, junk)
     cmd(op="stop")  # a round trip: everything above has been handled
-    assert sim.wheel_tachos_deg() == before and role.bad_messages >= 13
+    assert sim.wheel_tachos_deg() == before and role.bad_messages >= 18
 
 
 def test_cmd_vel_drives_and_the_watchdog_stops_it(robot) -> None:
@@ -119,7 +124,7 @@ def test_angle_turns_the_sonar_mount(robot) -> None:
 def test_the_robot_halts_when_navigation_goes(robot) -> None:
     role, sim, client, keys, cmd = robot
     token = client.liveliness_token(keys.alive("navigation"))
-    replies: list[dict] = []
+    replies: list[NavReply] = []
     advance = threading.Thread(target=lambda: replies.append(cmd(op="rotate", heading="S")))
     advance.start()
     wait_for(lambda: role._running is not None and abs(sim.state.wheel_radps[0]) > 1, 10,
@@ -127,11 +132,12 @@ def test_the_robot_halts_when_navigation_goes(robot) -> None:
     t_gone = sim.t_s
     token.undeclare()  # as when the navigation process dies
     advance.join(10)
-    assert replies and replies[0]["error"] == "stopped"
-    assert replies[0]["t_s"] - t_gone <= 0.5  # halted within half a second of robot time
-    wait_for(lambda: sim.t_s > replies[0]["t_s"] + 0.3, 5, what="the coast to end")
+    # A code the navigation role acts on (it asks again once it is back), not a sentence.
+    assert replies and replies[0].error is NavError.NAVIGATION_GONE
+    assert replies[0].t_s - t_gone <= 0.5  # halted within half a second of robot time
+    wait_for(lambda: sim.t_s > replies[0].t_s + 0.3, 5, what="the coast to end")
     yaw = sim.state.yaw_rad
-    wait_for(lambda: sim.t_s > replies[0]["t_s"] + 1.3, 5, what="another second of robot time")
+    wait_for(lambda: sim.t_s > replies[0].t_s + 1.3, 5, what="another second of robot time")
     assert sim._power == [0, 0]  # and it stays still
     assert abs(sim.state.yaw_rad - yaw) < 0.01
 

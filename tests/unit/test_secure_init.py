@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from common.errors import ConfigError
-from services.secure import USERS, init
+from services.secure.credentials import USERS, init
 
 
 def _inline(config: Path, field: str) -> bytes:

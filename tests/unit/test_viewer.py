@@ -9,15 +9,15 @@ import cv2
 import numpy as np
 import pytest
 
-from common.bus import MemoryBus
+from tests.support.memory_bus import MemoryBus
 from common.keys import Keys
 from common.mapfile import load_map
 from common.messages import NavStatus, Odom, SimTruth
 from common.procs import wait_for
-from services.mapping.service import MappingRole
+from services.mapping.mapping_role import MappingRole
 from services.viewer import render as R
 from services.viewer.render import Scene, cell_center_px, render
-from services.viewer.service import ViewerRole
+from services.viewer.viewer_role import ViewerRole
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -107,8 +107,8 @@ def test_viewer_role_writes_map_png_and_a_video(tmp_path: Path) -> None:
     from common.messages import Observation
 
     pub.put(keys.map_observe, Observation(cells=((7, 2, True),)).encode())
-    wait_for(lambda: viewer.model is not None and viewer.model.blocked_cells() == [(7, 2)], 10,
-             what="the delta to reach the viewer")
+    wait_for(lambda: viewer.grid.model is not None and
+             viewer.grid.model.blocked_cells() == [(7, 2)], 10, what="the delta to reach the viewer")
     stop.set()
     thread.join(10)
     viewer.close()
@@ -138,7 +138,8 @@ def test_viewer_follows_the_sim_clock_and_is_ready_after_its_first_frame(tmp_pat
     watcher = net.attach()
     map_stop = threading.Event()
     try:
-        assert watcher.alive(keys.alive("viewer"), 0.1)  # up, listening
+        wait_for(lambda: bool(watcher.alive(keys.alive("viewer"), 0.1)), 10,
+                 what="the viewer to run")  # up, listening
         assert not watcher.alive(keys.alive(VIEWER_READY), 0.1)  # no map yet: nothing drawn
         mapping = MappingRole(net.attach(), keys, load_map(REPO / "config/mappa.yaml"))
         threading.Thread(target=mapping.run, args=(map_stop,), daemon=True).start()

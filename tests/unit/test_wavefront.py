@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.grid import Heading
-from services.mapping.gridgen import perfect_maze, random_grid
-from services.mapping.wavefront import (Wavefront, distance_field, follow, next_step,
+from common.cells import Heading
+from tests.support.grids import perfect_maze, random_grid
+from common.wavefront import (Wavefront, distance_field, follow, next_step,
                                         reference_distance_field)
 
 BACKENDS = ("python", "jit")

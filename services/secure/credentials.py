@@ -36,7 +36,7 @@ from common.errors import ConfigError, GridnavError
 
 USERS = ("navigation", "robot", "mapping", "viewer", "teleop", "monitor")
 SCHEMES = {"usrpwd": "tcp", "tls": "tls"}  # --auth -> the endpoints' scheme
-TEMPLATES = Path(__file__).resolve().parent.parent / "config" / "secure"
+TEMPLATES = Path(__file__).resolve().parents[2] / "config" / "secure"
 CA_DAYS, CERT_DAYS = 3650, 825
 
 

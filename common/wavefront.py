@@ -37,7 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from common.grid import STEP_ORDER, Cell, Heading, in_bounds
+from common.cells import STEP_ORDER, Cell, Heading, in_bounds
 
 logger = logging.getLogger(__name__)
 

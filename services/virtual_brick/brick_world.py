@@ -1,13 +1,13 @@
-"""A virtual NXT brick: the simulator's world behind nxt-python's socket (nxt-server) protocol.
+"""The virtual brick's world and firmware: the simulator, stepped in real time, behind NXT direct commands.
 
-``gridnav virtual-brick --map MAP.yaml --port P`` listens on 127.0.0.1:P by
-default. The protocol (nxt-python's socket backend, which an ``nxt-server``
-also speaks): bare telegrams with no length prefix; a ``0x98`` byte is
-answered with the connection type (``usb``), ``0x99`` closes. Telegrams are
-``[type][opcode][fields]``; replies ``[0x02][opcode][status][payload]``; types
-with bit 0x80 set want no reply. As no length is sent, requests are split by
-their opcode's known size (LS_WRITE carries its own). Byte layouts:
-``shared/NXT-FACTS.md``, checked against nxt-python 3.5.
+The world is the same :class:`common.simworld.Simulator` as the sim backend,
+stepped by its own thread; the firmware's state (motor outputs, sensor
+modes, the ultrasonic sensor's I2C registers) sits beside it, and
+:meth:`BrickWorld.execute` runs one direct-command telegram against both.
+Motor power turns the world's wheels and mount (ports, gear ratios and
+signs from the robot config), its tachos come back, its light sensor and
+sonar read its arena. Byte layouts: ``shared/NXT-FACTS.md``, checked against
+nxt-python 3.5.
 
 Implemented: SET/GET_OUTPUT_STATE, RESET_MOTOR_POSITION, SET_INPUT_MODE,
 GET_INPUT_VALUES (light: normalised 0..1023, brighter higher; data invalid
@@ -15,35 +15,19 @@ for 50 ms after SET_INPUT_MODE, as the firmware does, so clients' retry path
 runs), LS_WRITE / LS_GET_STATUS / LS_READ against the ultrasonic sensor's
 I2C registers, KEEP_ALIVE, GET_BATTERY_LEVEL, PLAY_TONE, STOP_SOUND,
 GET_FIRMWARE_VERSION and GET_DEVICE_INFO. Anything else: status 0xBE.
-
-The world is the same :class:`Simulator` as the sim backend, stepped in real
-time by its own thread; motor power turns its wheels and mount (ports, gear
-ratios and signs from the robot config), its tachos come back, its light
-sensor and sonar read its arena. Like a real brick it serves one connection
-at a time, and like a real brick it keeps its motors running if the
-connection drops.
 """
 
 from __future__ import annotations
 
-import logging
 import math
-import socket
 import struct
 import threading
 import time
 
-from services.robot.config import RobotConfig
-from services.robot.sim import Simulator
+from common.robot_config import RobotConfig
+from common.simworld import Simulator
+from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
 
-logger = logging.getLogger(__name__)
-
-# Request sizes after [type][opcode]; LS_WRITE (0x0F) is 3 + its tx length.
-REQUEST_SIZES = {0x03: 4, 0x04: 10, 0x05: 3, 0x06: 1, 0x07: 1, 0x08: 1, 0x0A: 2, 0x0B: 0,
-                 0x0C: 0, 0x0D: 0, 0x0E: 1, 0x10: 1, 0x88: 0, 0x9B: 0}
-LS_WRITE = 0x0F
-HANDSHAKE, CLOSE = 0x98, 0x99
-STATUS_OK, STATUS_UNKNOWN, STATUS_RANGE = 0x00, 0xBE, 0xC0
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
 MODE_ON = 0x01
@@ -59,10 +43,13 @@ US_FIELDS = {0x00: b"V1.0\0\0\0\0", 0x08: b"LEGO\0\0\0\0", 0x10: b"Sonar\0\0\0",
 class BrickWorld:
     """The simulator and the brick's own state (outputs, inputs, I2C), behind one lock."""
 
-    def __init__(self, sim: Simulator, config: RobotConfig, speed: float = 1.0) -> None:
+    def __init__(self, sim: Simulator, config: RobotConfig, speed: float = 1.0,
+                 name: str = "gridnav-vnxt") -> None:
         self.sim = sim
         self.config = config
         self.speed = speed
+        self.name = name
+        self.telegrams = 0
         self.lock = threading.Lock()
         self.outputs = {p: [0, 0, 0, 0, RUN_IDLE, 0] for p in range(3)}  # power, mode, reg, turn, run, limit
         self.offsets = {p: [0.0, 0.0] for p in range(3)}  # block, rotation reset points
@@ -80,7 +67,8 @@ class BrickWorld:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(5)
+        if self._thread.is_alive():
+            self._thread.join(5)
 
     def _run(self) -> None:
         wall0, t0 = time.monotonic(), self.sim.t_s
@@ -142,91 +130,15 @@ class BrickWorld:
             data = b""
         return (data + b"\0" * n)[:n]
 
+    def execute(self, t: bytes) -> bytes:
+        """One request telegram, as the firmware runs it; the reply telegram.
 
-class VirtualBrick:
-    """The TCP server: one connection at a time, telegrams in, replies out."""
-
-    def __init__(self, world: BrickWorld, host: str = "127.0.0.1", port: int = 2727,
-                 name: str = "gridnav-vnxt") -> None:
-        self.world = world
-        self.name = name
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind((host, port))
-        self.sock.listen(1)
-        self.sock.settimeout(0.2)
-        self.address = self.sock.getsockname()
-        self.telegrams = 0
-
-    def serve(self, stop: threading.Event) -> None:
-        self.world.start()
-        logger.info("virtual brick on %s:%d", *self.address)
-        try:
-            while not stop.is_set():
-                try:
-                    conn, peer = self.sock.accept()
-                except socket.timeout:
-                    continue
-                logger.info("client %s:%d connected", *peer)
-                try:
-                    self._session(conn, stop)
-                except OSError as exc:
-                    logger.info("client %s:%d dropped: %s", peer[0], peer[1], exc)
-                finally:
-                    conn.close()
-                logger.info("client %s:%d gone", *peer)
-        finally:
-            self.sock.close()
-            self.world.stop()
-
-    def _session(self, conn: socket.socket, stop: threading.Event) -> None:
-        # Small telegrams would wait ~40 ms for delayed ACKs without these.
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        quickack = getattr(socket, "TCP_QUICKACK", None)
-        conn.settimeout(0.2)
-        buf = b""
-        while not stop.is_set():
-            try:
-                chunk = conn.recv(4096)
-            except socket.timeout:
-                continue
-            if quickack is not None:
-                conn.setsockopt(socket.IPPROTO_TCP, quickack, 1)
-            if not chunk:
-                return
-            buf += chunk
-            while buf:
-                if buf[0] == HANDSHAKE:
-                    conn.sendall(b"usb")
-                    buf = buf[1:]
-                    continue
-                if buf[0] == CLOSE:
-                    return
-                if len(buf) < 2:
-                    break
-                opcode = buf[1]
-                if opcode == LS_WRITE:
-                    size = 3 + buf[3] if len(buf) >= 4 else None
-                else:
-                    size = REQUEST_SIZES.get(opcode, -1)
-                if size == -1:  # unknown: its length is unknown too, so drop the rest
-                    if not buf[0] & 0x80:
-                        conn.sendall(bytes((0x02, opcode, STATUS_UNKNOWN)))
-                    buf = b""
-                    break
-                if size is None or len(buf) < 2 + size:
-                    break  # wait for the rest
-                telegram, buf = buf[:2 + size], buf[2 + size:]
-                reply = self.handle(telegram)
-                if not telegram[0] & 0x80:
-                    conn.sendall(reply)
-
-    def handle(self, t: bytes) -> bytes:
-        """One request telegram; the reply telegram (sent only if the type asks for one)."""
+        The reply is sent only if the telegram's type asks for one.
+        """
         self.telegrams += 1
         opcode = t[1]
         body = t[2:]
-        w = self.world
+        w = self
         status, payload = STATUS_OK, b""
         with w.lock:
             if opcode == 0x04:  # SET_OUTPUT_STATE

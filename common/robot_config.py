@@ -1,7 +1,8 @@
 """The robot config file: ports, geometry, gears and signs, thresholds of a real NXT.
 
-Every key is optional (``config/robot.yaml`` shows the defaults); a bad
-config gets the same one-line errors as map files.
+A contract shared by the robot role (which drives the brick) and the virtual
+brick (which plays one). Every key is optional (``config/robot.yaml`` shows
+the defaults); a bad config gets the same one-line errors as map files.
 """
 
 from __future__ import annotations
@@ -51,8 +52,13 @@ class RobotConfig:
     tacho_hz: float = 30.0
     path: str = field(default="<defaults>", compare=False)
 
+    def geometry(self) -> dict[str, float]:
+        """The body's measurements, as the simulator's and the primitives' parameters name them."""
+        return {"wheel_radius_m": self.wheel_radius_m, "axle_track_m": self.axle_track_m,
+                "light_offset_m": self.light_offset_m}
 
-class _Validator(FieldValidator):
+
+class _RobotConfigValidator(FieldValidator):
     error = RobotConfigError
 
     def config(self, doc: dict) -> RobotConfig:
@@ -101,13 +107,13 @@ def load_robot_config(path: str | Path | None) -> RobotConfig:
         return RobotConfig()
     doc = load_yaml_mapping(read_file(path, RobotConfigError), str(path), RobotConfigError,
                             "robot configs")
-    return _Validator(str(path)).config(doc)
+    return _RobotConfigValidator(str(path)).config(doc)
 
 
 def write_thresholds(path: str | Path, line_level: int, cone_distance_cm: int) -> None:
     """Set the two thresholds in a config file, keeping its comments and layout."""
     p = Path(path)
-    text = p.read_text() if p.exists() else Path(__file__).resolve().parents[2].joinpath(
+    text = p.read_text() if p.exists() else Path(__file__).resolve().parents[1].joinpath(
         "config", "robot.yaml").read_text()
     for key, value in (("line_level", line_level), ("cone_distance_cm", cone_distance_cm)):
         pattern = re.compile(rf"^(\s*{key}:\s*)[^\s#]+", re.M)

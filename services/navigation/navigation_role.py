@@ -1,7 +1,7 @@
 """The navigation role: the mission, over Zenoh.
 
 Waits for the mapping and robot roles (their liveliness tokens), fetches
-the grid (a ``GridState`` query on ``map/grid``) and keeps a replica of it,
+the grid and keeps a replica of it (:class:`common.grid_replica.GridReplica`),
 then runs the :class:`Navigator`: motion commands as queries on ``nav/cmd``,
 observations and forget ticks as queries on ``map/observe`` and ``map/tick``
 (answered with the resulting ``GridDelta``, applied to the replica before the
@@ -9,34 +9,33 @@ next replan). Deltas published on ``map/grid`` by others are applied too; a
 gap in revisions fetches the full state again.
 
 Outputs: ``nav/status`` (NavStatus) on every change of state, and the final
-one with the outcome; liveliness token ``alive/navigation``. Exit code 0 when
-the goal was reached (or the role was told to stop), 3 when not
-(unreachable, or ``--max-sim-time`` passed), 1 on anything else.
+one with the outcome and the cells visited; liveliness token
+``alive/navigation`` while it runs. Exit code 0 when the goal was reached (or
+the role was told to stop), 3 when not (unreachable, or ``--max-sim-time``
+passed), 1 on anything else.
 """
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import logging
 import os
-import resource
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
-import msgpack
-
-from common.bus import Bus, Inbox
-from common.errors import BusError, GridnavError, MessageError
-from common.grid import Heading
+from common.bus import Bus
+from common.cells import Heading
+from common.errors import GridnavError, MessageError
+from common.grid_model import GridModel
+from common.grid_replica import GridReplica
 from common.keys import Keys
+from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import ForgetTick, GridDelta, GridState, NavStatus, Observation, decode_any
-from services.mapping.grid import GridModel
-from services.navigation.navigator import (NavigationError, Navigator, NavParams, NavResult)
-from services.robot.commands import decode_reply
+from common.messages import ForgetTick, GridDelta, NavOp, NavReply, NavRequest, NavStatus, \
+    Observation
+from services.navigation.navigator import NavigationError, Navigator, NavParams, NavResult
 
 logger = logging.getLogger(__name__)
 
@@ -60,9 +59,10 @@ class ZenohRobotLink:
         self._count = 0
         self.warn = RateLimitedWarning(logger)
 
-    def command(self, request: dict) -> dict:
+    def command(self, request: NavRequest) -> NavReply:
         self._count += 1
-        payload = msgpack.packb({**request, "id": f"{self._prefix}-{self._count}"})
+        op = request.op.value
+        payload = dataclasses.replace(request, id=f"{self._prefix}-{self._count}").encode()
         deadline = time.monotonic() + self.timeout_s
         while True:
             sent = time.monotonic()
@@ -71,55 +71,33 @@ class ZenohRobotLink:
                 break
             waited = time.monotonic() - (deadline - self.timeout_s)
             if time.monotonic() > deadline:
-                raise NavigationError(f"no reply from the robot to {request.get('op')}")
+                raise NavigationError(f"no reply from the robot to {op}")
             if waited > 30.0:  # a long scan in real time takes ~13 s: that is no news
                 self.warn.warn("retry", "no reply from the robot to %s for %.0f s: still asking",
-                               request.get("op"), waited)
+                               op, waited)
             else:
-                logger.debug("no reply from the robot to %s yet: asking again", request.get("op"))
+                logger.debug("no reply from the robot to %s yet: asking again", op)
             # With the robot out of reach a query ends at once: pace the retries.
             time.sleep(max(0.0, min(0.5, self.retry_s - (time.monotonic() - sent))))
         try:
-            return decode_reply(replies[0])
+            return NavReply.decode(replies[0])
         except MessageError as exc:
             raise NavigationError(f"bad reply from the robot: {exc}") from None
 
 
 class ZenohMapLink:
-    """A replica of the mapping role's grid, kept up to date."""
+    """The mapping role, as the navigator sees it: a replica, observations and ticks as queries."""
 
-    def __init__(self, bus: Bus, keys: Keys, timeout_s: float = 30.0) -> None:
-        self.bus, self.keys, self.timeout_s = bus, keys, timeout_s
-        self._pending = Inbox()
+    def __init__(self, replica: GridReplica, timeout_s: float = 30.0) -> None:
+        self.replica, self.timeout_s = replica, timeout_s
+        self.bus, self.keys = replica.bus, replica.keys
         self.warn = RateLimitedWarning(logger)
-        bus.subscribe(keys.map_grid, lambda _k, p: self._pending.post("grid", p))
-        self._model = self._fetch()
-        self.resyncs = 0
-
-    def _fetch(self) -> GridModel:
-        deadline = time.monotonic() + self.timeout_s
-        while time.monotonic() < deadline:
-            replies = self.bus.get(self.keys.map_grid, timeout_s=2.0)
-            if replies:
-                return GridModel.from_state(GridState.decode(replies[0]))
-        raise BusError(f"the mapping role did not answer map/grid within {self.timeout_s} s")
 
     @property
     def model(self) -> GridModel:
-        for _, payload in self._pending.drain():
-            try:
-                msg = decode_any(payload, GridDelta, GridState)
-            except MessageError as exc:
-                self.warn.warn("grid", "dropped a bad map/grid message: %s", exc)
-                continue
-            if isinstance(msg, GridDelta):
-                self._apply(msg)
-        return self._model
-
-    def _apply(self, delta: GridDelta) -> None:
-        if not self._model.apply_delta(delta):
-            self.resyncs += 1
-            self._model = self._fetch()
+        self.replica.update(lambda exc: self.warn.warn("grid", "dropped a bad map/grid message: %s",
+                                                       exc))
+        return self.replica.sync(self.timeout_s)
 
     def _update(self, key: str, payload: bytes) -> None:
         # Retried while the mapping role is away (restarting): it answers again,
@@ -131,10 +109,11 @@ class ZenohMapLink:
                 break
             if time.monotonic() > deadline:
                 raise NavigationError(f"the mapping role did not answer {key} for "
-                                      f"{self.timeout_s} s")
+                                      f"{self.timeout_s:g} s")
             self.warn.warn("mapping_away", "the mapping role does not answer %s: retrying", key)
         self.model  # apply what others published first  # noqa: B018
-        self._apply(GridDelta.decode(replies[0]))
+        self.replica.apply(GridDelta.decode(replies[0]))
+        self.replica.sync(self.timeout_s)
 
     def observe(self, cells: list[tuple[int, int, bool]]) -> None:
         if cells:
@@ -146,45 +125,42 @@ class ZenohMapLink:
 
 
 class NavigationRole:
+    """Runs the mission for ``spec`` against the robot and mapping roles on the bus."""
+
     def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, params: NavParams,
                  heading: Heading = Heading.N, wait_s: float = 30.0,
-                 result_path: str | None = None,
                  wait_for: tuple[str, ...] = ("mapping", "robot")) -> None:
         self.bus, self.keys, self.spec, self.params = bus, keys, spec, params
         self.heading = heading
-        self.result_path = result_path
-        self.result: NavResult | None = None
-        self._token = bus.liveliness_token(keys.alive("navigation"))
-        self._wait_for_roles(wait_s, list(wait_for))
+        self.wait_s = wait_s
+        self.wait_for = wait_for
+        self.replica = GridReplica(bus, keys)
+        self.replica.follow()
         self.robot = ZenohRobotLink(bus, keys)
-        self.grid = ZenohMapLink(bus, keys)
+        self.grid = ZenohMapLink(self.replica)
         self.navigator = Navigator(self.robot, self.grid, spec.start, spec.goal, heading,
                                    spec.unknown_map, params, on_status=self._on_status)
-        self.error: str | None = None
-
-    def _wait_for_roles(self, wait_s: float, missing: list[str]) -> None:
-        deadline = time.monotonic() + wait_s
-        while missing:
-            missing = [r for r in missing if not self.bus.alive(self.keys.alive(r), 0.5)]
-            if missing and time.monotonic() > deadline:
-                raise BusError(f"no {' and no '.join(missing)} role answered within {wait_s} s "
-                               f"(namespace {self.keys.ns or 'none'})")
 
     def _status(self, nav: Navigator, state: str, outcome: str | None = None,
                 detail: str | None = None) -> NavStatus:
         planned = nav.planned_path() if outcome is None else []
         return NavStatus(state=state, cell=nav.cell, heading=nav.heading.value,
                          t_s=round(nav.sim_time_s, 4), path=tuple(planned), moves=nav.moves,
-                         scans=nav.scans, replans=nav.model.replans, outcome=outcome,
+                         scans=nav.scans, replans=self.replica.model.replans
+                         if self.replica.model is not None else 0, outcome=outcome,
                          visited=tuple(nav.path) if outcome else (), start=nav.start,
                          goal=nav.goal, strategy=self.params.strategy.value, detail=detail)
 
     def _on_status(self, nav: Navigator, state: str) -> None:
         if state in EXIT_CODES:
             return  # the final status goes out from run(), with the outcome
-        self.bus.put(self.keys.nav_status, self._status(nav, state).encode())
+        self.bus.put(self.keys.nav_status, self._status(nav, state).encode(), lossless=True)
 
     def run(self, stop: threading.Event) -> int:
+        self._token = self.bus.liveliness_token(self.keys.alive("navigation"))
+        if not wait_for_roles(self.bus, self.keys, self.wait_for, self.wait_s, stop):
+            return 0
+        self.replica.sync(self.wait_s)
         box: dict[str, Any] = {}
 
         def mission() -> None:
@@ -203,7 +179,7 @@ class NavigationRole:
                 # Cancel what the robot is doing now: the mission's pending
                 # command then returns with 'stopped'.
                 try:
-                    self.robot.command({"op": "stop"})
+                    self.robot.command(NavRequest(op=NavOp.STOP))
                 except NavigationError:
                     pass
                 worker.join(10)
@@ -217,24 +193,13 @@ class NavigationRole:
         else:
             outcome, detail = "error", box.get("error", "the mission thread did not finish")
         final = self._status(nav, outcome, outcome=outcome, detail=detail)
-        self.bus.put(self.keys.nav_status, final.encode())
-        self._write_result(final)
+        self.bus.put(self.keys.nav_status, final.encode(), lossless=True)
         logger.info("mission %s: %d moves, %d scans, %d replans, %.1f s simulated%s", outcome,
-                    nav.moves, nav.scans, nav.model.replans, nav.sim_time_s,
+                    nav.moves, nav.scans, final.replans, nav.sim_time_s,
                     f" ({detail})" if detail else "")
         if outcome == "error":
             return 1
         return EXIT_CODES[outcome]
-
-    def _write_result(self, final: NavStatus) -> None:
-        if not self.result_path:
-            return
-        body = {"outcome": final.outcome, "detail": final.detail, "start": list(final.start),
-                "goal": list(final.goal), "moves": final.moves, "scans": final.scans,
-                "replans": final.replans, "sim_time_s": final.t_s,
-                "path": [list(c) for c in final.visited], "strategy": final.strategy,
-                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
-        Path(self.result_path).write_text(json.dumps(body))
 
     def close(self) -> None:
         self.bus.close()

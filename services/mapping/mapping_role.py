@@ -9,7 +9,8 @@ Inputs:
   a client knows its replica is up to date before it replans.
 
 Outputs:
-- ``map/grid`` (GridState once at start, then a GridDelta on every change);
+- ``map/grid`` (GridState once at start, then a GridDelta on every change),
+  put lossless: a delta is not repeated;
 - liveliness token ``alive/mapping``.
 
 Bad messages are dropped with a rate-limited warning; nothing crashes the role.
@@ -29,16 +30,17 @@ from common.bus import Bus, Inbox, Request
 from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
-from common.memory import trim_heap
+from common.heap import trim_heap
 from common.mapfile import MapSpec
 from common.messages import ForgetTick, GridState, Observation
-from services.mapping.grid import GridModel
+from common.grid_model import GridModel
 
 logger = logging.getLogger(__name__)
 
 
 class MappingRole:
     """Holds a :class:`GridModel` and keeps the network up to date with it."""
+
 
     def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, backend: str = "auto",
                  state_path: Path | None = None) -> None:
@@ -55,8 +57,6 @@ class MappingRole:
         bus.queryable(keys.map_grid, lambda req: self.inbox.post("query", req))
         bus.queryable(keys.map_observe, lambda req: self.inbox.post("observe_q", req))
         bus.queryable(keys.map_tick, lambda req: self.inbox.post("tick_q", req))
-        self._token = bus.liveliness_token(keys.alive("mapping"))
-        bus.put(keys.map_grid, self.model.to_state().encode())
         logger.info("mapping %s: %d x %d, %s, %d cones known, backend %s", spec.path,
                     spec.rows, spec.cols, "unknown map" if spec.unknown_map else "known map",
                     self.model.blocked_count(), self.model.wavefront.backend)
@@ -89,6 +89,8 @@ class MappingRole:
         os.replace(tmp, self.state_path)
 
     def run(self, stop: threading.Event) -> int:
+        self._token = self.bus.liveliness_token(self.keys.alive("mapping"))
+        self.bus.put(self.keys.map_grid, self.model.to_state().encode(), lossless=True)
         while not stop.is_set():
             item = self.inbox.get(0.1)
             if item is not None:
@@ -148,7 +150,7 @@ class MappingRole:
     def _publish_delta(self, payload: bytes) -> None:
         self._last_delta = payload
         self._save()
-        self.bus.put(self.keys.map_grid, payload)
+        self.bus.put(self.keys.map_grid, payload, lossless=True)
 
     def on_query(self, req: Request) -> None:
         try:

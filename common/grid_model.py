@@ -19,10 +19,10 @@ from typing import Iterable
 import numpy as np
 
 from common.errors import MessageError
-from common.grid import Cell, in_bounds
+from common.cells import Cell, in_bounds
 from common.mapfile import MapSpec
 from common.messages import GridDelta, GridState
-from services.mapping.wavefront import Wavefront
+from common.wavefront import Wavefront
 
 PERMANENT = -1
 

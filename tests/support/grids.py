@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.grid import Cell
+from common.cells import Cell
 
 PASSABLE = frozenset(".GS")
 

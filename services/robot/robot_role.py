@@ -15,7 +15,7 @@ Inputs:
 
 Outputs: ``nxt/odom``, ``nxt/sonar``, ``nxt/light``, ``nxt/joint_states``,
 ``nxt/status``, and with the simulator ``sim/clock`` and ``sim/truth``;
-liveliness token ``alive/robot``.
+liveliness token ``alive/robot`` once the hardware is open.
 
 Time: with the simulator, ``speed`` X > 0 runs simulated time at X times the
 wall clock; ``speed`` 0 runs as fast as possible while a command, teleop or
@@ -39,13 +39,14 @@ from common.bus import Bus, Inbox, Request
 from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
-from common.messages import (Angle, CmdVel, JointStates, Light, Odom, RobotStatus, SimClock,
-                             SimTruth, Sonar)
-from services.robot.commands import (NAVIGATION_GONE, NavCommand, encode_reply, make_reply,
-                                     parse_command, start)
+from common.messages import (Angle, CmdVel, JointStates, Light, NavError, NavOp, NavReply,
+                             NavRequest, Odom, RobotStatus, SimClock, SimTruth, Sonar)
+from common.simworld import Simulator
+from services.robot.dispatch import primitive_for, refusal, reply_to
+from services.robot.drive import DriveLoop
 from services.robot.hardware import Hardware
 from services.robot.nxt_backend import BrickLost
-from services.robot.primitives import Motion, MotionError, Outcome, Step
+from services.robot.primitives import Motion, Outcome, Step
 
 logger = logging.getLogger(__name__)
 
@@ -73,18 +74,21 @@ class Throttle:
 
 
 class RobotRole:
+    """Serves ``motion``'s primitives on ``hw`` over the bus; ``simulator`` publishes its truth."""
+
     def __init__(self, bus: Bus, keys: Keys, hw: Hardware, motion: Motion, speed: float = 0.0,
-                 simulator: Any = None, backend: str = "sim", odom_rate_hz: float = 20.0) -> None:
+                 simulator: Simulator | None = None, backend: str = "sim",
+                 odom_rate_hz: float = 20.0) -> None:
         self.bus, self.keys, self.hw, self.motion = bus, keys, hw, motion
         self.speed = speed
         self.sim = simulator
         self.backend = backend
-        self.dt = motion.params.control_period_s
+        self.drive = DriveLoop(motion)
         self.inbox = Inbox()
         self.warn = RateLimitedWarning(logger)
-        self._running: tuple[NavCommand, Step, Request] | None = None
+        self._running: tuple[NavRequest, Request] | None = None  # the command the drive runs
         self._waiting: list[Request] = []  # re-sent requests for the running command's id
-        self._results: OrderedDict[Any, dict[str, Any]] = OrderedDict()  # recent outcomes by id
+        self._results: OrderedDict[Any, NavReply] = OrderedDict()  # recent outcomes by id
         self._recenter = False  # an advance was cut short: back to the cell's middle first
         self._cmd_vel: CmdVel | None = None
         self._cmd_vel_t = -math.inf
@@ -92,7 +96,6 @@ class RobotRole:
         self.commands_done = 0
         self.bad_messages = 0
         self._joints_last: tuple[float, tuple[float, float, float]] | None = None
-        self.on_close: Any = None  # the backend's own shutdown (the NXT's owner thread)
         self._throttles = {
             "odom": Throttle(1.0 / odom_rate_hz, 0.02),
             "sensors": Throttle(0.1, 0.05),
@@ -105,13 +108,17 @@ class RobotRole:
         bus.queryable(keys.nav_cmd, lambda req: self.inbox.post("cmd", req))
         # A navigation role that dies mid-command must not leave the robot driving.
         bus.watch_alive(keys.alive("navigation"), lambda _k, up: self.inbox.post("navigation", up))
-        self._token = bus.liveliness_token(keys.alive("robot"))
-        logger.info("robot: %s backend, cell %s facing %s, speed %s", backend, motion.cell,
-                    motion.heading.value, "as fast as possible" if speed == 0 else f"{speed}x")
 
     # --- the loop ------------------------------------------------------------------------
 
     def run(self, stop: threading.Event) -> int:
+        self.hw.open(stop)
+        if stop.is_set():
+            return 0
+        self._token = self.bus.liveliness_token(self.keys.alive("robot"))
+        logger.info("robot: %s backend, cell %s facing %s, speed %s", self.backend,
+                    self.motion.cell, self.motion.heading.value,
+                    "as fast as possible" if self.speed == 0 else f"{self.speed}x")
         wall0, t0 = time.monotonic(), self.hw.now()
         try:
             while not stop.is_set():
@@ -126,11 +133,10 @@ class RobotRole:
                     continue
                 self._control()
                 try:
-                    self.hw.tick(self.dt)
+                    self.drive.period()
                 except BrickLost as exc:
                     self._brick_lost(str(exc))
                     continue
-                self.motion.sense()
                 self._publish()
                 if self.speed > 0:
                     ahead = wall0 + (self.hw.now() - t0) / self.speed - time.monotonic()
@@ -139,13 +145,15 @@ class RobotRole:
         finally:
             self.hw.stop_all()
             if self._running is not None:
-                self._finish(Outcome(ok=False, error="stopped", detail="the robot role stopped"))
+                self.drive.cancel()
+                self._finish(refusal(NavError.STOPPED, "the robot role stopped"))
         return 0
 
     def _brick_lost(self, why: str) -> None:
         """The hardware is gone: the running command ends now; new ones wait for it."""
         if self._running is not None:
-            self._finish(Outcome(ok=False, error="fault", detail=why))
+            self.drive.cancel()
+            self._finish(refusal(NavError.FAULT, why))
         self._teleop = False
         self.warn.warn("link", "%s", why)
         self._publish(force=True)
@@ -164,13 +172,9 @@ class RobotRole:
 
     def _control(self) -> None:
         if self._running is not None:
-            cmd, gen, _ = self._running
-            try:
-                next(gen)
-            except StopIteration as done:
-                self._finish(done.value)
-            except MotionError as exc:
-                self._finish(Outcome(ok=False, error=exc.code, detail=exc.detail))
+            outcome = self.drive.advance()
+            if outcome is not None:
+                self._finish(outcome)
             return
         if self._teleop:
             if self.hw.now() - self._cmd_vel_t > CMD_VEL_TIMEOUT_S:
@@ -197,10 +201,10 @@ class RobotRole:
             elif self._running is None:
                 logger.warning("the navigation role is gone (the robot was idle)")
             else:
-                logger.warning("the navigation role is gone: %s stopped", self._running[0].op)
-                self._recenter = self._running[0].op == "advance"
-                self._running[1].close()
-                self._finish(Outcome(ok=False, error="stopped", detail=NAVIGATION_GONE))
+                logger.warning("the navigation role is gone: %s stopped", self._running[0].op.value)
+                self._recenter = self._running[0].op is NavOp.ADVANCE
+                self.drive.cancel()
+                self._finish(refusal(NavError.NAVIGATION_GONE, "the navigation role is gone"))
             return
         try:
             if kind == "cmd":
@@ -215,11 +219,11 @@ class RobotRole:
 
     def on_command(self, req: Request) -> None:
         try:
-            cmd = parse_command(req.payload)
+            cmd = NavRequest.decode(req.payload or b"")
         except MessageError as exc:
             self.bad_messages += 1
             self.warn.warn("cmd", "refused a bad nav/cmd request: %s", exc)
-            self._reply(req, Outcome(ok=False, error="bad_request", detail=str(exc)), None)
+            self._reply(req, refusal(NavError.BAD_REQUEST, str(exc)), None)
             return
         if cmd.id is not None and cmd.id in self._results:  # a retry of a finished command
             self._answer(req, self._results[cmd.id])
@@ -227,31 +231,32 @@ class RobotRole:
         if cmd.id is not None and self._running is not None and self._running[0].id == cmd.id:
             self._waiting.append(req)  # a retry of the running one: answered when it ends
             return
-        if cmd.op == "stop":
+        if cmd.op is NavOp.STOP:
             if self._running is not None:
-                self._running[1].close()  # its finally stops the motors
-                self._finish(Outcome(ok=False, error="stopped", detail="stopped by request"))
+                self.drive.cancel()  # its finally stops the motors
+                self._finish(refusal(NavError.STOPPED, "stopped by request"))
             self.hw.set_wheel_power(0, 0)
             self._teleop = False
             self._reply(req, Outcome(), cmd)
             return
         if self._running is not None:
-            self._reply(req, Outcome(ok=False, error="busy",
-                                     detail=f"{self._running[0].op} is running"), cmd)
+            self._reply(req, refusal(NavError.BUSY, f"{self._running[0].op.value} is running"), cmd)
             return
         self._teleop = False
-        gen = start(self.motion, cmd)
-        if self._recenter and cmd.op != "scan":
+        step = primitive_for(self.motion, cmd)
+        if self._recenter and cmd.op is not NavOp.SCAN:
             self._recenter = False
-            gen = _then(self.motion.back_to_cell(), gen)
-        self._running = (cmd, gen, req)
+            step = _then(self.motion.back_to_cell(), step)
+        self.drive.start(step)
+        self._running = (cmd, req)
 
     def on_cmd_vel(self, msg: CmdVel) -> None:
         if abs(msg.linear_mps) > MAX_LINEAR_MPS or abs(msg.angular_radps) > MAX_ANGULAR_RADPS:
             raise MessageError(f"cmd_vel out of range: {msg.linear_mps} m/s, "
                                f"{msg.angular_radps} rad/s")
         if self._running is not None:
-            self.warn.warn("cmd_vel_busy", "cmd_vel ignored while %s runs", self._running[0].op)
+            self.warn.warn("cmd_vel_busy", "cmd_vel ignored while %s runs",
+                           self._running[0].op.value)
             return
         self._cmd_vel = msg
         self._cmd_vel_t = self.hw.now()
@@ -261,7 +266,7 @@ class RobotRole:
         if abs(msg.target_rad) > math.pi + 1e-6:
             raise MessageError(f"angle out of range: {msg.target_rad} rad (the mount turns "
                                "-pi..pi)")
-        if self._running is not None and self._running[0].op == "scan":
+        if self._running is not None and self._running[0].op is NavOp.SCAN:
             return
         self.motion.mount_target_rad = msg.target_rad
         self.motion.mount_active = True
@@ -270,7 +275,7 @@ class RobotRole:
 
     def _finish(self, outcome: Outcome) -> None:
         assert self._running is not None
-        cmd, _, req = self._running
+        cmd, req = self._running
         self._running = None
         self.hw.set_wheel_power(0, 0)
         self.commands_done += 1
@@ -284,18 +289,18 @@ class RobotRole:
             while len(self._results) > 256:
                 self._results.popitem(last=False)
 
-    def _answer(self, req: Request, body: dict[str, Any]) -> None:
+    def _answer(self, req: Request, body: NavReply) -> None:
         try:
-            req.reply(encode_reply(body))
+            req.reply(body.encode())
         finally:
             req.finish()
 
-    def _reply(self, req: Request, outcome: Outcome, cmd: NavCommand | None) -> dict[str, Any]:
-        body = make_reply(outcome, self.motion, cmd, self.hw.now())
+    def _reply(self, req: Request, outcome: Outcome, cmd: NavRequest | None) -> NavReply:
+        body = reply_to(outcome, self.motion, cmd, self.hw.now())
         self._answer(req, body)
-        if not outcome.ok and outcome.error not in ("busy", "bad_request"):
-            logger.warning("%s ended: %s (%s)", cmd.op if cmd else "command", outcome.error,
-                           outcome.detail)
+        if not outcome.ok and outcome.error not in (NavError.BUSY, NavError.BAD_REQUEST):
+            logger.warning("%s ended: %s (%s)", cmd.op.value if cmd else "command",
+                           outcome.error.value if outcome.error else None, outcome.detail)
         return body
 
     def _publish(self, force: bool = False) -> None:
@@ -330,18 +335,16 @@ class RobotRole:
                                       cones=tuple(sorted(self.sim.cones)),
                                       faults=self.hw.faults()).encode())
         if force or th["status"].due(t):
-            running = self._running[0].op if self._running else None
+            running = self._running[0].op.value if self._running else None
             state = "busy" if running else ("fault" if self.hw.faults() else "idle")
             put(k.robot_status, RobotStatus(
                 t_s=t, state=state, cell=self.motion.cell, heading=self.motion.heading.value,
                 command=running, commands=self.commands_done, faults=self.hw.faults(),
                 heading_fixes=self.motion.squares, backend=self.backend,
-                link=getattr(self.hw, "link", "up")).encode())
+                link=self.hw.link).encode())
 
     def close(self) -> None:
-        self.hw.stop_all()
-        if self.on_close is not None:
-            self.on_close()
+        self.hw.close()
         self.bus.close()
 
 

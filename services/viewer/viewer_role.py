@@ -19,11 +19,10 @@ instead of rendering each one.
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -31,40 +30,20 @@ import cv2
 import numpy as np
 
 from common.bus import Bus, Inbox
-from common.clock import SimClock, follow_sim_clock
+from common.clock import FollowingClock, follow_sim_clock
 from common.errors import MessageError
+from common.grid_replica import GridReplica
 from common.keys import VIEWER_READY, Keys
 from common.logs import RateLimitedWarning
-from common.messages import GridDelta, GridState, NavStatus, Odom, SimTruth, decode_any
-from services.mapping.grid import GridModel
+from common.messages import NavStatus, Odom, SimTruth
+from services.viewer.live_page import serve_live_page
 from services.viewer.render import Scene, render
 
 logger = logging.getLogger(__name__)
 
-PAGE = """<!doctype html>
-<html><head><meta charset="utf-8"><title>nxt-gridnav</title>
-<style>body{background:#1e1e1e;color:#ddd;font-family:sans-serif;margin:12px}
-img{max-width:100%;image-rendering:pixelated}</style></head>
-<body><h3>nxt-gridnav: live map</h3><div id="status">waiting for the mission...</div>
-<img id="map" src="/frame.jpg" alt="map">
-<script>
-let n = 0;
-function tick() {
-  const img = new Image();
-  img.onload = () => { document.getElementById('map').src = img.src; };
-  img.src = '/frame.jpg?n=' + (n++);
-  fetch('/status').then(r => r.json()).then(s => {
-    document.getElementById('status').textContent =
-      `t ${s.t_s.toFixed(1)} s, cell (${s.cell}), moves ${s.moves}, scans ${s.scans}, ` +
-      `replans ${s.replans}` + (s.outcome ? `, ${s.outcome}` : `, ${s.state}`);
-  }).catch(() => {});
-}
-setInterval(tick, 250);
-</script></body></html>
-"""
-
-
 class ViewerRole:
+    """Draws what the other roles publish; see the module's docstring for what and where."""
+
     def __init__(self, bus: Bus, keys: Keys, out: Path | None = None, serve_port: int | None = None,
                  serve_host: str = "127.0.0.1", video_rate: float = 2.0, video_fps: int = 20,
                  snapshots: bool = False, max_fps: float = 15.0,
@@ -77,13 +56,13 @@ class ViewerRole:
         self.cell_size_m = cell_size_m
         self.inbox = Inbox(maxsize=100_000)
         self.warn = RateLimitedWarning(logger)
-        self.model: GridModel | None = None
+        self.grid = GridReplica(bus, keys)
         self.status: NavStatus | None = None
         self.odom: Odom | None = None
         self.truth: SimTruth | None = None
         # The robot's clock: sim/clock with the simulator, and the stamps of
         # odometry and truth (a real robot publishes no sim/clock).
-        self.clock = SimClock()
+        self.clock = FollowingClock()
         self._trail: list[tuple[int, int]] = []  # cells seen in nav/status, in order
         self.frames_rendered = 0
         self.video_frames = 0
@@ -95,49 +74,30 @@ class ViewerRole:
         self._writer: cv2.VideoWriter | None = None
         self._next_video_t = 0.0
         self._snap = 0
-        if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-            if snapshots:
-                (out / "snapshots").mkdir(exist_ok=True)
+        self._serve = (serve_host, serve_port) if serve_port is not None else None
+        self.http: ThreadingHTTPServer | None = None
         for key, kind in ((keys.map_grid, "grid"), (keys.nav_status, "status"),
                           (keys.odom, "odom"), (keys.sim_truth, "truth")):
             bus.subscribe(key, lambda _k, p, kind=kind: self.inbox.post(kind, p))
         follow_sim_clock(bus, keys.sim_clock, self.clock,
                          lambda exc: self.warn.warn("clock", "dropped a bad clock message: %s", exc))
-        self._token = bus.liveliness_token(keys.alive("viewer"))
         # Ready once its first frame is out: `gridnav run` has navigation wait for
         # this, so the video and the live page start with the mission.
         self._ready: object | None = None
-        self._last_fetch = 0.0
-        self._try_fetch(1.0)  # once now; the loop keeps trying (or a GridState arrives)
-        self.http: ThreadingHTTPServer | None = None
-        if serve_port is not None:
-            self.http = _serve(self, serve_host, serve_port)
-            logger.info("live page on http://%s:%d/", serve_host, self.http.server_address[1])
+        self._last_fetch = -float("inf")
 
     # --- state ----------------------------------------------------------------------
 
     def _try_fetch(self, timeout_s: float) -> None:
         """Ask for the full grid (a late joiner's way in); no answer is not an error."""
         self._last_fetch = time.monotonic()
-        replies = self.bus.get(self.keys.map_grid, timeout_s=timeout_s)
-        for payload in replies:
-            try:
-                self.model = GridModel.from_state(GridState.decode(payload))
-                self._dirty = True
-                return
-            except MessageError as exc:
-                self.warn.warn("grid", "dropped a bad map/grid reply: %s", exc)
+        if self.grid.fetch(timeout_s):
+            self._dirty = True
 
     def handle(self, kind: str, payload: bytes) -> None:
         try:
             if kind == "grid":
-                msg = decode_any(payload, GridDelta, GridState)
-                if isinstance(msg, GridState):
-                    self.model = GridModel.from_state(msg)
-                elif self.model is not None and not self.model.apply_delta(msg):
-                    self.model = None  # a gap: ask for the whole grid again
-                    self._try_fetch(2.0)
+                self.grid.feed(payload)  # a gap drops the grid: the loop fetches it again
                 self._map_changed = True
             elif kind == "status":
                 # Mission time, shown in the panel; the video follows the robot's clock.
@@ -155,7 +115,7 @@ class ViewerRole:
             self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
 
     def scene(self) -> Scene:
-        m = self.model
+        m = self.grid.model
         assert m is not None
         st = self.status
         travelled = list(st.visited) if st and st.visited else list(self._trail)
@@ -204,6 +164,14 @@ class ViewerRole:
             cv2.imwrite(str(self.out / "snapshots" / f"{self._snap:05d}.png"), frame)
 
     def run(self, stop: threading.Event) -> int:
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            if self.snapshots:
+                (self.out / "snapshots").mkdir(exist_ok=True)
+        if self._serve is not None:
+            self.http = serve_live_page(self, *self._serve)
+            logger.info("live page on http://%s:%d/", self._serve[0], self.http.server_address[1])
+        self._token = self.bus.liveliness_token(self.keys.alive("viewer"))
         last_frame = 0.0
         while not stop.is_set():
             item = self.inbox.get(0.05)
@@ -212,9 +180,10 @@ class ViewerRole:
                 for kind, payload in self.inbox.drain():
                     self.handle(kind, payload)
             now = time.monotonic()
-            if self.model is None and now - self._last_fetch > 0.2:
+            if self.grid.model is None and now - self._last_fetch > 0.2:
                 self._try_fetch(0.5)
-            if self._dirty and self.model is not None and now - last_frame >= self.min_frame_wall_s:
+            if self._dirty and self.grid.model is not None and \
+                    now - last_frame >= self.min_frame_wall_s:
                 frame = self._render()
                 last_frame = now
                 self._video(frame)
@@ -233,7 +202,7 @@ class ViewerRole:
         try:
             for kind, payload in self.inbox.drain():  # what arrived before the stop
                 self.handle(kind, payload)
-            if self.model is not None:
+            if self.grid.model is not None:
                 frame = self._render()
                 self._video(frame)
                 if self.out is not None:
@@ -257,46 +226,3 @@ class ViewerRole:
     def jpeg(self) -> bytes:
         with self._frame_lock:
             return self._jpeg
-
-
-def _serve(viewer: ViewerRole, host: str, port: int) -> ThreadingHTTPServer:
-    class Handler(BaseHTTPRequestHandler):
-        def log_message(self, fmt: str, *args: Any) -> None:  # quiet: one line per request
-            logger.debug("http: " + fmt, *args)
-
-        def _send(self, body: bytes, content_type: str) -> None:
-            self.send_response(200)
-            self.send_header("Content-Type", content_type)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            self.wfile.write(body)
-
-        def do_GET(self) -> None:  # noqa: N802 - the http.server API
-            path = self.path.split("?", 1)[0]
-            if path == "/":
-                self._send(PAGE.encode(), "text/html; charset=utf-8")
-            elif path == "/frame.jpg":
-                self._send(viewer.jpeg(), "image/jpeg")
-            elif path == "/status":
-                self._send(json.dumps(viewer.status_json()).encode(), "application/json")
-            elif path == "/stream":
-                self.send_response(200)
-                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
-                self.end_headers()
-                try:
-                    while True:
-                        jpeg = viewer.jpeg()
-                        self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\n"
-                                         + f"Content-Length: {len(jpeg)}\r\n\r\n".encode()
-                                         + jpeg + b"\r\n")
-                        time.sleep(0.1)
-                except (BrokenPipeError, ConnectionResetError):
-                    return
-            else:
-                self.send_error(404)
-
-    server = ThreadingHTTPServer((host, port), Handler)
-    server.daemon_threads = True
-    threading.Thread(target=server.serve_forever, name="http", daemon=True).start()
-    return server

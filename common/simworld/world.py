@@ -26,48 +26,12 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from common.grid import Cell
+from common.cells import Cell
 from common.mapfile import MapEvent, MapSpec
+from common.simworld.params import SimParams
+from common.simworld.sensors import line_coverage, sonar_range_cm
 
 TWO_PI = 2.0 * math.pi
-
-
-@dataclass(frozen=True)
-class SimParams:
-    """Numbers of the simulated robot and arena. Units in the names."""
-
-    physics_step_s: float = 0.005
-    wheel_radius_m: float = 0.028          # nominal, what odometry assumes
-    axle_track_m: float = 0.12             # nominal, what odometry assumes
-    motor_max_radps: float = 17.8          # ~170 rpm unloaded
-    motor_tau_s: float = 0.05              # first-order response of a wheel motor
-    body_radius_m: float = 0.08            # the robot's footprint, a circle
-    light_offset_m: float = 0.07           # light sensor ahead of the axle
-    light_spot_m: float = 0.004            # radius of the spot the sensor sees
-    line_width_m: float = 0.02
-    light_green: float = 35.0
-    light_white: float = 60.0
-    light_noise: float = 1.0               # std dev [%]
-    cone_radius_m: float = 0.05
-    sonar_half_beam_rad: float = math.radians(15.0)
-    sonar_noise_cm: float = 1.0
-    sonar_dropout: float = 0.02            # chance of a 255 (no echo) per reading
-    mount_max_radps: float = 6.0           # mount motor at full power, after gearing
-    mount_tau_s: float = 0.04
-    mount_spring_hz: float = 3.0           # head on its flexible coupling
-    mount_damping: float = 0.12            # damping ratio: rings ~1.5 s
-    # Imperfections, drawn once per run around 1 (gains, radii, track) or 0.
-    motor_gain_sd: float = 0.04
-    wheel_radius_sd: float = 0.01
-    axle_track_sd: float = 0.03
-    slip_sd: float = 0.02                  # per-step multiplicative slip noise
-    noise: bool = True
-
-    def quiet(self) -> "SimParams":
-        """The same robot with every imperfection and noise off (for unit tests)."""
-        return SimParams(**{**self.__dict__, "motor_gain_sd": 0.0, "wheel_radius_sd": 0.0,
-                            "axle_track_sd": 0.0, "slip_sd": 0.0, "light_noise": 0.0,
-                            "sonar_noise_cm": 0.0, "sonar_dropout": 0.0, "noise": False})
 
 
 @dataclass
@@ -181,36 +145,14 @@ class Simulator:
 
     def line_coverage(self, x_m: float, y_m: float) -> float:
         """Fraction of the light sensor's spot on white, at (x, y)."""
-        if not (0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m):
-            return 0.0
-        c = self.cell_m
-        dx = abs(x_m - round(x_m / c) * c)
-        dy = abs(y_m - round(y_m / c) * c)
-        d = min(dx, dy)
-        half = self.p.line_width_m / 2.0
-        spot = self.p.light_spot_m
-        return max(0.0, min(1.0, (half + spot - d) / (2.0 * spot)))
+        p = self.p
+        return line_coverage(x_m, y_m, self.width_m, self.height_m, self.cell_m, p.line_width_m,
+                             p.light_spot_m)
 
     def sonar_true_cm(self, x_m: float, y_m: float, beam_rad: float) -> float:
         """Range to the nearest cone surface inside the beam [cm]; 255 if none."""
-        best = 2.55
-        half = self.p.sonar_half_beam_rad
-        r = self.p.cone_radius_m
-        c = self.cell_m
-        cos_b, sin_b = math.cos(beam_rad), math.sin(beam_rad)
-        for cx, cy in self.cones:
-            vx = (cx + 0.5) * c - x_m
-            vy = (cy + 0.5) * c - y_m
-            d = math.hypot(vx, vy)
-            if d - r >= best or d <= r:
-                continue
-            along = vx * cos_b + vy * sin_b
-            if along <= 0.0:
-                continue
-            off = math.atan2(abs(vx * sin_b - vy * cos_b), along)
-            if off <= half + math.asin(min(1.0, r / d)):
-                best = d - r
-        return best * 100.0 if best < 2.55 else 255.0
+        return sonar_range_cm(x_m, y_m, beam_rad, self.cones, self.cell_m, self.p.cone_radius_m,
+                              self.p.sonar_half_beam_rad)
 
     # --- time ----------------------------------------------------------------------------
 

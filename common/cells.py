@@ -1,4 +1,4 @@
-"""Grid geometry shared by every role: cells, headings, neighbours.
+"""Cells and headings: the grid's geometry, shared by every role.
 
 Coordinates follow the seed's map file: x = column (east), y = row (north),
 (0, 0) is the south-west cell. Arrays are indexed ``[y, x]``.
@@ -7,6 +7,7 @@ Coordinates follow the seed's map file: x = column (east), y = row (north),
 from __future__ import annotations
 
 import enum
+
 Cell = tuple[int, int]
 
 
@@ -17,6 +18,13 @@ class Heading(enum.Enum):
     E = "E"
     S = "S"
     W = "W"
+
+    @classmethod
+    def _missing_(cls, value: object) -> "Heading | None":
+        # "n" reads as N: people type headings on the command line.
+        if isinstance(value, str) and value.upper() in cls.__members__:
+            return cls[value.upper()]
+        return None
 
     @property
     def dx(self) -> int:

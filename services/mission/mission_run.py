@@ -1,0 +1,235 @@
+"""``gridnav run MAP``: the whole mission, every role in its own process.
+
+Starts a Zenoh router (unless ``--connect`` names one), then the mapping,
+robot and navigation roles (and the viewer, when the map asks to be drawn),
+follows ``nav/status`` for the progress and the outcome, and stops
+everything it started, by PID: at the end, on Ctrl-C or SIGTERM, and when a
+role crashes. Exit codes: 0 goal reached; 3 goal not reached (unreachable,
+or ``--max-sim-time`` passed); 2 bad map file or flags; 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from common.bus import Inbox, SessionOptions, ZenohBus, open_bus
+from common.errors import GridnavError, MessageError
+from common.grid_replica import GridReplica
+from common.keys import VIEWER_READY, Keys
+from common.mapfile import MapSpec
+from common.messages import NavStatus, RobotStatus
+from common.procs import free_port, gridnav_command, memory_mb, reap, spawn, stop
+from services.mission.progress import Progress
+from services.mission.report import mission_report, print_summary
+
+logger = logging.getLogger(__name__)
+
+# Stop order: the viewer right after navigation, while the others still answer.
+ROLE_ORDER = ("navigation", "viewer", "robot", "mapping", "virtual-brick", "router")
+
+# Roles gridnav run brings back after a crash, at most MAX_RESTARTS times each:
+# the mapping role picks its grid up from its state file, the viewer from the
+# network. The robot and navigation roles hold the mission itself (where the
+# robot is, what it is doing), so their crash ends the run.
+RESTARTABLE = ("mapping", "viewer")
+MAX_RESTARTS = 2
+# The navigation role puts its final status, then exits: how long to wait for
+# that status to arrive once the process is gone [s].
+FINAL_STATUS_S = 10.0
+
+
+class Interrupted(Exception):
+    """A stop (Ctrl-C, SIGTERM) came while the mission ran."""
+
+
+class MissionRun:
+    """One ``gridnav run``: ``args`` are its flags, ``spec`` the map they name."""
+
+    def __init__(self, args: argparse.Namespace, spec: MapSpec) -> None:
+        self.args, self.spec = args, spec
+        self.keys = Keys(args.ns)
+        self.out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-run-"))
+        self.logs = self.out / "logs"
+        self.draw = (spec.draw_map or args.draw or args.serve is not None) and not args.no_draw
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.commands: dict[str, list[str]] = {}
+        self.bus: ZenohBus | None = None
+        self.progress = Progress(sys.stdout)
+        self.statuses = Inbox()
+        self.robot_status: RobotStatus | None = None
+        self.final: NavStatus | None = None
+        self.navigation_peak_mb: float | None = None
+
+    # --- the run ---------------------------------------------------------------------
+
+    def run(self, stop_event: threading.Event) -> int:
+        wall0 = time.monotonic()
+        try:
+            self._start(stop_event)
+            code = self._watch(stop_event)
+        except Interrupted:
+            self.progress.done()
+            print("gridnav run: interrupted; stopping the roles", file=sys.stderr)
+            return 1
+        self.progress.done()
+        if code not in (0, 3) or self.final is None:
+            raise GridnavError(f"the navigation role ended with code {code}; "
+                               f"see {self.logs / 'navigation.log'}")
+        report = mission_report(self.final, self.spec, self.robot_status, self._known_cones(),
+                                time.monotonic() - wall0)
+        report["peak_rss_mb"] = {
+            "navigation": _round(self.navigation_peak_mb),
+            **{name: _round(memory_mb(p.pid, "VmHWM")) for name, p in self.procs.items()
+               if name != "navigation"}}
+        if self.args.report:
+            Path(self.args.report).write_text(json.dumps(report, indent=2) + "\n")
+        if "viewer" in self.procs:
+            stop(self.procs["viewer"], timeout_s=30)  # it writes map.png and closes the video
+        print_summary(report, self.logs, self.out if "viewer" in self.procs else None)
+        return 0 if report["reached"] else 3
+
+    def _start(self, stop_event: threading.Event) -> None:
+        args, logs = self.args, self.logs
+        logs.mkdir(parents=True, exist_ok=True)
+        if args.connect:
+            endpoint = args.connect[0]
+        else:
+            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self.procs["router"] = spawn(gridnav_command("router", "--listen", endpoint),
+                                         logs / "router.log")
+        self.bus = self._connect(endpoint, stop_event)
+        self.bus.subscribe(self.keys.nav_status, lambda _k, p: self.statuses.post("nav", p))
+        self.bus.subscribe(self.keys.robot_status, lambda _k, p: self._keep_robot_status(p))
+        common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
+        state = logs / "mapping-state.bin"
+        state.unlink(missing_ok=True)
+        self.commands["mapping"] = gridnav_command("mapping", "--map", str(args.map), "--state",
+                                                   str(state), *common)
+        self._spawn("mapping")
+        self.commands["robot"] = gridnav_command("robot", "--map", str(args.map),
+                                                 *self._robot_backend_args(), *common)
+        self._spawn("robot")
+        if self.draw:
+            viewer = ["--out", str(self.out), "--cell-size-m", str(self.spec.cell_size_m)]
+            viewer += ["--serve", str(args.serve)] if args.serve is not None else []
+            viewer += ["--snapshots"] if args.snapshots else []
+            self.commands["viewer"] = gridnav_command("viewer", *viewer, *common)
+            self._spawn("viewer")
+        wait_for = "mapping,robot" + (f",{VIEWER_READY}" if self.draw else "")
+        self.commands["navigation"] = gridnav_command(
+            "navigation", "--map", str(args.map), "--strategy", args.strategy,
+            "--max-sim-time", str(args.max_sim_time), "--wait-for", wait_for, *common)
+        self._spawn("navigation")
+
+    def _spawn(self, name: str) -> None:
+        self.procs[name] = spawn(self.commands[name], self.logs / f"{name}.log")
+
+    def _robot_backend_args(self) -> list[str]:
+        """The robot role's flags for ``--backend``; starts a virtual brick for virtual-nxt."""
+        args = self.args
+        seed = ["--seed", str(args.seed)] if args.seed is not None else []
+        if args.backend == "sim":
+            return ["--speed", str(args.speed)] + seed
+        config = ["--config", args.config] if args.config else []
+        if args.backend == "virtual-nxt":
+            port = free_port()
+            self.commands["virtual-brick"] = gridnav_command(
+                "virtual-brick", "--map", str(args.map), "--port", str(port), *seed, *config)
+            self._spawn("virtual-brick")
+            return ["--backend", "nxt", *config, "--nxt-server", f"127.0.0.1:{port}"]
+        brick = list(config)
+        for flag in ("nxt_name", "nxt_host", "nxt_backends", "nxt_devfile", "nxt_server"):
+            value = getattr(args, flag, None)
+            if value:
+                brick += ["--" + flag.replace("_", "-"), str(value)]
+        return ["--backend", "nxt", *brick]
+
+    def _connect(self, endpoint: str, stop_event: threading.Event) -> ZenohBus:
+        deadline = time.monotonic() + 20.0
+        while True:
+            try:
+                return open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=0.5))
+            except GridnavError:
+                router = self.procs.get("router")
+                if router is not None and router.poll() is not None:
+                    raise GridnavError(f"the router exited (code {router.returncode}); "
+                                       f"see {self.logs / 'router.log'}") from None
+                if stop_event.is_set():
+                    raise Interrupted() from None
+                if time.monotonic() > deadline:
+                    raise
+
+    def _keep_robot_status(self, payload: bytes) -> None:
+        try:
+            self.robot_status = RobotStatus.decode(payload)
+        except MessageError:
+            pass
+
+    def _show_statuses(self, first_wait_s: float) -> None:
+        """Show what navigation reported; keep its final status (the one with the outcome)."""
+        item = self.statuses.get(first_wait_s)
+        while item is not None:
+            try:
+                st = NavStatus.decode(item[1])
+            except MessageError:
+                st = None
+            if st is not None:
+                self.progress.show(st)
+                if st.outcome is not None:
+                    self.final = st
+            item = self.statuses.get(0)
+
+    def _watch(self, stop_event: threading.Event) -> int:
+        """Follow the mission until navigation exits; restart what may be restarted."""
+        nav = self.procs["navigation"]
+        restarts: dict[str, int] = {}
+        while True:
+            self._show_statuses(0.05)
+            if stop_event.is_set():
+                raise Interrupted()
+            ended = reap(nav)
+            if ended is not None:
+                code, self.navigation_peak_mb = ended
+                deadline = time.monotonic() + FINAL_STATUS_S
+                while self.final is None and code in (0, 3) and time.monotonic() < deadline:
+                    self._show_statuses(0.1)
+                return code
+            for name, proc in list(self.procs.items()):
+                if name == "navigation" or proc.poll() is None:
+                    continue
+                log = self.logs / f"{name}.log"
+                if name in RESTARTABLE and restarts.get(name, 0) < MAX_RESTARTS:
+                    restarts[name] = restarts.get(name, 0) + 1
+                    self.progress.note(f"the {name} role exited (code {proc.returncode}): "
+                                       f"restarting it ({restarts[name]} of {MAX_RESTARTS})")
+                    self._spawn(name)
+                    continue
+                tried = f" after {restarts[name]} restarts" if restarts.get(name) else ""
+                raise GridnavError(f"the {name} role exited early (code {proc.returncode})"
+                                   f"{tried}; see {log}")
+
+    def _known_cones(self) -> list[list[int]]:
+        assert self.bus is not None
+        grid = GridReplica(self.bus, self.keys)
+        if not grid.fetch(5.0) or grid.model is None:
+            return []
+        return [list(c) for c in grid.model.blocked_cells()]
+
+    def close(self) -> None:
+        if self.bus is not None:
+            self.bus.close()
+        for name in ROLE_ORDER:
+            if name in self.procs:
+                stop(self.procs[name])
+
+
+def _round(mb: float | None) -> float | None:
+    return None if mb is None else round(mb, 1)

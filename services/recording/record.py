@@ -1,0 +1,132 @@
+"""``gridnav record``: keep a run in an MCAP file.
+
+Recording subscribes to everything under the namespace and writes one MCAP
+channel per key and message schema (``map/grid`` carries two: GridState and
+GridDelta). Each schema is stored with a JSON description of its fields;
+messages keep their msgpack bytes (message encoding ``msgpack``), stamped
+with the wall time they arrived. ``gridnav replay`` publishes them again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from common.bus import Bus, Inbox
+from common.errors import MessageError
+from common.keys import Keys
+from common.messages import SCHEMAS, unpack
+
+logger = logging.getLogger(__name__)
+
+MESSAGE_ENCODING = "msgpack"
+SCHEMA_ENCODING = "gridnav-fields+json"
+_BY_NAME = {cls.SCHEMA: cls for cls in SCHEMAS}
+
+
+def schema_description(name: str) -> bytes:
+    """The fields of a schema, as JSON (for MCAP readers that know nothing of gridnav)."""
+    cls = _BY_NAME.get(name)
+    if cls is None:
+        return json.dumps({"schema": name, "fields": None}).encode()
+    fields = {f.name: str(f.type) for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    return json.dumps({"schema": name, "version": cls.VERSION, "fields": fields}).encode()
+
+
+class Recorder:
+    """Writes everything published under the namespace into the MCAP file ``out``."""
+
+    def __init__(self, bus: Bus, keys: Keys, out: Path) -> None:
+        self.bus, self.keys = bus, keys
+        self.out = out
+        self._file: BinaryIO | None = None
+        self.writer: Any = None
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}
+        self._sequence = 0
+        self.inbox = Inbox(maxsize=1_000_000)
+        self.messages = 0
+        bus.subscribe(keys.all_keys, lambda k, p: self.inbox.post(k, (time.time_ns(), p)))
+
+    def _channel(self, key: str, payload: bytes) -> int:
+        try:
+            body = unpack(payload)
+            schema = body.get("_s") if isinstance(body, dict) else None
+        except MessageError:
+            schema = None
+        name = schema if isinstance(schema, str) else "raw"
+        channel = self._channels.get((key, name))
+        if channel is None:
+            schema_id = self._schemas.get(name)
+            if schema_id is None:
+                schema_id = self.writer.register_schema(name, SCHEMA_ENCODING,
+                                                        schema_description(name))
+                self._schemas[name] = schema_id
+            channel = self.writer.register_channel(key, MESSAGE_ENCODING, schema_id,
+                                                   {"schema": name})
+            self._channels[(key, name)] = channel
+        return channel
+
+    def write(self, full_key: str, stamp_ns: int, payload: bytes) -> None:
+        key = self.keys.relative(full_key)
+        if key.startswith("alive/"):
+            return
+        self._sequence += 1
+        self.writer.add_message(self._channel(key, payload), log_time=stamp_ns, data=payload,
+                                publish_time=stamp_ns, sequence=self._sequence)
+        self.messages += 1
+
+    def run(self, stop: threading.Event) -> int:
+        from mcap.writer import Writer
+
+        self._file = open(self.out, "wb")
+        self.writer = Writer(self._file)
+        self.writer.start(profile="", library="nxt-gridnav")
+        self._token = self.bus.liveliness_token(self.keys.alive("recorder"))
+        logger.info("recording %s into %s", self.keys.all_keys, self.out)
+        while not stop.is_set():
+            item = self.inbox.get(0.1)
+            if item is not None:
+                self.write(item[0], *item[1])
+        return 0
+
+    def close(self) -> None:
+        try:
+            if self.writer is not None:
+                for key, (stamp, payload) in self.inbox.drain():
+                    self.write(key, stamp, payload)
+                self.writer.finish()
+                logger.info("recorded %d messages on %d channels", self.messages,
+                            len(self._channels))
+        finally:
+            if self._file is not None:
+                self._file.close()
+            self.bus.close()
+
+
+def channels_of(path: Path) -> dict[str, Any]:
+    """Topic -> message count and schema names, from an MCAP file's summary (for tests, tools)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        out: dict[str, Any] = {}
+        for cid, ch in summary.channels.items():
+            entry = out.setdefault(ch.topic, {"messages": 0, "schemas": []})
+            entry["messages"] += summary.statistics.channel_message_counts.get(cid, 0)
+            entry["schemas"].append(summary.schemas[ch.schema_id].name)
+        return out
+
+
+def messages_of(path: Path, topic: str) -> list[bytes]:
+    """The payloads recorded on ``topic`` (a key without its namespace), in recorded order."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [message.data for _, _, message in
+                make_reader(f).iter_messages(topics=[topic], log_time_order=True)]

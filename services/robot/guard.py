@@ -1,0 +1,49 @@
+"""The guarded advance's watch: the sonar looks ahead while the robot drives into the next cell.
+
+A cone standing in the next cell shows, at a distance along the motion
+axis, as its surface: the distance to the cell's middle less the cone's
+radius. Two readings in a row closer than that (plus a margin) mean a cone
+arrived after the cell was seen free; one alone may be noise. Pure code:
+the caller reads the sonar when :meth:`AdvanceGuard.due` says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+NO_ECHO_CM = 255
+
+
+@dataclass
+class AdvanceGuard:
+    """Watches for a cone in the cell whose middle is at ``centre_m`` along ``axis``."""
+
+    centre_m: float           # the next cell's middle along the motion axis [m]
+    sign: float               # +1 driving towards larger coordinates, -1 towards smaller
+    axis: int                 # 0: x, 1: y
+    sample_s: float           # sonar reading period [s]
+    margin_cm: float          # closer than a cone there plus this: a hit
+    cone_radius_m: float = 0.05
+    paused: bool = False      # the sonar looks elsewhere (while squaring on a line)
+    hits: int = 0
+    _next_t: float = field(default=-math.inf, repr=False)
+
+    def due(self, now_s: float) -> bool:
+        return not self.paused and now_s >= self._next_t
+
+    def resume(self, now_s: float) -> None:
+        """Watch again from now (the next reading is due at once)."""
+        self.paused = False
+        self._next_t = now_s
+
+    def blocked(self, now_s: float, along_m: float, reading_cm: int) -> bool:
+        """Take one reading taken at ``along_m`` on the axis; True once a cone is there."""
+        self._next_t = now_s + self.sample_s
+        to_centre_cm = (self.centre_m - along_m) * self.sign * 100.0
+        expected_cm = to_centre_cm - 100.0 * self.cone_radius_m  # the surface of a cone there
+        if reading_cm < NO_ECHO_CM and reading_cm < expected_cm + self.margin_cm:
+            self.hits += 1
+            return self.hits >= 2  # two readings in a row: not noise
+        self.hits = 0
+        return False

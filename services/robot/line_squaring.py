@@ -1,0 +1,66 @@
+"""Squaring on a line: the heading that one light sensor cannot see, from a sweep across the line.
+
+A single light sensor crossing a line head-on fixes the position along the
+motion axis, not the heading. So the robot turns in place both ways over
+the line: the sensor, ``light_offset_m`` ahead of the axle, draws an arc and
+leaves the line's near edge at two angles, one each side of the line's
+normal. Were the axle still, the normal would lie half-way. But unequal
+motors make the axle creep forward while the robot turns one way and back
+the other way, which skews the arc. Odometry sees that creep: with the
+axle's positions s1, s2 along the normal at the two crossings, psi1 and psi2
+their headings relative to the nominal one, half-gap h and middle m, the
+normal lies at e = m - asin((s2 - s1) / (2 r sin h)).
+
+Pure code: samples in, a heading error out.
+"""
+
+from __future__ import annotations
+
+import math
+
+# One sample of the sweep: light [%], heading relative to the nominal one
+# [rad], the axle's position along the line's normal [m], and the odometry
+# calibration's running totals (turned [rad], driven [m]).
+Sample = tuple[int, float, float, tuple[float, float]]
+# Where the light crossed the threshold: (heading, axle position, totals).
+Edge = tuple[float, float, tuple[float, float]]
+
+EDGE_MARGIN_RAD = math.radians(3)  # a crossing this close to the sweep's end is not trusted
+MIN_HALF_GAP_RAD = math.radians(3)
+
+
+def crossing(a: Sample, b: Sample, threshold: int) -> Edge:
+    """Linear interpolation between two samples at the light threshold."""
+    span = b[0] - a[0]
+    f = 0.5 if span == 0 else max(0.0, min(1.0, (threshold - a[0]) / span))
+
+    def lerp(u: float, v: float) -> float:
+        return u + f * (v - u)
+
+    return (lerp(a[1], b[1]), lerp(a[2], b[2]), (lerp(a[3][0], b[3][0]), lerp(a[3][1], b[3][1])))
+
+
+def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
+                  max_fix_rad: float) -> tuple[float, tuple[float, float]] | None:
+    """The heading error the sweep shows, and the calibration totals at the sweep's middle.
+
+    ``edges`` are the crossings seen while sweeping ``sweep_rad`` either side
+    of the nominal heading. None when they do not give a trustworthy fix: fewer
+    than two, one at the sweep's end, too close together, or an error over
+    ``max_fix_rad``.
+    """
+    if len(edges) < 2:
+        return None
+    psi1, s1, at1 = min(edges)
+    psi2, s2, at2 = max(edges)
+    half = 0.5 * (psi2 - psi1)
+    limit = sweep_rad - EDGE_MARGIN_RAD
+    if not (-limit < psi1 and psi2 < limit and half > MIN_HALF_GAP_RAD):
+        return None
+    skew = (s2 - s1) / (2.0 * light_offset_m * math.sin(half))
+    error = 0.5 * (psi1 + psi2) - math.asin(max(-1.0, min(1.0, skew)))
+    if abs(error) > max_fix_rad:
+        return None
+    # The error stands at the sweep's middle: what turned and drove since
+    # then belongs to the next segment of the calibration.
+    return error, (0.5 * (at1[0] + at2[0]), 0.5 * (at1[1] + at2[1]))

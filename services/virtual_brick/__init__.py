@@ -1,0 +1,47 @@
+"""The virtual brick (``gridnav virtual-brick``): the simulated world served as an NXT brick.
+
+It speaks nxt-python's socket (nxt-server) protocol, so the robot role's
+real-NXT backend, or plain nxt-python, drives it as it would a brick.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from common.flags import Parents
+
+
+def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
+    p = sub.add_parser("virtual-brick", parents=[parents.verbose],
+                       help="serve the simulator as an NXT brick (nxt-server)")
+    p.add_argument("--map", required=True, metavar="MAP.yaml")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=2727, help="TCP port (default 2727, nxt-server's)")
+    p.add_argument("--config", metavar="ROBOT.yaml", help="robot config: ports, gears, signs")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--start-heading", choices=("N", "E", "S", "W"), default="N")
+    p.add_argument("--no-noise", action="store_true")
+    p.set_defaults(func=virtual_brick)
+
+
+def virtual_brick(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from common.cells import Heading
+    from common.lifecycle import run_role
+    from common.mapfile import load_map
+    from common.robot_config import load_robot_config
+    from common.simworld import SimParams, Simulator
+    from services.virtual_brick.brick_server import VirtualBrick
+    from services.virtual_brick.brick_world import BrickWorld
+
+    spec = load_map(args.map)
+    config = load_robot_config(args.config)
+    params = replace(SimParams().quiet() if args.no_noise else SimParams(), **config.geometry())
+
+    def build() -> VirtualBrick:
+        sim = Simulator(spec, params, seed=args.seed,
+                        start_heading_rad=Heading(args.start_heading).yaw_rad)
+        return VirtualBrick(BrickWorld(sim, config), host=args.host, port=args.port)
+
+    return run_role(build, "virtual-brick")
