@@ -4,9 +4,12 @@
 
 Each row is one ``gridnav run MAP --no-draw --strategy S`` as a user runs
 it: a router and the mapping, robot and navigation roles as processes, the
-simulator as fast as possible. Columns: simulated time, wall time (process
-start included), real-time factor, moves against the optimal path on the
-known map, and the largest peak RSS of the roles. Below the table:
+simulator as fast as possible. Columns: simulated time; wall time by the
+report (from the start of the roles to the outcome: the router's and roles'
+process start included, ``gridnav run``'s own start and its final clean-up
+not); wall time of the whole command as a user waits for it; the real-time
+factor over the whole command; moves against the optimal path on the known
+map; and the largest peak RSS of the roles. Below the table:
 fast / seed simulated time and the average moves ratio over the unknown
 maps, each distinct mission counted once (``unknown.yaml`` is the seed's
 ``mappa.yaml`` in the English schema: its rows are shown, not counted
@@ -21,6 +24,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,10 +60,27 @@ def optimal(spec: MapSpec) -> int | None:
 def run(map_path: str, strategy: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "report.json"
+        t0 = time.perf_counter()
         subprocess.run(gridnav_command("run", map_path, "--no-draw", "--strategy", strategy,
                                        "--report", str(report), "--out", tmp),
                        cwd=ROOT, capture_output=True, check=False, timeout=600)
-        return json.loads(report.read_text())
+        command_s = time.perf_counter() - t0
+        return json.loads(report.read_text()) | {"command_s": command_s}
+
+
+def demo(times: int = 3) -> tuple[float, float, float]:
+    """``make demo``'s mission (the seed's map, the viewer on): simulated s, report wall s, command s."""
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(times):
+            report = Path(tmp) / f"report{i}.json"
+            t0 = time.perf_counter()
+            subprocess.run(gridnav_command("run", "config/mappa.yaml", "--report", str(report),
+                                           "--out", str(Path(tmp) / str(i))),
+                           cwd=ROOT, capture_output=True, check=True, timeout=600)
+            body = json.loads(report.read_text())
+            runs.append((body["sim_time_s"], body["wall_time_s"], time.perf_counter() - t0))
+    return tuple(statistics.median(r[k] for r in runs) for k in range(3))  # type: ignore[return-value]
 
 
 def random_fields(n: int) -> list[MapSpec]:
@@ -86,7 +107,7 @@ def in_process(spec: MapSpec, strategy: str) -> tuple[float, int, int]:
 
 def main() -> int:
     header = (f"{'map':<22} {'strategy':<8} {'outcome':<11} {'sim s':>7} {'wall s':>7} "
-              f"{'x real':>7} {'moves':>5} {'optimal':>7} {'ratio':>6} {'rss MB':>7}")
+              f"{'cmd s':>6} {'x real':>7} {'moves':>5} {'optimal':>7} {'ratio':>6} {'rss MB':>7}")
     print(header)
     print("-" * len(header))
     sim_ratio, move_ratio = [], []
@@ -101,9 +122,10 @@ def main() -> int:
             rows[strategy] = r
             ratio = r["moves"] / best if best else None
             rss = max(v for v in r["peak_rss_mb"].values() if v is not None)
-            rtf = r["sim_time_s"] / r["wall_time_s"]
+            rtf = r["sim_time_s"] / r["command_s"]
             print(f"{Path(map_path).stem:<22} {strategy:<8} {r['reason']:<11} "
-                  f"{r['sim_time_s']:>7.1f} {r['wall_time_s']:>7.2f} {rtf:>6.0f}x "
+                  f"{r['sim_time_s']:>7.1f} {r['wall_time_s']:>7.2f} {r['command_s']:>6.2f} "
+                  f"{rtf:>6.0f}x "
                   f"{r['moves']:>5} {best if best is not None else '-':>7} "
                   f"{format(ratio, '.2f') if ratio else '-':>6} {rss:>7.0f}", flush=True)
         if twin != Path(map_path).stem:
@@ -117,6 +139,10 @@ def main() -> int:
           f"{statistics.mean(sim_ratio):.2f}, max {max(sim_ratio):.2f} (target <= 0.5)")
     print(f"{len(move_ratio)} of them with a known optimum, fast moves / optimal: mean "
           f"{statistics.mean(move_ratio):.2f}, max {max(move_ratio):.2f} (target: mean <= 1.3)")
+    sim_s, report_s, command_s = demo()
+    print(f"the demo (gridnav run config/mappa.yaml, the viewer on), median of 3: {sim_s:.1f} s "
+          f"simulated, {report_s:.2f} s wall by the report, {command_s:.2f} s for the whole "
+          f"command ({sim_s / command_s:.0f}x real time)")
     fields = random_fields(10)
     times, moves, faults = {"seed": [], "fast": []}, [], 0
     for spec in fields:

@@ -9,10 +9,10 @@ and the five Moving AI maps in ../shared/bench-maps (when present). For each:
 - full: median wall time of ``Wavefront.recompute()`` (JIT kernels);
 - incr: one cell blocked then freed "near the robot": the robot stands at
   points along its shortest path and the next cell on the path gets a cone,
-  which then goes away. Median, 95th percentile and max over all updates,
-  how many blocks fell back to a full recompute (the invalidated region
-  grew past 1/64 of the grid), and what such a block cost against a full
-  recompute (median);
+  which then goes away. Median, 95th percentile and max over all updates
+  (blocks and frees alike), how many of the blocks fell back to a full
+  recompute (the invalidated region grew past 1/64 of the grid; a free never
+  does), and what such a block cost against a full recompute (median);
 - ref: a plain-Python deque BFS (common.wavefront.
   reference_distance_field) timed in the same run, and ref / full.
 
@@ -104,7 +104,7 @@ def bench_grid(blocked: np.ndarray, repeat: int, updates: int) -> dict:
     return {"full_ms": statistics.median(full) * 1e3,
             "incr_med_ms": statistics.median(incr) * 1e3,
             "incr_p95_ms": float(np.percentile(incr, 95)) * 1e3,
-            "incr_max_ms": max(incr) * 1e3, "updates": len(incr), "fallbacks": fallbacks,
+            "incr_max_ms": max(incr) * 1e3, "blocks": len(picks), "fallbacks": fallbacks,
             "fb_ratio": (statistics.median(fell_back) / statistics.median(full)) if fell_back else None,
             "ref_ms": ref_s * 1e3, "path": len(path) - 1}
 
@@ -147,7 +147,7 @@ def main() -> int:
           f"{jit_start_cost_s() * 1e3:.0f} ms")
     print()
     header = (f"{'grid':<16} {'size':>9} {'topology':<13} {'path':>6} {'full ms':>8} "
-              f"{'incr med':>9} {'p95':>7} {'max':>7} {'fallbk':>7} {'fb/full':>7} {'ref ms':>8} "
+              f"{'incr med':>9} {'p95':>7} {'max':>7} {'blk fb':>7} {'fb/full':>7} {'ref ms':>8} "
               f"{'ref/full':>8}")
     print(header)
     print("-" * len(header))
@@ -156,7 +156,7 @@ def main() -> int:
         size = f"{blocked.shape[1]}x{blocked.shape[0]}"
         print(f"{name:<16} {size:>9} {topology:<13} {r['path']:>6} {r['full_ms']:>8.2f} "
               f"{r['incr_med_ms']:>9.3f} {r['incr_p95_ms']:>7.3f} {r['incr_max_ms']:>7.2f} "
-              f"{r['fallbacks']:>3}/{r['updates']:<3} "
+              f"{r['fallbacks']:>3}/{r['blocks']:<3} "
               f"{(format(r['fb_ratio'], '.2f') + 'x') if r['fb_ratio'] else '-':>7} {r['ref_ms']:>8.0f} "
               f"{r['ref_ms'] / r['full_ms']:>7.0f}x", flush=True)
     if not args.quick:
