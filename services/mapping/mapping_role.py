@@ -52,6 +52,7 @@ class MappingRole:
         self.warn = RateLimitedWarning(logger)
         self.bad_messages = 0
         self._last_delta = b""
+        self._token: object | None = None  # alive/mapping, once it runs
         bus.subscribe(keys.map_observe, lambda _k, p: self.inbox.post("observe", p))
         bus.subscribe(keys.map_tick, lambda _k, p: self.inbox.post("tick", p))
         bus.queryable(keys.map_grid, lambda req: self.inbox.post("query", req))

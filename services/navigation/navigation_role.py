@@ -140,16 +140,18 @@ class NavigationRole:
         self.grid = ZenohMapLink(self.replica)
         self.navigator = Navigator(self.robot, self.grid, spec.start, spec.goal, heading,
                                    spec.unknown_map, params, on_status=self._on_status)
+        self._token: object | None = None  # alive/navigation, while it runs
 
     def _status(self, nav: Navigator, state: str, outcome: str | None = None,
                 detail: str | None = None) -> NavStatus:
         planned = nav.planned_path() if outcome is None else []
+        grid = self.replica.model  # as last known: a status never waits for the mapping role
         return NavStatus(state=state, cell=nav.cell, heading=nav.heading.value,
                          t_s=round(nav.sim_time_s, 4), path=tuple(planned), moves=nav.moves,
-                         scans=nav.scans, replans=self.replica.model.replans
-                         if self.replica.model is not None else 0, outcome=outcome,
-                         visited=tuple(nav.path) if outcome else (), start=nav.start,
-                         goal=nav.goal, strategy=self.params.strategy.value, detail=detail)
+                         scans=nav.scans, replans=grid.replans if grid is not None else 0,
+                         outcome=outcome, visited=tuple(nav.path) if outcome else (),
+                         start=nav.start, goal=nav.goal, strategy=self.params.strategy.value,
+                         detail=detail)
 
     def _on_status(self, nav: Navigator, state: str) -> None:
         if state in EXIT_CODES:

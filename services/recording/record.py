@@ -51,6 +51,7 @@ class Recorder:
         self._sequence = 0
         self.inbox = Inbox(maxsize=1_000_000)
         self.messages = 0
+        self._token: object | None = None  # alive/recorder, once the file is open
         bus.subscribe(keys.all_keys, lambda k, p: self.inbox.post(k, (time.time_ns(), p)))
 
     def _channel(self, key: str, payload: bytes) -> int:

@@ -96,6 +96,7 @@ class RobotRole:
         self.commands_done = 0
         self.bad_messages = 0
         self._joints_last: tuple[float, tuple[float, float, float]] | None = None
+        self._token: object | None = None  # alive/robot, once the hardware is open
         self._throttles = {
             "odom": Throttle(1.0 / odom_rate_hz, 0.02),
             "sensors": Throttle(0.1, 0.05),

@@ -81,6 +81,7 @@ class ViewerRole:
             bus.subscribe(key, lambda _k, p, kind=kind: self.inbox.post(kind, p))
         follow_sim_clock(bus, keys.sim_clock, self.clock,
                          lambda exc: self.warn.warn("clock", "dropped a bad clock message: %s", exc))
+        self._token: object | None = None  # alive/viewer, once it runs
         # Ready once its first frame is out: `gridnav run` has navigation wait for
         # this, so the video and the live page start with the mission.
         self._ready: object | None = None
