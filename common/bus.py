@@ -15,6 +15,8 @@ instead of dropping it.
 
 Sessions default to client mode, multicast scouting off, connecting to
 ``tcp/127.0.0.1:7447``: nothing leaves the machine unless a flag says so.
+Zenoh's own log (links, leases, routing) goes to stdout when ``RUST_LOG`` is
+set, as zenoh's tools do it (``RUST_LOG=warn gridnav robot ...``).
 """
 
 from __future__ import annotations
@@ -169,12 +171,19 @@ class _ZenohRequest:
             self._query.drop()
 
 
+_zenoh_log_on = False
+
+
 class ZenohBus:
     """A :class:`Bus` over one Zenoh session."""
 
     def __init__(self, opts: SessionOptions) -> None:
         import zenoh
 
+        global _zenoh_log_on
+        if not _zenoh_log_on:
+            zenoh.try_init_log_from_env()  # only when RUST_LOG is set
+            _zenoh_log_on = True
         self._zenoh = zenoh
         try:
             self._session = zenoh.open(zenoh_config(opts))
