@@ -34,7 +34,8 @@ from common.cells import Heading  # noqa: E402
 from common.grid_model import GridModel  # noqa: E402
 from common.mapfile import MapSpec, load_map, parse_map  # noqa: E402
 from common.procs import gridnav_command  # noqa: E402
-from common.simworld import SimParams, Simulator  # noqa: E402
+from common.simworld import SimParams  # noqa: E402
+from services.robot.sim_backend import SimBackend  # noqa: E402
 from common.wavefront import distance_field  # noqa: E402
 from services.navigation.navigator import Navigator, NavParams, Strategy  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
@@ -97,7 +98,7 @@ def random_fields(n: int) -> list[MapSpec]:
 
 
 def in_process(spec: MapSpec, strategy: str) -> tuple[float, int, int]:
-    sim = Simulator(spec, SimParams(), seed=1)
+    sim = SimBackend(spec, SimParams(), seed=1)
     motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
     nav = Navigator(LocalRobot(motion), LocalMap(GridModel.from_spec(spec)), spec.start,
                     spec.goal, Heading.N, True, NavParams(strategy=Strategy(strategy)))

@@ -26,7 +26,8 @@ sys.path.insert(0, str(ROOT))
 from common.cells import Heading, in_bounds  # noqa: E402
 from common.mapfile import load_map  # noqa: E402
 from common.messages import NavOp, NavReply, NavRequest  # noqa: E402
-from common.simworld import SimParams, Simulator  # noqa: E402
+from common.simworld import SimParams  # noqa: E402
+from services.robot.sim_backend import SimBackend  # noqa: E402
 from services.robot.drive import run  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
 
@@ -35,7 +36,7 @@ SEED_MAP = ROOT / "config" / "mappa.yaml"
 
 def in_process(moves: int, seed: int = 1) -> tuple[float, float, int]:
     spec = load_map(SEED_MAP)
-    sim = Simulator(spec, SimParams(), seed=seed)
+    sim = SimBackend(spec, SimParams(), seed=seed)
     m = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
     rng = random.Random(seed)
     t0 = time.perf_counter()

@@ -19,8 +19,8 @@ from services import (mapping, mission, navigation, recording, robot, router, se
 
 
 def _run_command(sub: argparse._SubParsersAction, parents: Parents) -> None:
-    # gridnav run starts a robot role: it takes the robot's brick flags to pass on.
-    mission.add_commands(sub, parents, brick=robot.brick_flags())
+    # gridnav run starts a robot role and a virtual brick: it passes their flags on.
+    mission.add_commands(sub, parents, brick=robot.brick_flags(), links=virtual_brick.LINK_NAMES)
 
 
 def build_parser() -> argparse.ArgumentParser:

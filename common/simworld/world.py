@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 from common.cells import Cell
 from common.mapfile import MapEvent, MapSpec
+from common.messages import SimTruth
 from common.simworld.params import SimParams
 from common.simworld.sensors import line_coverage, sonar_range_cm
 
@@ -253,6 +254,12 @@ class Simulator:
                 self.cones.discard(ev.cell)
 
     # --- truth ------------------------------------------------------------------------------
+
+    def truth(self) -> SimTruth:
+        """The true state as ``sim/truth`` carries it: pose, cones, faults, at the world's time."""
+        s = self.state
+        return SimTruth(t_s=self.t_s, x_m=s.x_m, y_m=s.y_m, yaw_rad=s.yaw_rad,
+                        cones=tuple(sorted(self.cones)), faults=self.faults())
 
     def true_cell(self) -> Cell:
         c = self.cell_m

@@ -9,8 +9,9 @@ from common.flags import Parents
 
 
 def add_commands(sub: argparse._SubParsersAction, parents: Parents,
-                 brick: argparse.ArgumentParser) -> None:
-    """``brick`` is the robot role's brick flags, passed on to the robot it starts."""
+                 brick: argparse.ArgumentParser, links: tuple[str, ...]) -> None:
+    """``brick``: the robot role's brick flags, passed on to the robot it starts; ``links``:
+    the links the virtual brick emulates."""
     p = sub.add_parser("run", parents=[parents.namespace, brick],
                        help="run a mission: start the roles, drive to the goal, stop")
     p.add_argument("map", metavar="MAP.yaml")
@@ -26,6 +27,9 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents,
                    help="sim (default); nxt: a real brick (see the robot's brick flags, "
                         "passed on); virtual-nxt: a virtual brick driven through nxt-python")
     p.add_argument("--seed", type=int, default=None, help="simulator seed (default: the map's)")
+    p.add_argument("--link", choices=links, default="usb",
+                   help="with --backend virtual-nxt: the link the virtual brick emulates "
+                        "(default usb)")
     p.add_argument("--no-draw", action="store_true", help="do not start the viewer")
     p.add_argument("--draw", action="store_true",
                    help="start the viewer even if the map does not ask for it (DrawMap: 0)")

@@ -25,7 +25,7 @@ from common.errors import GridnavError, MessageError
 from common.grid_replica import GridReplica
 from common.keys import VIEWER_READY, Keys
 from common.mapfile import MapSpec
-from common.messages import NavStatus, RobotStatus
+from common.messages import NavStatus, RobotStatus, SimTruth
 from common.procs import free_port, gridnav_command, memory_mb, reap, spawn, stop
 from services.mission.progress import Progress
 from services.mission.report import mission_report, print_summary
@@ -65,6 +65,7 @@ class MissionRun:
         self.progress = Progress(sys.stdout)
         self.statuses = Inbox()
         self.robot_status: RobotStatus | None = None
+        self.truth: SimTruth | None = None
         self.final: NavStatus | None = None
         self.navigation_peak_mb: float | None = None
 
@@ -83,8 +84,8 @@ class MissionRun:
         if code not in (0, 3) or self.final is None:
             raise GridnavError(f"the navigation role ended with code {code}; "
                                f"see {self.logs / 'navigation.log'}")
-        report = mission_report(self.final, self.spec, self.robot_status, self._known_cones(),
-                                time.monotonic() - wall0)
+        report = mission_report(self.final, self.spec, self.robot_status, self.truth,
+                                self._known_cones(), time.monotonic() - wall0)
         report["peak_rss_mb"] = {
             "navigation": _round(self.navigation_peak_mb),
             **{name: _round(memory_mb(p.pid, "VmHWM")) for name, p in self.procs.items()
@@ -108,6 +109,7 @@ class MissionRun:
         self.bus = self._connect(endpoint, stop_event)
         self.bus.subscribe(self.keys.nav_status, lambda _k, p: self.statuses.post("nav", p))
         self.bus.subscribe(self.keys.robot_status, lambda _k, p: self._keep_robot_status(p))
+        self.bus.subscribe(self.keys.sim_truth, lambda _k, p: self._keep_truth(p))
         common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
         state = logs / "mapping-state.bin"
         state.unlink(missing_ok=True)
@@ -115,7 +117,7 @@ class MissionRun:
                                                    str(state), *common)
         self._spawn("mapping")
         self.commands["robot"] = gridnav_command("robot", "--map", str(args.map),
-                                                 *self._robot_backend_args(), *common)
+                                                 *self._robot_backend_args(common), *common)
         self._spawn("robot")
         if self.draw:
             viewer = ["--out", str(self.out), "--cell-size-m", str(self.spec.cell_size_m)]
@@ -132,7 +134,7 @@ class MissionRun:
     def _spawn(self, name: str) -> None:
         self.procs[name] = spawn(self.commands[name], self.logs / f"{name}.log")
 
-    def _robot_backend_args(self) -> list[str]:
+    def _robot_backend_args(self, common: list[str]) -> list[str]:
         """The robot role's flags for ``--backend``; starts a virtual brick for virtual-nxt."""
         args = self.args
         seed = ["--seed", str(args.seed)] if args.seed is not None else []
@@ -141,8 +143,10 @@ class MissionRun:
         config = ["--config", args.config] if args.config else []
         if args.backend == "virtual-nxt":
             port = free_port()
+            # Connected: it publishes the world's truth, for the report and the viewer.
             self.commands["virtual-brick"] = gridnav_command(
-                "virtual-brick", "--map", str(args.map), "--port", str(port), *seed, *config)
+                "virtual-brick", "--map", str(args.map), "--port", str(port), "--link",
+                args.link, *seed, *config, *common)
             self._spawn("virtual-brick")
             return ["--backend", "nxt", *config, "--nxt-server", f"127.0.0.1:{port}"]
         brick = list(config)
@@ -172,6 +176,14 @@ class MissionRun:
             self.robot_status = RobotStatus.decode(payload)
         except MessageError:
             pass
+
+    def _keep_truth(self, payload: bytes) -> None:
+        try:
+            truth = SimTruth.decode(payload)
+        except MessageError:
+            return
+        if self.truth is None or truth.t_s >= self.truth.t_s:
+            self.truth = truth
 
     def _show_statuses(self, first_wait_s: float) -> None:
         """Show what navigation reported; keep its final status (the one with the outcome)."""

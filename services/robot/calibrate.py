@@ -20,9 +20,11 @@ import math
 import statistics
 from dataclasses import dataclass
 
+from typing import Callable
+
 from common.errors import GridnavError
 from common.robot_config import RobotConfig
-from services.robot.hardware import Hardware
+from services.robot.hardware import Hardware, Reading
 
 PERIOD_S = 0.05
 CREEP_POWER = 22
@@ -43,26 +45,38 @@ def _travelled_m(hw: Hardware, start: tuple[int, int], config: RobotConfig) -> f
     return math.radians(0.5 * ((left - start[0]) + (right - start[1]))) * config.wheel_radius_m
 
 
-def _samples(hw: Hardware, read, duration_s: float) -> list[int]:
-    out = []
-    for _ in range(max(1, int(duration_s / PERIOD_S))):
+Read = Callable[[float], "Reading | None"]
+
+
+def _fresh(hw: Hardware, read: Read) -> int:
+    """A reading asked for from now on: the time passes on the hardware until it comes."""
+    since = hw.now()
+    while (reading := read(since)) is None:
+        hw.tick(PERIOD_S / 5)
+    return reading.value
+
+
+def _samples(hw: Hardware, read: Read, duration_s: float) -> list[int]:
+    out: list[int] = []
+    end = hw.now() + duration_s
+    while not out or hw.now() < end:
         hw.tick(PERIOD_S)
-        out.append(read())
+        out.append(_fresh(hw, read))
     return out
 
 
 def calibrate(hw: Hardware, config: RobotConfig, cell_size_m: float = 0.30) -> Calibration:
     """Run the procedure above on ``hw``; GridnavError if the arena is not as expected."""
     hw.stop_all()
-    _samples(hw, hw.light_level, 0.3)  # the sensor's first readings after it is switched on
-    green = statistics.median(_samples(hw, hw.light_level, 1.0))
+    _samples(hw, hw.light_since, 0.3)  # the sensor's first readings after it is switched on
+    green = statistics.median(_samples(hw, hw.light_since, 1.0))
     start = hw.wheel_tachos_deg()
     white_readings: list[int] = []
     try:
         hw.set_wheel_power(CREEP_POWER, CREEP_POWER)
         while _travelled_m(hw, start, config) < SEARCH_M:
             hw.tick(PERIOD_S / 2)
-            level = hw.light_level()
+            level = _fresh(hw, hw.light_since)
             if level > green + 8:
                 white_readings.append(level)
             elif white_readings:
@@ -79,8 +93,8 @@ def calibrate(hw: Hardware, config: RobotConfig, cell_size_m: float = 0.30) -> C
             hw.tick(PERIOD_S / 2)
     finally:
         hw.set_wheel_power(0, 0)
-    _samples(hw, hw.sonar_cm, 0.5)
-    echoes = [r for r in _samples(hw, hw.sonar_cm, 1.0) if r < 255]
+    _samples(hw, hw.sonar_since, 0.5)
+    echoes = [r for r in _samples(hw, hw.sonar_since, 1.0) if r < 255]
     if not echoes:
         raise GridnavError("the sonar hears no echo: put a cone in the next cell ahead")
     cone = int(statistics.median(echoes))

@@ -27,18 +27,20 @@ class AdvanceGuard:
     cone_radius_m: float = 0.05
     paused: bool = False      # the sonar looks elsewhere (while squaring on a line)
     hits: int = 0
+    watching_since_s: float = -math.inf  # readings asked for before this are not of the way ahead
     _next_t: float = field(default=-math.inf, repr=False)
 
     def due(self, now_s: float) -> bool:
         return not self.paused and now_s >= self._next_t
 
     def resume(self, now_s: float) -> None:
-        """Watch again from now (the next reading is due at once)."""
+        """Watch (again) from now: the next reading is due at once, and must be asked for now."""
         self.paused = False
         self._next_t = now_s
+        self.watching_since_s = now_s
 
     def blocked(self, now_s: float, along_m: float, reading_cm: int) -> bool:
-        """Take one reading taken at ``along_m`` on the axis; True once a cone is there."""
+        """Judge one reading, taken with the robot at ``along_m`` on the axis; True once a cone is there."""
         self._next_t = now_s + self.sample_s
         to_centre_cm = (self.centre_m - along_m) * self.sign * 100.0
         expected_cm = to_centre_cm - 100.0 * self.cone_radius_m  # the surface of a cone there

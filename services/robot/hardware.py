@@ -8,12 +8,29 @@ simulator steps its physics, a real brick sleeps on the wall clock; it
 raises ``BrickLost`` while a real brick is gone). A backend opens and closes
 itself: :meth:`Hardware.open` when the robot role starts to run, and
 :meth:`Hardware.close` when it closes.
+
+Sensor readings are fresh: a primitive asks for a reading taken at a time
+``t`` or later and gets it, or None while the backend takes one (a brick
+over Bluetooth needs a round trip of ~0.1 s for the light sensor and three
+for the sonar). Each reading says when it was asked for and when, as best
+the backend knows, it was taken, so a primitive can tell where the robot was
+then. The simulator answers at once, with a reading of the world now.
 """
 
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 from typing import Protocol
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One sensor reading: light [%] or range [cm, 255 = no echo]."""
+
+    value: int
+    asked_s: float   # when it was asked of the sensor (a brick: when the request went out)
+    t_s: float       # when it was taken, as best known (a brick: mid-way through the request)
 
 
 class Hardware(Protocol):
@@ -44,11 +61,17 @@ class Hardware(Protocol):
     def mount_tacho_deg(self) -> int:
         """Sonar mount motor tacho [deg] (gear ratio applied: mount degrees)."""
 
-    def light_level(self) -> int:
-        """Reflected light [%]: about 35 over green, 60 over a white line."""
+    def light_since(self, t_s: float) -> Reading | None:
+        """The newest light reading asked for at ``t_s`` or later; None until one is taken.
 
-    def sonar_cm(self) -> int:
-        """Ultrasonic range [cm], 0..255, 255 = no echo."""
+        Reflected light [%]: about 35 over green, 60 over a white line.
+        """
+
+    def sonar_since(self, t_s: float) -> Reading | None:
+        """The newest ultrasonic reading asked for at ``t_s`` or later; None until one is taken."""
+
+    def tacho_time_s(self) -> float:
+        """When the tachos that :meth:`wheel_tachos_deg` returns were read."""
 
     def last_readings(self) -> tuple[int | None, int | None]:
         """The latest light and sonar values for telemetry, without asking for new reads."""

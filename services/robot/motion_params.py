@@ -42,6 +42,7 @@ class MotionParams:
     scan_settle_s: float = 2.0            # the seed: wait 2 s for the mount to settle
     scan_window_s: float = 1.0            # the seed: then sample for 1 s
     scan_sample_s: float = 0.05
+    scan_min_readings: int = 3            # however slow the link, at least this many per direction
     cone_distance_cm: int = 40
     guard_sample_s: float = 0.05          # guarded advance: sonar reading period
     guard_margin_cm: float = 6.0          # closer than the next cell's cone plus this: stop

@@ -5,9 +5,12 @@ ultrasonic read is three I2C telegrams) and nxt-python's Brick is not safe
 to share between threads. So one owner thread talks to it:
 
 - motor powers are queued and sent only when they change;
-- the tachos are polled at ``tacho_hz``; the light sensor and the sonar only
-  while someone asks for them (the primitives do while driving or scanning;
-  telemetry reads the last values and asks for nothing);
+- the tachos are polled at ``tacho_hz``, each set stamped with when it was
+  read; the light sensor and the sonar only when a primitive waits for a
+  reading newer than the last one (telemetry reads the last values and asks
+  for nothing), so every reading a primitive gets was asked for after it
+  asked: never a value left over from before a pause or from where the sonar
+  pointed a moment ago;
 - on any error the owner tries to stop the motors, drops the brick, reports
   the link as lost and reconnects with backoff; after a reconnect it stops
   every motor first and keeps the tachos continuous, so odometry goes on.
@@ -32,10 +35,10 @@ from typing import Any, Callable
 
 from common.errors import ConfigError, GridnavError
 from common.robot_config import RobotConfig
+from services.robot.hardware import Reading
 
 logger = logging.getLogger(__name__)
 
-DEMAND_S = 0.5           # a sensor asked for within this is polled
 RECONNECT_S = (0.2, 5.0)  # first and longest wait between connection attempts
 
 
@@ -57,10 +60,10 @@ class NxtHardware:
         self._lock = threading.Lock()
         self._want = [0, 0, 0]               # left, right, mount: powers in robot terms
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
+        self._tacho_t = 0.0                 # when they were read [s, this backend's time]
         self._offset = (0.0, 0.0, 0.0)
-        self._light: int | None = None
-        self._sonar = 255
-        self._asked = {"light": -math.inf, "sonar": -math.inf}
+        self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
+        self._wanted = {"light": -math.inf, "sonar": -math.inf}  # a reading asked for since
         self.link = "connecting"
         self.connects = 0
         self.last_error: str | None = None
@@ -119,17 +122,28 @@ class NxtHardware:
     def mount_tacho_deg(self) -> int:
         return int(math.floor(self._tachos[2]))
 
-    def light_level(self) -> int:
-        self._asked["light"] = time.monotonic()
-        return self._light if self._light is not None else 0
+    def light_since(self, t_s: float) -> Reading | None:
+        return self._since("light", t_s)
 
-    def sonar_cm(self) -> int:
-        self._asked["sonar"] = time.monotonic()
-        return self._sonar
+    def sonar_since(self, t_s: float) -> Reading | None:
+        return self._since("sonar", t_s)
+
+    def _since(self, sensor: str, t_s: float) -> Reading | None:
+        with self._lock:
+            reading = self._readings[sensor]
+            if reading is not None and reading.asked_s >= t_s:
+                return reading
+            self._wanted[sensor] = max(self._wanted[sensor], t_s)
+        self._wake.set()  # the owner takes one now
+        return None
+
+    def tacho_time_s(self) -> float:
+        return self._tacho_t
 
     def last_readings(self) -> tuple[int | None, int | None]:
         """The last light and sonar values, without asking for new ones."""
-        return self._light, self._sonar
+        light, sonar = self._readings["light"], self._readings["sonar"]
+        return (light.value if light else None), (sonar.value if sonar else None)
 
     def faults(self) -> tuple[str, ...]:
         return ()
@@ -202,15 +216,24 @@ class NxtHardware:
 
     def _serve(self, parts: dict[str, Any]) -> None:
         period = 1.0 / self.cfg.tacho_hz
+        sensors = {"light": lambda: round(parts["light"].get_lightness() / 10.23),
+                   "sonar": lambda: int(parts["sonar"].get_distance())}
         while not self._stop.is_set():
             start = time.monotonic()
             self._send_motors(parts)
+            asked = self.now()
             raw = self._read_raw(parts)
             self._tachos = tuple(n + o for n, o in zip(self._convert(raw), self._offset))  # type: ignore
-            if start - self._asked["light"] < DEMAND_S:
-                self._light = round(parts["light"].get_lightness() / 10.23)
-            if start - self._asked["sonar"] < DEMAND_S:
-                self._sonar = int(parts["sonar"].get_distance())
+            self._tacho_t = 0.5 * (asked + self.now())
+            for sensor, read in sensors.items():
+                with self._lock:
+                    have = self._readings[sensor]
+                    wanted = self._wanted[sensor] > (have.asked_s if have else -math.inf)
+                if wanted:  # a primitive waits for a reading newer than the last
+                    asked = self.now()
+                    value = read()
+                    with self._lock:
+                        self._readings[sensor] = Reading(value, asked, 0.5 * (asked + self.now()))
             self._wake.wait(max(0.0, period - (time.monotonic() - start)))
             self._wake.clear()
         self._safe_stop(parts)

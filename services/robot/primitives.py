@@ -33,15 +33,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Generator, Iterable
+from typing import Callable, Generator, Iterable
 
 from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
 from common.messages import NavError
 from services.robot.guard import AdvanceGuard
-from services.robot.hardware import Hardware
+from services.robot.hardware import Hardware, Reading
 from services.robot.line_squaring import Edge, Sample, crossing, heading_error
 from services.robot.motion_params import MotionParams
 from services.robot.odometry import Odometry, OdometryCalibration, wrap_rad
+from services.robot.pose_history import Pose, PoseHistory, along
 
 Step = Generator[None, None, "Outcome"]
 
@@ -96,6 +97,8 @@ class Motion:
         self._straight_since_fix = 0   # advances since the last heading fix
         self._turned_since_fix = True  # a turn since the last fix (the start counts as one)
         self._guard: AdvanceGuard | None = None  # set while a guarded advance drives
+        self._guard_asked = -math.inf  # the guard's last sonar reading was asked for then
+        self.history = PoseHistory()  # where the estimate was, for readings taken a while ago
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
@@ -109,11 +112,13 @@ class Motion:
 
     def sense(self) -> None:
         """After each control period: odometry from the tachos, the mount's loop, faults."""
-        t = self.hw.now()
+        t = self.hw.tacho_time_s()
         left, right = self.hw.wheel_tachos_deg()
         self.odom.update(t, left, right)
         self.est.update(t, left, right)
         self.calibration.moved(self.est.last_turn_rad, self.est.last_step_m)
+        turned, driven = self.calibration.since_fix()
+        self.history.add(Pose(t, self.est.x_m, self.est.y_m, self.est.yaw_rad, turned, driven))
         if self.mount_active:
             err = self.mount_target_rad - self.mount_rad
             p = self.params
@@ -136,10 +141,31 @@ class Motion:
         guard = self._guard
         if guard is not None and guard.due(self.hw.now()):
             # Guarded advance: stop if the sonar, looking ahead, sees a cone in the next cell.
-            along = (self.est.x_m, self.est.y_m)[guard.axis]
-            if guard.blocked(self.hw.now(), along, self.hw.sonar_cm()):
-                self.hw.set_wheel_power(0, 0)
-                raise MotionError(NavError.BLOCKED, "a cone stands in the next cell")
+            reading = self.hw.sonar_since(max(self._guard_asked, guard.watching_since_s) + 1e-9)
+            if reading is not None:
+                self._guard_asked = reading.asked_s
+                where = along(self.history.at(reading.t_s), guard.axis)
+                if guard.blocked(self.hw.now(), where, reading.value):
+                    self.hw.set_wheel_power(0, 0)
+                    raise MotionError(NavError.BLOCKED, "a cone stands in the next cell")
+
+    def _fresh(self, read: Callable[[float], Reading | None],
+               since_s: float) -> Generator[None, None, Reading]:
+        """The first reading asked for at ``since_s`` or later; control periods pass meanwhile."""
+        while True:
+            reading = read(since_s)
+            if reading is not None:
+                return reading
+            yield from self._period()
+
+    def _correct(self, x_m: float | None = None, y_m: float | None = None,
+                 yaw_rad: float | None = None) -> None:
+        """A fix of the estimate; the poses it had before move with it."""
+        dx = 0.0 if x_m is None else x_m - self.est.x_m
+        dy = 0.0 if y_m is None else y_m - self.est.y_m
+        dyaw = 0.0 if yaw_rad is None else wrap_rad(yaw_rad - self.est.yaw_rad)
+        self.est.correct(x_m=x_m, y_m=y_m, yaw_rad=yaw_rad)
+        self.history.shift(dx, dy, dyaw)
 
     def _wait(self, duration_s: float) -> Generator[None, None, None]:
         end = self.hw.now() + duration_s - 1e-9
@@ -238,24 +264,31 @@ class Motion:
         axis, sign = self._axis(heading)
         yaw = heading.yaw_rad
         start = (self.est.x_m, self.est.y_m)[axis]
+        asked = self.hw.now()  # readings from now on: not the white of a line behind
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
                 raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m")
-            if self.hw.light_level() >= p.line_threshold:
-                break
+            reading = self.hw.light_since(asked)
+            if reading is not None:
+                asked = reading.asked_s + 1e-9
+                if reading.value >= p.line_threshold:
+                    break
             sensor = pos + sign * p.light_offset_m
             near = abs(expected_along_m - sensor) < p.approach_window_m
             self._drive_along(yaw, 1, p.approach_power if near else p.drive_power)
             yield from self._period()
         self.hw.set_wheel_power(0, 0)
-        # The sensor is at the line's near edge: the axle is light_offset behind it.
+        # When that reading was taken the sensor was at the line's near edge, the
+        # axle light_offset behind it; the robot has gone on since.
         border = expected_along_m + sign * p.line_width_m / 2.0  # the line's centre
         axle = border - sign * (p.line_width_m / 2.0 + p.light_offset_m)
+        axle += along(self.history.at(self.hw.tacho_time_s()), axis) - \
+            along(self.history.at(reading.t_s), axis)
         if axis == 0:
-            self.est.correct(x_m=axle)
+            self._correct(x_m=axle)
         else:
-            self.est.correct(y_m=axle)
+            self._correct(y_m=axle)
         yield from self._brake()
 
     def _square_on_line(self, heading: Heading) -> Generator[None, None, bool]:
@@ -273,14 +306,19 @@ class Motion:
             for target in (nominal + sweep, nominal - sweep):
                 turn = 1 if wrap_rad(target - self.est.yaw_rad) > 0 else -1
                 last: Sample | None = None
+                asked = self.hw.now()
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
-                    now: Sample = (self.hw.light_level(), wrap_rad(self.est.yaw_rad - nominal),
-                                   (self.est.x_m, self.est.y_m)[axis] * sign,
-                                   self.calibration.since_fix())
-                    if last is not None and (last[0] >= p.line_threshold) != \
-                            (now[0] >= p.line_threshold):
-                        edges.append(crossing(last, now, p.line_threshold))
-                    last = now
+                    reading = self.hw.light_since(asked)
+                    if reading is not None:
+                        # Where the robot pointed, and its axle was, when the light was read.
+                        asked = reading.asked_s + 1e-9
+                        then = self.history.at(reading.t_s)
+                        now: Sample = (reading.value, wrap_rad(then.yaw_rad - nominal),
+                                       along(then, axis) * sign, (then.turned_rad, then.driven_m))
+                        if last is not None and (last[0] >= p.line_threshold) != \
+                                (now[0] >= p.line_threshold):
+                            edges.append(crossing(last, now, p.line_threshold))
+                        last = now
                     self.hw.set_wheel_power(-turn * p.square_power, turn * p.square_power)
                     yield from self._period()
                 yield from self._brake()
@@ -294,7 +332,7 @@ class Motion:
                 self.calibration.apply(self.est)
             else:
                 self.calibration.restart(mid)
-            self.est.correct(yaw_rad=self.est.yaw_rad - error)
+            self._correct(yaw_rad=self.est.yaw_rad - error)
             self.squares += 1
             self._straight_since_fix = 0
             self._turned_since_fix = False
@@ -326,6 +364,7 @@ class Motion:
                     yield from self._wait(0.3)
                 self._guard = AdvanceGuard(centre, float(sign), axis, p.guard_sample_s,
                                            p.guard_margin_cm)
+                self._guard.resume(self.hw.now())
             try:
                 yield from self._drive_to_line(self.heading, p.line_search_cells * self.cell_m,
                                                near_edge)
@@ -416,9 +455,13 @@ class Motion:
             yield from self._wait(settle)
             low = 255
             end = self.hw.now() + window - 1e-9
+            readings = 0
             while True:
-                low = min(low, self.hw.sonar_cm())
-                if self.hw.now() >= end:
+                # Readings asked for after the mount settled (a slow link takes a while).
+                reading = yield from self._fresh(self.hw.sonar_since, self.hw.now())
+                low = min(low, reading.value)
+                readings += 1
+                if self.hw.now() >= end and readings >= p.scan_min_readings:
                     break
                 yield from self._wait(p.scan_sample_s)
             blocked[d] = low < p.cone_distance_cm

@@ -39,8 +39,9 @@ from common.bus import Bus, Inbox, Request
 from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
+from common.rates import Throttle
 from common.messages import (Angle, CmdVel, JointStates, Light, NavError, NavOp, NavReply,
-                             NavRequest, Odom, RobotStatus, SimClock, SimTruth, Sonar)
+                             NavRequest, Odom, RobotStatus, SimClock, Sonar)
 from common.simworld import Simulator
 from services.robot.dispatch import primitive_for, refusal, reply_to
 from services.robot.drive import DriveLoop
@@ -53,24 +54,6 @@ logger = logging.getLogger(__name__)
 CMD_VEL_TIMEOUT_S = 0.5
 MAX_LINEAR_MPS = 1.0       # beyond what an NXT drives: refused, not clamped
 MAX_ANGULAR_RADPS = 20.0
-
-
-class Throttle:
-    """Due every ``period_s`` of robot time, but at most once per ``min_wall_s`` of wall time."""
-
-    def __init__(self, period_s: float, min_wall_s: float) -> None:
-        self.period_s = period_s
-        self.min_wall_s = min_wall_s
-        self._next_t = -math.inf
-        self._last_wall = -math.inf
-
-    def due(self, t_s: float) -> bool:
-        wall = time.monotonic()
-        if t_s >= self._next_t and wall - self._last_wall >= self.min_wall_s:
-            self._next_t = t_s + self.period_s
-            self._last_wall = wall
-            return True
-        return False
 
 
 class RobotRole:
@@ -305,16 +288,18 @@ class RobotRole:
         return body
 
     def _publish(self, force: bool = False) -> None:
+        """Telemetry that is due; with ``force`` (a command ended, the link changed) the state
+        now, put lossless: the robot may stand still, and its state go unrepeated, for long."""
         t = self.hw.now()
         put = self.bus.put
         k = self.keys
         th = self._throttles
         if self.sim is not None and (force or th["clock"].due(t)):
-            put(k.sim_clock, SimClock(t_s=t).encode())
+            put(k.sim_clock, SimClock(t_s=t).encode(), force)
         if force or th["odom"].due(t):
             o = self.motion.odom
             put(k.odom, Odom(t_s=t, x_m=o.x_m, y_m=o.y_m, yaw_rad=o.yaw_rad, v_mps=o.v_mps,
-                             w_radps=o.w_radps).encode())
+                             w_radps=o.w_radps).encode(), force)
         if th["sensors"].due(t):
             light, sonar = self.hw.last_readings()  # ask for nothing new: the NXT is slow
             if light is not None:
@@ -331,10 +316,7 @@ class RobotRole:
             put(k.joint_states, JointStates(t_s=t, names=("left_wheel", "right_wheel", "sonar_mount"),
                                             position_rad=pos, velocity_radps=vel).encode())
         if self.sim is not None and (force or th["truth"].due(t)):
-            s = self.sim.state
-            put(k.sim_truth, SimTruth(t_s=t, x_m=s.x_m, y_m=s.y_m, yaw_rad=s.yaw_rad,
-                                      cones=tuple(sorted(self.sim.cones)),
-                                      faults=self.hw.faults()).encode())
+            put(k.sim_truth, self.sim.truth().encode(), force)
         if force or th["status"].due(t):
             running = self._running[0].op.value if self._running else None
             state = "busy" if running else ("fault" if self.hw.faults() else "idle")
@@ -342,7 +324,7 @@ class RobotRole:
                 t_s=t, state=state, cell=self.motion.cell, heading=self.motion.heading.value,
                 command=running, commands=self.commands_done, faults=self.hw.faults(),
                 heading_fixes=self.motion.squares, backend=self.backend,
-                link=self.hw.link).encode())
+                link=self.hw.link).encode(), force)
 
     def close(self) -> None:
         self.hw.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 from common.simworld import Simulator
+from services.robot.hardware import Reading
 
 
 class SimBackend(Simulator):
@@ -21,3 +22,15 @@ class SimBackend(Simulator):
 
     def close(self) -> None:
         self.stop_all()
+
+    # The world is read the moment it is asked: every reading is fresh, and the
+    # tachos are always of now.
+
+    def light_since(self, t_s: float) -> Reading:
+        return Reading(self.light_level(), self.t_s, self.t_s)
+
+    def sonar_since(self, t_s: float) -> Reading:
+        return Reading(self.sonar_cm(), self.t_s, self.t_s)
+
+    def tacho_time_s(self) -> float:
+        return self.t_s

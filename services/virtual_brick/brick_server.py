@@ -5,16 +5,28 @@ default. Like a real brick it serves one connection at a time, and like a
 real brick it keeps its motors running if the connection drops. It has the
 shape of every role: the constructor only keeps what it is given, ``run``
 listens and serves until stopped, ``close`` shuts the socket and the world.
+
+``--link usb|bluetooth`` puts an emulated link between the client and the
+brick (``services/virtual_brick/links.py``): each telegram is run when it
+would arrive, and each reply is sent when it would get back.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
+import random
 import socket
 import threading
+import time
+from typing import Callable
 
+from common.bus import Bus
 from common.errors import ConfigError
+from common.keys import Keys
 from services.virtual_brick.brick_world import BrickWorld
+from services.virtual_brick.links import LINKS, Link, LinkProfile
 from services.virtual_brick.telegrams import STATUS_UNKNOWN, Frame, next_frame, wants_reply
 
 logger = logging.getLogger(__name__)
@@ -23,18 +35,27 @@ logger = logging.getLogger(__name__)
 class VirtualBrick:
     """The TCP server: one connection at a time, telegrams in, replies out."""
 
-    def __init__(self, world: BrickWorld, host: str = "127.0.0.1", port: int = 2727) -> None:
+    def __init__(self, world: BrickWorld, host: str = "127.0.0.1", port: int = 2727,
+                 link: LinkProfile = LINKS["ideal"], seed: int = 0, bus: Bus | None = None,
+                 keys: Keys = Keys()) -> None:
         self.world = world
+        self.bus, self.keys = bus, keys
         self.host, self.port = host, port
+        self.link = link
+        self._rng = random.Random(seed)
         self.sock: socket.socket | None = None
         self.address: tuple[str, int] | None = None
         self.listening = threading.Event()  # set once ``address`` is bound
 
     def run(self, stop: threading.Event) -> int:
         self._listen()
+        if self.bus is not None:
+            from services.virtual_brick.truth import TruthPublisher
+
+            self.world.on_step = TruthPublisher(self.bus, self.keys)
         self.world.start()
         assert self.sock is not None and self.address is not None
-        logger.info("virtual brick on %s:%d", *self.address)
+        logger.info("virtual brick on %s:%d, %s link", *self.address, self.link.name)
         while not stop.is_set():
             try:
                 conn, peer = self.sock.accept()
@@ -68,8 +89,45 @@ class VirtualBrick:
     def _session(self, conn: socket.socket, stop: threading.Event) -> None:
         # Small telegrams would wait ~40 ms for delayed ACKs without these.
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        quickack = getattr(socket, "TCP_QUICKACK", None)
         conn.settimeout(0.2)
+        if self.link.name == "ideal":
+            def at_once(frame: bytes) -> None:
+                reply = self._reply_to(frame)
+                if reply is not None:
+                    conn.sendall(reply)
+
+            self._serve(conn, stop, at_once)
+            return
+        schedule = _Schedule()
+        up = Link(self.link, self._rng)
+        down = Link(self.link, self._rng, replies=True)
+
+        def on_telegram(frame: bytes) -> None:
+            def execute() -> None:
+                reply = self._reply_to(frame)
+                if reply is not None:
+                    schedule.add(down.arrival(time.monotonic()), lambda: conn.sendall(reply))
+            schedule.add(up.arrival(time.monotonic()), execute)
+
+        worker = threading.Thread(target=schedule.run, args=(stop,), name="link", daemon=True)
+        worker.start()
+        try:
+            self._serve(conn, stop, on_telegram)
+        finally:
+            schedule.close()
+            worker.join(5)
+
+    def _reply_to(self, frame: bytes) -> bytes | None:
+        """Run one telegram (or refuse an unknown opcode); the reply, if it wants one."""
+        if next_frame(frame)[0] is Frame.UNKNOWN:
+            return bytes((0x02, frame[1], STATUS_UNKNOWN)) if wants_reply(frame) else None
+        reply = self.world.execute(frame)
+        return reply if wants_reply(frame) else None
+
+    def _serve(self, conn: socket.socket, stop: threading.Event,
+               on_telegram: Callable[[bytes], None]) -> None:
+        """Split the stream into frames; answer the handshake; hand each telegram on."""
+        quickack = getattr(socket, "TCP_QUICKACK", None)
         buf = b""
         while not stop.is_set():
             try:
@@ -89,15 +147,50 @@ class VirtualBrick:
                     conn.sendall(b"usb")
                 elif kind is Frame.CLOSE:
                     return
-                elif kind is Frame.UNKNOWN:  # its length is unknown too: the rest is lost
-                    if wants_reply(frame):
-                        conn.sendall(bytes((0x02, frame[1], STATUS_UNKNOWN)))
-                else:
-                    reply = self.world.execute(frame)
-                    if wants_reply(frame):
-                        conn.sendall(reply)
+                else:  # a telegram, or an unknown opcode (its length unknown too: the rest is lost)
+                    on_telegram(frame)
 
     def close(self) -> None:
         if self.sock is not None:
             self.sock.close()
         self.world.stop()
+        if self.bus is not None:
+            self.bus.close()
+
+
+class _Schedule:
+    """Actions to run at given monotonic times, in time order, on one thread."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, Callable[[], None]]] = []
+        self._seq = itertools.count()
+        self._cond = threading.Condition()
+        self._closed = False
+
+    def add(self, at_s: float, action: Callable[[], None]) -> None:
+        with self._cond:
+            heapq.heappush(self._heap, (at_s, next(self._seq), action))
+            self._cond.notify()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+
+    def run(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            with self._cond:
+                while not self._closed and not self._heap:
+                    self._cond.wait(0.2)
+                if self._closed:
+                    return
+                at_s, _, action = self._heap[0]
+                wait_s = at_s - time.monotonic()
+                if wait_s > 0:
+                    self._cond.wait(min(wait_s, 0.2))  # an earlier action may come meanwhile
+                    continue
+                heapq.heappop(self._heap)
+            try:
+                action()
+            except OSError:  # the client went away: what is left is for nobody
+                return

@@ -23,6 +23,7 @@ import math
 import struct
 import threading
 import time
+from typing import Callable
 
 from common.robot_config import RobotConfig
 from common.simworld import Simulator
@@ -50,6 +51,7 @@ class BrickWorld:
         self.speed = speed
         self.name = name
         self.telegrams = 0
+        self.on_step: Callable[[Simulator], None] | None = None  # after each step, under the lock
         self.lock = threading.Lock()
         self.outputs = {p: [0, 0, 0, 0, RUN_IDLE, 0] for p in range(3)}  # power, mode, reg, turn, run, limit
         self.offsets = {p: [0.0, 0.0] for p in range(3)}  # block, rotation reset points
@@ -78,6 +80,8 @@ class BrickWorld:
             with self.lock:
                 while self.sim.t_s + step <= target:
                     self.sim.tick(step)
+                if self.on_step is not None:
+                    self.on_step(self.sim)
             time.sleep(0.002)
 
     # --- outputs -------------------------------------------------------------------

@@ -20,13 +20,18 @@ from typing import Callable, Iterator
 import pytest
 
 from common.bus import Inbox, SessionOptions, open_bus
+from common.cells import Heading
 from common.keys import Keys
-from common.mapfile import load_map
+from common.mapfile import MapSpec, load_map, parse_map
 from common.messages import NavError, NavReply, RobotStatus
 from common.procs import free_port, gridnav_command, spawn, stop, wait_for
 from common.robot_config import RobotConfig, load_robot_config
 from common.simworld import SimParams, Simulator
+from services.robot.drive import run
+from services.robot.hardware import Reading
+from services.robot.motion_params import MotionParams
 from services.robot.nxt_backend import BrickLost, NxtHardware, socket_connector
+from services.robot.primitives import Motion
 from services.virtual_brick.brick_server import VirtualBrick
 from services.virtual_brick.brick_world import BrickWorld
 from tests.support.nav import letters, nav_payload
@@ -38,8 +43,9 @@ SEED_MAP = load_map(REPO / "config/mappa.yaml")
 class BrickThread:
     """A virtual brick in this process, on a free port."""
 
-    def __init__(self, port: int = 0, seed: int = 1, left_running: int = 0) -> None:
-        self.world = BrickWorld(Simulator(SEED_MAP, SimParams(), seed=seed), RobotConfig())
+    def __init__(self, port: int = 0, seed: int = 1, left_running: int = 0,
+                 spec: MapSpec = SEED_MAP, params: SimParams = SimParams()) -> None:
+        self.world = BrickWorld(Simulator(spec, params, seed=seed), RobotConfig())
         if left_running:  # a brick whose left motor still runs from before
             self.world.outputs[1] = [left_running, 1, 0, 0, 0x20, 0]
             self.world.apply_outputs()
@@ -80,6 +86,20 @@ def _echoes(read: Callable[[], int], n: int = 5, every_s: float = 0.01) -> list[
     echoes = [r for r in readings if r < 255]
     assert len(readings) - len(echoes) < len(echoes), readings
     return echoes
+
+
+def _fresh(hw: NxtHardware, read: Callable, since_s: float) -> Reading:
+    """A reading asked for at ``since_s`` or later, as a primitive waits for one."""
+    box: list[Reading] = []
+
+    def came() -> bool:
+        reading = read(since_s)
+        if reading is not None:
+            box.append(reading)
+        return bool(box)
+
+    wait_for(came, 10, 0.005, what="a fresh reading")
+    return box[0]
 
 
 def _find(port: int):
@@ -139,19 +159,14 @@ def test_backend_through_nxt_python(brick: BrickThread) -> None:
     try:
         hw.open()
         assert hw.link == "connected"
-        for _ in range(10):
-            hw.tick(0.05)  # the owner polls the sensors asked for
-            hw.light_level()
-            hw.sonar_cm()
         sim = brick.world.sim
-        assert abs(hw.light_level() - sim.light_level()) <= 4
+        asked = hw.now()
+        light = _fresh(hw, hw.light_since, asked)
+        assert light.asked_s >= asked and light.t_s >= light.asked_s  # asked for, then taken
+        assert abs(light.value - sim.light_level()) <= 4
         true_cm = round(sim.sonar_true_cm(sim.state.x_m, sim.state.y_m, sim.state.yaw_rad))
-
-        def polled() -> int:
-            hw.tick(0.05)
-            return hw.sonar_cm()
-
-        assert all(abs(cm - true_cm) <= 4 for cm in _echoes(polled, every_s=0.1))
+        assert all(abs(cm - true_cm) <= 4
+                   for cm in _echoes(lambda: _fresh(hw, hw.sonar_since, hw.now()).value))
         hw.set_wheel_power(50, 50)
         wait_for(lambda: min(hw.wheel_tachos_deg()) > 120, 10, what="the wheels to turn")
         hw.stop_all()
@@ -163,6 +178,62 @@ def test_backend_through_nxt_python(brick: BrickThread) -> None:
         hw.close()
     sim = brick.world.sim  # closing stops every motor (the telegrams may still be in flight)
     wait_for(lambda: sim._power == [0, 0] and sim._mount_power == 0, 5, what="all motors off")
+
+
+def _motion_on_a_brick(spec: MapSpec) -> tuple[BrickThread, NxtHardware, Motion]:
+    """The primitives on NxtHardware, driving an in-process virtual brick of ``spec`` (noise off)."""
+    brick = BrickThread(spec=spec, params=SimParams().quiet())
+    hw = NxtHardware(socket_connector(f"127.0.0.1:{brick.port}"), RobotConfig(),
+                     connect_timeout_s=10)
+    hw.open()
+    motion = Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
+                    MotionParams())
+    return brick, hw, motion
+
+
+def test_a_scan_reads_each_direction_afresh() -> None:
+    """The mount passes north, where the only cone is, on its way from W to S: S is free.
+
+    With the sonar's value cached while nobody asked, a second S, E, N, W scan
+    reported S blocked at ~26 cm: the cone it had passed on the way.
+    """
+    spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [0, 0]\n"
+                     "obstacles: [[2, 3]]\n")
+    brick, hw, motion = _motion_on_a_brick(spec)
+    try:
+        for _ in range(2):
+            scan = run(motion, motion.scan(settle_s=0.6, window_s=0.3))
+            assert scan.ok and letters(scan.blocked) == {"S": False, "E": False, "N": True,
+                                                         "W": False}, scan.range_cm
+    finally:
+        hw.close()
+        brick.close()
+
+
+def test_a_reading_is_taken_after_it_is_asked_for() -> None:
+    """After a pause, the light reads the floor under it now, not the line it last saw.
+
+    With the value cached while nobody asked, an advance after a pause began
+    with the white of the line it had stopped on, and ended ~7 cm short.
+    """
+    spec = parse_map("size: {rows: 3, cols: 3}\nstart: [1, 1]\ngoal: [2, 2]\n")
+    brick, hw, motion = _motion_on_a_brick(spec)
+    sim = brick.world.sim
+    try:
+        with brick.world.lock:  # the sensor (7 cm ahead of the axle) on the line y = 0.6 m
+            sim.state.y_m = 0.6 - sim.p.light_offset_m
+        white = _fresh(hw, hw.light_since, hw.now())
+        assert white.value >= 55
+        paused = hw.now()
+        wait_for(lambda: hw.now() > paused + 1.0, 5, what="a second nobody asks")
+        with brick.world.lock:  # then the robot moves: green under the sensor
+            sim.state.y_m = 0.45
+        asked = hw.now()
+        green = _fresh(hw, hw.light_since, asked)
+        assert green.asked_s >= asked and green.value <= 40, green
+    finally:
+        hw.close()
+        brick.close()
 
 
 def test_a_lost_brick_stops_the_command_and_a_restarted_one_is_picked_up() -> None:

@@ -11,6 +11,7 @@ from common.grid_model import GridModel
 from common.mapfile import MapSpec, load_map, parse_map
 from common.messages import NavOp, NavReply, NavRequest
 from common.simworld import SimParams, Simulator
+from services.robot.sim_backend import SimBackend
 from common.wavefront import distance_field
 from services.navigation.navigator import Navigator, NavParams, NavResult, Strategy
 from services.robot.primitives import Motion
@@ -45,7 +46,7 @@ class RecordingRobot(LocalRobot):
 
 def mission(spec: MapSpec, strategy: str, seed: int = 1, max_sim_time_s: float = 3600.0
             ) -> tuple[NavResult, Simulator, RecordingRobot]:
-    sim = Simulator(spec, SimParams(), seed=seed)
+    sim = SimBackend(spec, SimParams(), seed=seed)
     motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
     robot = RecordingRobot(motion)
     nav = Navigator(robot, LocalMap(GridModel.from_spec(spec)), spec.start, spec.goal, Heading.N,

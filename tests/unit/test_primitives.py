@@ -12,6 +12,7 @@ from common.cells import Heading, in_bounds
 from common.mapfile import load_map, parse_map
 from common.messages import NavError
 from common.simworld import SimParams, Simulator
+from services.robot.sim_backend import SimBackend
 from services.robot.drive import run
 from services.robot.motion_params import MotionParams
 from services.robot.odometry import wrap_rad
@@ -25,7 +26,7 @@ OPEN = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n")
 
 def setup(spec=SEED_MAP, noise: bool = True, seed: int = 1, heading: Heading = Heading.N,
           **params) -> tuple[Simulator, Motion]:
-    sim = Simulator(spec, SimParams() if noise else SimParams().quiet(), seed=seed,
+    sim = SimBackend(spec, SimParams() if noise else SimParams().quiet(), seed=seed,
                     start_heading_rad=heading.yaw_rad)
     motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading,
                     MotionParams(**params))

@@ -1,0 +1,70 @@
+"""Where the robot was: its recent estimated poses, by the time of the tachos they came from.
+
+A reading from a brick over Bluetooth was taken a round trip ago (~0.1 s);
+at 0.25 m/s the robot has moved 2.5 cm since, more than a white line is
+wide. So the primitives place each reading on the robot's path at the time
+it was taken, and a fix made from it (the line's position, the heading) is
+carried forward to now. Pure code.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, replace
+
+from services.robot.odometry import wrap_rad
+
+
+@dataclass(frozen=True)
+class Pose:
+    t_s: float
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    turned_rad: float = 0.0   # the odometry calibration's running totals then
+    driven_m: float = 0.0
+
+
+class PoseHistory:
+    """The last ``keep_s`` of poses; :meth:`at` interpolates between them."""
+
+    def __init__(self, keep_s: float = 3.0) -> None:
+        self.keep_s = keep_s
+        self._poses: deque[Pose] = deque()
+
+    def add(self, pose: Pose) -> None:
+        if self._poses and pose.t_s <= self._poses[-1].t_s:
+            self._poses[-1] = replace(pose, t_s=self._poses[-1].t_s)  # the same tachos: now
+            return
+        self._poses.append(pose)
+        while self._poses[0].t_s < pose.t_s - self.keep_s:
+            self._poses.popleft()
+
+    def at(self, t_s: float) -> Pose:
+        """The pose at ``t_s``: interpolated; the oldest or newest one outside what is kept."""
+        poses = self._poses
+        if not poses:
+            raise LookupError("no pose yet")
+        if t_s >= poses[-1].t_s:
+            return poses[-1]
+        if t_s <= poses[0].t_s:
+            return poses[0]
+        hi = len(poses) - 1
+        while poses[hi - 1].t_s > t_s:  # the newest entries are the ones asked for
+            hi -= 1
+        a, b = poses[hi - 1], poses[hi]
+        f = (t_s - a.t_s) / (b.t_s - a.t_s)
+        return Pose(t_s, a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m),
+                    a.yaw_rad + f * wrap_rad(b.yaw_rad - a.yaw_rad),
+                    a.turned_rad + f * (b.turned_rad - a.turned_rad),
+                    a.driven_m + f * (b.driven_m - a.driven_m))
+
+    def shift(self, dx_m: float = 0.0, dy_m: float = 0.0, dyaw_rad: float = 0.0) -> None:
+        """A fix moved the estimate: the poses before it move with it."""
+        self._poses = deque(replace(p, x_m=p.x_m + dx_m, y_m=p.y_m + dy_m,
+                                    yaw_rad=wrap_rad(p.yaw_rad + dyaw_rad)) for p in self._poses)
+
+
+def along(pose: Pose, axis: int) -> float:
+    """The pose's coordinate on ``axis`` (0: x, 1: y) [m]."""
+    return pose.x_m if axis == 0 else pose.y_m
