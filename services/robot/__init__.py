@@ -62,6 +62,11 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
     p.add_argument("--dry-run", action="store_true", help="measure and print, write nothing")
     p.set_defaults(func=calibrate)
 
+    p = sub.add_parser("nxt-info", parents=[parents.verbose, brick_flags()],
+                       help="find NXT bricks: name, firmware, battery, ports, round trip; "
+                            "a hint for each way finding one fails")
+    p.set_defaults(func=nxt_info)
+
 
 def brick_connector(args: argparse.Namespace) -> Callable[[], Any]:
     """How to reach the brick the flags name (``--nxt-server``, or nxt-python's locator)."""
@@ -138,3 +143,36 @@ def calibrate(args: argparse.Namespace) -> int:
         write_thresholds(config_path, result.line_level, result.cone_distance_cm)
         print(f"wrote {config_path}")
     return 0
+
+
+def nxt_info(args: argparse.Namespace) -> int:
+    """Exit 0 when a brick was found, 1 when none was."""
+    import logging
+
+    import nxt.locator
+
+    if not args.verbose:  # nxt-python logs each backend tried, and a traceback per refusal
+        logging.getLogger("nxt").setLevel(logging.CRITICAL)
+    from common.robot_config import load_robot_config
+    from services.robot.nxt_info import find_bricks, probe
+
+    config = load_robot_config(args.config)
+    filters: dict[str, Any] = {"name": args.nxt_name, "host": args.nxt_host}
+    if args.nxt_server:
+        host, _, port = args.nxt_server.rpartition(":")
+        backends = ["socket"]
+        filters.update(server_host=host, server_port=int(port) if port.isdigit() else port)
+    elif args.nxt_devfile:
+        backends = ["devfile"]
+        filters["filename"] = args.nxt_devfile
+    else:
+        backends = [b.strip() for b in (args.nxt_backends or "usb,bluetooth").split(",")]
+    bricks, hints = find_bricks(backends, nxt.locator.find, **filters)
+    for brick in bricks:
+        try:
+            print("\n".join(probe(brick, config).lines()))
+        finally:
+            brick.close()
+    for hint in hints:
+        print(hint)
+    return 0 if bricks else 1

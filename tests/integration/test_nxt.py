@@ -330,6 +330,28 @@ def test_short_mission_on_the_virtual_nxt(ns: str, tmp_path: Path) -> None:
     assert 10 < body["sim_time_s"] < 90 and body["wall_time_s"] >= body["sim_time_s"]  # real time
 
 
+def test_a_virtual_brick_mission_reports_the_worlds_collisions(ns: str, tmp_path: Path) -> None:
+    """A cone lands on the planned path after the start: the robot drives into it unaware.
+
+    A real brick feels no touch, so the robot's own status says no collision; the
+    virtual brick's world saw it, and the report says what the world saw.
+    """
+    surprise = tmp_path / "surprise.yaml"
+    surprise.write_text("size: {rows: 2, cols: 4}\nstart: [0, 0]\ngoal: [3, 1]\n"
+                        "obstacles: [[1, 0], [2, 0]]\nevents: [{t: 2.0, add: [2, 1]}]\n")
+    report = tmp_path / "report.json"
+    res = subprocess.run(gridnav_command("run", str(surprise), "--backend", "virtual-nxt",
+                                         "--link", "usb", "--ns", ns, "--report", str(report),
+                                         "--out", str(tmp_path / "out")),
+                         cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stdout + res.stderr
+    body = json.loads(report.read_text())
+    assert body["path"] == [[0, 0], [0, 1], [1, 1], [2, 1], [3, 1]]
+    assert body["collisions"] >= 1 and any("touched the cone at (2, 1)" in f
+                                           for f in body["faults"]), body["faults"]
+    assert body["true_cell"] == [3, 1]  # where the world has it, not only where it believes
+
+
 def test_calibrate_against_the_virtual_brick(tmp_path: Path) -> None:
     port = free_port()
     vb = spawn(gridnav_command("virtual-brick", "--map", "config/mappa.yaml", "--port", str(port)),
@@ -346,6 +368,28 @@ def test_calibrate_against_the_virtual_brick(tmp_path: Path) -> None:
     c = load_robot_config(config)
     assert 44 <= c.line_level <= 52  # half-way between green (~35) and white (~60)
     assert 35 <= c.cone_distance_cm <= 45  # the cone at ~25 cm, plus half a cell
+
+
+def test_nxt_info_describes_the_brick(tmp_path: Path) -> None:
+    port = free_port()
+    vb = spawn(gridnav_command("virtual-brick", "--map", "config/mappa.yaml", "--port", str(port),
+                               "--link", "usb"), tmp_path / "vb.log")
+    try:
+        wait_for(lambda: "virtual brick on" in (tmp_path / "vb.log").read_text(), 30, 0.1,
+                 what="the virtual brick to listen")
+        res = subprocess.run(gridnav_command("nxt-info", "--nxt-server", f"127.0.0.1:{port}"),
+                             cwd=REPO, capture_output=True, text=True, timeout=60)
+    finally:
+        stop(vb)
+    out = res.stdout
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "brick 'gridnav-vnxt'" in out and "firmware 1.31" in out and "8.10 V" in out
+    assert "sensor 4: ultrasonic (LEGO Sonar V1.0)" in out
+    light = [line for line in out.splitlines() if line.strip().startswith("sensor 3:")][0]
+    assert "light sensor, reads" in light and 30 <= int(light.split("reads ")[1].split()[0]) <= 40
+    median_ms = float(out.split("round trip: median ")[1].split()[0])
+    assert 8 <= median_ms <= 40 and "USB-like" in out  # the usb link: 10-20 ms and some jitter
+    assert "Traceback" not in res.stderr
 
 
 @pytest.mark.hardware
