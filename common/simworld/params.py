@@ -14,7 +14,8 @@ class SimParams:
     wheel_radius_m: float = 0.028          # nominal, what odometry assumes
     axle_track_m: float = 0.12             # nominal, what odometry assumes
     motor_max_radps: float = 17.8          # ~170 rpm unloaded
-    motor_tau_s: float = 0.05              # first-order response of a wheel motor
+    motor_tau_s: float = 0.05              # first-order response of a wheel motor (and braking)
+    motor_coast_tau_s: float = 0.25        # a motor left floating slows this slowly
     body_radius_m: float = 0.08            # the robot's footprint, a circle
     light_offset_m: float = 0.07           # light sensor ahead of the axle
     light_spot_m: float = 0.004            # radius of the spot the sensor sees

@@ -76,8 +76,9 @@ class Simulator:
         cx, cy = spec.start
         self.state = RobotState((cx + 0.5) * self.cell_m, (cy + 0.5) * self.cell_m,
                                 start_heading_rad)
-        self._power = [0, 0]
-        self._mount_power = 0
+        self._power: list[float] = [0, 0]
+        self._mount_power: float = 0
+        self._coast = [False, False]  # a wheel at zero power floats instead of braking
         g = self.rng.gauss
         p = self.p
         self.motor_gain = [1.0 + g(0, p.motor_gain_sd), 1.0 + g(0, p.motor_gain_sd)]
@@ -93,13 +94,21 @@ class Simulator:
 
     def set_wheel_power(self, left: int, right: int) -> None:
         self._power = [max(-100, min(100, int(left))), max(-100, min(100, int(right)))]
+        self._coast = [False, False]
 
-    def set_mount_power(self, power: int) -> None:
-        self._mount_power = max(-100, min(100, int(power)))
+    def set_wheel_duty(self, left: float, right: float,
+                       coast: tuple[bool, bool] = (False, False)) -> None:
+        """Duty cycles [-100..100] as a motor controller sets them; at zero, brake or float."""
+        self._power = [max(-100.0, min(100.0, left)), max(-100.0, min(100.0, right))]
+        self._coast = list(coast)
+
+    def set_mount_power(self, power: float) -> None:
+        self._mount_power = max(-100.0, min(100.0, float(power)))
 
     def stop_all(self) -> None:
-        self._power = [0, 0]
-        self._mount_power = 0
+        self._power: list[float] = [0, 0]
+        self._mount_power: float = 0
+        self._coast = [False, False]  # a wheel at zero power floats instead of braking
 
     def wheel_tachos_deg(self) -> tuple[int, int]:
         t = self.state.tacho_deg
@@ -183,12 +192,12 @@ class Simulator:
     def _step_wheels(self, dt: float) -> None:
         p = self.p
         s = self.state
-        alpha = dt / p.motor_tau_s
         slip = p.slip_sd
         travel = [0.0, 0.0]
         for i in (0, 1):
             target = self._power[i] / 100.0 * p.motor_max_radps * self.motor_gain[i]
-            w = s.wheel_radps[i] + (target - s.wheel_radps[i]) * alpha
+            tau = p.motor_coast_tau_s if target == 0.0 and self._coast[i] else p.motor_tau_s
+            w = s.wheel_radps[i] + (target - s.wheel_radps[i]) * (dt / tau)
             if target == 0.0 and abs(w) < 1e-3:
                 w = 0.0  # stopped: the first-order decay would never reach zero
             s.wheel_radps[i] = w

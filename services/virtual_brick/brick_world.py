@@ -27,12 +27,11 @@ from typing import Callable
 
 from common.robot_config import RobotConfig
 from common.simworld import Simulator
+from common.simworld.firmware import OutputFirmware
 from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
 
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
-MODE_ON = 0x01
-RUN_IDLE = 0x00
 
 # The ultrasonic sensor's I2C registers, keyed by start address: the type
 # (0x10, 8 bytes) and the units (0x14) overlap as addresses, so each field
@@ -53,7 +52,6 @@ class BrickWorld:
         self.telegrams = 0
         self.on_step: Callable[[Simulator], None] | None = None  # after each step, under the lock
         self.lock = threading.Lock()
-        self.outputs = {p: [0, 0, 0, 0, RUN_IDLE, 0] for p in range(3)}  # power, mode, reg, turn, run, limit
         self.offsets = {p: [0.0, 0.0] for p in range(3)}  # block, rotation reset points
         self.inputs = {p: [0, 0, -1.0] for p in range(4)}  # type, mode, set time
         self.i2c_pending: dict[int, bytes] = {}
@@ -63,6 +61,8 @@ class BrickWorld:
         motor = {"A": 0, "B": 1, "C": 2}
         self.left, self.right, self.mount = (motor[config.left_wheel], motor[config.right_wheel],
                                              motor[config.sonar_mount])
+        # The firmware runs the motors between telegrams: limits, regulation, sync.
+        self.firmware = OutputFirmware(sim.p.motor_max_radps * config.wheel_ratio)
 
     def start(self) -> None:
         self._thread.start()
@@ -79,6 +79,7 @@ class BrickWorld:
             target = t0 + (time.monotonic() - wall0) * self.speed
             with self.lock:
                 while self.sim.t_s + step <= target:
+                    self.drive(step)
                     self.sim.tick(step)
                 if self.on_step is not None:
                     self.on_step(self.sim)
@@ -86,17 +87,33 @@ class BrickWorld:
 
     # --- outputs -------------------------------------------------------------------
 
-    def _effective(self, port: int) -> int:
-        power, mode, _, _, run, _ = self.outputs[port]
-        if not mode & MODE_ON or run == RUN_IDLE:
-            return 0
-        return power
-
-    def apply_outputs(self) -> None:
+    def drive(self, dt_s: float) -> None:
+        """One physics step of the firmware: each motor's duty from its port's settings."""
         c = self.config
-        self.sim.set_wheel_power(self._effective(self.left) * c.left_sign,
-                                 self._effective(self.right) * c.right_sign)
-        self.sim.set_mount_power(self._effective(self.mount) * c.mount_sign)
+        fw = self.firmware
+        duties = {}
+        for port in range(3):
+            partner = next(((q, self.raw_tacho(q)) for q in (self.left, self.right)
+                            if q != port and port in (self.left, self.right)
+                            and fw.outputs[q].regulation == fw.outputs[port].regulation == 2),
+                           None)
+            duties[port] = fw.duty(port, self.raw_tacho(port), self.raw_speed(port), dt_s,
+                                   partner)
+        (dl, bl), (dr, br), (dm, bm) = duties[self.left], duties[self.right], duties[self.mount]
+        self.sim.set_wheel_duty(dl * c.left_sign, dr * c.right_sign, coast=(not bl, not br))
+        self.sim.set_mount_power(dm * c.mount_sign)
+
+    def raw_speed(self, port: int) -> float:
+        """The motor's own speed [rad/s], as its tacho turns."""
+        c = self.config
+        s = self.sim.state
+        if port == self.left:
+            return s.wheel_radps[0] * c.wheel_ratio * c.left_sign
+        if port == self.right:
+            return s.wheel_radps[1] * c.wheel_ratio * c.right_sign
+        if port == self.mount:
+            return s.mount_motor_radps * c.mount_ratio * c.mount_sign
+        return 0.0
 
     def raw_tacho(self, port: int) -> float:
         """The motor's own tacho [deg], as the brick counts it (gears and signs applied)."""
@@ -152,14 +169,17 @@ class BrickWorld:
                     status = STATUS_RANGE
                 else:
                     for p in ports:
-                        w.outputs[p] = [power, mode, reg, turn, run, limit]
-                    w.apply_outputs()
+                        w.firmware.set_output_state(p, power, mode, reg, turn, run, limit,
+                                                    w.raw_tacho(p))
             elif opcode == 0x06:  # GET_OUTPUT_STATE
                 port = body[0]
                 if port > 2:
                     status = STATUS_RANGE
                 else:
-                    power, mode, reg, turn, run, limit = w.outputs[port]
+                    o = w.firmware.outputs[port]
+                    power, mode, reg, turn, run, limit = (o.power, o.mode, int(o.regulation),
+                                                          o.turn_ratio, int(o.run_state),
+                                                          o.tacho_limit)
                     raw = w.raw_tacho(port)
                     block, rotation = w.offsets[port]
                     payload = struct.pack("<BbBBbBIiii", port, power, mode, reg, turn, run, limit,

@@ -47,8 +47,7 @@ class BrickThread:
                  spec: MapSpec = SEED_MAP, params: SimParams = SimParams()) -> None:
         self.world = BrickWorld(Simulator(spec, params, seed=seed), RobotConfig())
         if left_running:  # a brick whose left motor still runs from before
-            self.world.outputs[1] = [left_running, 1, 0, 0, 0x20, 0]
-            self.world.apply_outputs()
+            self.world.firmware.set_output_state(1, left_running, 0x01, 0, 0, 0x20, 0, 0.0)
         self.brick = VirtualBrick(self.world, port=port)
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.brick.run, args=(self.stop,), daemon=True)
@@ -86,6 +85,18 @@ def _echoes(read: Callable[[], int], n: int = 5, every_s: float = 0.01) -> list[
     echoes = [r for r in readings if r < 255]
     assert len(readings) - len(echoes) < len(echoes), readings
     return echoes
+
+
+def _told_to_stop(world: BrickWorld) -> bool:
+    """Every motor port set to no power (braking or floating), as the firmware holds it."""
+    return all(o.power == 0 or not o.driven for o in world.firmware.outputs)
+
+
+def _still(world: BrickWorld) -> bool:
+    """Told to stop, and the wheels and the mount have come to rest."""
+    s = world.sim.state
+    return _told_to_stop(world) and max(map(abs, s.wheel_radps)) < 0.05 and \
+        abs(s.mount_motor_radps) < 0.05
 
 
 def _fresh(hw: NxtHardware, read: Callable, since_s: float) -> Reading:
@@ -170,14 +181,14 @@ def test_backend_through_nxt_python(brick: BrickThread) -> None:
         hw.set_wheel_power(50, 50)
         wait_for(lambda: min(hw.wheel_tachos_deg()) > 120, 10, what="the wheels to turn")
         hw.stop_all()
-        wait_for(lambda: sim._power == [0, 0], 5, what="the motors to stop")
+        wait_for(lambda: _still(brick.world), 5, what="the motors to stop")
         assert sim.state.y_m > 0.75 + 0.02  # power reached the world: it drove north
         hw.set_mount_power(40)
         wait_for(lambda: hw.mount_tacho_deg() > 30, 10, what="the mount to turn")
     finally:
         hw.close()
     sim = brick.world.sim  # closing stops every motor (the telegrams may still be in flight)
-    wait_for(lambda: sim._power == [0, 0] and sim._mount_power == 0, 5, what="all motors off")
+    wait_for(lambda: _still(brick.world), 5, what="all motors off")
 
 
 def _motion_on_a_brick(spec: MapSpec) -> tuple[BrickThread, NxtHardware, Motion]:
@@ -252,12 +263,12 @@ def test_a_lost_brick_stops_the_command_and_a_restarted_one_is_picked_up() -> No
             hw.tick(0.02)
         second = BrickThread(port=port, left_running=70)  # back on the same port, still driving
         wait_for(lambda: hw.link == "connected", 15, what="the reconnect")
-        wait_for(lambda: second.world.sim._power == [0, 0], 5,
+        wait_for(lambda: _told_to_stop(second.world), 5,
                  what="the motors stopped on reconnect")
         assert hw.connects == 2
         for _ in range(15):  # several owner cycles later: nothing from before is resumed
             hw.tick(0.02)
-        assert second.world.sim._power == [0, 0]
+        assert _still(second.world)
         after = hw.wheel_tachos_deg()
         assert min(a - b for a, b in zip(after, before)) > -5  # odometry went on, no jump back
         hw.tick(0.02)  # no BrickLost any more

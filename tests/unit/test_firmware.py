@@ -1,0 +1,84 @@
+"""The virtual brick's firmware model: tacho limits, braking and coasting, regulation, sync, ramps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from common.mapfile import load_map
+from common.robot_config import RobotConfig
+from common.simworld import SimParams, Simulator
+from common.simworld.firmware import MODE_BRAKE, MODE_ON, MODE_REGULATED, Regulation, RunState
+from services.virtual_brick.brick_world import BrickWorld
+
+REPO = Path(__file__).resolve().parents[2]
+LEFT, RIGHT = 1, 2        # ports B and C, the robot config's wheels
+RUNNING = int(RunState.RUNNING)
+
+
+def world(seed: int = 2) -> BrickWorld:
+    # Seed 2's motors differ by 12 %: what regulation and sync are for.
+    return BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=seed),
+                      RobotConfig())
+
+
+def run_for(w: BrickWorld, seconds: float) -> None:
+    for _ in range(int(round(seconds / 0.005))):
+        w.drive(0.005)
+        w.sim.tick(0.005)
+
+
+@pytest.mark.parametrize("brake,most_deg", [(True, 30), (False, 120)])
+def test_a_tacho_limit_stops_the_motor_by_itself(brake: bool, most_deg: float) -> None:
+    w = world()
+    mode = MODE_ON | MODE_REGULATED | (MODE_BRAKE if brake else 0)
+    w.firmware.set_output_state(LEFT, 40, mode, Regulation.SPEED, 0, RUNNING, 360, 0.0)
+    run_for(w, 3.0)
+    assert w.firmware.outputs[LEFT].run_state is RunState.IDLE  # done: reported idle
+    over = w.raw_tacho(LEFT) - 360
+    assert 0 <= over < most_deg  # it overshoots by what it still carries; braking, less
+    assert abs(w.sim.state.wheel_radps[0]) < 0.01
+
+
+def test_speed_regulation_holds_the_speed_against_a_weak_motor() -> None:
+    unregulated, regulated = world(), world()
+    for port in (LEFT, RIGHT):
+        unregulated.firmware.set_output_state(port, 50, MODE_ON, Regulation.IDLE, 0, RUNNING, 0, 0)
+        regulated.firmware.set_output_state(port, 50, MODE_ON | MODE_REGULATED,
+                                            Regulation.SPEED, 0, RUNNING, 0, 0)
+    run_for(unregulated, 2.0)
+    run_for(regulated, 2.0)
+    fast, slow = sorted(map(abs, unregulated.sim.state.wheel_radps), reverse=True)
+    assert fast / slow > 1.1  # a duty cycle: the weak motor lags
+    a, b = regulated.sim.state.wheel_radps
+    assert abs(a - b) / a < 0.02  # regulated: the same speed
+
+
+@pytest.mark.parametrize("turn,left_sign,right_sign", [(0, 1, 1), (100, 1, -1), (-100, -1, 1)])
+def test_sync_keeps_the_wheels_in_step_by_the_turn_ratio(turn: int, left_sign: int,
+                                                         right_sign: int) -> None:
+    w = world()
+    for port in (LEFT, RIGHT):
+        w.firmware.set_output_state(port, 50, MODE_ON | MODE_BRAKE | MODE_REGULATED,
+                                    Regulation.SYNC, turn, RUNNING, 720, 0.0)
+    yaw0 = w.sim.state.yaw_rad
+    run_for(w, 4.0)
+    left, right = w.raw_tacho(LEFT), w.raw_tacho(RIGHT)
+    assert left * left_sign > 700 and right * right_sign > 700
+    assert abs(abs(left) - abs(right)) < 4  # in step, though one motor is 12 % weaker
+    if turn == 0:
+        assert abs(w.sim.state.yaw_rad - yaw0) < 0.02  # straight
+
+
+def test_ramp_up_starts_slow() -> None:
+    w = world()
+    w.firmware.set_output_state(LEFT, 80, MODE_ON | MODE_BRAKE, Regulation.IDLE, 0,
+                                int(RunState.RAMP_UP), 720, 0.0)
+    speeds = []
+    while w.firmware.outputs[LEFT].run_state is not RunState.IDLE:
+        run_for(w, 0.05)
+        speeds.append((w.raw_tacho(LEFT), w.sim.state.wheel_radps[0]))
+    early = next(v for t, v in speeds if t > 100)
+    late = next(v for t, v in speeds if t > 600)
+    assert early < 0.6 * late  # the power climbs over the limit
