@@ -50,7 +50,17 @@ class Hardware(Protocol):
         """Let ``dt_s`` of the backend's time pass."""
 
     def set_wheel_power(self, left: int, right: int) -> None:
-        """Wheel motor powers, -100..100; positive drives forward."""
+        """Wheel motor powers, -100..100; positive drives forward. Cancels a move_wheels."""
+
+    def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
+        """Let the brick turn each wheel by its angle [deg] at ``power`` (speed-regulated), then brake.
+
+        The firmware stops each motor at its angle by itself (a tacho limit),
+        however slow the link; it overshoots by what the wheel still carries.
+        """
+
+    def wheels_moving(self) -> bool:
+        """A move_wheels is still under way, as last heard from the brick."""
 
     def wheel_tachos_deg(self) -> tuple[int, int]:
         """Left and right wheel motor tachos [deg], forward positive."""
@@ -72,6 +82,9 @@ class Hardware(Protocol):
 
     def tacho_time_s(self) -> float:
         """When the tachos that :meth:`wheel_tachos_deg` returns were read."""
+
+    def tacho_interval_s(self) -> float:
+        """How often the tachos are new, as measured (the simulator: every control period)."""
 
     def last_readings(self) -> tuple[int | None, int | None]:
         """The latest light and sonar values for telemetry, without asking for new reads."""

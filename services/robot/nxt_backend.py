@@ -40,6 +40,10 @@ from services.robot.hardware import Reading
 logger = logging.getLogger(__name__)
 
 RECONNECT_S = (0.2, 5.0)  # first and longest wait between connection attempts
+TACHO_EVERY_WHILE_LIGHT = 3  # on a slow link, while the light is waited for, tachos every Nth cycle
+SLOW_LINK_S = 0.06        # a cycle slower than this: Bluetooth-like, every telegram counts
+MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
+POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
 
 
 class BrickLost(GridnavError):
@@ -61,6 +65,13 @@ class NxtHardware:
         self._want = [0, 0, 0]               # left, right, mount: powers in robot terms
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
         self._tacho_t = 0.0                 # when they were read [s, this backend's time]
+        self._raw = (0, 0, 0)               # the motors' own counts, as last read
+        self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
+        # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
+        # the move the brick has started, and the last one it reported done.
+        self._move: tuple[float, float, int, int] | None = None
+        self._move_seq = self._move_sent_seq = self._move_done_seq = 0
+        self._mount_busy_until = -math.inf  # read the mount's tacho until then
         self._offset = (0.0, 0.0, 0.0)
         self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
         self._wanted = {"light": -math.inf, "sonar": -math.inf}  # a reading asked for since
@@ -103,7 +114,20 @@ class NxtHardware:
     def set_wheel_power(self, left: int, right: int) -> None:
         with self._lock:
             self._want[0], self._want[1] = _clamp(left), _clamp(right)
+            self._move = None  # a plain power cancels a move
         self._wake.set()
+
+    def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
+        with self._lock:
+            self._want[0] = self._want[1] = 0
+            self._move_seq += 1
+            self._move = (left_deg, right_deg, _clamp(power), self._move_seq)
+        self._wake.set()
+
+    def wheels_moving(self) -> bool:
+        with self._lock:
+            # Until the brick has said its wheels are idle after this move's telegrams.
+            return self._move is not None and self._move[3] != self._move_done_seq
 
     def set_mount_power(self, power: int) -> None:
         with self._lock:
@@ -113,6 +137,7 @@ class NxtHardware:
     def stop_all(self) -> None:
         with self._lock:
             self._want = [0, 0, 0]
+            self._move = None
         self._wake.set()
 
     def wheel_tachos_deg(self) -> tuple[int, int]:
@@ -139,6 +164,9 @@ class NxtHardware:
 
     def tacho_time_s(self) -> float:
         return self._tacho_t
+
+    def tacho_interval_s(self) -> float:
+        return self._tacho_interval
 
     def last_readings(self) -> tuple[int | None, int | None]:
         """The last light and sonar values, without asking for new ones."""
@@ -192,13 +220,14 @@ class NxtHardware:
         c = self.cfg
         parts: dict[str, Any] = {"brick": brick}
         try:
-            parts["motors"] = [brick.get_motor(nxt.motor.Port[p])
-                               for p in (c.left_wheel, c.right_wheel, c.sonar_mount)]
+            parts["ports"] = [nxt.motor.Port[p] for p in (c.left_wheel, c.right_wheel, c.sonar_mount)]
+            parts["motors"] = [brick.get_motor(p) for p in parts["ports"]]
             for motor in parts["motors"]:  # whatever it did before, it stops now
                 motor.brake()
             parts["light"] = nxt.sensor.generic.Light(brick, nxt.sensor.Port(c.light - 1))
             parts["sonar"] = nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port(c.ultrasonic - 1))
             raw = self._read_raw(parts)
+            self._raw = raw
         except Exception:
             self._close(parts)
             raise
@@ -215,41 +244,107 @@ class NxtHardware:
         return parts
 
     def _serve(self, parts: dict[str, Any]) -> None:
+        """The owner's cycle: motors, tachos, the sensors a primitive waits for.
+
+        Every telegram costs a round trip (10-20 ms over USB, 100-150 ms over
+        Bluetooth), so a cycle asks only for what is needed: the mount's tacho
+        while the mount moves, and on a slow link, while a primitive waits for
+        the light (a line search), the light every cycle and the wheels'
+        tachos every third; the pose between two tacho reads is interpolated.
+        """
         period = 1.0 / self.cfg.tacho_hz
         sensors = {"light": lambda: round(parts["light"].get_lightness() / 10.23),
                    "sonar": lambda: int(parts["sonar"].get_distance())}
+        cycle = 0
         while not self._stop.is_set():
             start = time.monotonic()
             self._send_motors(parts)
-            asked = self.now()
-            raw = self._read_raw(parts)
-            self._tachos = tuple(n + o for n, o in zip(self._convert(raw), self._offset))  # type: ignore
-            self._tacho_t = 0.5 * (asked + self.now())
+            light = self._is_wanted("light")
+            slow = self._tacho_interval > SLOW_LINK_S  # telegrams are dear: light first
+            if not (light and slow) or cycle % TACHO_EVERY_WHILE_LIGHT == 0:
+                # The pace the primitives steer by is the ordinary cycle's, not a line search's.
+                self._read_tachos(parts, pace=not light)
             for sensor, read in sensors.items():
-                with self._lock:
-                    have = self._readings[sensor]
-                    wanted = self._wanted[sensor] > (have.asked_s if have else -math.inf)
-                if wanted:  # a primitive waits for a reading newer than the last
+                if self._is_wanted(sensor):  # a primitive waits for a reading newer than the last
                     asked = self.now()
                     value = read()
                     with self._lock:
                         self._readings[sensor] = Reading(value, asked, 0.5 * (asked + self.now()))
+            cycle += 1
             self._wake.wait(max(0.0, period - (time.monotonic() - start)))
             self._wake.clear()
         self._safe_stop(parts)
 
+    def _is_wanted(self, sensor: str) -> bool:
+        with self._lock:
+            have = self._readings[sensor]
+            return self._wanted[sensor] > (have.asked_s if have else -math.inf)
+
+    def _read_tachos(self, parts: dict[str, Any], pace: bool = True) -> None:
+        """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
+        the interval since the last read into :meth:`tacho_interval_s`."""
+        with self._lock:
+            if self._want[2]:
+                self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
+        ports = (0, 1, 2) if time.monotonic() < self._mount_busy_until else (0, 1)
+        asked = self.now()
+        raw = list(self._raw)
+        idle = True
+        sent_seq = self._move_sent_seq
+        brick = parts["brick"]
+        for i in ports:
+            # GET_OUTPUT_STATE: the tacho and the run state, in one telegram.
+            state = brick.get_output_state(parts["ports"][i])
+            raw[i] = state[7]
+            if i < 2 and state[5].value != 0:  # RunState.IDLE is 0x00
+                idle = False
+        if idle and sent_seq:
+            with self._lock:
+                self._move_done_seq = max(self._move_done_seq, sent_seq)
+        self._raw = (raw[0], raw[1], raw[2])
+        self._tachos = tuple(n + o for n, o in zip(self._convert(self._raw), self._offset))  # type: ignore
+        t = 0.5 * (asked + self.now())
+        gap = t - self._tacho_t
+        if pace and 0.0 < gap < 2.0:
+            self._tacho_interval = gap if not self._tacho_interval else \
+                0.8 * self._tacho_interval + 0.2 * gap
+        self._tacho_t = t
+
     def _forget_wishes(self) -> None:
         with self._lock:
             self._want = [0, 0, 0]
+            self._move = None
 
     def _send_motors(self, parts: dict[str, Any]) -> None:
+        import nxt.motor as m
+
         c = self.cfg
         with self._lock:
             want = list(self._want)
+            move = self._move
         signs = (c.left_sign, c.right_sign, c.mount_sign)
+        if move is not None and move[3] != self._move_sent_seq:
+            # One telegram a wheel: the firmware drives it to its angle, then brakes.
+            brick = parts["brick"]
+            for i in (0, 1):
+                deg = move[i] * signs[i]
+                power = move[2] if deg >= 0 else -move[2]
+                brick.set_output_state(m.Port[(c.left_wheel, c.right_wheel)[i]], power,
+                                       m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
+                                       m.RegulationMode.SPEED, 0, m.RunState.RUNNING,
+                                       int(round(abs(deg) * c.wheel_ratio)))
+                self._sent[i] = MOVING
+            self._move_sent_seq = move[3]
         for i, motor in enumerate(parts["motors"]):
+            if move is not None and i < 2:
+                continue  # the firmware has the wheels
             power = want[i] * signs[i]
-            if power != self._sent[i]:
+            sent = self._sent[i]
+            # Each change is a telegram, and a telegram holds the link (~30 ms over
+            # Bluetooth): small corrections wait until they add up to a real change.
+            if power != sent and (sent is MOVING or power == 0 or sent == 0
+                                  or (power > 0) != (sent > 0)
+                                  or abs(power - sent) >= POWER_DEADBAND):
                 if power == 0:
                     motor.brake()
                 else:
@@ -278,6 +373,9 @@ class NxtHardware:
         except Exception:  # the link is already broken
             pass
         brick.close = lambda: None  # nxt-python closes again when collected: once is enough
+
+
+MOVING = object()  # a wheel's last telegram was a move: any plain power differs from it
 
 
 def _clamp(power: int) -> int:

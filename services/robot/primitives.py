@@ -46,6 +46,38 @@ from services.robot.pose_history import Pose, PoseHistory, along
 
 Step = Generator[None, None, "Outcome"]
 
+MOTOR_TOP_RADPS = 17.8     # an NXT motor's unloaded top speed, ~170 rpm [rad/s]
+LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
+SWEEP_STEP_RAD = math.radians(3)  # a squaring sweep turns this much per light reading, at most
+MIN_POWER = 4              # below this an NXT motor barely turns
+FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
+FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
+FIRMWARE_SETTLE_S = 1.0    # the longest wait for the wheels to come to rest after a move
+MAX_OVERSHOOT_DEG = 40.0   # a braked NXT motor at full power stops within this past its limit
+
+
+class Pace:
+    """How often fresh readings come: a smoothed interval between them [s]."""
+
+    def __init__(self, interval_s: float) -> None:
+        self.interval_s = interval_s
+        self._last: float | None = None
+
+    def restart(self) -> None:
+        """A new search begins: the pause since the last one is not the link's pace."""
+        self._last = None
+
+    def came(self, reading: Reading) -> None:
+        self.at(reading.asked_s)
+
+    def at(self, t_s: float) -> None:
+        """Something new came at ``t_s``."""
+        if self._last is not None and t_s > self._last:
+            self.interval_s = 0.8 * self.interval_s + 0.2 * (t_s - self._last)
+            self._last = t_s
+        elif self._last is None:
+            self._last = t_s
+
 
 class MotionError(Exception):
     """A primitive could not finish; ``code`` says why, as nav/cmd replies do."""
@@ -99,6 +131,8 @@ class Motion:
         self._guard: AdvanceGuard | None = None  # set while a guarded advance drives
         self._guard_asked = -math.inf  # the guard's last sonar reading was asked for then
         self.history = PoseHistory()  # where the estimate was, for readings taken a while ago
+        self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
+        self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
@@ -183,8 +217,12 @@ class Motion:
         p = self.params
         target = heading.yaw_rad
         try:
-            yield from self._turn_to(target, p.rotate_coarse_power, p.rotate_coarse_tol_rad)
-            for _ in range(8):
+            if self._slow_tachos():  # the firmware turns; it does its own fine move
+                yield from self._firmware_turn(target, p.rotate_coarse_power,
+                                               p.rotate_final_tol_rad)
+            else:
+                yield from self._turn_to(target, p.rotate_coarse_power, p.rotate_coarse_tol_rad)
+            for _ in range(0 if self._slow_tachos() else 8):
                 if abs(wrap_rad(target - self.est.yaw_rad)) <= p.rotate_final_tol_rad:
                     break
                 yield from self._turn_to(target, p.rotate_fine_power, p.rotate_final_tol_rad)
@@ -198,6 +236,9 @@ class Motion:
     def _turn_to(self, target: float, power: int, tol: float) -> Generator[None, None, None]:
         err = wrap_rad(target - self.est.yaw_rad)
         if abs(err) <= tol:
+            return
+        if self._slow_tachos():
+            yield from self._firmware_turn(target, power, tol)
             return
         sign = 1 if err > 0 else -1
         while True:
@@ -228,6 +269,9 @@ class Motion:
 
     def _straight(self, length_m: float) -> Generator[None, None, None]:
         p = self.params
+        if self._slow_tachos():
+            yield from self._firmware_straight(length_m)
+            return
         yaw = self.heading.yaw_rad
         ux, uy = math.cos(yaw), math.sin(yaw)
         x0, y0 = self.est.x_m, self.est.y_m
@@ -244,6 +288,67 @@ class Motion:
             self._drive_along(yaw, direction, int(power))
             yield from self._period()
         yield from self._brake()
+
+    # --- firmware moves, where the tachos come too slowly to steer by ----------------------------
+
+    def _slow_tachos(self) -> bool:
+        """The tachos come too slowly to stop a motor on time: let the brick's firmware do it."""
+        return self.hw.tacho_interval_s() > FIRMWARE_PACE_S
+
+    def _firmware_move(self, left_deg: float, right_deg: float,
+                       power: int) -> Generator[None, None, float]:
+        """One tacho-limited move, less the overshoot learned at ``power``; the wheel degrees done."""
+        size = 0.5 * (abs(left_deg) + abs(right_deg))
+        over = min(self._overshoot_deg.get(power, 0.0), 0.5 * size)
+        scale = (size - over) / size if size > 0 else 0.0
+        asked = self.hw.now()  # count from tachos read from now on: the wheels stand still
+        while self.hw.tacho_time_s() <= asked:
+            yield from self._period()
+        before = self.hw.wheel_tachos_deg()
+        self.hw.move_wheels(left_deg * scale, right_deg * scale, power)
+        while self.hw.wheels_moving():
+            yield from self._period()
+        # The wheels coast to a stop after the firmware's: wait for it, and for tachos read after.
+        stopped = self.hw.now()
+        while self.hw.tacho_time_s() <= stopped or abs(self.est.v_mps) > 0.005 or \
+                abs(self.est.w_radps) > 0.02:
+            yield from self._period()
+            if self.hw.now() - stopped > FIRMWARE_SETTLE_S:
+                break
+        after = self.hw.wheel_tachos_deg()
+        done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
+        seen = done - size * scale
+        if size * scale >= 5.0 and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
+            # Learnt from moves long enough to reach their speed; a wheel that was still
+            # moving when asked (or was stopped by something) teaches nothing.
+            self._overshoot_deg[power] = 0.5 * self._overshoot_deg.get(power, seen) + 0.5 * seen
+        return done
+
+    def _firmware_turn(self, target: float, power: int, tol: float) -> Generator[None, None, None]:
+        """Turn by a tacho-limited move, and one gentle move for what it left.
+
+        The brick cannot turn finer than what its wheels coast past a stop, so
+        what remains after the gentle move stays: the next line's squaring
+        fixes the heading.
+        """
+        p = self.params
+        for attempt in range(2):
+            err = wrap_rad(target - self.est.yaw_rad)
+            if abs(err) <= tol:
+                return
+            wheel_deg = math.degrees(err * self.est.axle_track_m / 2.0 / p.wheel_radius_m)
+            if abs(wheel_deg) < 1.0:
+                return  # less than the tachos count
+            use = power if attempt == 0 and abs(err) > p.rotate_coarse_tol_rad else FIRMWARE_FINE_POWER
+            yield from self._firmware_move(-wheel_deg, wheel_deg, use)
+
+    def _firmware_straight(self, length_m: float) -> Generator[None, None, None]:
+        """Drive ``length_m`` (negative: back) by one tacho-limited move of both wheels."""
+        p = self.params
+        wheel_deg = math.degrees(length_m / p.wheel_radius_m)
+        if abs(wheel_deg) >= 1.0:
+            power = p.drive_power if abs(length_m) > 0.06 else p.approach_power
+            yield from self._firmware_move(wheel_deg, wheel_deg, power)
 
     # --- advance -------------------------------------------------------------------------------
 
@@ -265,18 +370,23 @@ class Motion:
         yaw = heading.yaw_rad
         start = (self.est.x_m, self.est.y_m)[axis]
         asked = self.hw.now()  # readings from now on: not the white of a line behind
+        self._light_pace.restart()
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
                 raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m")
             reading = self.hw.light_since(asked)
             if reading is not None:
+                self._light_pace.came(reading)
                 asked = reading.asked_s + 1e-9
                 if reading.value >= p.line_threshold:
                     break
             sensor = pos + sign * p.light_offset_m
-            near = abs(expected_along_m - sensor) < p.approach_window_m
-            self._drive_along(yaw, 1, p.approach_power if near else p.drive_power)
+            # Near the line slow enough that a reading comes every part of its width.
+            interval = self._light_pace.interval_s
+            window = max(p.approach_window_m, 2.0 * p.drive_power / 100.0 * self._top_mps * interval)
+            near = abs(expected_along_m - sensor) < window
+            self._drive_along(yaw, 1, self._approach_power(interval) if near else p.drive_power)
             yield from self._period()
         self.hw.set_wheel_power(0, 0)
         # When that reading was taken the sensor was at the line's near edge, the
@@ -290,6 +400,24 @@ class Motion:
         else:
             self._correct(y_m=axle)
         yield from self._brake()
+
+    @property
+    def _top_mps(self) -> float:
+        """A wheel's speed at full power [m/s] (an NXT motor: ~170 rpm unloaded)."""
+        return MOTOR_TOP_RADPS * self.params.wheel_radius_m
+
+    def _approach_power(self, interval_s: float) -> int:
+        """Power near a line: the sensor moves at most a share of the line's width per reading."""
+        p = self.params
+        v = LINE_STEP_SHARE * p.line_width_m / max(interval_s, p.control_period_s)
+        return int(max(MIN_POWER, min(p.approach_power, 100.0 * v / self._top_mps)))
+
+    def _sweep_power(self, interval_s: float) -> int:
+        """Power for a squaring sweep: a light reading every SWEEP_STEP_RAD of heading, at most."""
+        p = self.params
+        w = SWEEP_STEP_RAD / max(interval_s, p.control_period_s)  # [rad/s]
+        wheel_mps = w * self.est.axle_track_m / 2.0
+        return int(max(MIN_POWER, min(p.square_power, 100.0 * wheel_mps / self._top_mps)))
 
     def _square_on_line(self, heading: Heading) -> Generator[None, None, bool]:
         """Sweep the sensor across the line both ways; fix the heading from the two edges.
@@ -307,9 +435,11 @@ class Motion:
                 turn = 1 if wrap_rad(target - self.est.yaw_rad) > 0 else -1
                 last: Sample | None = None
                 asked = self.hw.now()
+                self._light_pace.restart()
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
                     reading = self.hw.light_since(asked)
                     if reading is not None:
+                        self._light_pace.came(reading)
                         # Where the robot pointed, and its axle was, when the light was read.
                         asked = reading.asked_s + 1e-9
                         then = self.history.at(reading.t_s)
@@ -319,7 +449,8 @@ class Motion:
                                 (now[0] >= p.line_threshold):
                             edges.append(crossing(last, now, p.line_threshold))
                         last = now
-                    self.hw.set_wheel_power(-turn * p.square_power, turn * p.square_power)
+                    power = self._sweep_power(self._light_pace.interval_s)
+                    self.hw.set_wheel_power(-turn * power, turn * power)
                     yield from self._period()
                 yield from self._brake()
         finally:

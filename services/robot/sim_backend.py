@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 from common.simworld import Simulator
+from common.simworld.firmware import (MODE_BRAKE, MODE_ON, MODE_REGULATED, OutputFirmware,
+                                      Regulation, RunState)
 from services.robot.hardware import Reading
 
 
@@ -17,11 +20,46 @@ class SimBackend(Simulator):
 
     link = "up"
 
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        # What a brick's firmware does with a tacho-limited move, modelled as the virtual brick does.
+        self._firmware = OutputFirmware(self.p.motor_max_radps)
+        self._moving = False
+
     def open(self, stop: threading.Event) -> None:
         """The simulator is always there."""
 
     def close(self) -> None:
         self.stop_all()
+
+    def set_wheel_power(self, left: int, right: int) -> None:
+        self._moving = False
+        super().set_wheel_power(left, right)
+
+    def stop_all(self) -> None:
+        self._moving = False
+        super().stop_all()
+
+    def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
+        for i, deg in enumerate((left_deg, right_deg)):
+            self._firmware.set_output_state(
+                i, power if deg >= 0 else -power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
+                Regulation.SPEED, 0, RunState.RUNNING, int(round(abs(deg))),
+                self.state.tacho_deg[i])
+        self._moving = True
+
+    def wheels_moving(self) -> bool:
+        return self._moving
+
+    def _step(self, dt: float) -> None:
+        if self._moving:  # the firmware drives the wheels, each physics step
+            duties = [self._firmware.duty(i, self.state.tacho_deg[i], self.state.wheel_radps[i], dt)
+                      for i in (0, 1)]
+            self.set_wheel_duty(duties[0][0], duties[1][0],
+                                coast=(not duties[0][1], not duties[1][1]))
+            if all(o.run_state is RunState.IDLE for o in self._firmware.outputs[:2]):
+                self._moving = False
+        super()._step(dt)
 
     # The world is read the moment it is asked: every reading is fresh, and the
     # tachos are always of now.
@@ -34,3 +72,6 @@ class SimBackend(Simulator):
 
     def tacho_time_s(self) -> float:
         return self.t_s
+
+    def tacho_interval_s(self) -> float:
+        return 0.0  # read the moment they are asked for

@@ -329,15 +329,17 @@ def _latest(inbox: Inbox, field: str = "state") -> str | None:
     return getattr(_last["s"], field) if "s" in _last else None
 
 
-def test_short_mission_on_the_virtual_nxt(ns: str, tmp_path: Path) -> None:
+def test_short_mission_on_the_virtual_nxt_over_usb(ns: str, tmp_path: Path) -> None:
+    """Through nxt-python and an emulated USB link; checked against the world's truth."""
     report = tmp_path / "report.json"
     res = subprocess.run(gridnav_command("run", "config/maps/short.yaml", "--backend",
-                                         "virtual-nxt", "--ns", ns, "--report", str(report),
-                                         "--out", str(tmp_path)),
+                                         "virtual-nxt", "--link", "usb", "--ns", ns,
+                                         "--report", str(report), "--out", str(tmp_path)),
                          cwd=REPO, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     body = json.loads(report.read_text())
     assert body["reached"] and body["path"] == [[0, 0], [0, 1], [1, 1], [2, 1], [3, 1]]
+    assert body["true_cell"] == [3, 1] and body["collisions"] == 0  # the world agrees
     assert 10 < body["sim_time_s"] < 90 and body["wall_time_s"] >= body["sim_time_s"]  # real time
 
 
