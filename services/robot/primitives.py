@@ -386,9 +386,18 @@ class Motion:
             interval = self._light_pace.interval_s
             window = max(p.approach_window_m, 2.0 * p.drive_power / 100.0 * self._top_mps * interval)
             near = abs(expected_along_m - sensor) < window
+            if self._guard is not None and near != self._guard.paused:
+                # Near the line the light has the link to itself: a sonar reading is three
+                # telegrams. A cone in the next cell shows long before its line.
+                if near:
+                    self._guard.paused = True
+                else:
+                    self._guard.resume(self.hw.now())
             self._drive_along(yaw, 1, self._approach_power(interval) if near else p.drive_power)
             yield from self._period()
         self.hw.set_wheel_power(0, 0)
+        if self._guard is not None and self._guard.paused:
+            self._guard.resume(self.hw.now())
         # When that reading was taken the sensor was at the line's near edge, the
         # axle light_offset behind it; the robot has gone on since.
         border = expected_along_m + sign * p.line_width_m / 2.0  # the line's centre

@@ -1,0 +1,75 @@
+"""The hardware path's benchmark: missions through nxt-python and the virtual brick, on each link.
+
+    python bench/nxt.py                        # the maps below, on ideal, usb and bluetooth
+    python bench/nxt.py --links usb --maps config/maps/known.yaml
+
+Each row is one ``gridnav run MAP --backend virtual-nxt --link L`` as a user
+runs it, in real time, beside the same map on the sim backend (as fast as
+possible). Columns: the outcome, simulated (robot) time, moves, the time
+against the sim backend's, and what the simulated world says happened
+(the true final cell against the goal, collisions), not what the robot
+believes. A run that did not reach the goal gives its reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from common.mapfile import load_map  # noqa: E402
+from common.procs import gridnav_command  # noqa: E402
+
+MAPS = ["config/maps/short.yaml", "config/maps/known.yaml", "config/mappa.yaml"]
+LINKS = ["ideal", "usb", "bluetooth"]
+
+
+def mission(map_path: str, *flags: str) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "report.json"
+        res = subprocess.run(gridnav_command("run", map_path, "--no-draw", "--report", str(report),
+                                             "--out", tmp, *flags),
+                             cwd=ROOT, capture_output=True, text=True, timeout=1800)
+        if report.exists():
+            return json.loads(report.read_text())
+        why = (res.stdout + res.stderr).strip().splitlines()
+        return {"reason": "error", "detail": why[-1] if why else f"exit {res.returncode}"}
+
+
+def row(name: str, link: str, r: dict, sim_s: float | None, goal: list[int]) -> str:
+    if r.get("reason") == "error":
+        return f"{name:<10} {link:<10} error: {r.get('detail', '')[:80]}"
+    ratio = f"{r['sim_time_s'] / sim_s:5.2f}x" if sim_s else "     -"
+    truth = "-" if r.get("true_cell") is None else (
+        "goal" if r["true_cell"] == goal else f"{tuple(r['true_cell'])}")
+    return (f"{name:<10} {link:<10} {r['reason']:<11} {r['sim_time_s']:7.1f} {r['moves']:>5} "
+            f"{ratio:>7} {truth:>8} {r['collisions']:>10}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--maps", nargs="+", default=MAPS)
+    parser.add_argument("--links", nargs="+", default=LINKS, choices=LINKS)
+    args = parser.parse_args()
+    print(f"{'map':<10} {'backend':<10} {'outcome':<11} {'sim s':>7} {'moves':>5} "
+          f"{'vs sim':>7} {'true end':>8} {'collisions':>10}")
+    for map_path in args.maps:
+        name = Path(map_path).stem
+        goal = list(load_map(ROOT / map_path).goal)
+        sim = mission(map_path, "--strategy", "fast")
+        print(row(name, "sim", sim, None, goal), flush=True)
+        sim_s = sim.get("sim_time_s")
+        for link in args.links:
+            r = mission(map_path, "--strategy", "fast", "--backend", "virtual-nxt", "--link", link)
+            print(row(name, link, r, sim_s, goal), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
