@@ -186,3 +186,45 @@ def test_guarded_advance_stops_for_a_cone_that_appears() -> None:
     spec2 = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 1]\ngoal: [2, 4]\nobstacles: [[2, 3]]\n")
     sim2, m2 = setup(spec2, noise=True, seed=2)
     assert run(m2, m2.advance(guard=True)).ok and sim2.true_cell() == (2, 2)
+
+
+class SlowTachos(SimBackend):
+    """The simulator with its tachos read only every 0.25 s, as a Bluetooth link gives them."""
+
+    EVERY_S = 0.25
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._seen, self._seen_t = super().wheel_tachos_deg(), self.t_s
+
+    def tick(self, dt_s: float) -> None:
+        super().tick(dt_s)
+        if self.t_s - self._seen_t >= self.EVERY_S - 1e-9:
+            self._seen, self._seen_t = super().wheel_tachos_deg(), self.t_s
+
+    def wheel_tachos_deg(self) -> tuple[int, int]:
+        return self._seen
+
+    def tacho_time_s(self) -> float:
+        return self._seen_t
+
+    def tacho_interval_s(self) -> float:
+        return self.EVERY_S
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_with_slow_tachos_the_firmware_turns_and_drives(seed: int) -> None:
+    """Steering by tachos 0.25 s old overshoots; tacho-limited moves stop where asked."""
+    sim = SlowTachos(OPEN, SimParams(), seed=seed)
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
+    for turns, heading in enumerate((Heading.E, Heading.S, Heading.W, Heading.N), start=1):
+        assert run(m, m.rotate(heading)).ok
+        # Where the estimate asked: the firmware stopped within its overshoot's correction.
+        assert abs(math.degrees(wrap_rad(m.est.yaw_rad - heading.yaw_rad))) < 2.5, heading
+        # The world: that, plus the track's own error (up to ~3 %) piling up over the turns,
+        # for the line squaring to fix.
+        assert yaw_error_deg(sim, heading) < 2.5 + 0.035 * 90 * turns, heading
+    y0 = sim.state.y_m
+    assert run(m, m.go_straight(0.20)).ok
+    assert sim.state.y_m - y0 == pytest.approx(0.20, abs=0.01)
+    assert sim.faults() == ()
