@@ -38,13 +38,19 @@ def mission(map_path: str, *flags: str) -> dict:
                              cwd=ROOT, capture_output=True, text=True, timeout=1800)
         if report.exists():
             return json.loads(report.read_text())
-        why = (res.stdout + res.stderr).strip().splitlines()
-        return {"reason": "error", "detail": why[-1] if why else f"exit {res.returncode}"}
+        # No report: how far it got (the last progress line) and why it stopped (navigation's log).
+        progress = [line for line in res.stdout.splitlines() if line.startswith("sim ")]
+        nav_log = Path(tmp) / "logs" / "navigation.log"
+        ended = [line for line in nav_log.read_text().splitlines() if "mission " in line] \
+            if nav_log.exists() else []
+        why = ended[-1].split("(", 1)[-1].rstrip(")") if ended else f"exit {res.returncode}"
+        return {"reason": "error", "detail": (progress[-1].split("  replans")[0].strip() + ": "
+                                              if progress else "") + why}
 
 
 def row(name: str, link: str, r: dict, sim_s: float | None, goal: list[int]) -> str:
     if r.get("reason") == "error":
-        return f"{name:<10} {link:<10} error: {r.get('detail', '')[:80]}"
+        return f"{name:<10} {link:<10} error at {r.get('detail', '')[:100]}"
     ratio = f"{r['sim_time_s'] / sim_s:5.2f}x" if sim_s else "     -"
     truth = "-" if r.get("true_cell") is None else (
         "goal" if r["true_cell"] == goal else f"{tuple(r['true_cell'])}")
