@@ -103,29 +103,33 @@ class BrickWorld:
         self.sim.set_wheel_duty(dl * c.left_sign, dr * c.right_sign, coast=(not bl, not br))
         self.sim.set_mount_power(dm * c.mount_sign)
 
+    def _gearing(self, port: int) -> tuple[int | None, float]:
+        """Which world motor a port drives (0, 1: the wheels, 2: the mount; None: nothing), and
+        the factor from its turning to the motor's own count (gear ratio times sign)."""
+        c = self.config
+        if port == self.left:
+            return 0, c.wheel_ratio * c.left_sign
+        if port == self.right:
+            return 1, c.wheel_ratio * c.right_sign
+        if port == self.mount:
+            return 2, c.mount_ratio * c.mount_sign
+        return None, 0.0
+
     def raw_speed(self, port: int) -> float:
         """The motor's own speed [rad/s], as its tacho turns."""
-        c = self.config
+        which, factor = self._gearing(port)
         s = self.sim.state
-        if port == self.left:
-            return s.wheel_radps[0] * c.wheel_ratio * c.left_sign
-        if port == self.right:
-            return s.wheel_radps[1] * c.wheel_ratio * c.right_sign
-        if port == self.mount:
-            return s.mount_motor_radps * c.mount_ratio * c.mount_sign
-        return 0.0
+        if which is None:
+            return 0.0
+        return (s.wheel_radps[which] if which < 2 else s.mount_motor_radps) * factor
 
     def raw_tacho(self, port: int) -> float:
         """The motor's own tacho [deg], as the brick counts it (gears and signs applied)."""
-        c = self.config
+        which, factor = self._gearing(port)
         s = self.sim.state
-        if port == self.left:
-            return s.tacho_deg[0] * c.wheel_ratio * c.left_sign
-        if port == self.right:
-            return s.tacho_deg[1] * c.wheel_ratio * c.right_sign
-        if port == self.mount:
-            return math.degrees(s.mount_motor_rad) * c.mount_ratio * c.mount_sign
-        return 0.0
+        if which is None:
+            return 0.0
+        return (s.tacho_deg[which] if which < 2 else math.degrees(s.mount_motor_rad)) * factor
 
     # --- inputs --------------------------------------------------------------------------
 
