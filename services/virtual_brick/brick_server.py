@@ -55,7 +55,9 @@ class VirtualBrick:
             self.world.on_step = TruthPublisher(self.bus, self.keys)
         self.world.start()
         assert self.sock is not None and self.address is not None
-        logger.info("virtual brick on %s:%d, %s link", *self.address, self.link.name)
+        fastest, slowest = self.link.round_trip_s()
+        logger.info("virtual brick on %s:%d, %s link (a round trip %.0f-%.0f ms)", *self.address,
+                    self.link.name, 1e3 * fastest, 1e3 * slowest)
         while not stop.is_set():
             try:
                 conn, peer = self.sock.accept()
