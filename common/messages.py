@@ -402,7 +402,7 @@ class NavOp(enum.Enum):
     """What a ``nav/cmd`` request asks the robot to do (the seed's primitives, and stop)."""
 
     ROTATE = "rotate"      # turn in place to an absolute heading
-    ADVANCE = "advance"    # into the next cell along the heading, to its middle
+    ADVANCE = "advance"    # along the heading to the middle of the next cell (or of ``to``)
     CENTER = "center"      # re-centre in the cell on its lines
     SCAN = "scan"          # look at neighbouring cells with the sonar
     STOP = "stop"          # cancel the running command, halt the motors
@@ -433,7 +433,11 @@ class NavRequest(Message):
     ``rotate`` needs ``heading``; ``scan`` takes ``directions`` (absolute, the
     seed's S, E, N, W when absent) and may override the seed's 2 s settle and
     1 s window; ``advance`` with ``guard`` watches ahead with the sonar and
-    stops, back in its cell, if a cone appears. ``id`` makes a retry safe: the
+    stops, back in its cell, if a cone appears. ``advance`` with ``to`` (a cell
+    straight ahead) drives there in one run, counting the lines, without
+    stopping in the cells between; it names the cell, not a count, so a
+    command sent again after a run cut short goes only the rest of the way.
+    ``id`` makes a retry safe: the
     robot answers a repeated id from memory, or attaches it to the running
     command, and never runs it twice.
     """
@@ -445,6 +449,7 @@ class NavRequest(Message):
     settle_s: float | None = None
     window_s: float | None = None
     guard: bool = False
+    to: CellT | None = None
 
     def __post_init__(self) -> None:
         if self.op is NavOp.ROTATE and self.heading is None:

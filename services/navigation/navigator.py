@@ -16,8 +16,10 @@ Two scan strategies:
 - ``fast``: the sonar stays pointed ahead; at each cell the robot looks only
   where it is about to drive (the cell must be seen free since the robot last
   moved), with a short settle when the mount is already still, and marks
-  every cell along the sonar's ray, so several cells are learnt per look. It
-  advances with the guard on, so a cone that appears mid-move stops it.
+  free every cell along the sonar's ray before the echo, so several cells are
+  learnt per look. It drives the plan's straight stretches in one run, as far
+  as the cells are known free (on an unknown map: seen free by that look),
+  and advances with the guard on, so a cone that appears mid-run stops it.
 
 The robot never drives into a cell it has not seen free since it last moved,
 on an unknown map.
@@ -56,6 +58,7 @@ class NavParams:
     fast_still_settle_s: float = 0.1     # fast: when the mount did not move
     fast_window_s: float = 0.3
     shut_in_rescan_moves: int = 3        # shut in: re-scan after this many moves
+    max_run_cells: int = 8               # fast: a straight run crosses at most this many cells
     seed: int = 0
 
 
@@ -191,31 +194,61 @@ class Navigator:
                 self._scan([step])
                 if target not in self._seen_free:
                     continue  # it was blocked: the map knows now, replan
-            self._move(step)
+            self._move(step, self._run_end(step))
         return self._result("stopped")
+
+    def _run_end(self, step: Heading) -> Cell:
+        """Where to drive along ``step`` without stopping: the plan's straight stretch ahead.
+
+        With ``fast``, the cells the planned path crosses in a straight line,
+        up to ``max_run_cells``; on an unknown map only as far as the sonar has
+        seen them free since the robot last moved. ``seed`` goes cell by cell.
+        """
+        target = step.step(self.cell)
+        if self.params.strategy is not Strategy.FAST:
+            return target
+        path = follow(self.model.field, self.cell, max_len=self.params.max_run_cells + 1,
+                      prefer=step)
+        end = target
+        for a, b in zip(path[1:], path[2:]):
+            if step.step(a) != b or (self.unknown_map and b not in self._seen_free):
+                break
+            end = b
+        return end
 
     def _rotate(self, heading: Heading) -> None:
         if heading is not self.heading:
             self.heading = self._cmd(NavRequest(op=NavOp.ROTATE, heading=heading)).heading
 
-    def _move(self, heading: Heading) -> None:
+    def _move(self, heading: Heading, to: Cell | None = None) -> None:
+        """Drive along ``heading`` to ``to`` (default: the next cell); the cells passed are moves."""
         self._rotate(heading)
         self._status("moving")
         guard = self.unknown_map and self.params.strategy is Strategy.FAST
-        reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard))
+        start = self.cell
+        target = heading.step(start)
+        reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard,
+                                     to=None if to in (None, target) else to))
+        passed: list[Cell] = []
+        while self.cell != reply.cell and len(passed) < self.model.rows + self.model.cols:
+            self.cell = heading.step(self.cell)
+            passed.append(self.cell)
+        if self.cell != reply.cell:
+            raise NavigationError(f"the robot is at {reply.cell}, not on its way from {start} "
+                                  f"facing {heading.value}")
+        for cell in passed:
+            logger.info("moved to %s", cell)
+            self.path.append(cell)
+            self.moves += 1
+            self._visits[cell] = self._visits.get(cell, 0) + 1
+        if passed:
+            self._seen_free.clear()
+            self.grid.tick(len(passed))
         if not reply.ok:  # blocked: the guard saw a cone appear ahead
             self.blocked_moves += 1
-            target = heading.step(self.cell)
-            self._seen_free.discard(target)
-            self.grid.observe([(target[0], target[1], True)])
-            return
-        self.cell = reply.cell
-        logger.info("moved to %s", self.cell)
-        self.path.append(self.cell)
-        self.moves += 1
-        self._visits[self.cell] = self._visits.get(self.cell, 0) + 1
-        self._seen_free.clear()
-        self.grid.tick(1)
+            ahead = heading.step(self.cell)
+            self._seen_free.discard(ahead)
+            self.grid.observe([(ahead[0], ahead[1], True)])
 
     def _scan(self, directions: list[Heading]) -> None:
         """Look in ``directions`` (absolute); report free and blocked cells to the map."""
@@ -241,10 +274,10 @@ class Navigator:
             cells.extend(self._ray(d, reply.blocked[d], reply.range_cm[d]))
         for d in dirs:
             nxt = d.step(self.cell)
-            if not reply.blocked[d]:
-                self._seen_free.add(nxt)
-            else:
+            if reply.blocked[d]:
                 self._seen_free.discard(nxt)
+        # Free as the sonar saw them now: the next cell, and with ``fast`` those on its ray.
+        self._seen_free.update((x, y) for x, y, blocked in cells if not blocked)
         self.grid.observe(cells)
 
     def _relative(self, d: Heading) -> Heading:
@@ -260,7 +293,9 @@ class Navigator:
         if self.params.strategy is Strategy.SEED:
             return [(first[0], first[1], False)]
         # The reading is the surface of the nearest cone in the beam: the cells
-        # before its cell are free, and its cell holds it.
+        # before it are free. Which cell holds that cone is not sure past the next
+        # one: the beam (+-15 degrees) widens to the next column's cones a few cells
+        # ahead, so a far echo marks nothing blocked.
         p = self.params
         out: list[tuple[int, int, bool]] = []
         cell = first
@@ -269,8 +304,6 @@ class Navigator:
                 break
             centre_cm = 100.0 * (k * p.cell_size_m - p.cone_radius_m)
             if range_cm < 255 and range_cm < centre_cm + 100.0 * p.cell_size_m / 2.0:
-                if k > 1:
-                    out.append((cell[0], cell[1], True))
                 break
             out.append((cell[0], cell[1], False))
             cell = d.step(cell)

@@ -17,7 +17,7 @@ def primitive_for(motion: Motion, request: NavRequest) -> Step:
     if request.op is NavOp.ROTATE:
         return motion.rotate(request.heading or motion.heading)
     if request.op is NavOp.ADVANCE:
-        return motion.advance(guard=request.guard)
+        return motion.advance(to=request.to, guard=request.guard)
     if request.op is NavOp.CENTER:
         return motion.center()
     if request.op is NavOp.SCAN:

@@ -45,14 +45,19 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
     """The heading error the sweep shows, and the calibration totals at the sweep's middle.
 
     ``edges`` are the crossings seen while sweeping ``sweep_rad`` either side
-    of the nominal heading. None when they do not give a trustworthy fix: fewer
+    of the nominal heading, each edge once or twice. None when they do not give a trustworthy fix: fewer
     than two, one at the sweep's end, too close together, or an error over
     ``max_fix_rad``.
     """
     if len(edges) < 2:
         return None
-    psi1, s1, at1 = min(edges)
-    psi2, s2, at2 = max(edges)
+    # Each edge may be crossed twice, once each way round: the crossings fall in two
+    # groups, either side of the widest gap; a group's mean is its edge, and any lag
+    # between a reading and the pose it is put at cancels between the two ways.
+    ordered = sorted(edges)
+    gap = max(range(1, len(ordered)), key=lambda i: ordered[i][0] - ordered[i - 1][0])
+    psi1, s1, at1 = _mean(ordered[:gap])
+    psi2, s2, at2 = _mean(ordered[gap:])
     half = 0.5 * (psi2 - psi1)
     limit = sweep_rad - EDGE_MARGIN_RAD
     if not (-limit < psi1 and psi2 < limit and half > MIN_HALF_GAP_RAD):
@@ -64,3 +69,9 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
     # The error stands at the sweep's middle: what turned and drove since
     # then belongs to the next segment of the calibration.
     return error, (0.5 * (at1[0] + at2[0]), 0.5 * (at1[1] + at2[1]))
+
+
+def _mean(group: list[Edge]) -> Edge:
+    n = len(group)
+    return (sum(e[0] for e in group) / n, sum(e[1] for e in group) / n,
+            (sum(e[2][0] for e in group) / n, sum(e[2][1] for e in group) / n))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 TWO_PI = 2.0 * math.pi
+FIX_SD_RAD = math.radians(1.5)  # a heading fix's own spread, as the calibration counts it
 
 
 def wrap_rad(angle: float) -> float:
@@ -96,6 +97,15 @@ class OdometryCalibration:
     def since_fix(self) -> tuple[float, float]:
         return (self._turn, self._dist)
 
+    def drift_sd_rad(self, more_m: float = 0.0) -> float:
+        """How far the heading may have drifted since the last fix (one standard deviation),
+        or will have after ``more_m`` more of straight driving: what the spread of a and b
+        leaves of the turns and the driving since then."""
+        x = (self._turn - self._base[0], self._dist - self._base[1] + more_m)
+        p = self._p
+        var = x[0] * (p[0][0] * x[0] + p[0][1] * x[1]) + x[1] * (p[1][0] * x[0] + p[1][1] * x[1])
+        return math.sqrt(max(0.0, var))
+
     def restart(self, at: tuple[float, float]) -> None:
         """A fix at running totals ``at``: the next segment starts there."""
         self._base = at
@@ -108,7 +118,7 @@ class OdometryCalibration:
         y = error_rad + x[0] * self.a + x[1] * self.b  # = x . (a_true, b_true)
         p = self._p
         px = (p[0][0] * x[0] + p[0][1] * x[1], p[1][0] * x[0] + p[1][1] * x[1])
-        noise = math.radians(1.5) ** 2  # a fix's own spread
+        noise = FIX_SD_RAD ** 2
         denom = self._lam * noise + x[0] * px[0] + x[1] * px[1]
         k = (px[0] / denom, px[1] / denom)
         resid = y - (x[0] * self.a + x[1] * self.b)

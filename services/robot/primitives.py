@@ -14,13 +14,18 @@ on a real brick. ``services.robot.drive`` drives them.
   cuts the power early by the distance the robot still coasts.
 - ``go_straight(length_m)``: drive until odometry shows the length, holding
   the heading (the seed's robotGoStraight); negative lengths back up.
-- ``advance()``: drive to the white line, then on to the middle of the next
-  cell (the seed's robotGo). The line fixes the position along the motion
-  axis, so odometry errors do not pile up. With ``square_on_lines`` the robot
-  also sweeps the light sensor across the line both ways: the middle of the
-  white stretch is the line's normal, which fixes the heading, the one thing
-  a single light sensor crossing a line head-on cannot see. It squares after
-  a turn (where heading errors come from) or every few straight advances.
+- ``advance(to)``: drive to the white line, then on to the middle of the
+  next cell (the seed's robotGo), or, with ``to``, on over several cells in
+  one run without stopping, counting the lines. Each line fixes the position
+  along the motion axis (a run crosses at the speed the link allows a reading
+  on the line), so odometry errors do not pile up. With ``square_on_lines``
+  the robot also stops on a line and sweeps the light sensor across it both
+  ways: the middle of the white stretch is the line's normal, which fixes the
+  heading, the one thing a single light sensor crossing a line head-on cannot
+  see. It squares where the heading may have drifted too far by the next
+  chance, by what the odometry calibration still does not know of the track
+  and the wheels (so every line while a new robot learns them, then after
+  turns and long runs), or after a sweep that found no fix.
 - ``center()``: face N, drive to the line, back to the middle; the same
   facing E; restore the heading (the seed's 2.3.4).
 - ``scan(directions)``: turn the sonar to each absolute direction, wait for
@@ -47,13 +52,20 @@ from services.robot.pose_history import Pose, PoseHistory, along
 Step = Generator[None, None, "Outcome"]
 
 MOTOR_TOP_RADPS = 17.8     # an NXT motor's unloaded top speed, ~170 rpm [rad/s]
+LINE_ACCEPT_CELLS = 0.4    # white this far (in cells) from where the line is expected is another line
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
-SWEEP_STEP_RAD = math.radians(3)  # a squaring sweep turns this much per light reading, at most
+SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
+SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
+CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
+CROSS_MAX_RAD = math.radians(5)
+TRIM_RATE = 1.0            # the wheels' power trim learns this much per rad of heading error per s
+TRIM_MAX = 0.15            # one wheel's power at most this share above the other's
 MIN_POWER = 4              # below this an NXT motor barely turns
 FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
 FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
 FIRMWARE_SETTLE_S = 1.0    # the longest wait for the wheels to come to rest after a move
 MAX_OVERSHOOT_DEG = 40.0   # a braked NXT motor at full power stops within this past its limit
+OVERSHOOT_PRIOR_DEG_PER_POWER = 0.2  # until learnt: a braked motor stops some 15 deg past at speed
 
 
 class Pace:
@@ -133,6 +145,7 @@ class Motion:
         self.history = PoseHistory()  # where the estimate was, for readings taken a while ago
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
+        self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
@@ -207,31 +220,42 @@ class Motion:
             yield from self._period()
 
     def _brake(self) -> Generator[None, None, None]:
+        """Brake until the tachos stand still (or, at most, three coasting times)."""
         self.hw.set_wheel_power(0, 0)
-        yield from self._wait(self.params.coast_s * 3)
+        end = self.hw.now() + self.params.coast_s * 3 - 1e-9
+        seen = self.hw.tacho_time_s()
+        while self.hw.now() < end:
+            yield from self._period()
+            fresh = self.hw.tacho_time_s()
+            if fresh > seen:
+                if self.est.last_step_m == 0.0 and self.est.last_turn_rad == 0.0:
+                    break  # a fresh reading, and not one tacho degree moved since the last
+                seen = fresh
 
     # --- rotate --------------------------------------------------------------------------
 
     def rotate(self, heading: Heading) -> Step:
         """Turn in place to the absolute ``heading``, the short way round."""
-        p = self.params
-        target = heading.yaw_rad
         try:
-            if self._slow_tachos():  # the firmware turns; it does its own fine move
-                yield from self._firmware_turn(target, p.rotate_coarse_power,
-                                               p.rotate_final_tol_rad)
-            else:
-                yield from self._turn_to(target, p.rotate_coarse_power, p.rotate_coarse_tol_rad)
-            for _ in range(0 if self._slow_tachos() else 8):
-                if abs(wrap_rad(target - self.est.yaw_rad)) <= p.rotate_final_tol_rad:
-                    break
-                yield from self._turn_to(target, p.rotate_fine_power, p.rotate_final_tol_rad)
+            yield from self._turn_in_two_phases(heading.yaw_rad)
         finally:
             self.hw.set_wheel_power(0, 0)
         if heading is not self.heading:
             self._turned_since_fix = True
         self.heading = heading
         return Outcome()
+
+    def _turn_in_two_phases(self, target: float) -> Generator[None, None, None]:
+        """The seed's two phases: coarse to within 0.1 rad, then fine to the final threshold."""
+        p = self.params
+        if self._slow_tachos():  # the firmware turns; it does its own fine move
+            yield from self._firmware_turn(target, p.rotate_coarse_power, p.rotate_final_tol_rad)
+            return
+        yield from self._turn_to(target, p.rotate_coarse_power, p.rotate_coarse_tol_rad)
+        for _ in range(8):
+            if abs(wrap_rad(target - self.est.yaw_rad)) <= p.rotate_final_tol_rad:
+                break
+            yield from self._turn_to(target, p.rotate_fine_power, p.rotate_final_tol_rad)
 
     def _turn_to(self, target: float, power: int, tol: float) -> Generator[None, None, None]:
         err = wrap_rad(target - self.est.yaw_rad)
@@ -253,8 +277,25 @@ class Motion:
     # --- straight ----------------------------------------------------------------------------
 
     def _drive_along(self, yaw: float, direction: int, power: int) -> None:
-        """Wheel powers for driving along ``yaw`` (direction +1 forward, -1 back)."""
-        corr = self.params.heading_gain * wrap_rad(yaw - self.est.yaw_rad)
+        """Wheel powers for driving along ``yaw`` (direction +1 forward, -1 back).
+
+        The heading is held by a proportional term and a trim that learns,
+        over every straight drive, the power one wheel needs more than the
+        other (NXT motors differ by a few per cent): without it the heading
+        would settle off by the error the proportional term needs to make up
+        that difference. A small cross-track term steers back towards the
+        middle of the row or column, as far as the estimate sees.
+        """
+        p = self.params
+        axis = 1 if abs(math.cos(yaw)) > 0.5 else 0  # the coordinate across the motion
+        across = (self.est.x_m, self.est.y_m)[axis] - self.cell_center(self.cell)[axis]
+        left = across * (math.cos(yaw) if axis == 1 else -math.sin(yaw))  # left of the way [m]
+        want = yaw - max(-CROSS_MAX_RAD, min(CROSS_MAX_RAD, CROSS_GAIN_RAD_PER_M * left * direction))
+        err = wrap_rad(want - self.est.yaw_rad)
+        if abs(self.est.v_mps) > 0.05:  # learn while driving, not while starting or stopping
+            self._trim = max(-TRIM_MAX, min(TRIM_MAX, self._trim + TRIM_RATE * err * direction
+                                            * p.control_period_s))
+        corr = p.heading_gain * err + self._trim * power * direction
         corr = max(-power * 0.6, min(power * 0.6, corr))
         self.hw.set_wheel_power(int(round(direction * power - corr)),
                                 int(round(direction * power + corr)))
@@ -299,7 +340,7 @@ class Motion:
                        power: int) -> Generator[None, None, float]:
         """One tacho-limited move, less the overshoot learned at ``power``; the wheel degrees done."""
         size = 0.5 * (abs(left_deg) + abs(right_deg))
-        over = min(self._overshoot_deg.get(power, 0.0), 0.5 * size)
+        over = min(self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power), 0.5 * size)
         scale = (size - over) / size if size > 0 else 0.0
         asked = self.hw.now()  # count from tachos read from now on: the wheels stand still
         while self.hw.tacho_time_s() <= asked:
@@ -362,30 +403,41 @@ class Motion:
         """0 for x, 1 for y; and the sign of motion along it."""
         return (0, float(heading.dx)) if heading.dx else (1, float(heading.dy))
 
-    def _drive_to_line(self, heading: Heading, max_m: float,
-                       expected_along_m: float) -> Generator[None, None, None]:
-        """Drive along ``heading`` until the light sensor sees white; fix the position."""
+    def _cross_line(self, heading: Heading, max_m: float, expected_along_m: float,
+                    precise: bool) -> Generator[None, None, None]:
+        """Drive along ``heading`` until the light sensor sees the line; fix the position on that axis.
+
+        The motors keep running: the caller drives on, or stops. ``precise``:
+        slow to the approach power near the line (a fix within a millimetre or
+        two, and a stop on the line to square there); otherwise only as slow as
+        the link needs for a reading to fall on the line, so a run crosses it
+        at speed. ``expected_along_m`` is the line's near edge on the axis.
+        """
         p = self.params
         axis, sign = self._axis(heading)
         yaw = heading.yaw_rad
         start = (self.est.x_m, self.est.y_m)[axis]
         asked = self.hw.now()  # readings from now on: not the white of a line behind
         self._light_pace.restart()
+        green: Reading | None = None  # the last reading off the line
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
                 raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m")
+            sensor = pos + sign * p.light_offset_m
             reading = self.hw.light_since(asked)
             if reading is not None:
                 self._light_pace.came(reading)
                 asked = reading.asked_s + 1e-9
-                if reading.value >= p.line_threshold:
-                    break
-            sensor = pos + sign * p.light_offset_m
-            # Near the line slow enough that a reading comes every part of its width.
+                if reading.value < p.line_threshold:
+                    green = reading
+                elif abs(expected_along_m - along(self.history.at(reading.t_s), axis)
+                         - sign * p.light_offset_m) < LINE_ACCEPT_CELLS * self.cell_m:
+                    break  # the line expected, not the one just crossed (its edge flickers)
             interval = self._light_pace.interval_s
+            slow = self._approach_power(interval) if precise else self._detect_power(interval)
             window = max(p.approach_window_m, 2.0 * p.drive_power / 100.0 * self._top_mps * interval)
-            near = abs(expected_along_m - sensor) < window
+            near = slow < p.drive_power and abs(expected_along_m - sensor) < window
             if self._guard is not None and near != self._guard.paused:
                 # Near the line the light has the link to itself: a sonar reading is three
                 # telegrams. A cone in the next cell shows long before its line.
@@ -393,21 +445,29 @@ class Motion:
                     self._guard.paused = True
                 else:
                     self._guard.resume(self.hw.now())
-            self._drive_along(yaw, 1, self._approach_power(interval) if near else p.drive_power)
+            self._drive_along(yaw, 1, slow if near else p.drive_power)
             yield from self._period()
-        self.hw.set_wheel_power(0, 0)
         if self._guard is not None and self._guard.paused:
             self._guard.resume(self.hw.now())
-        # When that reading was taken the sensor was at the line's near edge, the
-        # axle light_offset behind it; the robot has gone on since.
-        border = expected_along_m + sign * p.line_width_m / 2.0  # the line's centre
-        axle = border - sign * (p.line_width_m / 2.0 + p.light_offset_m)
-        axle += along(self.history.at(self.hw.tacho_time_s()), axis) - \
-            along(self.history.at(reading.t_s), axis)
+        # The sensor left the green somewhere between the last green reading and
+        # this white one, and is on the line now: on average half of that step
+        # past the line's near edge (or half the line, were the step longer).
+        then = along(self.history.at(reading.t_s), axis)
+        step = p.line_width_m if green is None else \
+            abs(then - along(self.history.at(green.t_s), axis))
+        sensor_then = expected_along_m + sign * 0.5 * min(step, p.line_width_m)
+        axle = sensor_then - sign * p.light_offset_m
+        axle += along(self.history.at(self.hw.tacho_time_s()), axis) - then
         if axis == 0:
             self._correct(x_m=axle)
         else:
             self._correct(y_m=axle)
+
+    def _drive_to_line(self, heading: Heading, max_m: float,
+                       expected_along_m: float) -> Generator[None, None, None]:
+        """Drive along ``heading`` to the line, slowly near it, and stop there (position fixed)."""
+        yield from self._cross_line(heading, max_m, expected_along_m, precise=True)
+        self.hw.set_wheel_power(0, 0)
         yield from self._brake()
 
     @property
@@ -420,6 +480,12 @@ class Motion:
         p = self.params
         v = LINE_STEP_SHARE * p.line_width_m / max(interval_s, p.control_period_s)
         return int(max(MIN_POWER, min(p.approach_power, 100.0 * v / self._top_mps)))
+
+    def _detect_power(self, interval_s: float) -> int:
+        """Power for crossing a line without a stop: a reading falls on it (moves under its width)."""
+        p = self.params
+        v = p.line_width_m / max(interval_s, p.control_period_s)
+        return int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
 
     def _sweep_power(self, interval_s: float) -> int:
         """Power for a squaring sweep: a light reading every SWEEP_STEP_RAD of heading, at most."""
@@ -437,12 +503,18 @@ class Motion:
         p = self.params
         nominal = heading.yaw_rad
         axis, sign = self._axis(heading)
-        sweep = p.square_sweep_rad * (1.6 if self._missed_fix else 1.0)
+        sweep = p.square_sweep_rad
         edges: list[Edge] = []
         try:
-            for target in (nominal + sweep, nominal - sweep):
+            # Out one way until the sensor has left the line, back the other way over the
+            # line and off its far side, each pass a few degrees past its last edge (at
+            # most ``sweep``: a robot far off square needs more, one that stopped short of
+            # the line finds nothing), and back to the nominal heading over the far edge
+            # again; the wheels reverse without a stop in between.
+            for target in (nominal + sweep, nominal - sweep, nominal):
                 turn = 1 if wrap_rad(target - self.est.yaw_rad) > 0 else -1
                 last: Sample | None = None
+                passed: float | None = None  # this pass's last edge, off the line since
                 asked = self.hw.now()
                 self._light_pace.restart()
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
@@ -457,11 +529,17 @@ class Motion:
                         if last is not None and (last[0] >= p.line_threshold) != \
                                 (now[0] >= p.line_threshold):
                             edges.append(crossing(last, now, p.line_threshold))
+                            back = target == nominal  # the last pass ends back on the line
+                            passed = edges[-1][0] if (now[0] >= p.line_threshold) == back \
+                                else None
                         last = now
+                    rel = wrap_rad(self.est.yaw_rad - nominal)
+                    if passed is not None and (rel - passed) * turn > SWEEP_CLEAR_RAD and \
+                            (rel * turn > 0 or target == nominal):
+                        break  # well past this pass's last edge (off the line, or back on it)
                     power = self._sweep_power(self._light_pace.interval_s)
                     self.hw.set_wheel_power(-turn * power, turn * power)
                     yield from self._period()
-                yield from self._brake()
         finally:
             self.hw.set_wheel_power(0, 0)
         fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
@@ -477,64 +555,115 @@ class Motion:
             self._straight_since_fix = 0
             self._turned_since_fix = False
         self._missed_fix = fix is None
-        yield from self._turn_to(nominal, p.rotate_fine_power, p.rotate_final_tol_rad)
+        yield from self._turn_in_two_phases(nominal)
         return fix is not None
 
-    def advance(self, square: bool | None = None, guard: bool = False) -> Step:
-        """Drive into the next cell along the heading and stop at its middle.
+    def _run_cells(self, to: Cell | None) -> list[Cell] | Outcome:
+        """The cells an advance to ``to`` (None: the next cell) passes, in order; or why not."""
+        first = self.heading.step(self.cell)
+        if to is None:
+            to = first
+        dx, dy = to[0] - self.cell[0], to[1] - self.cell[1]
+        count = abs(dx) + abs(dy)
+        if count == 0 or (dx and dy) or (dx and dx * self.heading.dx <= 0) or \
+                (dy and dy * self.heading.dy <= 0):
+            return Outcome(ok=False, error=NavError.BAD_REQUEST,
+                           detail=f"{to} is not straight ahead of {self.cell} facing "
+                                  f"{self.heading.value}")
+        cells = [first]
+        while len(cells) < count:
+            cells.append(self.heading.step(cells[-1]))
+        outside = [c for c in cells if not in_bounds(c, self.rows, self.cols)]
+        if outside:
+            return Outcome(ok=False, error=NavError.BLOCKED,
+                           detail=f"{outside[0]} is outside the arena")
+        return cells
 
+    def advance(self, to: Cell | None = None, square: bool | None = None,
+                guard: bool = False) -> Step:
+        """Drive along the heading into the next cell (or on to ``to``) and stop at its middle.
+
+        A run over several cells crosses the lines between them at speed,
+        each line fixing the position on the motion axis; the belief's cell
+        follows as the robot goes. It squares on the first line when due.
         With ``guard`` the sonar looks ahead while the robot drives: a cone
-        that appears in the next cell stops the move, the robot backs to the
-        middle of its cell, and the outcome is ``blocked``.
+        that appears in the next cell stops the move, the robot drives to the
+        middle of the cell before it, and the outcome is ``blocked``.
         """
         p = self.params
-        target = self.heading.step(self.cell)
-        if not in_bounds(target, self.rows, self.cols):
-            return Outcome(ok=False, error=NavError.BLOCKED, detail=f"{target} is outside the arena")
+        cells = self._run_cells(to)
+        if isinstance(cells, Outcome):
+            return cells
         axis, sign = self._axis(self.heading)
-        here = self.cell_center(self.cell)[axis]
-        border = here + sign * self.cell_m / 2.0
-        near_edge = border - sign * p.line_width_m / 2.0
-        centre = self.cell_center(target)[axis]
         squared = False
+        watched = 0  # the guard watches cells[watched]
         try:
             if guard:
                 if abs(self.mount_rad) > p.mount_tol_rad:
                     yield from self.point_mount(0.0)
                     yield from self._wait(0.3)
-                self._guard = AdvanceGuard(centre, float(sign), axis, p.guard_sample_s,
-                                           p.guard_margin_cm)
+                self._guard = AdvanceGuard(self.cell_center(cells[0])[axis], float(sign), axis,
+                                           p.guard_sample_s, p.guard_margin_cm)
                 self._guard.resume(self.hw.now())
             try:
-                yield from self._drive_to_line(self.heading, p.line_search_cells * self.cell_m,
-                                               near_edge)
-                if square is None:
-                    # Every time until the odometry calibration has settled.
-                    square = p.square_on_lines and (
-                        self._turned_since_fix or self._missed_fix
-                        or self.calibration.fixes < 6
-                        or self._straight_since_fix + 1 >= p.square_after_straight)
-                if square:
-                    if self._guard is not None:
-                        self._guard.paused = True  # sweeping: the sonar looks sideways
-                    squared = yield from self._square_on_line(self.heading)
-                    if self._guard is not None:
-                        self._guard.resume(self.hw.now())
-                yield from self._to_middle(target, self.heading)
+                for i, target in enumerate(cells):
+                    border = self.cell_center(self.cell)[axis] + sign * self.cell_m / 2.0
+                    near_edge = border - sign * p.line_width_m / 2.0
+                    # The next line, or the last cell's middle: how far until another chance.
+                    ahead = self.cell_m if i + 1 < len(cells) else self.cell_m / 2 + p.light_offset_m
+                    square_here = square is not False and (
+                        (square is True and i == 0) or self._square_due(ahead))
+                    yield from self._cross_line(self.heading, p.line_search_cells * self.cell_m,
+                                                near_edge, precise=square_here)
+                    if square_here:
+                        self.hw.set_wheel_power(0, 0)
+                        yield from self._brake()
+                        if self._guard is not None:
+                            self._guard.paused = True  # sweeping: the sonar looks sideways
+                        squared = (yield from self._square_on_line(self.heading)) or squared
+                        if self._guard is not None:
+                            self._guard.resume(self.hw.now())
+                    if not square_here:
+                        self._straight_since_fix += 1
+                    if i + 1 < len(cells):
+                        # The sensor is on the line; the axle crosses it a little later.
+                        # Ahead now is the cell after this one.
+                        self.cell = target
+                        if self._guard is not None:
+                            watched = i + 1
+                            self._guard.centre_m = self.cell_center(cells[watched])[axis]
+                            self._guard.hits = 0
+                if self._slow_tachos():
+                    self.hw.set_wheel_power(0, 0)
+                    yield from self._brake()  # the firmware's move starts from rest
+                yield from self._to_middle(cells[-1], self.heading)
             except MotionError as exc:
                 if exc.code is not NavError.BLOCKED:
                     raise
                 self._guard = None
                 yield from self._brake()
+                self.cell = cells[watched - 1] if watched > 0 else self.cell
                 yield from self._to_middle(self.cell, self.heading)
                 return Outcome(ok=False, error=NavError.BLOCKED, detail=exc.detail)
         finally:
             self._guard = None
             self.hw.set_wheel_power(0, 0)
-        self.cell = target
-        if not squared:
-            self._straight_since_fix += 1
+        self.cell = cells[-1]
         return Outcome(squared=squared)
+
+    def _square_due(self, ahead_m: float) -> bool:
+        """Square on this line? When the heading may have drifted too far
+        by the next line or the run's end, ``ahead_m`` on (the calibration's spread of the
+        track and wheel errors, over what was turned and driven since the last fix), or
+        the last sweep found no fix."""
+        p = self.params
+        if not p.square_on_lines:
+            return False
+        if not p.learn_odometry:
+            return self._turned_since_fix or self._missed_fix or \
+                self._straight_since_fix + 1 >= p.square_after_straight
+        return self._missed_fix or \
+            self.calibration.drift_sd_rad(ahead_m) > p.square_drift_sd_rad
 
     def back_to_cell(self) -> Step:
         """Back to the middle of the believed cell along the heading (after a cut-short advance)."""

@@ -22,24 +22,40 @@ MAPS = REPO / "config" / "maps"
 
 
 class RecordingRobot(LocalRobot):
-    """Checks, for every advance, that its target was seen free since the last move."""
+    """Checks, for every advance, that each cell it drives into was seen free since the last move.
+
+    Seen free: a scan found no cone in the next cell, or read a range that
+    reaches past a cone standing in a cell further along the same ray (its
+    surface would be 5 cm before the cell's middle; 255 is no echo at all).
+    """
 
     def __init__(self, motion: Motion) -> None:
         super().__init__(motion)
         self.seen_free: set[tuple[int, int]] = set()
         self.unseen_advances: list[tuple[int, int]] = []
+        self.runs: list[int] = []  # cells per advance asked for
 
     def command(self, request: NavRequest) -> NavReply:
         if request.op is NavOp.ADVANCE:
-            target = self.motion.heading.step(self.motion.cell)
-            if target not in self.seen_free:
-                self.unseen_advances.append(target)
+            m = self.motion
+            cells = [m.heading.step(m.cell)]
+            while request.to is not None and cells[-1] != request.to and len(cells) < 50:
+                cells.append(m.heading.step(cells[-1]))
+            self.runs.append(len(cells))
+            self.unseen_advances.extend(c for c in cells if c not in self.seen_free)
         reply = super().command(request)
-        if request.op is NavOp.SCAN and reply.blocked is not None:
+        if request.op is NavOp.SCAN and reply.blocked is not None and reply.range_cm is not None:
+            cell_cm = 100 * self.motion.cell_m
             for d, blocked in reply.blocked.items():
+                cell = d.step(self.motion.cell)
                 if not blocked:
-                    self.seen_free.add(d.step(self.motion.cell))
-        if request.op is NavOp.ADVANCE and reply.ok:
+                    self.seen_free.add(cell)
+                k = 2
+                while not blocked and reply.range_cm[d] >= k * cell_cm and k <= 4:
+                    cell = d.step(cell)
+                    self.seen_free.add(cell)
+                    k += 1
+        if request.op is NavOp.ADVANCE:
             self.seen_free.clear()
         return reply
 
@@ -91,8 +107,11 @@ def test_unknown_maps_scan_and_reach_the_goal(name: str, strategy: str) -> None:
     assert result.reached, result.reason
     check_path(result, spec, sim)
     assert robot.unseen_advances == []  # never into a cell not seen free since it moved
-    assert result.scans >= result.moves and result.replans >= 1
-    assert result.moves >= optimal(spec)
+    assert result.replans >= 1 and result.moves >= optimal(spec)
+    if strategy == "seed":
+        assert result.scans >= result.moves and max(robot.runs) == 1  # cell by cell
+    else:
+        assert result.scans >= len(robot.runs) and max(robot.runs) > 1  # straight runs
 
 
 def test_seed_strategy_scans_four_ways_and_fast_is_quicker() -> None:
@@ -140,7 +159,7 @@ def test_shut_in_for_good_times_out() -> None:
 
 @pytest.mark.parametrize("strategy", ["seed", "fast"])
 def test_a_cone_put_on_the_corridor_ahead(strategy: str) -> None:
-    spec = load_map(MAPS / "corridor.yaml")  # (5, 1) gets a cone at t = 12 s
+    spec = load_map(MAPS / "corridor.yaml")  # (5, 1) gets a cone at t = 7 s
     result, sim, robot = mission(spec, strategy)
     assert result.reached
     check_path(result, spec, sim)
@@ -150,7 +169,7 @@ def test_a_cone_put_on_the_corridor_ahead(strategy: str) -> None:
 def test_guarded_advance_catches_a_cone_appearing_mid_move() -> None:
     # The cone lands in the next cell while the robot is driving into it.
     spec = parse_map("size: {rows: 3, cols: 6}\nstart: [0, 1]\ngoal: [5, 1]\nunknown_map: true\n"
-                     "events: [{t: 3.2, add: [1, 1]}]\n")
+                     "events: [{t: 1.7, add: [1, 1]}]\n")
     result, sim, _ = mission(spec, "fast")
     assert result.reached and sim.faults() == ()
     assert result.blocked_moves == 1  # the guard, not a scan, saw it

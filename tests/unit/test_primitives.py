@@ -82,6 +82,69 @@ def test_advance_ends_in_the_middle_of_the_next_cell() -> None:
     assert sim.faults() == ()
 
 
+LONG = parse_map("size: {rows: 9, cols: 9}\nstart: [4, 0]\ngoal: [4, 8]\n")
+
+
+def test_a_run_counts_the_lines_and_ends_in_the_middle_of_its_last_cell() -> None:
+    sim, m = setup(LONG, noise=True, seed=3)
+    outcome = run(m, m.advance(to=(4, 4)))
+    assert outcome.ok and m.cell == (4, 4) == sim.true_cell(), outcome
+    assert max(map(abs, sim.offset_in_cell_m())) < 0.03
+    assert sim.faults() == ()
+    # Without squaring, four cells in one go take less than four advances that stop in each.
+    sim1, m1 = setup(LONG, noise=False)
+    assert run(m1, m1.advance(to=(4, 4), square=False)).ok and sim1.true_cell() == (4, 4)
+    sim2, m2 = setup(LONG, noise=False)
+    for _ in range(4):
+        assert run(m2, m2.advance(square=False)).ok
+    assert m2.cell == (4, 4) == sim2.true_cell()
+    assert sim1.t_s < 0.9 * sim2.t_s
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_runs_with_noise_never_miscount_a_line(seed: int) -> None:
+    """Light noise makes a line's edge flicker; a run still counts each line once."""
+    sim, m = setup(LONG, noise=True, seed=seed)
+    rng = random.Random(seed)
+    for leg in range(16):
+        options = []
+        for h in Heading:
+            cell, cells = m.cell, []
+            while in_bounds(h.step(cell), LONG.rows, LONG.cols) and len(cells) < 4:
+                cell = h.step(cell)
+                cells.append(cell)
+            if cells:
+                options.append((h, cells))
+        heading, cells = rng.choice(options)
+        to = cells[rng.randrange(len(cells))]
+        assert run(m, m.rotate(heading)).ok
+        outcome = run(m, m.advance(to=to))
+        assert outcome.ok, (leg, outcome)
+        assert m.cell == to == sim.true_cell(), f"leg {leg}: believed {m.cell}, truly {sim.true_cell()}"
+    assert sim.faults() == ()
+
+
+def test_a_run_refuses_a_cell_not_straight_ahead() -> None:
+    sim, m = setup(LONG, noise=False)  # at (4, 0) facing N
+    for to in [(4, 0), (5, 3), (4, -2)]:
+        outcome = run(m, m.advance(to=to))
+        assert not outcome.ok and outcome.error is NavError.BAD_REQUEST, to
+    outcome = run(m, m.advance(to=(4, 9)))
+    assert not outcome.ok and outcome.error is NavError.BLOCKED and "outside" in outcome.detail
+    assert m.cell == (4, 0) == sim.true_cell() and sim.wheel_tachos_deg() == (0, 0)
+
+
+def test_a_guarded_run_stops_before_a_cone_that_appears_ahead() -> None:
+    # The cone lands three cells ahead while the robot runs: it stops in the cell before it.
+    spec = parse_map("size: {rows: 9, cols: 5}\nstart: [2, 0]\ngoal: [2, 8]\n"
+                     "events: [{t: 2.0, add: [2, 4]}]\n")
+    sim, m = setup(spec, noise=True, seed=2)
+    outcome = run(m, m.advance(to=(2, 6), guard=True))
+    assert not outcome.ok and outcome.error is NavError.BLOCKED, outcome
+    assert m.cell == (2, 3) == sim.true_cell() and sim.faults() == ()
+    assert max(map(abs, sim.offset_in_cell_m())) < 0.03
+
+
 def test_advance_refuses_to_leave_the_arena() -> None:
     spec = parse_map("size: {rows: 2, cols: 2}\nstart: [0, 1]\ngoal: [1, 0]\n")
     sim, m = setup(spec, noise=False)

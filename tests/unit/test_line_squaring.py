@@ -1,0 +1,49 @@
+"""The squaring geometry: a heading error from where a sweep's light crossed a line's edge."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from services.robot.line_squaring import heading_error
+
+R = 0.07  # the light sensor ahead of the axle [m]
+
+
+def edge_angles(error_rad: float, past_m: float) -> tuple[float, float]:
+    """Headings (relative to the nominal one) where a sensor ``past_m`` over the near edge
+    leaves the line, turning either way, for a robot whose nominal is off by ``error_rad``."""
+    half = math.acos(1.0 - past_m / R)
+    return error_rad - half, error_rad + half
+
+
+@pytest.mark.parametrize("error_deg", [-4.0, 0.0, 2.5])
+def test_two_edges_give_the_error(error_deg: float) -> None:
+    lo, hi = edge_angles(math.radians(error_deg), 0.006)
+    fix = heading_error([(hi, 0.0, (0.0, 0.0)), (lo, 0.0, (0.0, 0.0))], math.radians(60), R,
+                        math.radians(15))
+    assert fix is not None and math.degrees(fix[0]) == pytest.approx(error_deg, abs=1e-6)
+
+
+def test_crossings_each_way_round_cancel_a_lag() -> None:
+    """Readings placed on the path a little late shift each crossing the way the robot
+    turned; an edge crossed once each way averages that out, one crossed once does not."""
+    error = math.radians(1.0)
+    lo, hi = edge_angles(error, 0.006)
+    lag = math.radians(1.5)
+    # Out (+), back (-) over both edges, and back (+) over the low one again.
+    swept = [(hi + lag, 0.0, (0.0, 0.0)), (hi - lag, 0.0, (0.0, 0.0)),
+             (lo - lag, 0.0, (0.0, 0.0)), (lo + lag, 0.0, (0.0, 0.0))]
+    fix = heading_error(swept, math.radians(60), R, math.radians(15))
+    assert fix is not None and fix[0] == pytest.approx(error, abs=1e-9)
+    one_way = heading_error(swept[1:3], math.radians(60), R, math.radians(15))
+    assert one_way is not None and abs(one_way[0] - error) > math.radians(1.0)
+
+
+def test_no_fix_from_too_little() -> None:
+    sweep, limit = math.radians(60), math.radians(15)
+    assert heading_error([], sweep, R, limit) is None
+    assert heading_error([(0.3, 0.0, (0.0, 0.0))], sweep, R, limit) is None
+    at_the_end = [(math.radians(-20), 0.0, (0.0, 0.0)), (math.radians(59), 0.0, (0.0, 0.0))]
+    assert heading_error(at_the_end, sweep, R, limit) is None
