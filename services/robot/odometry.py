@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 
 TWO_PI = 2.0 * math.pi
-FIX_SD_RAD = math.radians(1.5)  # a heading fix's own spread, as the calibration counts it
+SLIP_VAR_RAD2_PER_M = math.radians(0.6) ** 2  # random heading error per metre of travel
+FIX_SD_RAD = math.radians(1.0)  # a heading fix's own spread, as the calibration counts it
 
 
 def wrap_rad(angle: float) -> float:
@@ -89,10 +90,12 @@ class OdometryCalibration:
         self._turn = 0.0
         self._dist = 0.0
         self._base = (0.0, 0.0)
+        self._travel = 0.0  # the wheels' travel since the last fix [m], either way
 
     def moved(self, turn_rad: float, step_m: float) -> None:
         self._turn += turn_rad
         self._dist += step_m
+        self._travel += abs(step_m) + abs(turn_rad) * 0.5 * self.nominal_track_m
 
     def since_fix(self) -> tuple[float, float]:
         return (self._turn, self._dist)
@@ -104,11 +107,14 @@ class OdometryCalibration:
         x = (self._turn - self._base[0], self._dist - self._base[1] + more_m)
         p = self._p
         var = x[0] * (p[0][0] * x[0] + p[0][1] * x[1]) + x[1] * (p[1][0] * x[0] + p[1][1] * x[1])
-        return math.sqrt(max(0.0, var))
+        # Beside those two errors, slip and uneven floors turn the robot at random: a
+        # heading error whose variance grows with the wheels' travel.
+        return math.sqrt(max(0.0, var) + SLIP_VAR_RAD2_PER_M * (self._travel + abs(more_m)))
 
     def restart(self, at: tuple[float, float]) -> None:
         """A fix at running totals ``at``: the next segment starts there."""
         self._base = at
+        self._travel = 0.0
 
     def fix(self, error_rad: float, at: tuple[float, float]) -> None:
         x = (at[0] - self._base[0], at[1] - self._base[1])

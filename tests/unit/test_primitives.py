@@ -219,7 +219,7 @@ def test_random_walk_of_200_moves_with_noise(seed: int) -> None:
         worst_yaw = max(worst_yaw, yaw_error_deg(sim, heading))
     assert sim.faults() == ()
     assert worst_yaw < 4.0
-    assert m.squares > 100  # the heading was fixed on the lines after turns
+    assert m.squares > 30  # the heading was fixed on the lines, where it may have drifted
 
 
 def test_without_line_fixes_the_simulated_robot_drifts_off() -> None:

@@ -133,3 +133,28 @@ def test_deterministic_for_a_seed() -> None:
     assert trace(7) != trace(8)
     with pytest.raises(ValueError):
         Simulator(OPEN, SimParams(physics_step_s=0.02))
+
+
+def test_the_calibration_learns_a_robots_errors_and_trusts_its_odometry_more() -> None:
+    """Fixes after turns and after straight driving pin down the track's and the wheels' errors;
+    the heading's expected drift (what decides when to square) shrinks as they do."""
+    from services.robot.odometry import OdometryCalibration
+
+    cal = OdometryCalibration(0.12)
+    a_true, b_true = 0.025, -0.08  # the track 2.5 % wider; curving 0.08 rad per metre
+    fresh = cal.drift_sd_rad(0.3)
+    assert math.radians(2.0) < fresh  # a new robot: a cell may drift it by degrees
+    turn = dist = 0.0
+    for i in range(12):
+        step_turn, step_dist = (math.pi / 2 if i % 2 else 0.0), 0.3
+        cal.moved(step_turn, step_dist)
+        turn, dist = turn + step_turn, dist + step_dist
+        error = step_turn * (a_true - cal.a) + step_dist * (b_true - cal.b)
+        cal.fix(error, (turn, dist))
+    assert cal.a == pytest.approx(a_true, abs=0.004) and cal.b == pytest.approx(b_true, abs=0.02)
+    learnt = cal.drift_sd_rad(0.3)
+    assert learnt < 0.3 * fresh
+    assert cal.drift_sd_rad(1.2) > learnt  # driving on, it may drift more
+    before = cal.drift_sd_rad()
+    cal.moved(math.pi, 0.0)
+    assert cal.drift_sd_rad() > before  # and turning too
