@@ -340,11 +340,12 @@ class NxtHardware:
                 continue  # the firmware has the wheels
             power = want[i] * signs[i]
             sent = self._sent[i]
-            # Each change is a telegram, and a telegram holds the link (~30 ms over
-            # Bluetooth): small corrections wait until they add up to a real change.
+            # Each change is a telegram, and over Bluetooth a telegram holds the link
+            # (~30 ms): there small corrections wait until they add up to a real change.
+            deadband = POWER_DEADBAND if self._tacho_interval > SLOW_LINK_S else 1
             if power != sent and (sent is MOVING or power == 0 or sent == 0
                                   or (power > 0) != (sent > 0)
-                                  or abs(power - sent) >= POWER_DEADBAND):
+                                  or abs(power - sent) >= deadband):
                 if power == 0:
                     motor.brake()
                 else:

@@ -38,6 +38,11 @@ class Odometry:
         self._last: tuple[int, int] | None = None
         self._last_t: float | None = None
 
+    @property
+    def t_s(self) -> float | None:
+        """The time of the tachos integrated last."""
+        return self._last_t
+
     def update(self, t_s: float, left_deg: int, right_deg: int) -> None:
         """Integrate from the previous tacho reading to this one."""
         if self._last is None or self._last_t is None:

@@ -53,14 +53,17 @@ Step = Generator[None, None, "Outcome"]
 
 MOTOR_TOP_RADPS = 17.8     # an NXT motor's unloaded top speed, ~170 rpm [rad/s]
 LINE_ACCEPT_CELLS = 0.4    # white this far (in cells) from where the line is expected is another line
+DETECT_STEP_SHARE = 0.5    # crossing a line at speed, the sensor moves this share of its width per reading
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
+STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
 CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
-CROSS_MAX_RAD = math.radians(5)
-TRIM_RATE = 1.0            # the wheels' power trim learns this much per rad of heading error per s
+CROSS_MAX_RAD = math.radians(3)
+TRIM_RATE = 4.0            # the wheels' power trim learns this much per rad of heading error per s
 TRIM_MAX = 0.15            # one wheel's power at most this share above the other's
 MIN_POWER = 4              # below this an NXT motor barely turns
+LAGGING_TACHOS_S = 0.03    # tachos slower than this: fine turns by the firmware too
 FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
 FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
 FIRMWARE_SETTLE_S = 1.0    # the longest wait for the wheels to come to rest after a move
@@ -219,17 +222,22 @@ class Motion:
         while self.hw.now() < end:
             yield from self._period()
 
+    def _stopping_s(self) -> float:
+        """How long the robot goes on at its speed after the estimate says stop: the
+        motors' own coasting, plus the tachos' age and the command's way to the brick."""
+        return self.params.coast_s + 1.5 * self.hw.tacho_interval_s()
+
     def _brake(self) -> Generator[None, None, None]:
         """Brake until the tachos stand still (or, at most, three coasting times)."""
         self.hw.set_wheel_power(0, 0)
         end = self.hw.now() + self.params.coast_s * 3 - 1e-9
-        seen = self.hw.tacho_time_s()
+        seen = self.est.t_s
         while self.hw.now() < end:
             yield from self._period()
-            fresh = self.hw.tacho_time_s()
-            if fresh > seen:
+            fresh = self.est.t_s  # the tachos odometry took in last (the brick's may be newer)
+            if fresh is not None and (seen is None or fresh > seen):
                 if self.est.last_step_m == 0.0 and self.est.last_turn_rad == 0.0:
-                    break  # a fresh reading, and not one tacho degree moved since the last
+                    break  # fresh tachos, and not one degree moved since the ones before
                 seen = fresh
 
     # --- rotate --------------------------------------------------------------------------
@@ -252,6 +260,11 @@ class Motion:
             yield from self._firmware_turn(target, p.rotate_coarse_power, p.rotate_final_tol_rad)
             return
         yield from self._turn_to(target, p.rotate_coarse_power, p.rotate_coarse_tol_rad)
+        if self._lagging_tachos():
+            # A fine turn starts from rest: by the time tachos show it moving, a link's
+            # delay has let it turn past a fine threshold. The brick stops it on time.
+            yield from self._firmware_turn(target, p.rotate_fine_power, p.rotate_final_tol_rad)
+            return
         for _ in range(8):
             if abs(wrap_rad(target - self.est.yaw_rad)) <= p.rotate_final_tol_rad:
                 break
@@ -267,7 +280,7 @@ class Motion:
         sign = 1 if err > 0 else -1
         while True:
             err = wrap_rad(target - self.est.yaw_rad)
-            coast = abs(self.est.w_radps) * self.params.coast_s
+            coast = abs(self.est.w_radps) * self._stopping_s()
             if abs(err) - coast <= tol or (err > 0) != (sign > 0):
                 break
             self.hw.set_wheel_power(-sign * power, sign * power)
@@ -295,7 +308,10 @@ class Motion:
         if abs(self.est.v_mps) > 0.05:  # learn while driving, not while starting or stopping
             self._trim = max(-TRIM_MAX, min(TRIM_MAX, self._trim + TRIM_RATE * err * direction
                                             * p.control_period_s))
-        corr = p.heading_gain * err + self._trim * power * direction
+        # A link's delay in the loop: less gain, or the heading swings from side to side.
+        gain = p.heading_gain * min(1.0, STEER_DELAY_S / (p.control_period_s +
+                                                          1.5 * self.hw.tacho_interval_s()))
+        corr = gain * err + self._trim * power * direction
         corr = max(-power * 0.6, min(power * 0.6, corr))
         self.hw.set_wheel_power(int(round(direction * power - corr)),
                                 int(round(direction * power + corr)))
@@ -310,7 +326,11 @@ class Motion:
 
     def _straight(self, length_m: float) -> Generator[None, None, None]:
         p = self.params
-        if self._slow_tachos():
+        if self._lagging_tachos():
+            # Stopping on a point by tachos a link's delay old overshoots, and one wheel
+            # stops before the other: the brick stops each at its angle.
+            if abs(self.est.v_mps) > 0.01:
+                yield from self._brake()  # the firmware's move starts from rest
             yield from self._firmware_straight(length_m)
             return
         yaw = self.heading.yaw_rad
@@ -321,7 +341,7 @@ class Motion:
         while True:
             done = ((self.est.x_m - x0) * ux + (self.est.y_m - y0) * uy) * direction
             left = goal - done
-            coast = abs(self.est.v_mps) * p.coast_s
+            coast = abs(self.est.v_mps) * self._stopping_s()
             if left - coast <= p.straight_tol_m:
                 break
             power = p.drive_power if left > 0.06 else max(p.approach_power * 0.6,
@@ -331,6 +351,11 @@ class Motion:
         yield from self._brake()
 
     # --- firmware moves, where the tachos come too slowly to steer by ----------------------------
+
+    def _lagging_tachos(self) -> bool:
+        """The tachos come late enough that a stop they steer misses: fine turns and stops
+        at a point by the firmware."""
+        return self.hw.tacho_interval_s() > LAGGING_TACHOS_S
 
     def _slow_tachos(self) -> bool:
         """The tachos come too slowly to stop a motor on time: let the brick's firmware do it."""
@@ -436,7 +461,9 @@ class Motion:
                     break  # the line expected, not the one just crossed (its edge flickers)
             interval = self._light_pace.interval_s
             slow = self._approach_power(interval) if precise else self._detect_power(interval)
-            window = max(p.approach_window_m, 2.0 * p.drive_power / 100.0 * self._top_mps * interval)
+            # Slow in time: the estimate lags the tachos' age, the motors take a while.
+            window = max(p.approach_window_m, p.line_width_m + p.drive_power / 100.0 *
+                         self._top_mps * (interval + 2.0 * self._stopping_s()))
             near = slow < p.drive_power and abs(expected_along_m - sensor) < window
             if self._guard is not None and near != self._guard.paused:
                 # Near the line the light has the link to itself: a sonar reading is three
@@ -476,15 +503,19 @@ class Motion:
         return MOTOR_TOP_RADPS * self.params.wheel_radius_m
 
     def _approach_power(self, interval_s: float) -> int:
-        """Power near a line: the sensor moves at most a share of the line's width per reading."""
+        """Power near a line to stop on it: the sensor moves at most a share of the line's width
+        between two readings, and from its edge to where the robot comes to rest (a reading's
+        wait for the next one, its way back over the link, the stop's own way to the motors)."""
         p = self.params
-        v = LINE_STEP_SHARE * p.line_width_m / max(interval_s, p.control_period_s)
+        interval = max(interval_s, p.control_period_s)
+        v = LINE_STEP_SHARE * p.line_width_m / max(interval, interval + self._stopping_s())
         return int(max(MIN_POWER, min(p.approach_power, 100.0 * v / self._top_mps)))
 
     def _detect_power(self, interval_s: float) -> int:
-        """Power for crossing a line without a stop: a reading falls on it (moves under its width)."""
+        """Power for crossing a line without a stop: a reading falls on it, even after a gap
+        twice the usual (the sensor moves half the line's width per reading)."""
         p = self.params
-        v = p.line_width_m / max(interval_s, p.control_period_s)
+        v = DETECT_STEP_SHARE * p.line_width_m / max(interval_s, p.control_period_s)
         return int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
 
     def _sweep_power(self, interval_s: float) -> int:
@@ -633,9 +664,6 @@ class Motion:
                             watched = i + 1
                             self._guard.centre_m = self.cell_center(cells[watched])[axis]
                             self._guard.hits = 0
-                if self._slow_tachos():
-                    self.hw.set_wheel_power(0, 0)
-                    yield from self._brake()  # the firmware's move starts from rest
                 yield from self._to_middle(cells[-1], self.heading)
             except MotionError as exc:
                 if exc.code is not NavError.BLOCKED:
