@@ -42,6 +42,7 @@ logger = logging.getLogger(__name__)
 RECONNECT_S = (0.2, 5.0)  # first and longest wait between connection attempts
 TACHO_EVERY_WHILE_LIGHT = 3  # on a slow link, while the light is waited for, tachos every Nth cycle
 SLOW_LINK_S = 0.06        # a cycle slower than this: Bluetooth-like, every telegram counts
+PACE_PROBES = 3           # tacho reads timed at connection, for the link's first pace
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
 
@@ -236,6 +237,13 @@ class NxtHardware:
         self._offset = tuple(t - n for t, n in zip(self._tachos, now))  # type: ignore[assignment]
         self._forget_wishes()  # asked of a brick that was gone: not to be resumed now
         self._sent = [0, 0, 0]  # what the brakes above just did
+        if not self._tacho_interval:
+            # The link's pace, before a primitive steers by it: a first guess of a fast
+            # link would drive a Bluetooth robot over its first line between two readings.
+            t0 = time.monotonic()
+            for _ in range(PACE_PROBES):
+                self._read_raw(parts)
+            self._tacho_interval = (time.monotonic() - t0) / PACE_PROBES
         self.connects += 1
         self.link = "connected"
         self.last_error = None

@@ -14,6 +14,8 @@ from dataclasses import dataclass, replace
 
 from services.robot.odometry import wrap_rad
 
+AHEAD_S = 0.5  # a pose asked for after the newest is carried on this far at most [s]
+
 
 @dataclass(frozen=True)
 class Pose:
@@ -41,12 +43,22 @@ class PoseHistory:
             self._poses.popleft()
 
     def at(self, t_s: float) -> Pose:
-        """The pose at ``t_s``: interpolated; the oldest or newest one outside what is kept."""
+        """The pose at ``t_s``: interpolated; the oldest one before what is kept; after the
+        newest, carried on along the last two for up to ``AHEAD_S`` (a reading taken after
+        the tachos the newest came from: over Bluetooth they may be a third of a second
+        older, and the robot has gone on meanwhile)."""
         poses = self._poses
         if not poses:
             raise LookupError("no pose yet")
         if t_s >= poses[-1].t_s:
-            return poses[-1]
+            if len(poses) < 2 or t_s == poses[-1].t_s:
+                return poses[-1]
+            a, b = poses[-2], poses[-1]
+            f = min(t_s - b.t_s, AHEAD_S) / (b.t_s - a.t_s)
+            return Pose(t_s, b.x_m + f * (b.x_m - a.x_m), b.y_m + f * (b.y_m - a.y_m),
+                        b.yaw_rad + f * wrap_rad(b.yaw_rad - a.yaw_rad),
+                        b.turned_rad + f * (b.turned_rad - a.turned_rad),
+                        b.driven_m + f * (b.driven_m - a.driven_m))
         if t_s <= poses[0].t_s:
             return poses[0]
         hi = len(poses) - 1

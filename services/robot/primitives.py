@@ -78,9 +78,12 @@ class Pace:
         self.interval_s = interval_s
         self._last: float | None = None
 
-    def restart(self) -> None:
-        """A new search begins: the pause since the last one is not the link's pace."""
+    def restart(self, at_least_s: float = 0.0) -> None:
+        """A new search begins: the pause since the last one is not the link's pace. Until
+        readings show otherwise, they come no quicker than ``at_least_s`` (the pace of an
+        earlier search may have been a faster link's, or the first one's a guess)."""
         self._last = None
+        self.interval_s = max(self.interval_s, at_least_s)
 
     def came(self, reading: Reading) -> None:
         self.at(reading.asked_s)
@@ -443,7 +446,7 @@ class Motion:
         yaw = heading.yaw_rad
         start = (self.est.x_m, self.est.y_m)[axis]
         asked = self.hw.now()  # readings from now on: not the white of a line behind
-        self._light_pace.restart()
+        self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
         green: Reading | None = None  # the last reading off the line
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
@@ -547,7 +550,7 @@ class Motion:
                 last: Sample | None = None
                 passed: float | None = None  # this pass's last edge, off the line since
                 asked = self.hw.now()
-                self._light_pace.restart()
+                self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
                     reading = self.hw.light_since(asked)
                     if reading is not None:
