@@ -42,6 +42,7 @@ logger = logging.getLogger(__name__)
 RECONNECT_S = (0.2, 5.0)  # first and longest wait between connection attempts
 TACHO_EVERY_WHILE_LIGHT = 3  # on a slow link, while the light is waited for, tachos every Nth cycle
 SLOW_LINK_S = 0.06        # a cycle slower than this: Bluetooth-like, every telegram counts
+SEARCH_KEEP_S = 0.1       # a sensor asked for this recently is read on, every cycle
 PACE_PROBES = 3           # tacho reads timed at connection, for the link's first pace
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
@@ -76,6 +77,7 @@ class NxtHardware:
         self._offset = (0.0, 0.0, 0.0)
         self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
         self._wanted = {"light": -math.inf, "sonar": -math.inf}  # a reading asked for since
+        self._asked_at = {"light": -math.inf, "sonar": -math.inf}  # when one was last asked for
         self.link = "connecting"
         self.connects = 0
         self.last_error: str | None = None
@@ -160,6 +162,7 @@ class NxtHardware:
             if reading is not None and reading.asked_s >= t_s:
                 return reading
             self._wanted[sensor] = max(self._wanted[sensor], t_s)
+            self._asked_at[sensor] = self.now()
         self._wake.set()  # the owner takes one now
         return None
 
@@ -284,9 +287,14 @@ class NxtHardware:
         self._safe_stop(parts)
 
     def _is_wanted(self, sensor: str) -> bool:
+        """A reading newer than the last is waited for; or one was, a moment ago: a search
+        goes on, and the next reading it asks for is then already on its way (a primitive
+        takes each reading in its own period, and a cycle that missed its ask would wait a
+        round trip for nothing). Readings are never older than their ask either way."""
         with self._lock:
             have = self._readings[sensor]
-            return self._wanted[sensor] > (have.asked_s if have else -math.inf)
+            return self._wanted[sensor] > (have.asked_s if have else -math.inf) or \
+                self.now() - self._asked_at[sensor] < SEARCH_KEEP_S
 
     def _read_tachos(self, parts: dict[str, Any], pace: bool = True) -> None:
         """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
