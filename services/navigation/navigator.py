@@ -56,7 +56,7 @@ class NavParams:
     ray_cells: int = 3                   # fast: cells a clear sonar ray marks free
     fast_settle_s: float = 0.6           # fast: after the mount turned
     fast_still_settle_s: float = 0.1     # fast: when the mount did not move
-    fast_window_s: float = 0.3
+    fast_window_s: float = 0.15          # fast: at least three readings at the 50 ms sample
     shut_in_rescan_moves: int = 3        # shut in: re-scan after this many moves
     max_run_cells: int = 8               # fast: a straight run crosses at most this many cells
     seed: int = 0

@@ -56,6 +56,7 @@ LINE_ACCEPT_CELLS = 0.4    # white this far (in cells) from where the line is ex
 DETECT_STEP_SHARE = 0.5    # crossing a line at speed, the sensor moves this share of its width per reading
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
+SLOW_SWEEP_STEP_RAD = math.radians(8)
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
 STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
 CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
@@ -148,7 +149,7 @@ class Motion:
         self._turned_since_fix = True  # a turn since the last fix (the start counts as one)
         self._guard: AdvanceGuard | None = None  # set while a guarded advance drives
         self._guard_asked = -math.inf  # the guard's last sonar reading was asked for then
-        self.history = PoseHistory()  # where the estimate was, for readings taken a while ago
+        self.history = PoseHistory(keep_s=30.0)  # where the estimate was (a slow sweep's whole)
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
@@ -331,10 +332,12 @@ class Motion:
         p = self.params
         if self._lagging_tachos():
             # Stopping on a point by tachos a link's delay old overshoots, and one wheel
-            # stops before the other: the brick stops each at its angle.
-            if abs(self.est.v_mps) > 0.01:
-                yield from self._brake()  # the firmware's move starts from rest
-            yield from self._firmware_straight(length_m)
+            # stops before the other: the brick stops each at its angle, from rest.
+            yaw = self.heading.yaw_rad
+            x0, y0 = self.est.x_m, self.est.y_m
+            yield from self._at_rest()
+            gone = (self.est.x_m - x0) * math.cos(yaw) + (self.est.y_m - y0) * math.sin(yaw)
+            yield from self._firmware_straight(length_m - gone)
             return
         yaw = self.heading.yaw_rad
         ux, uy = math.cos(yaw), math.sin(yaw)
@@ -393,6 +396,16 @@ class Motion:
             self._overshoot_deg[power] = 0.5 * self._overshoot_deg.get(power, seen) + 0.5 * seen
         return done
 
+    def _at_rest(self) -> Generator[None, None, None]:
+        """Stopped, and the estimate from tachos read since: a move is measured from there
+        (a quarter of a second of turning the tachos had not shown was a 15 deg mistake)."""
+        self.hw.set_wheel_power(0, 0)
+        asked = self.hw.now()
+        deadline = asked + FIRMWARE_SETTLE_S
+        while (self.est.t_s is None or self.est.t_s <= asked or abs(self.est.v_mps) > 0.005
+               or abs(self.est.w_radps) > 0.02) and self.hw.now() < deadline:
+            yield from self._period()
+
     def _firmware_turn(self, target: float, power: int, tol: float) -> Generator[None, None, None]:
         """Turn by a tacho-limited move, and one gentle move for what it left.
 
@@ -402,13 +415,16 @@ class Motion:
         """
         p = self.params
         for attempt in range(2):
+            yield from self._at_rest()
             err = wrap_rad(target - self.est.yaw_rad)
             if abs(err) <= tol:
                 return
             wheel_deg = math.degrees(err * self.est.axle_track_m / 2.0 / p.wheel_radius_m)
             if abs(wheel_deg) < 1.0:
                 return  # less than the tachos count
-            use = power if attempt == 0 and abs(err) > p.rotate_coarse_tol_rad else FIRMWARE_FINE_POWER
+            # A short turn at less power: a braked motor overshoots its limit with its speed.
+            use = max(FIRMWARE_FINE_POWER, min(power, int(math.degrees(abs(err))))) \
+                if attempt == 0 and abs(err) > p.rotate_coarse_tol_rad else FIRMWARE_FINE_POWER
             yield from self._firmware_move(-wheel_deg, wheel_deg, use)
 
     def _firmware_straight(self, length_m: float) -> Generator[None, None, None]:
@@ -464,10 +480,12 @@ class Motion:
                     break  # the line expected, not the one just crossed (its edge flickers)
             interval = self._light_pace.interval_s
             slow = self._approach_power(interval) if precise else self._detect_power(interval)
-            # Slow in time: the estimate lags the tachos' age, the motors take a while.
+            # Slow in time: where the robot is by now (the tachos may be a link's cycle
+            # old), and the motors take a while to slow down.
+            ahead = along(self.history.at(self.hw.now()), axis) + sign * p.light_offset_m
             window = max(p.approach_window_m, p.line_width_m + p.drive_power / 100.0 *
-                         self._top_mps * (interval + 2.0 * self._stopping_s()))
-            near = slow < p.drive_power and abs(expected_along_m - sensor) < window
+                         self._top_mps * (3.0 * p.coast_s + interval))
+            near = slow < p.drive_power and abs(expected_along_m - ahead) < window
             if self._guard is not None and near != self._guard.paused:
                 # Near the line the light has the link to itself: a sonar reading is three
                 # telegrams. A cone in the next cell shows long before its line.
@@ -511,7 +529,9 @@ class Motion:
         wait for the next one, its way back over the link, the stop's own way to the motors)."""
         p = self.params
         interval = max(interval_s, p.control_period_s)
-        v = LINE_STEP_SHARE * p.line_width_m / max(interval, interval + self._stopping_s())
+        # From the edge to rest: up to a reading's gap, then its way back and the stop's way
+        # out (together about another gap), then the motors' coasting.
+        v = LINE_STEP_SHARE * p.line_width_m / (2.0 * interval + p.coast_s)
         return int(max(MIN_POWER, min(p.approach_power, 100.0 * v / self._top_mps)))
 
     def _detect_power(self, interval_s: float) -> int:
@@ -522,9 +542,12 @@ class Motion:
         return int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
 
     def _sweep_power(self, interval_s: float) -> int:
-        """Power for a squaring sweep: a light reading every SWEEP_STEP_RAD of heading, at most."""
+        """Power for a squaring sweep: a light reading every SWEEP_STEP_RAD of heading, at most
+        (SLOW_SWEEP_STEP_RAD where readings come slower than every 0.1 s: the edges are placed
+        between tachos afterwards, and each is crossed both ways)."""
         p = self.params
-        w = SWEEP_STEP_RAD / max(interval_s, p.control_period_s)  # [rad/s]
+        step = SWEEP_STEP_RAD if interval_s < 0.1 else SLOW_SWEEP_STEP_RAD
+        w = step / max(interval_s, p.control_period_s)  # [rad/s]
         wheel_mps = w * self.est.axle_track_m / 2.0
         return int(max(MIN_POWER, min(p.square_power, 100.0 * wheel_mps / self._top_mps)))
 
@@ -539,6 +562,7 @@ class Motion:
         axis, sign = self._axis(heading)
         sweep = p.square_sweep_rad
         edges: list[Edge] = []
+        passes: list[list[Reading]] = []  # each pass's readings, to place again at the end
         try:
             # Out one way until the sensor has left the line, back the other way over the
             # line and off its far side, each pass a few degrees past its last edge (at
@@ -551,10 +575,12 @@ class Motion:
                 passed: float | None = None  # this pass's last edge, off the line since
                 asked = self.hw.now()
                 self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
+                passes.append([])
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
                     reading = self.hw.light_since(asked)
                     if reading is not None:
                         self._light_pace.came(reading)
+                        passes[-1].append(reading)
                         # Where the robot pointed, and its axle was, when the light was read.
                         asked = reading.asked_s + 1e-9
                         then = self.history.at(reading.t_s)
@@ -576,6 +602,21 @@ class Motion:
                     yield from self._period()
         finally:
             self.hw.set_wheel_power(0, 0)
+        # While it swept, a reading newer than the tachos was placed by carrying the last
+        # pose on; once tachos from after the last reading are in, every reading can be
+        # placed between two of them.
+        last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
+        deadline = self.hw.now() + FIRMWARE_SETTLE_S
+        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
+            yield from self._period()
+        edges = []
+        for taken in passes:
+            placed = [self.history.at(r.t_s) for r in taken]
+            samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
+                                      along(then, axis) * sign, (then.turned_rad, then.driven_m))
+                                     for r, then in zip(taken, placed)]
+            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
+                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
         fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
         if fix is not None:
             error, mid = fix

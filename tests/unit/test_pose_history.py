@@ -1,0 +1,42 @@
+"""Where the robot was when a reading was taken: poses by their tachos' time."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from services.robot.pose_history import AHEAD_S, Pose, PoseHistory
+
+
+def test_between_poses_it_interpolates_and_after_the_newest_it_carries_on() -> None:
+    h = PoseHistory()
+    h.add(Pose(1.0, 0.0, 0.0, 0.0))
+    h.add(Pose(1.4, 0.04, 0.0, 0.1))  # 0.1 m/s, turning 0.25 rad/s
+    mid = h.at(1.2)
+    assert (mid.x_m, mid.yaw_rad) == pytest.approx((0.02, 0.05))
+    # A reading taken 0.2 s after the newest tachos (a Bluetooth cycle): the robot went on.
+    later = h.at(1.6)
+    assert (later.x_m, later.yaw_rad) == pytest.approx((0.06, 0.15))
+    # Not without end: a pose long after is held at AHEAD_S past the newest.
+    far = h.at(1.4 + 10 * AHEAD_S)
+    assert far.x_m == pytest.approx(0.04 + 0.1 * AHEAD_S)
+    assert h.at(0.5).x_m == 0.0  # before what is kept: the oldest
+
+
+def test_a_lone_pose_and_the_same_tachos_again() -> None:
+    h = PoseHistory()
+    with pytest.raises(LookupError):
+        h.at(0.0)
+    h.add(Pose(2.0, 1.0, 2.0, math.pi))
+    assert h.at(5.0).x_m == 1.0  # nothing to carry on from
+    h.add(Pose(2.0, 1.1, 2.0, math.pi))  # the same tachos' time: the pose is replaced
+    assert h.at(2.0).x_m == 1.1 and h.at(3.0).x_m == 1.1
+
+
+def test_turning_through_the_wrap() -> None:
+    h = PoseHistory()
+    h.add(Pose(0.0, 0.0, 0.0, math.pi - 0.1))
+    h.add(Pose(1.0, 0.0, 0.0, -math.pi + 0.1))  # turned +0.2 rad through pi
+    assert h.at(0.5).yaw_rad == pytest.approx(math.pi)
+    assert h.at(1.25).yaw_rad == pytest.approx(-math.pi + 0.15)
