@@ -329,18 +329,40 @@ def _latest(inbox: Inbox, field: str = "state") -> str | None:
     return getattr(_last["s"], field) if "s" in _last else None
 
 
-def test_short_mission_on_the_virtual_nxt_over_usb(ns: str, tmp_path: Path) -> None:
-    """Through nxt-python and an emulated USB link; checked against the world's truth."""
-    report = tmp_path / "report.json"
-    res = subprocess.run(gridnav_command("run", "config/maps/short.yaml", "--backend",
-                                         "virtual-nxt", "--link", "usb", "--ns", ns,
-                                         "--report", str(report), "--out", str(tmp_path)),
-                         cwd=REPO, capture_output=True, text=True, timeout=120)
+def _virtual_nxt_mission(map_path: str, link: str, ns: str, out: Path, timeout_s: float,
+                         *flags: str) -> dict:
+    """``gridnav run MAP --backend virtual-nxt --link LINK``, in real time; its report."""
+    report = out / "report.json"
+    res = subprocess.run(gridnav_command("run", map_path, "--backend", "virtual-nxt", "--link",
+                                         link, "--ns", ns, "--report", str(report), "--out",
+                                         str(out), *flags),
+                         cwd=REPO, capture_output=True, text=True, timeout=timeout_s)
     assert res.returncode == 0, res.stdout + res.stderr
     body = json.loads(report.read_text())
-    assert body["reached"] and body["path"] == [[0, 0], [0, 1], [1, 1], [2, 1], [3, 1]]
-    assert body["true_cell"] == [3, 1] and body["collisions"] == 0  # the world agrees
-    assert 10 < body["sim_time_s"] < 90 and body["wall_time_s"] >= body["sim_time_s"]  # real time
+    assert body["wall_time_s"] >= body["sim_time_s"]  # real time: the brick keeps the clock
+    return body
+
+
+def test_the_seeds_known_map_over_usb(ns: str, tmp_path: Path) -> None:
+    """Through nxt-python and an emulated USB link; checked against the world's truth."""
+    spec = load_map(REPO / "config/maps/known.yaml")
+    body = _virtual_nxt_mission("config/maps/known.yaml", "usb", ns, tmp_path, 240)
+    assert body["reached"] and len(body["path"]) == 10 and body["scans"] == 0  # planned, followed
+    assert not {tuple(c) for c in body["path"]} & set(spec.cones())
+    assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0  # the world agrees
+
+
+def test_the_seeds_unknown_map_with_fast_over_bluetooth(ns: str, tmp_path: Path) -> None:
+    """The seed's scenario 3 over a Bluetooth-like link (a round trip of 100-140 ms, the odd
+    late reply): the world has the robot on the goal, untouched, and every cone the map
+    learnt stands there."""
+    spec = load_map(REPO / "config/mappa.yaml")
+    body = _virtual_nxt_mission("config/mappa.yaml", "bluetooth", ns, tmp_path, 480,
+                                "--strategy", "fast")
+    assert body["reached"], body
+    assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0
+    found = {tuple(c) for c in body["known_obstacles"]}
+    assert found and found <= set(spec.cones()), found - set(spec.cones())
 
 
 def test_a_virtual_brick_mission_reports_the_worlds_collisions(ns: str, tmp_path: Path) -> None:
