@@ -62,6 +62,11 @@ class Hardware(Protocol):
     def wheels_moving(self) -> bool:
         """A move_wheels is still under way, as last heard from the brick."""
 
+    def drive_synced(self, power: int) -> None:
+        """Both wheels at ``power`` (negative: back), kept in step by the brick's firmware
+        (SYNC regulation), until the next wheel command: straight without a steering loop,
+        where the tachos come too late for one."""
+
     def wheel_tachos_deg(self) -> tuple[int, int]:
         """Left and right wheel motor tachos [deg], forward positive."""
 

@@ -68,6 +68,9 @@ class NxtHardware:
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
         self._tacho_t = 0.0                 # when they were read [s, this backend's time]
         self._raw = (0, 0, 0)               # the motors' own counts, as last read
+        self._left_seen: tuple[int, float | None] = (0, None)  # the left count and its time
+        self._sync: int | None = None       # both wheels synced by the firmware at this power
+        self._sync_sent: int | None = None  # the synced power the brick was last told
         self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
         # the move the brick has started, and the last one it reported done.
@@ -117,14 +120,23 @@ class NxtHardware:
     def set_wheel_power(self, left: int, right: int) -> None:
         with self._lock:
             self._want[0], self._want[1] = _clamp(left), _clamp(right)
-            self._move = None  # a plain power cancels a move
+            self._move = None  # a plain power cancels a move, and a synced drive
+            self._sync = None
         self._wake.set()
 
     def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
         with self._lock:
             self._want[0] = self._want[1] = 0
+            self._sync = None
             self._move_seq += 1
             self._move = (left_deg, right_deg, _clamp(power), self._move_seq)
+        self._wake.set()
+
+    def drive_synced(self, power: int) -> None:
+        with self._lock:
+            self._want[0] = self._want[1] = 0
+            self._move = None
+            self._sync = _clamp(power)
         self._wake.set()
 
     def wheels_moving(self) -> bool:
@@ -141,6 +153,8 @@ class NxtHardware:
         with self._lock:
             self._want = [0, 0, 0]
             self._move = None
+            self._sync = None
+        self._sync_sent = None
         self._wake.set()
 
     def wheel_tachos_deg(self) -> tuple[int, int]:
@@ -232,6 +246,7 @@ class NxtHardware:
             parts["sonar"] = nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port(c.ultrasonic - 1))
             raw = self._read_raw(parts)
             self._raw = raw
+            self._left_seen = (raw[0], None)
         except Exception:
             self._close(parts)
             raise
@@ -308,18 +323,31 @@ class NxtHardware:
         idle = True
         sent_seq = self._move_sent_seq
         brick = parts["brick"]
+        read_at = [0.0, 0.0, 0.0]
         for i in ports:
             # GET_OUTPUT_STATE: the tacho and the run state, in one telegram.
+            sent = self.now()
             state = brick.get_output_state(parts["ports"][i])
+            read_at[i] = 0.5 * (sent + self.now())
             raw[i] = state[7]
             if i < 2 and state[5].value != 0:  # RunState.IDLE is 0x00
                 idle = False
         if idle and sent_seq:
             with self._lock:
                 self._move_done_seq = max(self._move_done_seq, sent_seq)
+        # The left wheel was read a round trip before the right (over Bluetooth ~0.12 s, at
+        # speed centimetres): odometry would take the difference for a turn. The left's
+        # count is carried on to the right's time at the speed it had since its last read.
+        left = float(raw[0])
+        last_left, last_at = self._left_seen
+        if last_at is not None and read_at[0] > last_at:
+            rate = (raw[0] - last_left) / (read_at[0] - last_at)
+            left += rate * (read_at[1] - read_at[0])
+        self._left_seen = (raw[0], read_at[0])
         self._raw = (raw[0], raw[1], raw[2])
-        self._tachos = tuple(n + o for n, o in zip(self._convert(self._raw), self._offset))  # type: ignore
-        t = 0.5 * (asked + self.now())
+        self._tachos = tuple(n + o for n, o in zip(self._convert((left, raw[1], raw[2])),  # type: ignore
+                                                   self._offset))
+        t = read_at[1]
         gap = t - self._tacho_t
         if pace and 0.0 < gap < 2.0:
             self._tacho_interval = gap if not self._tacho_interval else \
@@ -330,6 +358,8 @@ class NxtHardware:
         with self._lock:
             self._want = [0, 0, 0]
             self._move = None
+            self._sync = None
+        self._sync_sent = None
 
     def _send_motors(self, parts: dict[str, Any]) -> None:
         import nxt.motor as m
@@ -338,7 +368,19 @@ class NxtHardware:
         with self._lock:
             want = list(self._want)
             move = self._move
+            sync = self._sync
         signs = (c.left_sign, c.right_sign, c.mount_sign)
+        if sync is not None and sync != self._sync_sent:
+            # One telegram a wheel; the firmware then keeps the two in step by itself.
+            brick = parts["brick"]
+            for i in (0, 1):
+                brick.set_output_state(m.Port[(c.left_wheel, c.right_wheel)[i]],
+                                       sync * signs[i], m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
+                                       m.RegulationMode.SYNC, 0, m.RunState.RUNNING, 0)
+                self._sent[i] = MOVING
+            self._sync_sent = sync
+        elif sync is None:
+            self._sync_sent = None
         if move is not None and move[3] != self._move_sent_seq:
             # One telegram a wheel: the firmware drives it to its angle, then brakes.
             brick = parts["brick"]
@@ -352,7 +394,7 @@ class NxtHardware:
                 self._sent[i] = MOVING
             self._move_sent_seq = move[3]
         for i, motor in enumerate(parts["motors"]):
-            if move is not None and i < 2:
+            if (move is not None or sync is not None) and i < 2:
                 continue  # the firmware has the wheels
             power = want[i] * signs[i]
             sent = self._sent[i]

@@ -58,6 +58,8 @@ LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its wid
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SLOW_SWEEP_STEP_RAD = math.radians(8)
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
+SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
+SYNC_TACHOS_S = 0.1        # tachos slower than this: straight drives synced by the firmware
 STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
 CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
 CROSS_MAX_RAD = math.radians(3)
@@ -304,12 +306,21 @@ class Motion:
         middle of the row or column, as far as the estimate sees.
         """
         p = self.params
+        if self.hw.tacho_interval_s() > SYNC_TACHOS_S:
+            # Tachos this late (each wheel read a round trip after the other) show turns
+            # that are not there, and a loop steering by them swings the robot off its
+            # way: the brick keeps the wheels in step instead. The heading it leaves, the
+            # next squaring fixes.
+            self.hw.drive_synced(int(direction * power))
+            return
         axis = 1 if abs(math.cos(yaw)) > 0.5 else 0  # the coordinate across the motion
         across = (self.est.x_m, self.est.y_m)[axis] - self.cell_center(self.cell)[axis]
         left = across * (math.cos(yaw) if axis == 1 else -math.sin(yaw))  # left of the way [m]
         want = yaw - max(-CROSS_MAX_RAD, min(CROSS_MAX_RAD, CROSS_GAIN_RAD_PER_M * left * direction))
         err = wrap_rad(want - self.est.yaw_rad)
-        if abs(self.est.v_mps) > 0.05:  # learn while driving, not while starting or stopping
+        if abs(self.est.v_mps) > 0.05 and not self._lagging_tachos():
+            # Learnt while driving, not while starting or stopping, and from tachos fresh
+            # enough: a link's late ones show turns that are not there.
             self._trim = max(-TRIM_MAX, min(TRIM_MAX, self._trim + TRIM_RATE * err * direction
                                             * p.control_period_s))
         # A link's delay in the loop: less gain, or the heading swings from side to side.
@@ -480,12 +491,15 @@ class Motion:
                     break  # the line expected, not the one just crossed (its edge flickers)
             interval = self._light_pace.interval_s
             slow = self._approach_power(interval) if precise else self._detect_power(interval)
-            # Slow in time: where the robot is by now (the tachos may be a link's cycle
-            # old), and the motors take a while to slow down.
-            ahead = along(self.history.at(self.hw.now()), axis) + sign * p.light_offset_m
-            window = max(p.approach_window_m, p.line_width_m + p.drive_power / 100.0 *
-                         self._top_mps * (3.0 * p.coast_s + interval))
-            near = slow < p.drive_power and abs(expected_along_m - ahead) < window
+            # Slow in time: the robot goes on while the tachos age (between two reads, and
+            # the newest's age now), and the motors take a while to slow down. Where the
+            # tachos come slowly, a run goes no faster than SLOW_LINK_RUN_MPS between lines.
+            fast = p.drive_power if self.hw.tacho_interval_s() <= SYNC_TACHOS_S else \
+                min(p.drive_power, int(100.0 * SLOW_LINK_RUN_MPS / self._top_mps))
+            unseen = self.hw.tacho_interval_s() + max(0.0, self.hw.now() - self.hw.tacho_time_s())
+            window = max(p.approach_window_m, p.line_width_m + fast / 100.0 *
+                         self._top_mps * (3.0 * p.coast_s + interval + unseen))
+            near = slow < fast and abs(expected_along_m - sensor) < window
             if self._guard is not None and near != self._guard.paused:
                 # Near the line the light has the link to itself: a sonar reading is three
                 # telegrams. A cone in the next cell shows long before its line.
@@ -493,7 +507,7 @@ class Motion:
                     self._guard.paused = True
                 else:
                     self._guard.resume(self.hw.now())
-            self._drive_along(yaw, 1, slow if near else p.drive_power)
+            self._drive_along(yaw, 1, slow if near else fast)
             yield from self._period()
         if self._guard is not None and self._guard.paused:
             self._guard.resume(self.hw.now())

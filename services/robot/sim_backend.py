@@ -25,6 +25,7 @@ class SimBackend(Simulator):
         # What a brick's firmware does with a tacho-limited move, modelled as the virtual brick does.
         self._firmware = OutputFirmware(self.p.motor_max_radps)
         self._moving = False
+        self._synced = False  # both wheels in the firmware's SYNC until the next command
 
     def open(self, stop: threading.Event) -> None:
         """The simulator is always there."""
@@ -33,11 +34,11 @@ class SimBackend(Simulator):
         self.stop_all()
 
     def set_wheel_power(self, left: int, right: int) -> None:
-        self._moving = False
+        self._moving = self._synced = False
         super().set_wheel_power(left, right)
 
     def stop_all(self) -> None:
-        self._moving = False
+        self._moving = self._synced = False
         super().stop_all()
 
     def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
@@ -46,14 +47,23 @@ class SimBackend(Simulator):
                 i, power if deg >= 0 else -power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
                 Regulation.SPEED, 0, RunState.RUNNING, int(round(abs(deg))),
                 self.state.tacho_deg[i])
-        self._moving = True
+        self._moving, self._synced = True, False
 
     def wheels_moving(self) -> bool:
         return self._moving
 
+    def drive_synced(self, power: int) -> None:
+        for i in (0, 1):
+            self._firmware.set_output_state(i, power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
+                                            Regulation.SYNC, 0, RunState.RUNNING, 0,
+                                            self.state.tacho_deg[i])
+        self._moving, self._synced = False, True
+
     def _step(self, dt: float) -> None:
-        if self._moving:  # the firmware drives the wheels, each physics step
-            duties = [self._firmware.duty(i, self.state.tacho_deg[i], self.state.wheel_radps[i], dt)
+        if self._moving or self._synced:  # the firmware drives the wheels, each physics step
+            duties = [self._firmware.duty(i, self.state.tacho_deg[i], self.state.wheel_radps[i], dt,
+                                          (1 - i, self.state.tacho_deg[1 - i]) if self._synced
+                                          else None)
                       for i in (0, 1)]
             self.set_wheel_duty(duties[0][0], duties[1][0],
                                 coast=(not duties[0][1], not duties[1][1]))
