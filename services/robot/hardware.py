@@ -62,6 +62,13 @@ class Hardware(Protocol):
     def wheels_moving(self) -> bool:
         """A move_wheels is still under way, as last heard from the brick."""
 
+    def move_mount(self, deg: float, power: int) -> None:
+        """Let the brick turn the sonar mount by ``deg`` (mount degrees) at ``power``, then brake;
+        a set_mount_power cancels it."""
+
+    def mount_moving(self) -> bool:
+        """A move_mount is still under way, as last heard from the brick."""
+
     def drive_synced(self, power: int) -> None:
         """Both wheels at ``power`` (negative: back), kept in step by the brick's firmware
         (SYNC regulation), until the next wheel command: straight without a steering loop,

@@ -76,6 +76,9 @@ class NxtHardware:
         # the move the brick has started, and the last one it reported done.
         self._move: tuple[float, float, int, int] | None = None
         self._move_seq = self._move_sent_seq = self._move_done_seq = 0
+        # The same for a tacho-limited move of the mount: (deg, power, seq), or None.
+        self._mount_move: tuple[float, int, int] | None = None
+        self._mount_seq = self._mount_sent_seq = self._mount_done_seq = 0
         self._mount_busy_until = -math.inf  # read the mount's tacho until then
         self._offset = (0.0, 0.0, 0.0)
         self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
@@ -147,13 +150,26 @@ class NxtHardware:
     def set_mount_power(self, power: int) -> None:
         with self._lock:
             self._want[2] = _clamp(power)
+            self._mount_move = None
         self._wake.set()
+
+    def move_mount(self, deg: float, power: int) -> None:
+        with self._lock:
+            self._want[2] = 0
+            self._mount_seq += 1
+            self._mount_move = (deg, _clamp(power), self._mount_seq)
+        self._wake.set()
+
+    def mount_moving(self) -> bool:
+        with self._lock:
+            return self._mount_move is not None and self._mount_move[2] != self._mount_done_seq
 
     def stop_all(self) -> None:
         with self._lock:
             self._want = [0, 0, 0]
             self._move = None
             self._sync = None
+            self._mount_move = None
         self._sync_sent = None
         self._wake.set()
 
@@ -315,13 +331,13 @@ class NxtHardware:
         """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
         the interval since the last read into :meth:`tacho_interval_s`."""
         with self._lock:
-            if self._want[2]:
+            if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
         ports = (0, 1, 2) if time.monotonic() < self._mount_busy_until else (0, 1)
         asked = self.now()
         raw = list(self._raw)
-        idle = True
-        sent_seq = self._move_sent_seq
+        idle = mount_idle = True
+        sent_seq, mount_sent_seq = self._move_sent_seq, self._mount_sent_seq
         brick = parts["brick"]
         read_at = [0.0, 0.0, 0.0]
         for i in ports:
@@ -330,11 +346,17 @@ class NxtHardware:
             state = brick.get_output_state(parts["ports"][i])
             read_at[i] = 0.5 * (sent + self.now())
             raw[i] = state[7]
-            if i < 2 and state[5].value != 0:  # RunState.IDLE is 0x00
-                idle = False
+            if state[5].value != 0:  # RunState.IDLE is 0x00
+                if i < 2:
+                    idle = False
+                else:
+                    mount_idle = False
         if idle and sent_seq:
             with self._lock:
                 self._move_done_seq = max(self._move_done_seq, sent_seq)
+        if 2 in ports and mount_idle and mount_sent_seq:
+            with self._lock:
+                self._mount_done_seq = max(self._mount_done_seq, mount_sent_seq)
         # The left wheel was read a round trip before the right (over Bluetooth ~0.12 s, at
         # speed centimetres): odometry would take the difference for a turn. The left's
         # count is carried on to the right's time at the speed it had since its last read.
@@ -359,6 +381,7 @@ class NxtHardware:
             self._want = [0, 0, 0]
             self._move = None
             self._sync = None
+            self._mount_move = None
         self._sync_sent = None
 
     def _send_motors(self, parts: dict[str, Any]) -> None:
@@ -369,6 +392,7 @@ class NxtHardware:
             want = list(self._want)
             move = self._move
             sync = self._sync
+            mount_move = self._mount_move
         signs = (c.left_sign, c.right_sign, c.mount_sign)
         if sync is not None and sync != self._sync_sent:
             # One telegram a wheel; the firmware then keeps the two in step by itself.
@@ -393,9 +417,20 @@ class NxtHardware:
                                        int(round(abs(deg) * c.wheel_ratio)))
                 self._sent[i] = MOVING
             self._move_sent_seq = move[3]
+        if mount_move is not None and mount_move[2] != self._mount_sent_seq:
+            deg = mount_move[0] * signs[2]
+            parts["brick"].set_output_state(m.Port[c.sonar_mount],
+                                            mount_move[1] if deg >= 0 else -mount_move[1],
+                                            m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
+                                            m.RegulationMode.SPEED, 0, m.RunState.RUNNING,
+                                            int(round(abs(deg) * c.mount_ratio)))
+            self._sent[2] = MOVING
+            self._mount_sent_seq = mount_move[2]
         for i, motor in enumerate(parts["motors"]):
             if (move is not None or sync is not None) and i < 2:
                 continue  # the firmware has the wheels
+            if mount_move is not None and i == 2:
+                continue  # and the mount
             power = want[i] * signs[i]
             sent = self._sent[i]
             # Each change is a telegram, and over Bluetooth a telegram holds the link

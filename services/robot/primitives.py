@@ -58,6 +58,8 @@ LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its wid
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SLOW_SWEEP_STEP_RAD = math.radians(8)
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
+MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
+MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
 SYNC_TACHOS_S = 0.1        # tachos slower than this: straight drives synced by the firmware
 STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
@@ -787,12 +789,35 @@ class Motion:
         p = self.params
         self.mount_target_rad = wrap_rad(relative_rad) if abs(relative_rad) > math.pi else \
             relative_rad
+        if self.hw.tacho_interval_s() > SYNC_TACHOS_S:
+            yield from self._firmware_mount()
+            return
         self.mount_active = True
         end = self.hw.now() + p.mount_timeout_s
         while abs(self.mount_target_rad - self.mount_rad) > p.mount_tol_rad:
             if self.hw.now() > end:
                 raise MotionError(NavError.FAULT, "the sonar mount did not reach its target")
             yield from self._period()
+
+    def _firmware_mount(self) -> Generator[None, None, None]:
+        """The mount to its target by tacho-limited moves the brick stops itself: a position
+        loop on tachos a third of a second old swings past it and back (Bluetooth)."""
+        p = self.params
+        self.mount_active = False
+        end = self.hw.now() + p.mount_timeout_s * 2
+        for attempt in range(3):
+            err = self.mount_target_rad - self.mount_rad
+            if abs(err) <= p.mount_tol_rad:
+                return
+            self.hw.move_mount(math.degrees(err), MOUNT_FIRMWARE_POWER if attempt == 0
+                               else FIRMWARE_FINE_POWER)
+            while self.hw.mount_moving() and self.hw.now() < end:
+                yield from self._period()
+            stopped = self.hw.now()  # where it came to rest: from tachos read after
+            while self.hw.tacho_time_s() <= stopped + MOUNT_REST_S and self.hw.now() < end:
+                yield from self._period()
+        if abs(self.mount_target_rad - self.mount_rad) > p.mount_tol_rad:
+            raise MotionError(NavError.FAULT, "the sonar mount did not reach its target")
 
     def scan(self, directions: Iterable[Heading] = SEED_SCAN_ORDER,
              settle_s: float | None = None, window_s: float | None = None) -> Step:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import Any
 
@@ -26,6 +27,7 @@ class SimBackend(Simulator):
         self._firmware = OutputFirmware(self.p.motor_max_radps)
         self._moving = False
         self._synced = False  # both wheels in the firmware's SYNC until the next command
+        self._mount_moving = False  # the firmware drives the mount to a tacho limit
 
     def open(self, stop: threading.Event) -> None:
         """The simulator is always there."""
@@ -38,7 +40,7 @@ class SimBackend(Simulator):
         super().set_wheel_power(left, right)
 
     def stop_all(self) -> None:
-        self._moving = self._synced = False
+        self._moving = self._synced = self._mount_moving = False
         super().stop_all()
 
     def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
@@ -52,6 +54,20 @@ class SimBackend(Simulator):
     def wheels_moving(self) -> bool:
         return self._moving
 
+    def move_mount(self, deg: float, power: int) -> None:
+        self._firmware.set_output_state(2, power if deg >= 0 else -power,
+                                        MODE_ON | MODE_BRAKE | MODE_REGULATED, Regulation.SPEED, 0,
+                                        RunState.RUNNING, int(round(abs(deg))),
+                                        math.degrees(self.state.mount_motor_rad))
+        self._mount_moving = True
+
+    def mount_moving(self) -> bool:
+        return self._mount_moving
+
+    def set_mount_power(self, power: float) -> None:
+        self._mount_moving = False
+        super().set_mount_power(power)
+
     def drive_synced(self, power: int) -> None:
         for i in (0, 1):
             self._firmware.set_output_state(i, power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
@@ -60,6 +76,13 @@ class SimBackend(Simulator):
         self._moving, self._synced = False, True
 
     def _step(self, dt: float) -> None:
+        if self._mount_moving:
+            duty, _ = self._firmware.duty(2, math.degrees(self.state.mount_motor_rad),
+                                          self.state.mount_motor_radps, dt)
+            super().set_mount_power(duty)
+            if self._firmware.outputs[2].run_state is RunState.IDLE:
+                self._mount_moving = False
+                super().set_mount_power(0)
         if self._moving or self._synced:  # the firmware drives the wheels, each physics step
             duties = [self._firmware.duty(i, self.state.tacho_deg[i], self.state.wheel_radps[i], dt,
                                           (1 - i, self.state.tacho_deg[1 - i]) if self._synced
