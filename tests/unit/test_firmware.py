@@ -82,3 +82,37 @@ def test_ramp_up_starts_slow() -> None:
     early = next(v for t, v in speeds if t > 100)
     late = next(v for t, v in speeds if t > 600)
     assert early < 0.6 * late  # the power climbs over the limit
+
+
+def test_the_sim_backend_drives_synced_straight_where_plain_power_curves() -> None:
+    """drive_synced: the firmware keeps both wheels in step (SYNC), without a steering loop."""
+    import math
+
+    from common.mapfile import parse_map
+    from common.simworld import SimParams
+    from services.robot.sim_backend import SimBackend
+
+    spec = parse_map("size: {rows: 9, cols: 3}\nstart: [1, 0]\ngoal: [1, 8]\n")
+    params = SimParams(motor_gain_sd=0.0, wheel_radius_sd=0.0, slip_sd=0.0)  # only the gains differ
+
+    def drive(synced: bool) -> tuple[float, float, SimBackend]:
+        sim = SimBackend(spec, params, seed=3)
+        sim.motor_gain = [1.06, 0.94]  # the left motor 12 % stronger than the right
+        yaw0, tachos0 = sim.state.yaw_rad, sim.wheel_tachos_deg()
+        if synced:
+            sim.drive_synced(50)
+        else:
+            sim.set_wheel_power(50, 50)
+        for _ in range(300):
+            sim.tick(0.005)
+        left, right = (t - t0 for t, t0 in zip(sim.wheel_tachos_deg(), tachos0))
+        return math.degrees(sim.state.yaw_rad - yaw0), float(left - right), sim
+
+    plain_deg, _, _ = drive(False)
+    synced_deg, out_of_step, sim = drive(True)
+    assert abs(plain_deg) > 10.0  # plain power: the stronger motor turns the robot
+    assert abs(synced_deg) < 2.0 and abs(out_of_step) <= 6  # synced: in step, straight
+    sim.set_wheel_power(0, 0)  # a plain command takes the wheels back from the firmware
+    for _ in range(100):
+        sim.tick(0.005)
+    assert max(map(abs, sim.state.wheel_radps)) < 0.05
