@@ -68,7 +68,6 @@ class NxtHardware:
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
         self._tacho_t = 0.0                 # when they were read [s, this backend's time]
         self._raw = (0, 0, 0)               # the motors' own counts, as last read
-        self._left_seen: tuple[int, float | None] = (0, None)  # the left count and its time
         self._sync: int | None = None       # both wheels synced by the firmware at this power
         self._sync_sent: int | None = None  # the synced power the brick was last told
         self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
@@ -262,7 +261,6 @@ class NxtHardware:
             parts["sonar"] = nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port(c.ultrasonic - 1))
             raw = self._read_raw(parts)
             self._raw = raw
-            self._left_seen = (raw[0], None)
         except Exception:
             self._close(parts)
             raise
@@ -357,19 +355,13 @@ class NxtHardware:
         if 2 in ports and mount_idle and mount_sent_seq:
             with self._lock:
                 self._mount_done_seq = max(self._mount_done_seq, mount_sent_seq)
-        # The left wheel was read a round trip before the right (over Bluetooth ~0.12 s, at
-        # speed centimetres): odometry would take the difference for a turn. The left's
-        # count is carried on to the right's time at the speed it had since its last read.
-        left = float(raw[0])
-        last_left, last_at = self._left_seen
-        if last_at is not None and read_at[0] > last_at:
-            rate = (raw[0] - last_left) / (read_at[0] - last_at)
-            left += rate * (read_at[1] - read_at[0])
-        self._left_seen = (raw[0], read_at[0])
         self._raw = (raw[0], raw[1], raw[2])
-        self._tachos = tuple(n + o for n, o in zip(self._convert((left, raw[1], raw[2])),  # type: ignore
-                                                   self._offset))
-        t = read_at[1]
+        self._tachos = tuple(n + o for n, o in zip(self._convert(self._raw), self._offset))  # type: ignore
+        # The two wheels were read a round trip apart (over Bluetooth ~0.12 s): while they
+        # turn fast the pair shows a turn that is not there, so on such a link the wheels
+        # are left to the firmware while they move (synced drives, tacho-limited moves),
+        # and odometry is right again once they stand still.
+        t = 0.5 * (read_at[0] + read_at[1])
         gap = t - self._tacho_t
         if pace and 0.0 < gap < 2.0:
             self._tacho_interval = gap if not self._tacho_interval else \
