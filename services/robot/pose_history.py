@@ -32,13 +32,20 @@ class PoseHistory:
 
     def __init__(self, keep_s: float = 3.0) -> None:
         self.keep_s = keep_s
+        # Poses are kept less the fixes made before they came (dx, dy, dyaw), so that a fix
+        # moves every pose kept so far at once, however many there are.
         self._poses: deque[Pose] = deque()
+        self._fixed = (0.0, 0.0, 0.0)
 
     def add(self, pose: Pose) -> None:
+        dx, dy, dyaw = self._fixed
+        kept = pose if not (dx or dy or dyaw) else \
+            Pose(pose.t_s, pose.x_m - dx, pose.y_m - dy, wrap_rad(pose.yaw_rad - dyaw),
+                 pose.turned_rad, pose.driven_m)
         if self._poses and pose.t_s <= self._poses[-1].t_s:
-            self._poses[-1] = replace(pose, t_s=self._poses[-1].t_s)  # the same tachos: now
+            self._poses[-1] = replace(kept, t_s=self._poses[-1].t_s)  # the same tachos: now
             return
-        self._poses.append(pose)
+        self._poses.append(kept)
         while self._poses[0].t_s < pose.t_s - self.keep_s:
             self._poses.popleft()
 
@@ -52,29 +59,31 @@ class PoseHistory:
             raise LookupError("no pose yet")
         if t_s >= poses[-1].t_s:
             if len(poses) < 2 or t_s == poses[-1].t_s:
-                return poses[-1]
+                return self._as_fixed(poses[-1])
             a, b = poses[-2], poses[-1]
-            f = min(t_s - b.t_s, AHEAD_S) / (b.t_s - a.t_s)
-            return Pose(t_s, b.x_m + f * (b.x_m - a.x_m), b.y_m + f * (b.y_m - a.y_m),
-                        b.yaw_rad + f * wrap_rad(b.yaw_rad - a.yaw_rad),
-                        b.turned_rad + f * (b.turned_rad - a.turned_rad),
-                        b.driven_m + f * (b.driven_m - a.driven_m))
-        if t_s <= poses[0].t_s:
-            return poses[0]
-        hi = len(poses) - 1
-        while poses[hi - 1].t_s > t_s:  # the newest entries are the ones asked for
-            hi -= 1
-        a, b = poses[hi - 1], poses[hi]
-        f = (t_s - a.t_s) / (b.t_s - a.t_s)
-        return Pose(t_s, a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m),
-                    a.yaw_rad + f * wrap_rad(b.yaw_rad - a.yaw_rad),
-                    a.turned_rad + f * (b.turned_rad - a.turned_rad),
-                    a.driven_m + f * (b.driven_m - a.driven_m))
+            f = 1.0 + min(t_s - b.t_s, AHEAD_S) / (b.t_s - a.t_s)
+        elif t_s <= poses[0].t_s:
+            return self._as_fixed(poses[0])
+        else:
+            hi = len(poses) - 1
+            while poses[hi - 1].t_s > t_s:  # the newest entries are the ones asked for
+                hi -= 1
+            a, b = poses[hi - 1], poses[hi]
+            f = (t_s - a.t_s) / (b.t_s - a.t_s)
+        return self._as_fixed(Pose(t_s, a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m),
+                                   a.yaw_rad + f * wrap_rad(b.yaw_rad - a.yaw_rad),
+                                   a.turned_rad + f * (b.turned_rad - a.turned_rad),
+                                   a.driven_m + f * (b.driven_m - a.driven_m)))
+
+    def _as_fixed(self, kept: Pose) -> Pose:
+        dx, dy, dyaw = self._fixed
+        return replace(kept, x_m=kept.x_m + dx, y_m=kept.y_m + dy,
+                       yaw_rad=wrap_rad(kept.yaw_rad + dyaw))
 
     def shift(self, dx_m: float = 0.0, dy_m: float = 0.0, dyaw_rad: float = 0.0) -> None:
         """A fix moved the estimate: the poses before it move with it."""
-        self._poses = deque(replace(p, x_m=p.x_m + dx_m, y_m=p.y_m + dy_m,
-                                    yaw_rad=wrap_rad(p.yaw_rad + dyaw_rad)) for p in self._poses)
+        dx, dy, dyaw = self._fixed
+        self._fixed = (dx + dx_m, dy + dy_m, dyaw + dyaw_rad)
 
 
 def along(pose: Pose, axis: int) -> float:

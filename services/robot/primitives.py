@@ -153,7 +153,7 @@ class Motion:
         self._turned_since_fix = True  # a turn since the last fix (the start counts as one)
         self._guard: AdvanceGuard | None = None  # set while a guarded advance drives
         self._guard_asked = -math.inf  # the guard's last sonar reading was asked for then
-        self.history = PoseHistory(keep_s=30.0)  # where the estimate was (a slow sweep's whole)
+        self.history = PoseHistory(keep_s=30.0)  # where the estimate was (a slow sweep, whole)
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power

@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from services.robot.odometry import wrap_rad
 from services.robot.pose_history import AHEAD_S, Pose, PoseHistory
 
 
@@ -38,5 +39,15 @@ def test_turning_through_the_wrap() -> None:
     h = PoseHistory()
     h.add(Pose(0.0, 0.0, 0.0, math.pi - 0.1))
     h.add(Pose(1.0, 0.0, 0.0, -math.pi + 0.1))  # turned +0.2 rad through pi
-    assert h.at(0.5).yaw_rad == pytest.approx(math.pi)
-    assert h.at(1.25).yaw_rad == pytest.approx(-math.pi + 0.15)
+    assert abs(wrap_rad(h.at(0.5).yaw_rad - math.pi)) < 1e-9
+    assert abs(wrap_rad(h.at(1.25).yaw_rad - (-math.pi + 0.15))) < 1e-9
+
+
+def test_a_fix_moves_the_poses_kept_before_it_not_those_after() -> None:
+    h = PoseHistory()
+    h.add(Pose(0.0, 0.0, 0.0, 0.0))
+    h.add(Pose(1.0, 0.1, 0.0, 0.0))
+    h.shift(dx_m=0.05, dyaw_rad=0.02)
+    assert (h.at(0.5).x_m, h.at(0.5).yaw_rad) == pytest.approx((0.10, 0.02))
+    h.add(Pose(2.0, 0.25, 0.0, 0.02))  # after the fix: as it came
+    assert h.at(2.0).x_m == pytest.approx(0.25) and h.at(1.5).x_m == pytest.approx(0.2)
