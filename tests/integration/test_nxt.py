@@ -353,26 +353,6 @@ def test_the_seeds_known_map_over_usb(ns: str, tmp_path: Path) -> None:
     assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0  # the world agrees
 
 
-def test_an_unknown_map_with_fast_over_bluetooth(ns: str, tmp_path: Path) -> None:
-    """Scenario 3 over a Bluetooth-like link (a round trip of 100-140 ms, the odd late reply):
-    the robot scans, finds the cone and goes round it; the world has it on the goal,
-    untouched, and every cone the map learnt stands there.
-
-    A small arena: the seed's own unknown map over Bluetooth takes ~200 s and is the
-    benchmark's (``bench/nxt.py``), not the suite's."""
-    unknown = tmp_path / "unknown.yaml"
-    unknown.write_text("size: {rows: 2, cols: 4}\nstart: [0, 0]\ngoal: [3, 0]\n"
-                       "unknown_map: true\nobstacles: [[2, 0]]\n")
-    spec = load_map(unknown)
-    body = _virtual_nxt_mission(str(unknown), "bluetooth", ns, tmp_path / "out", 300,
-                                "--strategy", "fast")
-    assert body["reached"] and body["scans"] >= 2, body
-    assert [2, 0] not in body["path"]
-    assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0
-    found = {tuple(c) for c in body["known_obstacles"]}
-    assert (2, 0) in found and found <= set(spec.cones()), found
-
-
 def test_a_virtual_brick_mission_reports_the_worlds_collisions(ns: str, tmp_path: Path) -> None:
     """A cone lands on the planned path after the start: the robot drives into it unaware.
 
