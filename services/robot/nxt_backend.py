@@ -332,7 +332,6 @@ class NxtHardware:
             if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
         ports = (0, 1, 2) if time.monotonic() < self._mount_busy_until else (0, 1)
-        asked = self.now()
         raw = list(self._raw)
         idle = mount_idle = True
         sent_seq, mount_sent_seq = self._move_sent_seq, self._mount_sent_seq
@@ -386,36 +385,28 @@ class NxtHardware:
             sync = self._sync
             mount_move = self._mount_move
         signs = (c.left_sign, c.right_sign, c.mount_sign)
+        wheels = (c.left_wheel, c.right_wheel)
         if sync is not None and sync != self._sync_sent:
             # One telegram a wheel; the firmware then keeps the two in step by itself.
-            brick = parts["brick"]
             for i in (0, 1):
-                brick.set_output_state(m.Port[(c.left_wheel, c.right_wheel)[i]],
-                                       sync * signs[i], m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
-                                       m.RegulationMode.SYNC, 0, m.RunState.RUNNING, 0)
+                _run_regulated(parts["brick"], wheels[i], sync * signs[i], m.RegulationMode.SYNC)
                 self._sent[i] = MOVING
             self._sync_sent = sync
         elif sync is None:
             self._sync_sent = None
         if move is not None and move[3] != self._move_sent_seq:
             # One telegram a wheel: the firmware drives it to its angle, then brakes.
-            brick = parts["brick"]
             for i in (0, 1):
                 deg = move[i] * signs[i]
-                power = move[2] if deg >= 0 else -move[2]
-                brick.set_output_state(m.Port[(c.left_wheel, c.right_wheel)[i]], power,
-                                       m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
-                                       m.RegulationMode.SPEED, 0, m.RunState.RUNNING,
-                                       int(round(abs(deg) * c.wheel_ratio)))
+                _run_regulated(parts["brick"], wheels[i], move[2] if deg >= 0 else -move[2],
+                               m.RegulationMode.SPEED, int(round(abs(deg) * c.wheel_ratio)))
                 self._sent[i] = MOVING
             self._move_sent_seq = move[3]
         if mount_move is not None and mount_move[2] != self._mount_sent_seq:
             deg = mount_move[0] * signs[2]
-            parts["brick"].set_output_state(m.Port[c.sonar_mount],
-                                            mount_move[1] if deg >= 0 else -mount_move[1],
-                                            m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
-                                            m.RegulationMode.SPEED, 0, m.RunState.RUNNING,
-                                            int(round(abs(deg) * c.mount_ratio)))
+            _run_regulated(parts["brick"], c.sonar_mount,
+                           mount_move[1] if deg >= 0 else -mount_move[1],
+                           m.RegulationMode.SPEED, int(round(abs(deg) * c.mount_ratio)))
             self._sent[2] = MOVING
             self._mount_sent_seq = mount_move[2]
         for i, motor in enumerate(parts["motors"]):
@@ -459,6 +450,15 @@ class NxtHardware:
         except Exception:  # the link is already broken
             pass
         brick.close = lambda: None  # nxt-python closes again when collected: once is enough
+
+
+def _run_regulated(brick: Any, port: str, power: int, regulation: Any, limit_deg: int = 0) -> None:
+    """One SET_OUTPUT_STATE: run ``port`` regulated (SPEED or SYNC), braking at the end of a
+    tacho limit of ``limit_deg`` (0: until told otherwise)."""
+    import nxt.motor as m
+
+    brick.set_output_state(m.Port[port], power, m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
+                           regulation, 0, m.RunState.RUNNING, limit_deg)
 
 
 MOVING = object()  # a wheel's last telegram was a move: any plain power differs from it

@@ -282,9 +282,6 @@ class Motion:
         err = wrap_rad(target - self.est.yaw_rad)
         if abs(err) <= tol:
             return
-        if self._slow_tachos():
-            yield from self._firmware_turn(target, power, tol)
-            return
         sign = 1 if err > 0 else -1
         while True:
             err = wrap_rad(target - self.est.yaw_rad)
@@ -382,24 +379,17 @@ class Motion:
 
     def _firmware_move(self, left_deg: float, right_deg: float,
                        power: int) -> Generator[None, None, float]:
-        """One tacho-limited move, less the overshoot learned at ``power``; the wheel degrees done."""
+        """One tacho-limited move from rest, less the overshoot learned at ``power``; the wheel
+        degrees done. It ends at rest too."""
         size = 0.5 * (abs(left_deg) + abs(right_deg))
         over = min(self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power), 0.5 * size)
         scale = (size - over) / size if size > 0 else 0.0
-        asked = self.hw.now()  # count from tachos read from now on: the wheels stand still
-        while self.hw.tacho_time_s() <= asked:
-            yield from self._period()
-        before = self.hw.wheel_tachos_deg()
+        before = self.hw.wheel_tachos_deg()  # the caller brought the robot to rest (_at_rest)
         self.hw.move_wheels(left_deg * scale, right_deg * scale, power)
         while self.hw.wheels_moving():
             yield from self._period()
         # The wheels coast to a stop after the firmware's: wait for it, and for tachos read after.
-        stopped = self.hw.now()
-        while self.hw.tacho_time_s() <= stopped or abs(self.est.v_mps) > 0.005 or \
-                abs(self.est.w_radps) > 0.02:
-            yield from self._period()
-            if self.hw.now() - stopped > FIRMWARE_SETTLE_S:
-                break
+        yield from self._settled(self.hw.now())
         after = self.hw.wheel_tachos_deg()
         done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
         seen = done - size * scale
@@ -413,9 +403,13 @@ class Motion:
         """Stopped, and the estimate from tachos read since: a move is measured from there
         (a quarter of a second of turning the tachos had not shown was a 15 deg mistake)."""
         self.hw.set_wheel_power(0, 0)
-        asked = self.hw.now()
-        deadline = asked + FIRMWARE_SETTLE_S
-        while (self.est.t_s is None or self.est.t_s <= asked or abs(self.est.v_mps) > 0.005
+        yield from self._settled(self.hw.now())
+
+    def _settled(self, since_s: float) -> Generator[None, None, None]:
+        """Until odometry has taken in tachos read after ``since_s`` and they show the wheels
+        still (at most FIRMWARE_SETTLE_S)."""
+        deadline = since_s + FIRMWARE_SETTLE_S
+        while (self.est.t_s is None or self.est.t_s <= since_s or abs(self.est.v_mps) > 0.005
                or abs(self.est.w_radps) > 0.02) and self.hw.now() < deadline:
             yield from self._period()
 
@@ -427,8 +421,8 @@ class Motion:
         fixes the heading.
         """
         p = self.params
+        yield from self._at_rest()  # each move below ends at rest as well
         for attempt in range(2):
-            yield from self._at_rest()
             err = wrap_rad(target - self.est.yaw_rad)
             if abs(err) <= tol:
                 return
@@ -577,7 +571,6 @@ class Motion:
         nominal = heading.yaw_rad
         axis, sign = self._axis(heading)
         sweep = p.square_sweep_rad
-        edges: list[Edge] = []
         passes: list[list[Reading]] = []  # each pass's readings, to place again at the end
         try:
             # Out one way until the sensor has left the line, back the other way over the
@@ -604,10 +597,10 @@ class Motion:
                                        along(then, axis) * sign, (then.turned_rad, then.driven_m))
                         if last is not None and (last[0] >= p.line_threshold) != \
                                 (now[0] >= p.line_threshold):
-                            edges.append(crossing(last, now, p.line_threshold))
+                            # Only where this pass ends; the edges are placed after the sweep.
                             back = target == nominal  # the last pass ends back on the line
-                            passed = edges[-1][0] if (now[0] >= p.line_threshold) == back \
-                                else None
+                            passed = crossing(last, now, p.line_threshold)[0] \
+                                if (now[0] >= p.line_threshold) == back else None
                         last = now
                     rel = wrap_rad(self.est.yaw_rad - nominal)
                     if passed is not None and (rel - passed) * turn > SWEEP_CLEAR_RAD and \
@@ -625,7 +618,7 @@ class Motion:
         deadline = self.hw.now() + FIRMWARE_SETTLE_S
         while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
             yield from self._period()
-        edges = []
+        edges: list[Edge] = []
         for taken in passes:
             placed = [self.history.at(r.t_s) for r in taken]
             samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
