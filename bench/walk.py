@@ -13,6 +13,13 @@ twice: over every move, and from the third move on: a new robot's first two
 moves come before its odometry calibration has fixes of its turning and of
 its driving, and the ~0.2 m it drives from its first fix to the cell's
 middle drifts by whatever its wheels differ (up to ~4 deg).
+
+``--runs`` makes each move a straight run of one to three cells (as
+``fast`` drives a plan's straight stretches), and ``--backend virtual-nxt
+--link usb|bluetooth`` walks through nxt-python and the virtual brick (in
+this process, on its own thread) in real time, the truth read from the
+brick's world: use fewer moves there, e.g. ``--backend virtual-nxt --link
+bluetooth --runs --moves 30 --seeds 3``.
 """
 
 from __future__ import annotations
@@ -24,7 +31,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+# Not this directory: its nxt.py (the hardware bench) would stand in for nxt-python.
+sys.path[0] = str(ROOT)
 
 from common.cells import Heading, in_bounds  # noqa: E402
 from common.mapfile import load_map  # noqa: E402
@@ -37,44 +45,127 @@ from services.robot.sim_backend import SimBackend  # noqa: E402
 SEED_MAP = ROOT / "config" / "mappa.yaml"
 
 
-def walk(seed: int, moves: int) -> dict:
+class _Sim:
+    """The walk's robot on the sim backend, on simulated time."""
+
+    def __init__(self, spec, seed: int) -> None:
+        self.sim = SimBackend(spec, SimParams(), seed=seed)
+        self.hw = self.world = self.sim
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def truth(self):
+        """The true cell, the axle's offset from its middle, the true yaw."""
+        w = self.world
+        return w.true_cell(), w.offset_in_cell_m(), w.state.yaw_rad
+
+    def faults(self) -> int:
+        return len(self.world.faults())
+
+
+class _Brick(_Sim):
+    """The walk's robot through nxt-python and a virtual brick on ``link``, in real time."""
+
+    def __init__(self, spec, seed: int, link: str) -> None:
+        from dataclasses import replace
+
+        from common.robot_config import RobotConfig
+        from common.simworld import Simulator
+        from services.robot.nxt_backend import NxtHardware, socket_connector
+        from services.virtual_brick.local import LocalBrick
+
+        config = RobotConfig()
+        self.world = Simulator(spec, replace(SimParams(), **config.geometry()), seed=seed)
+        self.brick = LocalBrick(self.world, link=link, config=config)
+        self.hw = NxtHardware(socket_connector(self.brick.address), config, connect_timeout_s=10)
+
+    def __enter__(self):
+        self.hw.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.hw.close()
+        self.brick.close()
+
+    def truth(self):
+        with self.brick.world.lock:
+            return super().truth()
+
+
+def _run_to(m: Motion, spec, cones, rng: random.Random, runs: bool):
+    """A heading to a free neighbour, and the cell to drive to (up to three cells on with runs)."""
+    def free(c) -> bool:
+        return in_bounds(c, spec.rows, spec.cols) and c not in cones
+
+    heading = rng.choice([h for h in Heading if free(h.step(m.cell))])
+    ahead = [heading.step(m.cell)]
+    while runs and len(ahead) < 3 and free(heading.step(ahead[-1])):
+        ahead.append(heading.step(ahead[-1]))
+    return heading, rng.choice(ahead) if runs else ahead[0]
+
+
+def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
+         runs: bool = False, verbose: bool = False) -> dict:
     spec = load_map(SEED_MAP)
-    sim = SimBackend(spec, SimParams(), seed=seed)
-    m = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+    robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
     rng = random.Random(seed)
     worst_cm = worst_deg = later_deg = 0.0
-    lost_at = None
-    for move in range(moves):
-        options = [h for h in Heading if in_bounds(h.step(m.cell), spec.rows, spec.cols)
-                   and h.step(m.cell) not in sim.cones]
-        heading = rng.choice(options)
-        ok = run(m, m.rotate(heading)).ok and run(m, m.advance()).ok
-        if not ok or sim.true_cell() != m.cell:
-            lost_at = move
-            break
-        dx, dy = sim.offset_in_cell_m()
-        worst_cm = max(worst_cm, 100.0 * math.hypot(dx, dy))
-        yaw_deg = abs(math.degrees(wrap_rad(sim.state.yaw_rad - heading.yaw_rad)))
-        worst_deg = max(worst_deg, yaw_deg)
-        if move >= 2:
-            later_deg = max(later_deg, yaw_deg)
-    return {"seed": seed, "lost_at": lost_at, "worst_cm": worst_cm, "worst_deg": worst_deg,
-            "later_deg": later_deg,
-            "s_per_move": sim.t_s / moves, "squares": m.squares, "faults": len(sim.faults())}
+    lost_at = why = None
+    cells = 0
+    with robot:
+        m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+        t0 = robot.hw.now()
+        for move in range(moves):
+            heading, to = _run_to(m, spec, robot.world.cones, rng, runs)
+            cells += abs(to[0] - m.cell[0]) + abs(to[1] - m.cell[1])
+            turned = run(m, m.rotate(heading))
+            moved = run(m, m.advance(to)) if turned.ok else turned
+            cell, (dx, dy), yaw = robot.truth()
+            if not moved.ok or cell != m.cell or m.cell != to:
+                lost_at = move
+                why = moved.detail if not moved.ok else f"in {cell}, believed {m.cell}, meant {to}"
+                break
+            worst_cm = max(worst_cm, 100.0 * math.hypot(dx, dy))
+            yaw_deg = abs(math.degrees(wrap_rad(yaw - heading.yaw_rad)))
+            if verbose:
+                print(f"     move {move:>3} to {to} facing {heading.value}: "
+                      f"{100 * math.hypot(dx, dy):4.1f} cm, {yaw_deg:4.1f} deg off, "
+                      f"t {robot.hw.now() - t0:6.1f} s{', squared' if moved.squared else ''}",
+                      flush=True)
+            worst_deg = max(worst_deg, yaw_deg)
+            if move >= 2:
+                later_deg = max(later_deg, yaw_deg)
+        elapsed = robot.hw.now() - t0
+        return {"seed": seed, "lost_at": lost_at, "worst_cm": worst_cm, "worst_deg": worst_deg,
+                "later_deg": later_deg, "cells": cells, "why": why,
+                "s_per_move": elapsed / max(1, move + 1), "squares": m.squares,
+                "faults": robot.faults()}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--moves", type=int, default=200)
     parser.add_argument("--seeds", type=int, default=12)
+    parser.add_argument("--runs", action="store_true",
+                        help="each move a straight run of one to three cells")
+    parser.add_argument("--backend", choices=("sim", "virtual-nxt"), default="sim")
+    parser.add_argument("--link", choices=("ideal", "usb", "bluetooth"), default="bluetooth",
+                        help="virtual-nxt's link (default bluetooth)")
+    parser.add_argument("--verbose", action="store_true", help="a line per move")
     args = parser.parse_args()
     print(f"{'seed':>4} {'outcome':<12} {'worst cm':>8} {'worst deg':>9} {'from 3rd':>8} "
           f"{'s/move':>7} {'squares':>7} {'faults':>6}")
     rows = []
     for seed in range(args.seeds):
-        r = walk(seed, args.moves)
+        r = walk(seed, args.moves, args.backend, args.link, args.runs, args.verbose)
         rows.append(r)
         outcome = "ok" if r["lost_at"] is None else f"lost at {r['lost_at']}"
+        if r["why"]:
+            print(f"     seed {seed}, move {r['lost_at']}: {r['why']}")
         print(f"{seed:>4} {outcome:<12} {r['worst_cm']:>8.2f} {r['worst_deg']:>9.2f} "
               f"{r['later_deg']:>8.2f} "
               f"{r['s_per_move']:>7.2f} {r['squares']:>7} {r['faults']:>6}", flush=True)
@@ -83,7 +174,8 @@ def main() -> int:
           f"from the cell's middle (target 3.5), worst heading error "
           f"{max(r['worst_deg'] for r in rows):.2f} deg, from the third move on "
           f"{max(r['later_deg'] for r in rows):.2f} deg (target 3); mean "
-          f"{sum(r['s_per_move'] for r in rows) / len(rows):.2f} s simulated per move")
+          f"{sum(r['s_per_move'] for r in rows) / len(rows):.2f} s robot time per move, "
+          f"{sum(r['cells'] for r in rows) / sum(args.moves for r in rows):.2f} cells per move")
     return 0
 
 

@@ -424,6 +424,7 @@ class NavError(enum.Enum):
 
 MAX_SCAN_DIRECTIONS = 8
 MAX_SCAN_TIMING_S = 30.0
+MAX_SETTLE_DEG = 45.0
 
 
 @message("gridnav.NavRequest")
@@ -432,7 +433,9 @@ class NavRequest(Message):
 
     ``rotate`` needs ``heading``; ``scan`` takes ``directions`` (absolute, the
     seed's S, E, N, W when absent) and may override the seed's 2 s settle and
-    1 s window; ``advance`` with ``guard`` watches ahead with the sonar and
+    1 s window: ``settle_s`` waits that long in each direction, ``settle_deg``
+    waits in each direction until the robot's model of the sonar mount says the
+    head rings within that many degrees; ``advance`` with ``guard`` watches ahead with the sonar and
     stops, back in its cell, if a cone appears. ``advance`` with ``to`` (a cell
     straight ahead) drives there in one run, counting the lines, without
     stopping in the cells between; it names the cell, not a count, so a
@@ -450,6 +453,7 @@ class NavRequest(Message):
     window_s: float | None = None
     guard: bool = False
     to: CellT | None = None
+    settle_deg: float | None = None
 
     def __post_init__(self) -> None:
         if self.op is NavOp.ROTATE and self.heading is None:
@@ -461,6 +465,11 @@ class NavRequest(Message):
             if value is not None and not 0.0 <= value <= MAX_SCAN_TIMING_S:
                 raise ValueError(f"{name}: expected seconds between 0 and {MAX_SCAN_TIMING_S:g}, "
                                  f"got {value}")
+        if self.settle_deg is not None and not 0.1 <= self.settle_deg <= MAX_SETTLE_DEG:
+            raise ValueError(f"settle_deg: expected degrees between 0.1 and {MAX_SETTLE_DEG:g}, "
+                             f"got {self.settle_deg}")
+        if self.settle_deg is not None and self.settle_s is not None:
+            raise ValueError("settle_s and settle_deg: one or the other")
 
 
 @message("gridnav.NavReply")

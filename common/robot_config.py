@@ -25,11 +25,13 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
     "gears": ("wheel_ratio", "mount_ratio", "left_sign", "right_sign", "mount_sign"),
     "thresholds": ("line_level", "cone_distance_cm"),
     "polling": ("tacho_hz",),
+    "mount": ("mount_spring_hz", "mount_damping", "mount_arm_m"),
 }
 _RANGES = {"wheel_radius_m": (0.005, 0.2), "axle_track_m": (0.03, 0.5),
            "light_offset_m": (0.0, 0.3), "wheel_ratio": (0.05, 50.0),
            "mount_ratio": (0.05, 50.0), "line_level": (1, 99), "cone_distance_cm": (5, 250),
-           "tacho_hz": (1.0, 100.0)}
+           "tacho_hz": (1.0, 100.0), "mount_spring_hz": (0.5, 50.0), "mount_damping": (0.02, 0.9),
+           "mount_arm_m": (0.005, 10.0)}
 
 
 @dataclass(frozen=True)
@@ -50,12 +52,17 @@ class RobotConfig:
     line_level: int = 48
     cone_distance_cm: int = 40
     tacho_hz: float = 30.0
+    mount_spring_hz: float = 3.0
+    mount_damping: float = 0.12
+    mount_arm_m: float = 0.1
     path: str = field(default="<defaults>", compare=False)
 
     def geometry(self) -> dict[str, float]:
-        """The body's measurements, as the simulator's and the primitives' parameters name them."""
+        """The body's measurements (the sonar head's ringing too), as the simulator's and the
+        primitives' parameters name them."""
         return {"wheel_radius_m": self.wheel_radius_m, "axle_track_m": self.axle_track_m,
-                "light_offset_m": self.light_offset_m}
+                "light_offset_m": self.light_offset_m, "mount_spring_hz": self.mount_spring_hz,
+                "mount_damping": self.mount_damping, "mount_arm_m": self.mount_arm_m}
 
 
 class _RobotConfigValidator(FieldValidator):

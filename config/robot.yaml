@@ -22,3 +22,8 @@ thresholds:
   cone_distance_cm: 40 # sonar: a cone in the next cell reads below this
 polling:
   tacho_hz: 30         # wheel and mount tachos (USB: up to ~50, Bluetooth: ~5-8)
+mount:                 # the sonar head on its flexible coupling: how it rings (the scans'
+                       # settle times follow from these; see docs/simulator-and-motion.md)
+  mount_spring_hz: 3.0 # its ringing frequency
+  mount_damping: 0.12  # damping ratio (an amplitude decays by e in 1/(2 pi hz damping) s)
+  mount_arm_m: 0.1     # moment of inertia / (mass x offset of its centre from the axis)

@@ -31,6 +31,8 @@ class SimParams:
     mount_tau_s: float = 0.04
     mount_spring_hz: float = 3.0           # head on its flexible coupling
     mount_damping: float = 0.12            # damping ratio: rings ~1.5 s
+    mount_arm_m: float = 0.1               # the head's moment of inertia over its mass times the
+                                           # offset of its centre of mass from the axis
     # Imperfections, drawn once per run around 1 (gains, radii, track) or 0.
     motor_gain_sd: float = 0.04
     wheel_radius_sd: float = 0.01

@@ -11,7 +11,10 @@ wheels slip a little at random. Tachos are quantised to one degree.
 
 The sonar sits on a mount turned by a third motor through a gear train and a
 flexible coupling: the head overshoots and rings before it settles, which is
-why the seed waits 2 s before it samples. Its beam is a cone of about
+why the seed waits 2 s before it samples. It rings when the body turns or
+changes speed too: the head's inertia lags the body's angular acceleration,
+and its centre of mass, a little off the mount's axis, swings under the
+body's linear acceleration when it points sideways. Its beam is a cone of about
 +-15 degrees, 0-255 cm in 1 cm steps, with noise and the odd missing echo.
 
 Faults (the body touching a cone, the robot leaving the arena) are recorded
@@ -79,6 +82,8 @@ class Simulator:
         self._power: list[float] = [0, 0]
         self._mount_power: float = 0
         self._coast = [False, False]  # a wheel at zero power floats instead of braking
+        self._body_rates = (0.0, 0.0)  # speed [m/s], yaw rate [rad/s]
+        self._body_acc = (0.0, 0.0)    # their rates of change this step
         g = self.rng.gauss
         p = self.p
         self.motor_gain = [1.0 + g(0, p.motor_gain_sd), 1.0 + g(0, p.motor_gain_sd)]
@@ -185,8 +190,11 @@ class Simulator:
         wheels = s.wheel_radps
         if power[0] or power[1] or wheels[0] or wheels[1]:
             self._step_wheels(dt)
+        elif self._body_acc:
+            self._body_acc = (0.0, 0.0)
+            self._body_rates = (0.0, 0.0)
         if self._mount_power or s.mount_motor_radps or s.head_radps or \
-                s.head_rad != s.mount_motor_rad:
+                s.head_rad != s.mount_motor_rad or self._body_acc[0] or self._body_acc[1]:
             self._step_mount(dt)
 
     def _step_wheels(self, dt: float) -> None:
@@ -207,6 +215,12 @@ class Simulator:
             if slip > 0.0 and ground != 0.0:
                 ground *= 1.0 + self.rng.gauss(0.0, slip)
             travel[i] = ground
+        # The body's own motion (no slip): what the sonar head on its coupling feels.
+        r = self.true_radius_m
+        speed = 0.5 * (s.wheel_radps[0] * r[0] + s.wheel_radps[1] * r[1])
+        yaw_rate = (s.wheel_radps[1] * r[1] - s.wheel_radps[0] * r[0]) / self.true_track_m
+        self._body_acc = ((speed - self._body_rates[0]) / dt, (yaw_rate - self._body_rates[1]) / dt)
+        self._body_rates = (speed, yaw_rate)
         d_center = 0.5 * (travel[0] + travel[1])
         d_yaw = (travel[1] - travel[0]) / self.true_track_m
         mid_yaw = s.yaw_rad + 0.5 * d_yaw
@@ -226,8 +240,12 @@ class Simulator:
             s.mount_motor_radps = 0.0
         s.mount_motor_rad += s.mount_motor_radps * dt
         wn = TWO_PI * p.mount_spring_hz
+        # head_rad is in the body's frame: the body's angular acceleration pulls it back, its
+        # linear acceleration swings it by the sine of where it points.
+        linear, angular = self._body_acc
         acc = wn * wn * (s.mount_motor_rad - s.head_rad) + 2.0 * p.mount_damping * wn * (
-            s.mount_motor_radps - s.head_radps)
+            s.mount_motor_radps - s.head_radps) - angular + \
+            linear * math.sin(s.head_rad) / p.mount_arm_m
         s.head_radps += acc * dt
         s.head_rad += s.head_radps * dt
         if mt == 0.0 and s.mount_motor_radps == 0.0 and abs(s.head_radps) < 1e-5 and \

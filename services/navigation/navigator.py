@@ -15,7 +15,8 @@ Two scan strategies:
   its timings (2 s to settle, 1 s of samples);
 - ``fast``: the sonar stays pointed ahead; at each cell the robot looks only
   where it is about to drive (the cell must be seen free since the robot last
-  moved), with a short settle when the mount is already still, and marks
+  moved), waiting per direction only as long as the robot's model of the
+  sonar mount says its head still rings past ``fast_settle_deg``, and marks
   free every cell along the sonar's ray before the echo, so several cells are
   learnt per look. It drives the plan's straight stretches in one run, as far
   as the cells are known free (on an unknown map: seen free by that look),
@@ -54,8 +55,7 @@ class NavParams:
     cell_size_m: float = 0.30
     cone_radius_m: float = 0.05
     ray_cells: int = 3                   # fast: cells a clear sonar ray marks free
-    fast_settle_s: float = 0.6           # fast: after the mount turned
-    fast_still_settle_s: float = 0.1     # fast: when the mount did not move
+    fast_settle_deg: float = 6.0         # fast: sample once the head rings within this (why 6: docs)
     fast_window_s: float = 0.15          # fast: at least three readings at the 50 ms sample
     shut_in_rescan_moves: int = 3        # shut in: re-scan after this many moves
     max_run_cells: int = 8               # fast: a straight run crosses at most this many cells
@@ -116,7 +116,6 @@ class Navigator:
         self.t = 0.0
         self.state = "starting"
         self._seen_free: set[Cell] = set()    # seen free since the robot last moved
-        self._mount_rel: Heading | None = None  # fast: where the sonar points, robot-relative
         self._rng = random.Random(self.params.seed)
         self._visits: dict[Cell, int] = {self.start: 1}
         self._shut_in_moves = 0
@@ -257,18 +256,15 @@ class Navigator:
         if not dirs:
             return
         self._status("scanning")
-        settle_s = window_s = None
+        settle_deg = window_s = None  # seed: its 2 s settle and 1 s window
         if self.params.strategy is Strategy.FAST:
-            still = self._mount_rel is not None and self._relative(dirs[0]) is self._mount_rel
-            settle_s = self.params.fast_still_settle_s if still else self.params.fast_settle_s
-            window_s = self.params.fast_window_s
-        reply = self._cmd(NavRequest(op=NavOp.SCAN, directions=tuple(dirs), settle_s=settle_s,
+            settle_deg, window_s = self.params.fast_settle_deg, self.params.fast_window_s
+        reply = self._cmd(NavRequest(op=NavOp.SCAN, directions=tuple(dirs), settle_deg=settle_deg,
                                      window_s=window_s))
         if reply.blocked is None or reply.range_cm is None or \
                 not all(d in reply.blocked and d in reply.range_cm for d in dirs):
             raise NavigationError(f"the robot's scan reply lacks some of {[d.value for d in dirs]}")
         self.scans += 1
-        self._mount_rel = self._relative(dirs[-1])
         cells: list[tuple[int, int, bool]] = []
         for d in dirs:
             cells.extend(self._ray(d, reply.blocked[d], reply.range_cm[d]))

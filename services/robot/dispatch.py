@@ -22,7 +22,7 @@ def primitive_for(motion: Motion, request: NavRequest) -> Step:
         return motion.center()
     if request.op is NavOp.SCAN:
         return motion.scan(request.directions or SEED_SCAN_ORDER, request.settle_s,
-                           request.window_s)
+                           request.window_s, request.settle_deg)
     raise ValueError(f"no primitive for {request.op.value!r}")
 
 

@@ -41,6 +41,9 @@ class MotionParams:
     mount_tol_rad: float = math.radians(2.5)
     mount_timeout_s: float = 4.0
     scan_settle_s: float = 2.0            # the seed: wait 2 s for the mount to settle
+    mount_spring_hz: float = 3.0          # the sonar head's coupling: how it rings (mount_ring.py)
+    mount_damping: float = 0.12
+    mount_arm_m: float = 0.1
     scan_window_s: float = 1.0            # the seed: then sample for 1 s
     scan_sample_s: float = 0.05
     scan_min_readings: int = 3            # however slow the link, at least this many per direction

@@ -29,9 +29,11 @@ on a real brick. ``services.robot.drive`` drives them.
 - ``center()``: face N, drive to the line, back to the middle; the same
   facing E; restore the heading (the seed's 2.3.4).
 - ``scan(directions)``: turn the sonar to each absolute direction, wait for
-  the mount to settle (seed: 2 s), sample for a window (seed: 1 s), keep the
-  minimum: below ``cone_distance_cm`` a cone stands in the adjacent cell
-  (the seed's findCones, S, E, N, W by default).
+  the mount to settle (seed: 2 s; or, given a tolerance, as long as the
+  model of the head's ringing says, ``services.robot.mount_ring``), sample
+  for a window (seed: 1 s), keep the minimum: below ``cone_distance_cm`` a
+  cone stands in the adjacent cell (the seed's findCones, S, E, N, W by
+  default).
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from services.robot.guard import AdvanceGuard
 from services.robot.hardware import Hardware, Reading
 from services.robot.line_squaring import Edge, Sample, crossing, heading_error
 from services.robot.motion_params import MotionParams
+from services.robot.mount_ring import RATE_WINDOW_S, MountRing
 from services.robot.odometry import Odometry, OdometryCalibration, wrap_rad
 from services.robot.pose_history import Pose, PoseHistory, along
 
@@ -157,6 +160,9 @@ class Motion:
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
+        self.ring = MountRing(p.mount_spring_hz, p.mount_damping, p.mount_arm_m)
+        self._driven_m = 0.0  # by raw odometry, forwards and back
+        self.settled_s: dict[Heading, float] = {}  # the last scan's settle, per direction
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
@@ -174,6 +180,8 @@ class Motion:
         left, right = self.hw.wheel_tachos_deg()
         self.odom.update(t, left, right)
         self.est.update(t, left, right)
+        self._driven_m += self.odom.last_step_m
+        self.ring.observe(t, self.mount_rad, self.odom.yaw_rad, self._driven_m)
         self.calibration.moved(self.est.last_turn_rad, self.est.last_step_m)
         turned, driven = self.calibration.since_fix()
         self.history.add(Pose(t, self.est.x_m, self.est.y_m, self.est.yaw_rad, turned, driven))
@@ -812,20 +820,40 @@ class Motion:
         if abs(self.mount_target_rad - self.mount_rad) > p.mount_tol_rad:
             raise MotionError(NavError.FAULT, "the sonar mount did not reach its target")
 
+    def _rung_down(self, tol_rad: float) -> Generator[None, None, None]:
+        """Wait until the head rings within ``tol_rad``, by the model fed with tachos read
+        since now (a mount or body still coming to rest after them is a kick still to come)."""
+        since = self.hw.now() + RATE_WINDOW_S
+        end = since + self.params.mount_timeout_s
+        while self.hw.tacho_time_s() < since or self.ring.amplitude_rad(self.hw.now()) > tol_rad:
+            if self.hw.now() > end:
+                return  # it will not settle by the model: sample anyway, as the seed would
+            yield from self._period()
+
     def scan(self, directions: Iterable[Heading] = SEED_SCAN_ORDER,
-             settle_s: float | None = None, window_s: float | None = None) -> Step:
-        """Look at each absolute direction; per direction: cone or not, and the minimum range."""
+             settle_s: float | None = None, window_s: float | None = None,
+             settle_deg: float | None = None) -> Step:
+        """Look at each absolute direction; per direction: cone or not, and the minimum range.
+
+        Before sampling each direction it waits ``settle_s`` (the seed's 2 s by
+        default), or with ``settle_deg`` until the head rings within that."""
         p = self.params
         settle = p.scan_settle_s if settle_s is None else settle_s
         window = p.scan_window_s if window_s is None else window_s
         blocked: dict[Heading, bool] = {}
         ranges: dict[Heading, int] = {}
+        self.settled_s = {}
         for d in directions:
             rel = wrap_rad(d.yaw_rad - self.est.yaw_rad)
             if rel >= math.pi - 1e-6:
                 rel = -math.pi
             yield from self.point_mount(rel)
-            yield from self._wait(settle)
+            pointed = self.hw.now()
+            if settle_deg is None:
+                yield from self._wait(settle)
+            else:
+                yield from self._rung_down(math.radians(settle_deg))
+            self.settled_s[d] = self.hw.now() - pointed
             low = 255
             end = self.hw.now() + window - 1e-9
             readings = 0

@@ -32,39 +32,26 @@ from services.robot.hardware import Reading
 from services.robot.motion_params import MotionParams
 from services.robot.nxt_backend import BrickLost, NxtHardware, socket_connector
 from services.robot.primitives import Motion
-from services.virtual_brick.brick_server import VirtualBrick
 from services.virtual_brick.brick_world import BrickWorld
+from services.virtual_brick.local import LocalBrick
 from tests.support.nav import letters, nav_payload
 
 REPO = Path(__file__).resolve().parents[2]
 SEED_MAP = load_map(REPO / "config/mappa.yaml")
 
 
-class BrickThread:
+def _brick(port: int = 0, seed: int = 1, left_running: int = 0, spec: MapSpec = SEED_MAP,
+           params: SimParams = SimParams()) -> LocalBrick:
     """A virtual brick in this process, on a free port."""
-
-    def __init__(self, port: int = 0, seed: int = 1, left_running: int = 0,
-                 spec: MapSpec = SEED_MAP, params: SimParams = SimParams()) -> None:
-        self.world = BrickWorld(Simulator(spec, params, seed=seed), RobotConfig())
-        if left_running:  # a brick whose left motor still runs from before
-            self.world.firmware.set_output_state(1, left_running, 0x01, 0, 0, 0x20, 0, 0.0)
-        self.brick = VirtualBrick(self.world, port=port)
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self.brick.run, args=(self.stop,), daemon=True)
-        self.thread.start()
-        assert self.brick.listening.wait(10), "the virtual brick did not listen"
-        assert self.brick.address is not None
-        self.port = self.brick.address[1]
-
-    def close(self) -> None:
-        self.stop.set()
-        self.thread.join(5)
-        self.brick.close()
+    world = BrickWorld(Simulator(spec, params, seed=seed), RobotConfig())
+    if left_running:  # a brick whose left motor still runs from before
+        world.firmware.set_output_state(1, left_running, 0x01, 0, 0, 0x20, 0, 0.0)
+    return LocalBrick(world=world, port=port)
 
 
 @pytest.fixture
-def brick() -> Iterator[BrickThread]:
-    b = BrickThread()
+def brick() -> Iterator[LocalBrick]:
+    b = _brick()
     yield b
     b.close()
 
@@ -120,7 +107,7 @@ def _find(port: int):
                             server_port=port, name="gridnav-vnxt")
 
 
-def test_plain_nxt_python_reads_the_virtual_world(brick: BrickThread) -> None:
+def test_plain_nxt_python_reads_the_virtual_world(brick: LocalBrick) -> None:
     import nxt.motor
     import nxt.sensor
     import nxt.sensor.generic
@@ -148,7 +135,7 @@ def test_plain_nxt_python_reads_the_virtual_world(brick: BrickThread) -> None:
         b.close()
 
 
-def test_stream_splitting_and_unknown_opcodes(brick: BrickThread) -> None:
+def test_stream_splitting_and_unknown_opcodes(brick: LocalBrick) -> None:
     with socket.create_connection(("127.0.0.1", brick.port), timeout=5) as s:
         s.sendall(b"\x98")
         assert s.recv(16) == b"usb"
@@ -164,7 +151,7 @@ def test_stream_splitting_and_unknown_opcodes(brick: BrickThread) -> None:
         s.sendall(b"\x99")
 
 
-def test_backend_through_nxt_python(brick: BrickThread) -> None:
+def test_backend_through_nxt_python(brick: LocalBrick) -> None:
     hw = NxtHardware(socket_connector(f"127.0.0.1:{brick.port}"), RobotConfig(),
                      connect_timeout_s=10)
     try:
@@ -191,9 +178,9 @@ def test_backend_through_nxt_python(brick: BrickThread) -> None:
     wait_for(lambda: _still(brick.world), 5, what="all motors off")
 
 
-def _motion_on_a_brick(spec: MapSpec) -> tuple[BrickThread, NxtHardware, Motion]:
+def _motion_on_a_brick(spec: MapSpec) -> tuple[LocalBrick, NxtHardware, Motion]:
     """The primitives on NxtHardware, driving an in-process virtual brick of ``spec`` (noise off)."""
-    brick = BrickThread(spec=spec, params=SimParams().quiet())
+    brick = _brick(spec=spec, params=SimParams().quiet())
     hw = NxtHardware(socket_connector(f"127.0.0.1:{brick.port}"), RobotConfig(),
                      connect_timeout_s=10)
     hw.open()
@@ -248,7 +235,7 @@ def test_a_reading_is_taken_after_it_is_asked_for() -> None:
 
 
 def test_a_lost_brick_stops_the_command_and_a_restarted_one_is_picked_up() -> None:
-    first = BrickThread()
+    first = _brick()
     port = first.port
     hw = NxtHardware(socket_connector(f"127.0.0.1:{port}"), RobotConfig(), connect_timeout_s=10)
     second = None
@@ -261,7 +248,7 @@ def test_a_lost_brick_stops_the_command_and_a_restarted_one_is_picked_up() -> No
         wait_for(lambda: hw.link == "lost", 10, what="the loss to be noticed")
         with pytest.raises(BrickLost):
             hw.tick(0.02)
-        second = BrickThread(port=port, left_running=70)  # back on the same port, still driving
+        second = _brick(port=port, left_running=70)  # back on the same port, still driving
         wait_for(lambda: hw.link == "connected", 15, what="the reconnect")
         wait_for(lambda: _told_to_stop(second.world), 5,
                  what="the motors stopped on reconnect")

@@ -117,6 +117,7 @@ def test_nav_cmd_requests_are_checked() -> None:
 
     assert request(op="rotate", heading="e").heading is Heading.E  # typed by hand: lower case
     assert request(op="advance", guard=True).guard
+    assert request(op="scan", settle_deg=6).settle_deg == 6.0
     assert request(op="scan").directions is None  # the robot's default: the seed's S, E, N, W
     assert request(op="advance", to=[6, 4]).to == (6, 4) and request(op="advance").to is None
     for fields, why in (({"op": "fly"}, "expected one of rotate, advance"),
@@ -126,6 +127,9 @@ def test_nav_cmd_requests_are_checked() -> None:
                         ({"op": "scan", "directions": ["N"] * 9}, "directions"),
                         ({"op": "scan", "settle_s": -1.0}, "settle_s"),
                         ({"op": "scan", "window_s": 31}, "window_s"),
+                        ({"op": "scan", "settle_deg": 0.0}, "settle_deg"),
+                        ({"op": "scan", "settle_deg": 90}, "settle_deg"),
+                        ({"op": "scan", "settle_deg": 3, "settle_s": 1}, "one or the other"),
                         ({"op": "advance", "to": [6]}, "NavRequest.to"),
                         ({"op": "advance", "to": "far"}, "NavRequest.to"),
                         ({"op": "stop", "id": [1]}, "NavRequest.id"),
