@@ -25,6 +25,7 @@ def test_shipped_config_is_the_defaults() -> None:
     ("ports: {ultrasonic: 3}\n", "ports: the light and ultrasonic sensors share a port"),
     ("geometry: {wheel_radius_m: 2}\n", "geometry.wheel_radius_m: must be between 0.005 and 0.2"),
     ("gears: {left_sign: 2}\n", "gears.left_sign: must be 1 or -1, got 2"),
+    ("mount: {mount_damping: 1.5}\n", "mount.mount_damping: must be between 0.02 and 0.9"),
     ("thresholds: {line_level: 48.5}\n", "thresholds.line_level: must be an integer, got 48.5"),
     ("thresholds: {cone_distanc_cm: 40}\n",
      "thresholds.cone_distanc_cm: unknown key (did you mean 'cone_distance_cm'?)"),
