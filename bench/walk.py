@@ -132,8 +132,11 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
             worst_cm = max(worst_cm, 100.0 * math.hypot(dx, dy))
             yaw_deg = abs(math.degrees(wrap_rad(yaw - heading.yaw_rad)))
             if verbose:
+                along, cross = (dx, dy) if heading.dx else (dy, dx)
+                along *= heading.dx or heading.dy
                 print(f"     move {move:>3} to {to} facing {heading.value}: "
-                      f"{100 * math.hypot(dx, dy):4.1f} cm, {yaw_deg:4.1f} deg off, "
+                      f"{100 * along:+5.1f} cm ahead, {100 * cross:+5.1f} across, "
+                      f"{yaw_deg:4.1f} deg off, "
                       f"t {robot.hw.now() - t0:6.1f} s{', squared' if moved.squared else ''}",
                       flush=True)
             worst_deg = max(worst_deg, yaw_deg)

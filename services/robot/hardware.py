@@ -57,6 +57,7 @@ class Hardware(Protocol):
 
         The firmware stops each motor at its angle by itself (a tacho limit),
         however slow the link; it overshoots by what the wheel still carries.
+        A straight move (:func:`straight_move`) runs the two in step (SYNC).
         """
 
     def wheels_moving(self) -> bool:
@@ -106,3 +107,9 @@ class Hardware(Protocol):
 
     def faults(self) -> tuple[str, ...]:
         """Faults detected since start (the simulator's collisions); () on hardware."""
+
+
+def straight_move(left_deg: float, right_deg: float) -> bool:
+    """A wheel move that drives straight: the brick keeps such wheels in step (SYNC), or each
+    wheel's own start and stop would turn the robot off its way (~6 deg at full power)."""
+    return abs(left_deg - right_deg) < 0.5 and abs(left_deg) >= 0.5

@@ -35,7 +35,7 @@ from typing import Any, Callable
 
 from common.errors import ConfigError, GridnavError
 from common.robot_config import RobotConfig
-from services.robot.hardware import Reading
+from services.robot.hardware import Reading, straight_move
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +46,7 @@ SEARCH_KEEP_S = 0.1       # a sensor asked for this recently is read on, every c
 PACE_PROBES = 3           # tacho reads timed at connection, for the link's first pace
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
+OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
 
 
 class BrickLost(GridnavError):
@@ -335,15 +336,11 @@ class NxtHardware:
         raw = list(self._raw)
         idle = mount_idle = True
         sent_seq, mount_sent_seq = self._move_sent_seq, self._mount_sent_seq
-        brick = parts["brick"]
         read_at = [0.0, 0.0, 0.0]
-        for i in ports:
-            # GET_OUTPUT_STATE: the tacho and the run state, in one telegram.
-            sent = self.now()
-            state = brick.get_output_state(parts["ports"][i])
-            read_at[i] = 0.5 * (sent + self.now())
-            raw[i] = state[7]
-            if state[5].value != 0:  # RunState.IDLE is 0x00
+        for i, (run_state, tacho, at) in zip(ports, self._output_states(
+                parts["brick"], [parts["ports"][i] for i in ports])):
+            raw[i], read_at[i] = tacho, at
+            if run_state != 0:  # RunState.IDLE is 0x00
                 if i < 2:
                     idle = False
                 else:
@@ -356,16 +353,63 @@ class NxtHardware:
                 self._mount_done_seq = max(self._mount_done_seq, mount_sent_seq)
         self._raw = (raw[0], raw[1], raw[2])
         self._tachos = tuple(n + o for n, o in zip(self._convert(self._raw), self._offset))  # type: ignore
-        # The two wheels were read a round trip apart (over Bluetooth ~0.12 s): while they
-        # turn fast the pair shows a turn that is not there, so on such a link the wheels
-        # are left to the firmware while they move (synced drives, tacho-limited moves),
-        # and odometry is right again once they stand still.
+        # The two wheels are read one telegram apart (over Bluetooth ~30 ms; one after the
+        # other's reply, a round trip, was ~0.12 s): while they turn fast the pair shows a
+        # turn that is not there, so on such a link the wheels are left to the firmware
+        # while they move (synced drives, tacho-limited moves), and odometry is right
+        # again once they stand still.
         t = 0.5 * (read_at[0] + read_at[1])
         gap = t - self._tacho_t
         if pace and 0.0 < gap < 2.0:
             self._tacho_interval = gap if not self._tacho_interval else \
                 0.8 * self._tacho_interval + 0.2 * gap
         self._tacho_t = t
+
+    def _output_states(self, brick: Any, ports: list[Any]) -> list[tuple[int, int, float]]:
+        """GET_OUTPUT_STATE of each port: its run state, tacho count and when it was read.
+
+        The requests go out together and the replies are read after: the brick answers
+        each as it arrives, so the ports are read one telegram apart, not a round trip
+        apart (nxt-python's ``get_output_state`` waits for each reply before it asks
+        again). Only on a slow link (Bluetooth), where a round trip is ~0.12 s: a
+        stream that carries telegrams both ways at once, which is what pays for it.
+        The telegram layout is nxt-python's; its socket and lock are private, so a
+        Brick without them is asked the plain way."""
+        sock, lock = getattr(brick, "_sock", None), getattr(brick, "_lock", None)
+        if sock is None or lock is None or len(ports) < 2 or self._tacho_interval <= SLOW_LINK_S:
+            out = []
+            for port in ports:
+                sent = self.now()
+                state = brick.get_output_state(port)
+                out.append((state[5].value, state[7], 0.5 * (sent + self.now())))
+            return out
+        from nxt.telegram import Opcode, Telegram
+
+        out = []
+        with lock:
+            sent = self.now()
+            for port in ports:
+                request = Telegram(Opcode.DIRECT_GET_OUT_STATE)
+                request.add_u8(port.value)
+                sock.send(request.to_bytes())
+            # nxt-server's socket has no framing: one recv may hold several replies, or part
+            # of one. Each is OUT_STATE_REPLY bytes long.
+            received = b""
+            for k in range(len(ports)):
+                while len(received) < (k + 1) * OUT_STATE_REPLY:
+                    received += sock.recv()
+                pkt = received[k * OUT_STATE_REPLY:(k + 1) * OUT_STATE_REPLY]
+                reply = Telegram(opcode=Opcode.DIRECT_GET_OUT_STATE, pkt=pkt)
+                reply.check_status()
+                reply.parse_u8()  # port
+                reply.parse_s8()  # power
+                reply.parse_u8()  # mode
+                reply.parse_u8()  # regulation
+                reply.parse_s8()  # turn ratio
+                run_state = reply.parse_u8()
+                reply.parse_u32()  # tacho limit
+                out.append((run_state, reply.parse_s32(), 0.5 * (sent + self.now())))
+        return out
 
     def _forget_wishes(self) -> None:
         with self._lock:
@@ -395,11 +439,14 @@ class NxtHardware:
         elif sync is None:
             self._sync_sent = None
         if move is not None and move[3] != self._move_sent_seq:
-            # One telegram a wheel: the firmware drives it to its angle, then brakes.
+            # One telegram a wheel: the firmware drives it to its angle, then brakes; a
+            # straight move in step (SYNC), or the wheels' own starts turn it on its way.
+            regulation = m.RegulationMode.SYNC if straight_move(move[0], move[1]) and \
+                c.left_sign == c.right_sign else m.RegulationMode.SPEED
             for i in (0, 1):
                 deg = move[i] * signs[i]
                 _run_regulated(parts["brick"], wheels[i], move[2] if deg >= 0 else -move[2],
-                               m.RegulationMode.SPEED, int(round(abs(deg) * c.wheel_ratio)))
+                               regulation, int(round(abs(deg) * c.wheel_ratio)))
                 self._sent[i] = MOVING
             self._move_sent_seq = move[3]
         if mount_move is not None and mount_move[2] != self._mount_sent_seq:

@@ -9,7 +9,7 @@ from typing import Any
 from common.simworld import Simulator
 from common.simworld.firmware import (MODE_BRAKE, MODE_ON, MODE_REGULATED, OutputFirmware,
                                       Regulation, RunState)
-from services.robot.hardware import Reading
+from services.robot.hardware import Reading, straight_move
 
 
 class SimBackend(Simulator):
@@ -44,12 +44,13 @@ class SimBackend(Simulator):
         super().stop_all()
 
     def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
+        straight = straight_move(left_deg, right_deg)
         for i, deg in enumerate((left_deg, right_deg)):
             self._firmware.set_output_state(
                 i, power if deg >= 0 else -power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
-                Regulation.SPEED, 0, RunState.RUNNING, int(round(abs(deg))),
-                self.state.tacho_deg[i])
-        self._moving, self._synced = True, False
+                Regulation.SYNC if straight else Regulation.SPEED, 0, RunState.RUNNING,
+                int(round(abs(deg))), self.state.tacho_deg[i])
+        self._moving, self._synced = True, straight
 
     def wheels_moving(self) -> bool:
         return self._moving

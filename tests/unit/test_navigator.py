@@ -169,7 +169,7 @@ def test_a_cone_put_on_the_corridor_ahead(strategy: str) -> None:
 def test_guarded_advance_catches_a_cone_appearing_mid_move() -> None:
     # The cone lands in the next cell while the robot is driving into it.
     spec = parse_map("size: {rows: 3, cols: 6}\nstart: [0, 1]\ngoal: [5, 1]\nunknown_map: true\n"
-                     "events: [{t: 1.7, add: [1, 1]}]\n")
+                     "events: [{t: 1.3, add: [1, 1]}]\n")  # mid-move (1.1-1.5 s)
     result, sim, _ = mission(spec, "fast")
     assert result.reached and sim.faults() == ()
     assert result.blocked_moves == 1  # the guard, not a scan, saw it
