@@ -40,12 +40,13 @@ from services.robot.hardware import Reading, straight_move
 logger = logging.getLogger(__name__)
 
 RECONNECT_S = (0.2, 5.0)  # first and longest wait between connection attempts
-TACHO_EVERY_WHILE_LIGHT = 3  # on a slow link, while the light is waited for, tachos every Nth cycle
 SLOW_LINK_S = 0.06        # a cycle slower than this: Bluetooth-like, every telegram counts
 SEARCH_KEEP_S = 0.1       # a sensor asked for this recently is read on, every cycle
 PACE_PROBES = 3           # tacho reads timed at connection, for the link's first pace
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
+IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state, 4 values
+BATCH_SLACK_S = 0.04      # a batched reply later than its place in the batch: it came late
 OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
 
 
@@ -72,6 +73,7 @@ class NxtHardware:
         self._sync: int | None = None       # both wheels synced by the firmware at this power
         self._sync_sent: int | None = None  # the synced power the brick was last told
         self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
+        self._rt_min = math.inf             # the quickest batch's first round trip [s]
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
         # the move the brick has started, and the last one it reported done.
         self._move: tuple[float, float, int, int] | None = None
@@ -289,29 +291,29 @@ class NxtHardware:
 
         Every telegram costs a round trip (10-20 ms over USB, 100-150 ms over
         Bluetooth), so a cycle asks only for what is needed: the mount's tacho
-        while the mount moves, and on a slow link, while a primitive waits for
-        the light (a line search), the light every cycle and the wheels'
-        tachos every third; the pose between two tacho reads is interpolated.
+        while the mount moves, the light and the sonar while a primitive waits
+        for them. On a slow link the light and the tachos are asked for in one
+        batch (:meth:`_batch`): the pose a light reading is placed at comes from
+        tachos read with it, not interpolated over half a second.
         """
         period = 1.0 / self.cfg.tacho_hz
         sensors = {"light": lambda: round(parts["light"].get_lightness() / 10.23),
                    "sonar": lambda: int(parts["sonar"].get_distance())}
-        cycle = 0
         while not self._stop.is_set():
             start = time.monotonic()
             self._send_motors(parts)
             light = self._is_wanted("light")
-            slow = self._tacho_interval > SLOW_LINK_S  # telegrams are dear: light first
-            if not (light and slow) or cycle % TACHO_EVERY_WHILE_LIGHT == 0:
-                # The pace the primitives steer by is the ordinary cycle's, not a line search's.
-                self._read_tachos(parts, pace=not light)
+            batched = light and self._tacho_interval > SLOW_LINK_S and _batchable(parts["brick"])
+            # The pace the primitives steer by is the ordinary cycle's, not a line search's.
+            self._read_tachos(parts, pace=not light, light=batched)
             for sensor, read in sensors.items():
+                if sensor == "light" and batched:
+                    continue
                 if self._is_wanted(sensor):  # a primitive waits for a reading newer than the last
                     asked = self.now()
                     value = read()
                     with self._lock:
                         self._readings[sensor] = Reading(value, asked, 0.5 * (asked + self.now()))
-            cycle += 1
             self._wake.wait(max(0.0, period - (time.monotonic() - start)))
             self._wake.clear()
         self._safe_stop(parts)
@@ -326,9 +328,10 @@ class NxtHardware:
             return self._wanted[sensor] > (have.asked_s if have else -math.inf) or \
                 self.now() - self._asked_at[sensor] < SEARCH_KEEP_S
 
-    def _read_tachos(self, parts: dict[str, Any], pace: bool = True) -> None:
+    def _read_tachos(self, parts: dict[str, Any], pace: bool = True, light: bool = False) -> None:
         """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
-        the interval since the last read into :meth:`tacho_interval_s`."""
+        the interval since the last read into :meth:`tacho_interval_s`; ``light``: the light
+        sensor in the same batch."""
         with self._lock:
             if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
@@ -337,8 +340,17 @@ class NxtHardware:
         idle = mount_idle = True
         sent_seq, mount_sent_seq = self._move_sent_seq, self._mount_sent_seq
         read_at = [0.0, 0.0, 0.0]
-        for i, (run_state, tacho, at) in zip(ports, self._output_states(
-                parts["brick"], [parts["ports"][i] for i in ports])):
+        brick = parts["brick"]
+        motors = [parts["ports"][i] for i in ports]
+        if light or (self._tacho_interval > SLOW_LINK_S and _batchable(brick)):
+            states = self._batch(brick, motors, light)
+        else:
+            states = []
+            for port in motors:
+                sent = self.now()
+                state = brick.get_output_state(port)
+                states.append((state[5].value, state[7], 0.5 * (sent + self.now())))
+        for i, (run_state, tacho, at) in zip(ports, states):
             raw[i], read_at[i] = tacho, at
             if run_state != 0:  # RunState.IDLE is 0x00
                 if i < 2:
@@ -365,50 +377,65 @@ class NxtHardware:
                 0.8 * self._tacho_interval + 0.2 * gap
         self._tacho_t = t
 
-    def _output_states(self, brick: Any, ports: list[Any]) -> list[tuple[int, int, float]]:
-        """GET_OUTPUT_STATE of each port: its run state, tacho count and when it was read.
+    def _batch(self, brick: Any, motors: list[Any], light: bool) -> list[tuple[int, int, float]]:
+        """GET_OUTPUT_STATE of each motor (its run state, tacho count and when it was read),
+        after the light's GET_INPUT_VALUES if ``light``, as one batch; the light's reading is
+        kept as the owner keeps any.
 
-        The requests go out together and the replies are read after: the brick answers
-        each as it arrives, so the ports are read one telegram apart, not a round trip
-        apart (nxt-python's ``get_output_state`` waits for each reply before it asks
-        again). Only on a slow link (Bluetooth), where a round trip is ~0.12 s: a
-        stream that carries telegrams both ways at once, which is what pays for it.
-        The telegram layout is nxt-python's; its socket and lock are private, so a
-        Brick without them is asked the plain way."""
-        sock, lock = getattr(brick, "_sock", None), getattr(brick, "_lock", None)
-        if sock is None or lock is None or len(ports) < 2 or self._tacho_interval <= SLOW_LINK_S:
-            out = []
-            for port in ports:
-                sent = self.now()
-                state = brick.get_output_state(port)
-                out.append((state[5].value, state[7], 0.5 * (sent + self.now())))
-            return out
+        The requests go out together and the replies are read after: the brick
+        answers each as it arrives, so they are read one telegram apart, not a
+        round trip apart (nxt-python's calls wait for each reply before they ask
+        again): over Bluetooth the two wheels ~30 ms apart, not ~0.12 s, which at
+        speed showed ~8 deg turns that were not there. Each reply is placed at
+        its arrival less half the quickest round trip, but never later than its
+        place in the batch allows: a reply that comes late (Bluetooth, now and
+        then, by a quarter of a second) was read when the others were. Only on
+        a slow link. The telegram layout is nxt-python's; its socket and lock are
+        private, so a Brick without them is asked the plain way (``_batchable``).
+        """
         from nxt.telegram import Opcode, Telegram
 
-        out = []
+        sock, lock = brick._sock, brick._lock
+        asks = ([(Opcode.DIRECT_GET_IN_VALS, self.cfg.light - 1, IN_VALUES_REPLY)] if light else []) \
+            + [(Opcode.DIRECT_GET_OUT_STATE, m.value, OUT_STATE_REPLY) for m in motors]
+        out: list[tuple[int, int, float]] = []
         with lock:
             sent = self.now()
-            for port in ports:
-                request = Telegram(Opcode.DIRECT_GET_OUT_STATE)
-                request.add_u8(port.value)
+            for opcode, port, _ in asks:
+                request = Telegram(opcode)
+                request.add_u8(port)
                 sock.send(request.to_bytes())
             # nxt-server's socket has no framing: one recv may hold several replies, or part
-            # of one. Each is OUT_STATE_REPLY bytes long.
-            received = b""
-            for k in range(len(ports)):
-                while len(received) < (k + 1) * OUT_STATE_REPLY:
-                    received += sock.recv()
-                pkt = received[k * OUT_STATE_REPLY:(k + 1) * OUT_STATE_REPLY]
-                reply = Telegram(opcode=Opcode.DIRECT_GET_OUT_STATE, pkt=pkt)
+            # of one; each has its opcode's length.
+            received, at = b"", 0
+            for k, (opcode, _, size) in enumerate(asks):
+                while len(received) < at + size:
+                    more = sock.recv()
+                    if not more:  # the brick, or the server in front of it, went away
+                        raise ConnectionError("the link closed mid-reply")
+                    received += more
+                came = self.now()
+                if k == 0:
+                    self._rt_min = min(self._rt_min, came - sent)
+                half = 0.5 * self._rt_min
+                read = max(sent, min(came - half, sent + half + (k + 1) * BATCH_SLACK_S))
+                reply = Telegram(opcode=opcode, pkt=received[at:at + size])
+                at += size
                 reply.check_status()
                 reply.parse_u8()  # port
-                reply.parse_s8()  # power
-                reply.parse_u8()  # mode
-                reply.parse_u8()  # regulation
-                reply.parse_s8()  # turn ratio
+                if opcode is Opcode.DIRECT_GET_IN_VALS:
+                    valid = reply.parse_bool()
+                    reply.parse_bool(), reply.parse_u8(), reply.parse_u8()  # calibrated, type, mode
+                    reply.parse_u16(), reply.parse_u16()  # raw, normalized
+                    scaled = reply.parse_s16()
+                    if valid:  # right after its mode was set the brick says not yet
+                        with self._lock:
+                            self._readings["light"] = Reading(round(scaled / 10.23), sent, read)
+                    continue
+                reply.parse_s8(), reply.parse_u8(), reply.parse_u8(), reply.parse_s8()
                 run_state = reply.parse_u8()
                 reply.parse_u32()  # tacho limit
-                out.append((run_state, reply.parse_s32(), 0.5 * (sent + self.now())))
+                out.append((run_state, reply.parse_s32(), read))
         return out
 
     def _forget_wishes(self) -> None:
@@ -509,6 +536,11 @@ def _run_regulated(brick: Any, port: str, power: int, regulation: Any, limit_deg
 
 
 MOVING = object()  # a wheel's last telegram was a move: any plain power differs from it
+
+
+def _batchable(brick: Any) -> bool:
+    """An nxt-python Brick whose socket and lock a batch can use (private: the pinned version's)."""
+    return getattr(brick, "_sock", None) is not None and getattr(brick, "_lock", None) is not None
 
 
 def _clamp(power: int) -> int:

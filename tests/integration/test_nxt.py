@@ -208,6 +208,35 @@ def test_a_scan_reads_each_direction_afresh() -> None:
         brick.close()
 
 
+def test_over_bluetooth_the_two_wheels_are_read_together() -> None:
+    """The firmware keeps a synced pair in step; the tachos must show it while they turn.
+
+    Read one after the other's reply (a Bluetooth round trip, ~0.12 s), the
+    pair differed by ~35 degrees at 0.15 m/s: turns that were not there.
+    """
+    spec = parse_map("size: {rows: 2, cols: 8}\nstart: [0, 0]\ngoal: [7, 0]\n")
+    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0),
+                       link="bluetooth")
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    hw.open()
+    try:
+        hw.drive_synced(30)
+        start = hw.now()
+        gaps: list[int] = []
+        seen = hw.tacho_time_s()
+        while hw.now() < start + 2.5:
+            hw.tick(0.02)
+            if hw.tacho_time_s() > seen and hw.now() > start + 0.5:  # at speed
+                seen = hw.tacho_time_s()
+                left, right = hw.wheel_tachos_deg()
+                gaps.append(right - left)
+        assert len(gaps) >= 5 and hw.wheel_tachos_deg()[0] > 200, gaps  # it drove
+        assert max(abs(g) for g in gaps) < 15, gaps
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_a_reading_is_taken_after_it_is_asked_for() -> None:
     """After a pause, the light reads the floor under it now, not the line it last saw.
 
@@ -338,6 +367,21 @@ def test_the_seeds_known_map_over_usb(ns: str, tmp_path: Path) -> None:
     assert body["reached"] and len(body["path"]) == 10 and body["scans"] == 0  # planned, followed
     assert not {tuple(c) for c in body["path"]} & set(spec.cones())
     assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0  # the world agrees
+
+
+def test_the_seeds_unknown_map_with_fast_over_bluetooth(ns: str, tmp_path: Path) -> None:
+    """The seed's mission over an emulated Bluetooth link (100-140 ms a round trip, now and
+    then a reply a quarter of a second late), in real time (~2.5 min); checked against the
+    world's truth: the goal reached where the world has the robot, no collision, and every
+    cone the map learnt is a real one."""
+    spec = load_map(REPO / "config/mappa.yaml")
+    body = _virtual_nxt_mission("config/mappa.yaml", "bluetooth", ns, tmp_path, 480,
+                                "--strategy", "fast")
+    assert body["reached"] and body["scans"] > 0
+    assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0  # the world agrees
+    found = {tuple(c) for c in body["known_obstacles"]}
+    assert found and found <= set(spec.cones()), found
+    assert not {tuple(c) for c in body["path"]} & set(spec.cones())
 
 
 def test_a_virtual_brick_mission_reports_the_worlds_collisions(ns: str, tmp_path: Path) -> None:
