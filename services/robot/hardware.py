@@ -70,10 +70,11 @@ class Hardware(Protocol):
     def mount_moving(self) -> bool:
         """A move_mount is still under way, as last heard from the brick."""
 
-    def drive_synced(self, power: int) -> None:
+    def drive_synced(self, power: int, turn: int = 0) -> None:
         """Both wheels at ``power`` (negative: back), kept in step by the brick's firmware
-        (SYNC regulation), until the next wheel command: straight without a steering loop,
-        where the tachos come too late for one."""
+        (SYNC regulation), until the next wheel command: straight without a fast steering
+        loop, where the tachos come too late for one. ``turn`` (-100..100, positive to the
+        left) is the firmware's turn ratio: one wheel at (1 - |turn| / 50) of the other."""
 
     def wheel_tachos_deg(self) -> tuple[int, int]:
         """Left and right wheel motor tachos [deg], forward positive."""

@@ -70,8 +70,9 @@ class NxtHardware:
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
         self._tacho_t = 0.0                 # when they were read [s, this backend's time]
         self._raw = (0, 0, 0)               # the motors' own counts, as last read
-        self._sync: int | None = None       # both wheels synced by the firmware at this power
-        self._sync_sent: int | None = None  # the synced power the brick was last told
+        # Both wheels synced by the firmware at (power, turn); what the brick was last told.
+        self._sync: tuple[int, int] | None = None
+        self._sync_sent: tuple[int, int] | None = None
         self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
         self._rt_min = math.inf             # the quickest batch's first round trip [s]
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
@@ -137,11 +138,11 @@ class NxtHardware:
             self._move = (left_deg, right_deg, _clamp(power), self._move_seq)
         self._wake.set()
 
-    def drive_synced(self, power: int) -> None:
+    def drive_synced(self, power: int, turn: int = 0) -> None:
         with self._lock:
             self._want[0] = self._want[1] = 0
             self._move = None
-            self._sync = _clamp(power)
+            self._sync = (_clamp(power), _clamp(turn))
         self._wake.set()
 
     def wheels_moving(self) -> bool:
@@ -458,9 +459,13 @@ class NxtHardware:
         signs = (c.left_sign, c.right_sign, c.mount_sign)
         wheels = (c.left_wheel, c.right_wheel)
         if sync is not None and sync != self._sync_sent:
-            # One telegram a wheel; the firmware then keeps the two in step by itself.
+            # One telegram a wheel; the firmware then keeps the two in step by itself. Its
+            # turn ratio slows the port after the lower one when positive (NXT convention).
+            power, turn = sync
+            left_first = m.Port[wheels[0]].value < m.Port[wheels[1]].value
             for i in (0, 1):
-                _run_regulated(parts["brick"], wheels[i], sync * signs[i], m.RegulationMode.SYNC)
+                _run_regulated(parts["brick"], wheels[i], power * signs[i], m.RegulationMode.SYNC,
+                               turn_ratio=-turn if left_first else turn)
                 self._sent[i] = MOVING
             self._sync_sent = sync
         elif sync is None:
@@ -526,13 +531,14 @@ class NxtHardware:
         brick.close = lambda: None  # nxt-python closes again when collected: once is enough
 
 
-def _run_regulated(brick: Any, port: str, power: int, regulation: Any, limit_deg: int = 0) -> None:
-    """One SET_OUTPUT_STATE: run ``port`` regulated (SPEED or SYNC), braking at the end of a
-    tacho limit of ``limit_deg`` (0: until told otherwise)."""
+def _run_regulated(brick: Any, port: str, power: int, regulation: Any, limit_deg: int = 0,
+                   turn_ratio: int = 0) -> None:
+    """One SET_OUTPUT_STATE: run ``port`` regulated (SPEED or SYNC, with ``turn_ratio``),
+    braking at the end of a tacho limit of ``limit_deg`` (0: until told otherwise)."""
     import nxt.motor as m
 
     brick.set_output_state(m.Port[port], power, m.Mode.ON | m.Mode.BRAKE | m.Mode.REGULATED,
-                           regulation, 0, m.RunState.RUNNING, limit_deg)
+                           regulation, turn_ratio, m.RunState.RUNNING, limit_deg)
 
 
 MOVING = object()  # a wheel's last telegram was a move: any plain power differs from it

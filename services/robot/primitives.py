@@ -65,6 +65,8 @@ MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
 SYNC_TACHOS_S = 0.1        # tachos slower than this: straight drives synced by the firmware
+SYNC_TURN_PER_RAD = 57.0   # a synced drive's turn ratio per rad of heading error (1 per degree)
+SYNC_TURN_MAX = 5          # at most: one wheel at 90 % of the other
 STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
 CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
 CROSS_MAX_RAD = math.radians(3)
@@ -313,18 +315,18 @@ class Motion:
         middle of the row or column, as far as the estimate sees.
         """
         p = self.params
-        if self.hw.tacho_interval_s() > SYNC_TACHOS_S:
-            # Tachos this late (each wheel read a round trip after the other) show turns
-            # that are not there, and a loop steering by them swings the robot off its
-            # way: the brick keeps the wheels in step instead. The heading it leaves, the
-            # next squaring fixes.
-            self.hw.drive_synced(int(direction * power))
-            return
         axis = 1 if abs(math.cos(yaw)) > 0.5 else 0  # the coordinate across the motion
         across = (self.est.x_m, self.est.y_m)[axis] - self.cell_center(self.cell)[axis]
         left = across * (math.cos(yaw) if axis == 1 else -math.sin(yaw))  # left of the way [m]
         want = yaw - max(-CROSS_MAX_RAD, min(CROSS_MAX_RAD, CROSS_GAIN_RAD_PER_M * left * direction))
         err = wrap_rad(want - self.est.yaw_rad)
+        if self.hw.tacho_interval_s() > SYNC_TACHOS_S:
+            # Tachos this late swing a loop that steers by wheel powers from side to side:
+            # the brick keeps the wheels in step instead, and a gentle turn ratio, a step per
+            # SYNC_TURN_PER_RAD of heading error, takes out the drift of unequal wheels.
+            turn = int(round(max(-SYNC_TURN_MAX, min(SYNC_TURN_MAX, SYNC_TURN_PER_RAD * err))))
+            self.hw.drive_synced(int(direction * power), turn * direction)
+            return
         if abs(self.est.v_mps) > 0.05 and not self._lagging_tachos():
             # Learnt while driving, not while starting or stopping, and from tachos fresh
             # enough: a link's late ones show turns that are not there.
@@ -751,6 +753,10 @@ class Motion:
         if not p.learn_odometry:
             return self._turned_since_fix or self._missed_fix or \
                 self._straight_since_fix + 1 >= p.square_after_straight
+        if self._turned_since_fix and self.hw.tacho_interval_s() > SYNC_TACHOS_S:
+            # Over Bluetooth a turn ends where tachos a round trip old let it, 2-4 deg
+            # off the estimate at times, beyond what the calibration counts: square after it.
+            return True
         return self._missed_fix or \
             self.calibration.drift_sd_rad(ahead_m) > p.square_drift_sd_rad
 

@@ -69,10 +69,10 @@ class SimBackend(Simulator):
         self._mount_moving = False
         super().set_mount_power(power)
 
-    def drive_synced(self, power: int) -> None:
-        for i in (0, 1):
+    def drive_synced(self, power: int, turn: int = 0) -> None:
+        for i in (0, 1):  # the left wheel is the lower port: a positive ratio slows the right
             self._firmware.set_output_state(i, power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
-                                            Regulation.SYNC, 0, RunState.RUNNING, 0,
+                                            Regulation.SYNC, -turn, RunState.RUNNING, 0,
                                             self.state.tacho_deg[i])
         self._moving, self._synced = False, True
 
