@@ -753,10 +753,6 @@ class Motion:
         if not p.learn_odometry:
             return self._turned_since_fix or self._missed_fix or \
                 self._straight_since_fix + 1 >= p.square_after_straight
-        if self._turned_since_fix and self.hw.tacho_interval_s() > SYNC_TACHOS_S:
-            # Over Bluetooth a turn ends where tachos a round trip old let it, 2-4 deg
-            # off the estimate at times, beyond what the calibration counts: square after it.
-            return True
         return self._missed_fix or \
             self.calibration.drift_sd_rad(ahead_m) > p.square_drift_sd_rad
 
