@@ -49,8 +49,7 @@ class _Sim:
     """The walk's robot on the sim backend, on simulated time."""
 
     def __init__(self, spec, seed: int) -> None:
-        self.sim = SimBackend(spec, SimParams(), seed=seed)
-        self.hw = self.world = self.sim
+        self.hw = self.world = SimBackend(spec, SimParams(), seed=seed)
 
     def __enter__(self):
         return self

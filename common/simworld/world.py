@@ -190,7 +190,7 @@ class Simulator:
         wheels = s.wheel_radps
         if power[0] or power[1] or wheels[0] or wheels[1]:
             self._step_wheels(dt)
-        elif self._body_acc:
+        elif self._body_acc != (0.0, 0.0):  # the wheels stopped last step
             self._body_acc = (0.0, 0.0)
             self._body_rates = (0.0, 0.0)
         if self._mount_power or s.mount_motor_radps or s.head_radps or \

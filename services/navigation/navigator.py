@@ -276,11 +276,6 @@ class Navigator:
         self._seen_free.update((x, y) for x, y, blocked in cells if not blocked)
         self.grid.observe(cells)
 
-    def _relative(self, d: Heading) -> Heading:
-        """The direction ``d`` in the robot's frame, as a heading from N = ahead."""
-        order = [Heading.N, Heading.E, Heading.S, Heading.W]
-        return order[(order.index(d) - order.index(self.heading)) % 4]
-
     def _ray(self, d: Heading, blocked: bool, range_cm: int) -> list[tuple[int, int, bool]]:
         """Cells a reading along ``d`` tells about: the next one always; more with ``fast``."""
         first = d.step(self.cell)

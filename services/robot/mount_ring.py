@@ -45,8 +45,10 @@ class MountRing:
 
     def _free(self, t_s: float) -> None:
         """Ring freely from ``self.t_s`` to ``t_s``."""
-        if self.t_s is None or t_s <= self.t_s:
-            self.t_s = t_s if self.t_s is None else self.t_s
+        if self.t_s is None:
+            self.t_s = t_s
+            return
+        if t_s <= self.t_s:
             return
         dt = t_s - self.t_s
         k = math.exp(-self.decay_per_s * dt)

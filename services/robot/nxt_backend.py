@@ -298,15 +298,16 @@ class NxtHardware:
         tachos read with it, not interpolated over half a second.
         """
         period = 1.0 / self.cfg.tacho_hz
-        sensors = {"light": lambda: round(parts["light"].get_lightness() / 10.23),
+        sensors = {"light": lambda: _light_percent(parts["light"].get_lightness()),
                    "sonar": lambda: int(parts["sonar"].get_distance())}
         while not self._stop.is_set():
             start = time.monotonic()
             self._send_motors(parts)
             light = self._is_wanted("light")
-            batched = light and self._tacho_interval > SLOW_LINK_S and _batchable(parts["brick"])
+            batch = self._tacho_interval > SLOW_LINK_S and _batchable(parts["brick"])
+            batched = light and batch
             # The pace the primitives steer by is the ordinary cycle's, not a line search's.
-            self._read_tachos(parts, pace=not light, light=batched)
+            self._read_tachos(parts, pace=not light, batch=batch, light=batched)
             for sensor, read in sensors.items():
                 if sensor == "light" and batched:
                     continue
@@ -329,10 +330,11 @@ class NxtHardware:
             return self._wanted[sensor] > (have.asked_s if have else -math.inf) or \
                 self.now() - self._asked_at[sensor] < SEARCH_KEEP_S
 
-    def _read_tachos(self, parts: dict[str, Any], pace: bool = True, light: bool = False) -> None:
+    def _read_tachos(self, parts: dict[str, Any], pace: bool = True, batch: bool = False,
+                     light: bool = False) -> None:
         """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
-        the interval since the last read into :meth:`tacho_interval_s`; ``light``: the light
-        sensor in the same batch."""
+        the interval since the last read into :meth:`tacho_interval_s`; ``batch``: asked for
+        together (:meth:`_batch`, a slow link), ``light`` too."""
         with self._lock:
             if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
@@ -343,7 +345,7 @@ class NxtHardware:
         read_at = [0.0, 0.0, 0.0]
         brick = parts["brick"]
         motors = [parts["ports"][i] for i in ports]
-        if light or (self._tacho_interval > SLOW_LINK_S and _batchable(brick)):
+        if batch:
             states = self._batch(brick, motors, light)
         else:
             states = []
@@ -431,7 +433,7 @@ class NxtHardware:
                     scaled = reply.parse_s16()
                     if valid:  # right after its mode was set the brick says not yet
                         with self._lock:
-                            self._readings["light"] = Reading(round(scaled / 10.23), sent, read)
+                            self._readings["light"] = Reading(_light_percent(scaled), sent, read)
                     continue
                 reply.parse_s8(), reply.parse_u8(), reply.parse_u8(), reply.parse_s8()
                 run_state = reply.parse_u8()
@@ -547,6 +549,11 @@ MOVING = object()  # a wheel's last telegram was a move: any plain power differs
 def _batchable(brick: Any) -> bool:
     """An nxt-python Brick whose socket and lock a batch can use (private: the pinned version's)."""
     return getattr(brick, "_sock", None) is not None and getattr(brick, "_lock", None) is not None
+
+
+def _light_percent(scaled: int) -> int:
+    """The light sensor's value (0-1023, as the brick scales it) in percent, as thresholds are."""
+    return round(scaled / 10.23)
 
 
 def _clamp(power: int) -> int:
