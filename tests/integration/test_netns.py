@@ -9,6 +9,7 @@ namespaces (with their links) are removed afterwards.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import shutil
 import subprocess
@@ -131,14 +132,28 @@ def test_a_cut_link_halts_the_robot_and_the_mission_resumes(hosts, ns, tmp_path)
         nav = spawn(on("c", "navigation", *common, "--strategy", "seed", "--connect",
                        "tcp/10.231.2.1:7447"), tmp_path / "navigation.log")
         procs.append(nav)
-        nav_log = tmp_path / "navigation.log"
-        wait_for(lambda: "moved to" in nav_log.read_text(), 60, 0.1, what="a first move")
+        nav_log, robot_log = tmp_path / "navigation.log", tmp_path / "robot.log"
         link = f"gv{list(hosts.values())[0].split('-')[1]}b1"
-        _ip("-n", hosts["b"], "link", "set", link, "down")
-        robot_log = tmp_path / "robot.log"
-        wait_for(lambda: "the navigation role is gone: scan stopped" in robot_log.read_text(), 30,
-                 0.2, what="the robot to halt its scan without its link")
-        _ip("-n", hosts["b"], "link", "set", link, "up")
+        gone = "the navigation role is gone"
+        # The link goes down right after a move, while the robot scans (a seed scan lasts
+        # ~4 s here, the lease 3 s). On a loaded machine the loss may be noticed only after
+        # the scan ended ("the robot was idle"): then the link comes back and the next move
+        # is cut, until one cut stopped a command (a scan, or an advance if the move was
+        # seen late).
+        for _ in range(3):
+            moves = nav_log.read_text().count("moved to")
+            wait_for(lambda: nav_log.read_text().count("moved to") > moves, 60, 0.1,
+                     what=f"move {moves + 1}")
+            seen = robot_log.read_text().count(gone)
+            _ip("-n", hosts["b"], "link", "set", link, "down")
+            wait_for(lambda: robot_log.read_text().count(gone) > seen, 30, 0.2,
+                     what="the robot to notice it lost its link")
+            _ip("-n", hosts["b"], "link", "set", link, "up")
+            if re.search(rf"{gone}: \w+ stopped", robot_log.read_text()):
+                break
+            assert f"{gone} (the robot was idle)" in robot_log.read_text(), robot_log.read_text()
+        else:
+            pytest.fail("no cut of the link came while the robot ran a command")
         code = nav.wait(180)
         logs = {p.name: p.read_text()[-3000:] for p in tmp_path.glob("*.log")}
         assert code == 0, logs
