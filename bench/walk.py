@@ -8,7 +8,10 @@ track): a random walk of rotate + advance to a free neighbour. After every
 advance, at rest, the simulator's truth is compared with what the robot
 believes: the cell, the distance of the axle from the cell's middle, the
 heading error. A seed is ``lost`` when the true cell ever differs. Also:
-the mean simulated time per move, and squarings done. The heading is given
+the mean simulated time per move, the squarings done, and their own error
+(``fix sd``: the heading a squaring set against the truth at that moment,
+root mean square; the odometry calibration counts a fix's spread as 0.5
+deg; on the sim backend only, where the estimate is as new as the truth). The heading is given
 twice: over every move, and from the third move on: a new robot's first two
 moves come before its odometry calibration has fixes of its turning and of
 its driving, and the ~0.2 m it drives from its first fix to the cell's
@@ -115,8 +118,14 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
     worst_cm = worst_deg = later_deg = 0.0
     lost_at = why = None
     cells = 0
+    fixes: list[float] = []  # each squaring's own heading error [deg], the moment it fixed
     with robot:
-        m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+        # Only where the estimate is as new as the truth: over a slow link the tachos a fix
+        # corrects are a batch old, and the robot may still be coming to rest.
+        on_fix = None if backend != "sim" else \
+            (lambda yaw: fixes.append(math.degrees(wrap_rad(yaw - robot.truth()[2]))))
+        m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
+                   on_fix=on_fix)
         t0 = robot.hw.now()
         for move in range(moves):
             heading, to = _run_to(m, spec, robot.world.cones, rng, runs)
@@ -145,7 +154,14 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
         return {"seed": seed, "lost_at": lost_at, "worst_cm": worst_cm, "worst_deg": worst_deg,
                 "later_deg": later_deg, "cells": cells, "why": why,
                 "s_per_move": elapsed / max(1, move + 1), "squares": m.squares,
-                "faults": robot.faults()}
+                "fixes": fixes, "faults": robot.faults()}
+
+
+def _sd(errors_deg: list[float]) -> str:
+    """Root mean square (the spread about the truth, a bias included), or '-' for none."""
+    if not errors_deg:
+        return "-"
+    return f"{math.sqrt(sum(e * e for e in errors_deg) / len(errors_deg)):.2f}"
 
 
 def main() -> int:
@@ -160,7 +176,7 @@ def main() -> int:
     parser.add_argument("--verbose", action="store_true", help="a line per move")
     args = parser.parse_args()
     print(f"{'seed':>4} {'outcome':<12} {'worst cm':>8} {'worst deg':>9} {'from 3rd':>8} "
-          f"{'s/move':>7} {'squares':>7} {'faults':>6}")
+          f"{'s/move':>7} {'squares':>7} {'fix sd':>6} {'faults':>6}")
     rows = []
     for seed in range(args.seeds):
         r = walk(seed, args.moves, args.backend, args.link, args.runs, args.verbose)
@@ -170,7 +186,8 @@ def main() -> int:
             print(f"     seed {seed}, move {r['lost_at']}: {r['why']}")
         print(f"{seed:>4} {outcome:<12} {r['worst_cm']:>8.2f} {r['worst_deg']:>9.2f} "
               f"{r['later_deg']:>8.2f} "
-              f"{r['s_per_move']:>7.2f} {r['squares']:>7} {r['faults']:>6}", flush=True)
+              f"{r['s_per_move']:>7.2f} {r['squares']:>7} {_sd(r['fixes']):>6} "
+              f"{r['faults']:>6}", flush=True)
     lost = sum(r["lost_at"] is not None for r in rows)
     print(f"{args.seeds} seeds x {args.moves} moves: {lost} lost; worst {max(r['worst_cm'] for r in rows):.2f} cm "
           f"from the cell's middle (target 3.5), worst heading error "
@@ -178,6 +195,11 @@ def main() -> int:
           f"{max(r['later_deg'] for r in rows):.2f} deg (target 3); mean "
           f"{sum(r['s_per_move'] for r in rows) / len(rows):.2f} s robot time per move, "
           f"{sum(r['cells'] for r in rows) / sum(args.moves for r in rows):.2f} cells per move")
+    fixes = [e for r in rows for e in r["fixes"]]
+    if fixes:
+        print(f"the squarings' own heading error, against the truth the moment each fixed the "
+              f"estimate: {len(fixes)} fixes, sd {_sd(fixes)} deg, worst "
+              f"{max(map(abs, fixes)):.2f} deg")
     return 0
 
 

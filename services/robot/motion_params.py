@@ -31,7 +31,7 @@ class MotionParams:
     line_search_cells: float = 1.6        # no line within this: error no_line
     square_on_lines: bool = True
     square_after_straight: int = 3        # without learn_odometry: square after a turn, or this many cells
-    square_drift_sd_rad: float = math.radians(0.9)  # square when the heading may have drifted this far
+    square_drift_sd_rad: float = math.radians(0.7)  # square when the heading may have drifted this far
     square_sweep_rad: float = math.radians(60)  # at most; a pass ends past its edge
     square_power: int = 60           # at most: a sweep paces itself by the light
     square_max_fix_rad: float = math.radians(15)

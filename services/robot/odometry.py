@@ -13,7 +13,7 @@ import math
 
 TWO_PI = 2.0 * math.pi
 SLIP_VAR_RAD2_PER_M = math.radians(0.6) ** 2  # random heading error per metre of travel
-FIX_SD_RAD = math.radians(1.0)  # a heading fix's own spread, as the calibration counts it
+FIX_SD_RAD = math.radians(0.5)  # a fix's spread as counted (0.32 deg rms: bench/walk.py)
 
 
 def wrap_rad(angle: float) -> float:

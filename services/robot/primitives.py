@@ -139,6 +139,9 @@ class Motion:
     cell: Cell
     heading: Heading
     params: MotionParams = field(default_factory=MotionParams)
+    # Called with the estimate's yaw [rad] the moment a squaring fixed it (a bench
+    # compares it with the truth there).
+    on_fix: Callable[[float], None] | None = None
 
     def __post_init__(self) -> None:
         p = self.params
@@ -645,6 +648,8 @@ class Motion:
             else:
                 self.calibration.restart(mid)
             self._correct(yaw_rad=self.est.yaw_rad - error)
+            if self.on_fix is not None:
+                self.on_fix(self.est.yaw_rad)
             self.squares += 1
             self._straight_since_fix = 0
             self._turned_since_fix = False
