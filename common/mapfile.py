@@ -23,6 +23,12 @@ coordinate pairs is slow to parse. Both schemas accept the optional
 ``events``, ``cell_size_m``, ``forget_after_moves`` and ``seed``.
 x = column (east), y = row (north), (0, 0) is the south-west cell.
 
+A fleet (English schema only) lists ``robots`` instead of ``start`` and
+``goal``: up to 64 of ``{name, start: [x, y], goal: [x, y]}``, each with an
+optional ``heading`` (N, E, S or W; default N). Names are
+``[a-z][a-z0-9_-]*`` and distinct; no two robots share a start or a goal.
+A file with one robot is the same mission as a single-robot file.
+
 The seed's report prints its file without indentation and with ``key:value``
 for some keys; that layout is read too. Every mistake raises one
 :class:`MapError` naming the file, the field and the problem.
@@ -31,19 +37,21 @@ for some keys; that layout is read too. Every mistake raises one
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from common.errors import MapError
-from common.cells import Cell
+from common.cells import Cell, Heading
 from common.validate import FieldValidator, kind as _kind, load_yaml_mapping, read_file
 
 MAX_SIDE = 4096          # cap on rows and on columns [cells]
 DEFAULT_CELL_SIZE_M = 0.30
 DEFAULT_FORGET_AFTER_MOVES = 20
+MAX_ROBOTS = 64
+ROBOT_NAME = re.compile(r"[a-z][a-z0-9_-]*")
 
 _IT_SECTIONS = {
     "Dimensione": ("altezza", "lunghezza"),
@@ -52,14 +60,24 @@ _IT_SECTIONS = {
     "Ostacoli": ("numero_ostacoli", "x", "y"),
 }
 _IT_FLAGS = ("DrawMap", "TerzoPunto")
-_EN_KEYS = ("size", "start", "goal", "obstacles", "grid", "draw_map", "unknown_map")
+_EN_KEYS = ("size", "start", "goal", "robots", "obstacles", "grid", "draw_map", "unknown_map")
 _GRID_FREE = "."
 _GRID_CONE = "#@T"
 _COMMON_OPTIONAL = ("events", "cell_size_m", "forget_after_moves", "seed")
 _IT_KEYS = tuple(_IT_SECTIONS) + _IT_FLAGS + _COMMON_OPTIONAL
 _EN_ALL = _EN_KEYS + _COMMON_OPTIONAL
 _ALL_KEY_NAMES = sorted(set(_IT_KEYS) | set(_EN_ALL) | {k for v in _IT_SECTIONS.values() for k in v}
-                        | {"rows", "cols", "t", "add", "remove"})
+                        | {"rows", "cols", "t", "add", "remove", "name", "heading"})
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """One robot of the arena: its name (its keys' prefix in a fleet), start, goal, heading."""
+
+    name: str
+    start: Cell
+    goal: Cell
+    heading: Heading = Heading.N
 
 
 @dataclass(frozen=True)
@@ -89,6 +107,27 @@ class MapSpec:
     path: str = field(default="<map>", compare=False)
     # Cones drawn in the English schema's ``grid``, bool [y, x]; None if none.
     grid_mask: np.ndarray | None = field(default=None, compare=False, repr=False)
+    # The robots a ``robots`` list names, in its order (``start`` and ``goal`` are the
+    # first's); empty for a file with a top-level start and goal.
+    robots: tuple[RobotSpec, ...] = ()
+
+    @property
+    def fleet(self) -> tuple[RobotSpec, ...]:
+        """Every robot of the arena: the listed ones, or the single robot (named ``robot``)."""
+        return self.robots or (RobotSpec("robot", self.start, self.goal),)
+
+    def for_robot(self, name: str) -> "MapSpec":
+        """The mission of the robot ``name`` of this arena: its start, goal and heading."""
+        for robot in self.fleet:
+            if robot.name == name:
+                return replace(self, start=robot.start, goal=robot.goal, robots=(robot,))
+        raise MapError(f"{self.path}: robots: no robot named {name!r} (the file has "
+                       f"{', '.join(r.name for r in self.fleet)})")
+
+    @property
+    def start_heading(self) -> Heading:
+        """Where the (first) robot faces at its start: its ``heading``, else N (the seed's)."""
+        return self.fleet[0].heading
 
     def blocked_mask(self) -> np.ndarray:
         """Every cone of the map as a bool array of shape (rows, cols), indexed [y, x]."""
@@ -112,8 +151,10 @@ class MapSpec:
 
     def summary(self) -> str:
         mode = "unknown obstacles (sonar scan)" if self.unknown_map else "known obstacles"
-        parts = [f"{self.rows} rows x {self.cols} cols", f"start {self.start}", f"goal {self.goal}",
-                 f"{self.cone_count()} cones", mode]
+        ends = [f"start {self.start}", f"goal {self.goal}"] if len(self.fleet) == 1 else \
+            [f"{len(self.robots)} robots (" + ", ".join(f"{r.name} {r.start} to {r.goal}"
+                                                       for r in self.robots) + ")"]
+        parts = [f"{self.rows} rows x {self.cols} cols", *ends, f"{self.cone_count()} cones", mode]
         if self.events:
             parts.append(f"{len(self.events)} events")
         if self.draw_map:
@@ -236,13 +277,18 @@ class _MapValidator(FieldValidator):
                            ("Inizio", "Arrivo", "Ostacoli"))
 
     def english(self, doc: dict) -> MapSpec:
-        self.check_keys(None, doc, _EN_ALL, ("size", "start", "goal"))
+        fleet = "robots" in doc
+        if fleet and ("start" in doc or "goal" in doc):
+            raise self.fail("robots", "a fleet's starts and goals are its robots': "
+                                      "drop the top-level start and goal")
+        self.check_keys(None, doc, _EN_ALL, ("size", "robots") if fleet else ("size", "start", "goal"))
         size = self.mapping("size", doc["size"])
         self.check_keys("size", size, ("rows", "cols"), ("rows", "cols"))
         rows = self.side("size.rows", size["rows"])
         cols = self.side("size.cols", size["cols"])
-        start = self.cell("start", doc["start"], rows, cols)
-        goal = self.cell("goal", doc["goal"], rows, cols)
+        robots = self.robots(doc["robots"], rows, cols) if fleet else ()
+        start = robots[0].start if fleet else self.cell("start", doc["start"], rows, cols)
+        goal = robots[0].goal if fleet else self.cell("goal", doc["goal"], rows, cols)
         obstacles: list[Cell] = []
         raw = doc.get("obstacles") or []
         if not isinstance(raw, list):
@@ -253,7 +299,41 @@ class _MapValidator(FieldValidator):
         draw = self.flag("draw_map", doc.get("draw_map", False))
         unknown = self.flag("unknown_map", doc.get("unknown_map", False))
         return self.finish(doc, rows, cols, start, goal, obstacles, draw, unknown,
-                           ("start", "goal", "obstacles"), grid)
+                           ("start", "goal", "obstacles"), grid, robots)
+
+    def robots(self, raw: Any, rows: int, cols: int) -> tuple[RobotSpec, ...]:
+        if not isinstance(raw, list):
+            raise self.fail("robots", f"must be a list of {{name, start, goal}}, got {_kind(raw)}")
+        if not raw:
+            raise self.fail("robots", "lists no robot")
+        if len(raw) > MAX_ROBOTS:
+            raise self.fail("robots", f"lists {len(raw)} robots; at most {MAX_ROBOTS}")
+        out: list[RobotSpec] = []
+        for i, item in enumerate(raw):
+            where = f"robots[{i}]"
+            item = self.mapping(where, item)
+            self.check_keys(where, item, ("name", "start", "goal", "heading"),
+                            ("name", "start", "goal"))
+            name = item["name"]
+            if not isinstance(name, str) or not ROBOT_NAME.fullmatch(name):
+                raise self.fail(f"{where}.name", f"{name!r} is not a name of the form "
+                                                  "[a-z][a-z0-9_-]* (lower case, then digits, _ or -)")
+            heading = item.get("heading", "N")
+            try:
+                heading = Heading(heading)
+            except ValueError:
+                raise self.fail(f"{where}.heading", f"must be N, E, S or W, got {heading!r}") from None
+            robot = RobotSpec(name, self.cell(f"{where}.start", item["start"], rows, cols),
+                              self.cell(f"{where}.goal", item["goal"], rows, cols), heading)
+            for j, other in enumerate(out):
+                for what, mine, theirs in (("name", robot.name, other.name),
+                                           ("start", robot.start, other.start),
+                                           ("goal", robot.goal, other.goal)):
+                    if mine == theirs:
+                        raise self.fail(f"{where}.{what}", f"{mine!r} is already the {what} "
+                                                            f"of robots[{j}] ({other.name})")
+            out.append(robot)
+        return tuple(out)
 
     def grid(self, raw: Any, rows: int, cols: int) -> np.ndarray | None:
         """The ``grid`` picture as a cone mask [y, x] (its first line is the north row)."""
@@ -283,9 +363,14 @@ class _MapValidator(FieldValidator):
 
     def finish(self, doc: dict, rows: int, cols: int, start: Cell, goal: Cell,
                obstacles: list[Cell], draw: bool, unknown: bool,
-               names: tuple[str, str, str], grid: np.ndarray | None = None) -> MapSpec:
+               names: tuple[str, str, str], grid: np.ndarray | None = None,
+               robots: tuple[RobotSpec, ...] = ()) -> MapSpec:
         cones = set(obstacles)
-        for what, name, cell in (("start", names[0], start), ("goal", names[1], goal)):
+        ends = [(what, name, cell) for what, name, cell in
+                (("start", names[0], start), ("goal", names[1], goal))] if not robots else \
+            [(what, f"robots[{i}].{what}", cell) for i, r in enumerate(robots)
+             for what, cell in (("start", r.start), ("goal", r.goal))]
+        for what, name, cell in ends:
             if cell in cones:
                 raise self.fail(name, f"{what} {cell} is on a cone listed in {names[2]}")
             if grid is not None and grid[cell[1], cell[0]]:
@@ -302,7 +387,8 @@ class _MapValidator(FieldValidator):
         return MapSpec(rows=rows, cols=cols, start=start, goal=goal,
                        obstacles=tuple(dict.fromkeys(obstacles)), draw_map=draw,
                        unknown_map=unknown, events=events, cell_size_m=cell_size,
-                       forget_after_moves=forget, seed=seed, path=self.path, grid_mask=grid)
+                       forget_after_moves=forget, seed=seed, path=self.path, grid_mask=grid,
+                       robots=robots)
 
     def events(self, raw: Any, rows: int, cols: int) -> tuple[MapEvent, ...]:
         if raw is None:

@@ -28,12 +28,20 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
 def check(args: argparse.Namespace) -> int:
     from common.grid_model import GridModel
     from common.mapfile import load_map
+    from common.wavefront import distance_fields
 
     spec = load_map(args.map)
     model = GridModel.from_spec(spec)
-    length = model.wavefront.distance(spec.start)
-    plan = (f"shortest path {length} moves" if length < model.unreachable
-            else "goal unreachable on the known map")
+    if len(spec.fleet) > 1:
+        fields = distance_fields(spec.blocked_mask(), [r.goal for r in spec.fleet])
+        lengths = [int(f[r.start[1], r.start[0]]) for f, r in zip(fields, spec.fleet)]
+        plan = "shortest paths: " + ", ".join(
+            f"{r.name} {n} moves" if n < model.unreachable else f"{r.name} unreachable"
+            for r, n in zip(spec.fleet, lengths))
+    else:
+        length = model.wavefront.distance(spec.start)
+        plan = (f"shortest path {length} moves" if length < model.unreachable
+                else "goal unreachable on the known map")
     if spec.unknown_map:
         plan = f"cones unknown to the robot, {spec.cone_count()} in the arena"
     print(f"{args.map}: ok: {spec.summary()}; {plan}")

@@ -165,6 +165,63 @@ BAD = {
     "python tag": ("!!python/object/apply:os.system ['true']\n", "not valid YAML"),
 }
 
+FLEET = "size: {rows: 5, cols: 10}\nobstacles: [[0, 0], [2, 1]]\nrobots:\n"
+
+
+def _robots(*lines: str) -> str:
+    return FLEET + "".join(f"  - {line}\n" for line in lines)
+
+
+ADA = "{name: ada, start: [0, 1], goal: [9, 4]}"
+BAD.update({
+    "fleet with a top-level start": ("start: [1, 1]\n" + _robots(ADA),
+                                     "robots: a fleet's starts and goals are its robots'"),
+    "fleet of none": (FLEET.replace("robots:\n", "robots: []\n"), "robots: lists no robot"),
+    "fleet not a list": (FLEET.replace("robots:\n", "robots: ada\n"),
+                         "robots: must be a list of {name, start, goal}, got 'ada'"),
+    "fleet bad name": (_robots("{name: Ada, start: [0, 1], goal: [9, 4]}"),
+                       "robots[0].name: 'Ada' is not a name of the form [a-z][a-z0-9_-]*"),
+    "fleet name with a slash": (_robots("{name: a/b, start: [0, 1], goal: [9, 4]}"),
+                                "robots[0].name: 'a/b' is not a name"),
+    "fleet duplicate name": (_robots(ADA, "{name: ada, start: [1, 1], goal: [8, 4]}"),
+                             "robots[1].name: 'ada' is already the name of robots[0] (ada)"),
+    "fleet shared start": (_robots(ADA, "{name: bob, start: [0, 1], goal: [8, 4]}"),
+                           "robots[1].start: (0, 1) is already the start of robots[0] (ada)"),
+    "fleet shared goal": (_robots(ADA, "{name: bob, start: [1, 1], goal: [9, 4]}"),
+                          "robots[1].goal: (9, 4) is already the goal of robots[0] (ada)"),
+    "fleet start on a cone": (_robots(ADA, "{name: bob, start: [2, 1], goal: [8, 4]}"),
+                              "robots[1].start: start (2, 1) is on a cone listed in obstacles"),
+    "fleet goal on a cone": (_robots("{name: ada, start: [0, 1], goal: [0, 0]}"),
+                             "robots[0].goal: goal (0, 0) is on a cone listed in obstacles"),
+    "fleet goal outside": (_robots("{name: ada, start: [0, 1], goal: [10, 4]}"),
+                           "robots[0].goal: (10, 4) is outside the map"),
+    "fleet bad heading": (_robots("{name: ada, start: [0, 1], goal: [9, 4], heading: up}"),
+                          "robots[0].heading: must be N, E, S or W, got 'up'"),
+    "fleet unknown robot key": (_robots("{name: ada, start: [0, 1], goal: [9, 4], goals: []}"),
+                                "robots[0].goals: unknown key (did you mean 'goal'?)"),
+    "fleet too large": (_robots(*(f"{{name: r{i}, start: [{i % 10}, {i // 10 + 1}], "
+                                  f"goal: [{i % 10}, {i // 10 + 1}]}}" for i in range(65))),
+                        "robots: lists 65 robots; at most 64"),
+    "fleet in the seed's schema": (GOOD_IT + "robots: []\n", "mixes the seed's keys"),
+})
+
+
+def test_fleet_file() -> None:
+    spec = parse_map(_robots(ADA, "{name: bob-2, start: [9, 4], goal: [0, 1], heading: w}"))
+    assert [(r.name, r.start, r.goal, r.heading.value) for r in spec.robots] == \
+        [("ada", (0, 1), (9, 4), "N"), ("bob-2", (9, 4), (0, 1), "W")]
+    assert (spec.start, spec.goal) == ((0, 1), (9, 4))  # the first robot's
+    assert spec.fleet == spec.robots
+
+
+def test_a_fleet_of_one_is_the_single_robot_mission() -> None:
+    one = parse_map(_robots(ADA))
+    single = parse_map("size: {rows: 5, cols: 10}\nobstacles: [[0, 0], [2, 1]]\n"
+                       "start: [0, 1]\ngoal: [9, 4]\n")
+    assert (one.start, one.goal, one.obstacles) == (single.start, single.goal, single.obstacles)
+    assert [(r.start, r.goal) for r in one.fleet] == [(r.start, r.goal) for r in single.fleet]
+    assert single.robots == () and single.fleet[0].name == "robot"
+
 
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_files_give_one_line_and_exit_2(case: str, tmp_path: Path,
@@ -223,3 +280,18 @@ def test_check_command_as_a_process(tmp_path: Path) -> None:
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "Traceback" not in res.stderr
     assert "did you mean 'Arrivo'?" in res.stderr
+
+
+def test_a_fleet_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "fleet.yaml"
+    path.write_text(_robots(ADA, "{name: bob, start: [9, 4], goal: [0, 1], heading: W}"))
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "2 robots (ada (0, 1) to (9, 4), bob (9, 4) to (0, 1))" in out
+    assert "shortest paths: ada 12 moves, bob 12 moves" in out
+
+
+def test_a_lone_robot_s_heading_is_the_start_heading() -> None:
+    assert parse_map(_robots("{name: ada, start: [0, 1], goal: [9, 4], heading: E}")) \
+        .start_heading.value == "E"
+    assert parse_map(GOOD_IT).start_heading.value == "N"
