@@ -1,0 +1,163 @@
+"""Fleets: the shipped scenarios through gridnav run, and the coordinator alone on a random grid.
+
+    python bench/fleet.py [--instances 5] [--agents 50 100 200 400] [--limit-s 10]
+                          [--skip-scenarios]
+
+The shipped fleet scenarios (``config/maps/fleet_*.yaml``), each through
+``gridnav run`` as a user runs it (the sim backend, ``--speed 4``), and each
+of its robots alone (a fleet file of that one robot): every robot reached,
+robot-robot contacts and cone collisions (the world's truth), sum of moves
+over its lower bound (each robot's own shortest path), and the makespan (on
+the fleet's shared clock) beside the slowest robot's time alone.
+
+Then the coordinator alone.
+The MAPF benchmark's ``random-32-32-20`` kind: a 32 x 32 grid with 20 % of
+its cells blocked at random (here drawn per instance from its seed; the
+agents live on the largest connected part), and agents on random distinct
+starts and distinct goals. Per instance, :meth:`GridMapf.plan` (LaCAM over
+PIBT steps, no rotations) from a fresh process state; printed: solved within
+the limit, the median time to a conflict-free plan, sum of costs over its
+lower bound (each agent's own shortest path), makespan over its lower bound
+(the longest of those paths), and configurations generated. Every plan is
+checked for conflicts before it counts.
+
+Published anchor (LaCAM*, C++, its README): 400 agents on random-32-32-20 in
+31 ms, sum of costs 3.41x and makespan 1.94x the lower bound. Goal here: 400
+agents in at most 1 s, sum of costs at most 3.4x.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from common.mapfile import load_map  # noqa: E402
+from common.procs import gridnav_command  # noqa: E402
+from common.wavefront import distance_field, distance_fields  # noqa: E402
+from services.fleet.mapf import GridMapf, NoPlan, conflicts  # noqa: E402
+
+
+def instance(seed: int, agents: int, side: int = 32, density: float = 0.2):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((side, side)) < density
+    free = [(x, y) for y in range(side) for x in range(side) if not blocked[y, x]]
+    # The largest connected part: from each free cell not yet reached, its component.
+    best: list = []
+    left = set(free)
+    while left:
+        seed_cell = next(iter(left))
+        reach = distance_field(blocked, seed_cell)
+        part = [c for c in left if reach[c[1], c[0]] < side * side]
+        left -= set(part)
+        best = max(best, part, key=len)
+    best.sort()
+    starts = [best[i] for i in rng.permutation(len(best))[:agents]]
+    goals = [best[i] for i in rng.permutation(len(best))[:agents]]
+    return blocked, starts, goals
+
+
+def _run(map_path: Path, out: Path) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    report = out / "report.json"
+    subprocess.run(gridnav_command("run", str(map_path), "--speed", "4", "--report", str(report),
+                                   "--out", str(out / "run")), cwd=ROOT, capture_output=True,
+                   text=True, timeout=600)
+    return json.loads(report.read_text()) if report.exists() else {}
+
+
+def _alone(spec, robot) -> str:
+    """The arena with only ``robot`` in it, as a map file."""
+    mask = spec.blocked_mask()
+    rows = ["".join("#" if mask[y, x] else "." for x in range(spec.cols))
+            for y in range(spec.rows - 1, -1, -1)]
+    return (f"size: {{rows: {spec.rows}, cols: {spec.cols}}}\ncell_size_m: {spec.cell_size_m}\n"
+            f"seed: {spec.seed}\ngrid: |\n" + "".join(f"  {r}\n" for r in rows) +
+            f"robots:\n  - {{name: {robot.name}, start: {list(robot.start)}, goal: "
+            f"{list(robot.goal)}, heading: {robot.heading.value}}}\n")
+
+
+def scenarios() -> None:
+    print(f"{'scenario':<22} {'robots':>6} {'reached':>7} {'contacts':>8} {'cones':>5} "
+          f"{'moves':>5} {'lb':>4} {'ratio':>5} {'makespan s':>10} {'slowest alone s':>15}")
+    ratios = []
+    for map_path in sorted((ROOT / "config" / "maps").glob("fleet_*.yaml")):
+        spec = load_map(map_path)
+        with tempfile.TemporaryDirectory() as tmp:
+            fleet = _run(map_path, Path(tmp))
+            alone = []
+            for robot in spec.fleet:
+                solo = Path(tmp) / f"{robot.name}.yaml"
+                solo.write_text(_alone(spec, robot))
+                alone.append(_run(solo, Path(tmp) / robot.name).get("sim_time_s", math.nan))
+        if not fleet:
+            print(f"{map_path.stem:<22} failed")
+            continue
+        robots = fleet["robots"].values()
+        ratio = fleet["sum_of_moves"] / fleet["lower_bound_moves"]
+        ratios.append(ratio)
+        print(f"{map_path.stem:<22} {len(robots):>6} {sum(r['reached'] for r in robots):>7} "
+              f"{fleet['robot_collisions']:>8} {sum(r['collisions'] for r in robots):>5} "
+              f"{fleet['sum_of_moves']:>5} {fleet['lower_bound_moves']:>4} {ratio:>5.2f} "
+              f"{fleet['makespan_s']:>10.1f} {max(alone):>15.1f}", flush=True)
+    if ratios:
+        print(f"sum of moves over the lower bound, mean over {len(ratios)} scenarios: "
+              f"{statistics.mean(ratios):.2f} (target 1.3)")
+    print()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--instances", type=int, default=5)
+    parser.add_argument("--agents", type=int, nargs="+", default=[50, 100, 200, 400])
+    parser.add_argument("--limit-s", type=float, default=10.0)
+    parser.add_argument("--skip-scenarios", action="store_true",
+                        help="only the coordinator alone")
+    args = parser.parse_args()
+    if not args.skip_scenarios:
+        scenarios()
+    print(f"{'agents':>6} {'solved':>7} {'median ms':>10} {'max ms':>8} {'soc/lb':>7} "
+          f"{'mks/lb':>7} {'configs':>8}")
+    for n in args.agents:
+        times, soc, mks, nodes = [], [], [], []
+        for k in range(args.instances):
+            blocked, starts, goals = instance(1000 * n + k, n)
+            mapf = GridMapf(blocked, seed=k)
+            try:
+                plan = mapf.plan(starts, goals, time_limit_s=args.limit_s)
+            except NoPlan:
+                continue
+            bad = conflicts(plan.paths)
+            if bad:
+                print(f"  instance {k}: not a plan robots can drive: {bad[0]}")
+                continue
+            fields = distance_fields(blocked, goals)
+            own = [int(fields[i, s[1], s[0]]) for i, s in enumerate(starts)]
+            times.append(1000 * plan.time_s)
+            soc.append(plan.sum_of_costs() / sum(own))
+            mks.append(plan.makespan / max(own))
+            nodes.append(plan.nodes)
+        solved = f"{len(times)}/{args.instances}"
+        if times:
+            print(f"{n:>6} {solved:>7} {statistics.median(times):>10.0f} {max(times):>8.0f} "
+                  f"{statistics.mean(soc):>7.2f} {statistics.mean(mks):>7.2f} "
+                  f"{statistics.median(nodes):>8.0f}", flush=True)
+        else:
+            print(f"{n:>6} {solved:>7} {'-':>10} {'-':>8} {'-':>7} {'-':>7} {'-':>8}", flush=True)
+    print(f"(unsolved: no plan within {args.limit_s:g} s; goal: 400 agents within 1 s, "
+          f"sum of costs at most 3.4x the lower bound)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

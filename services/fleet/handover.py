@@ -1,0 +1,119 @@
+"""A multi-agent plan executed by cell hand-overs: robots whose moves take uneven time.
+
+Reference: Hönig et al., "Persistent and Robust Execution of MAPF Schedules in
+Warehouses" (RA-L 2019): the action dependency graph. Written here from its
+description, in the form a grid of cells needs.
+
+A plan says where each robot is at every time step. Real robots do not keep
+time steps: one drives a cell in 2 s, another on a slow link in 10 s, a third
+stalls. What must hold is only the order in which the plan sends robots
+through each cell. So each robot gets its plan's cells with the waits left out,
+and each cell the list of its visits in plan order; a robot may drive into
+its next cell when its visit is that cell's next one and the visitor before it
+has arrived in the cell after (it is out, not on its way out). A robot on its
+way holds both its cells.
+
+That ordering is the plan's, and the plan has no two robots in one cell at
+one step, no swaps and no rotations (:mod:`services.fleet.mapf`), so the
+waits never go round in a circle: delays cost time, never a collision or a
+deadlock, whatever the robots' speeds (the paper's result).
+
+Pure code: the coordinator feeds it arrivals and asks it who may go.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from common.cells import Cell
+
+
+@dataclass(frozen=True)
+class Visit:
+    """A robot's ``index``-th cell on its route."""
+
+    robot: str
+    index: int
+
+
+class Handover:
+    """Routes and the per-cell order of visits; each robot's progress along its route."""
+
+    def __init__(self, paths: dict[str, list[Cell]]) -> None:
+        self.routes: dict[str, list[Cell]] = {}
+        timed: dict[Cell, list[tuple[int, int, Visit]]] = {}
+        for rank, (robot, path) in enumerate(paths.items()):
+            route: list[Cell] = []
+            for t, cell in enumerate(path):
+                if route and route[-1] == cell:
+                    continue  # a wait: the robot stays
+                timed.setdefault(cell, []).append((t, rank, Visit(robot, len(route))))
+                route.append(cell)
+            self.routes[robot] = route
+        # Plan order per cell (the plan never has two robots enter one cell at one step).
+        self._visits = {cell: [v for _, _, v in sorted(vs, key=lambda e: (e[0], e[1]))]
+                        for cell, vs in timed.items()}
+        # The next visit to let in, per cell; each start's first visit is the robot there.
+        self._turn = {cell: 0 for cell in self._visits}
+        for route in self.routes.values():
+            self._turn[route[0]] = 1
+        self.at = {robot: 0 for robot in self.routes}     # each robot's index on its route
+        self.moving: dict[str, int] = {}                  # robot -> the index it drives to
+
+    def next_cell(self, robot: str) -> Cell | None:
+        """Where the robot goes next; None at the end of its route."""
+        route, k = self.routes[robot], self.at[robot]
+        return route[k + 1] if k + 1 < len(route) else None
+
+    def may_go(self, robot: str) -> bool:
+        """May the robot drive into its next cell now?"""
+        if robot in self.moving:
+            return False
+        cell = self.next_cell(robot)
+        if cell is None:
+            return False
+        order = self._visits[cell]
+        turn = self._turn[cell]
+        # Its visit is the cell's next, and every visit before it has left the cell.
+        return turn < len(order) and order[turn] == Visit(robot, self.at[robot] + 1) and \
+            self._left(cell, turn)
+
+    def _left(self, cell: Cell, turn: int) -> bool:
+        if turn == 0:
+            return True
+        before = self._visits[cell][turn - 1]
+        return self.at[before.robot] > before.index
+
+    def go(self, robot: str) -> Cell:
+        """The robot starts into its next cell (only when :meth:`may_go`); that cell."""
+        if not self.may_go(robot):
+            raise ValueError(f"{robot} may not go now")
+        cell = self.next_cell(robot)
+        assert cell is not None
+        self.moving[robot] = self.at[robot] + 1
+        self._turn[cell] += 1
+        return cell
+
+    def arrived(self, robot: str) -> None:
+        """The robot is in the cell it drove to: the one it left is free for the next."""
+        self.at[robot] = self.moving.pop(robot)
+
+    def done(self) -> bool:
+        return not self.moving and all(self.next_cell(r) is None for r in self.routes)
+
+    def ready(self) -> list[str]:
+        """Every robot that may go now, in the plan's order of robots."""
+        return [r for r in self.routes if self.may_go(r)]
+
+    def position(self, robot: str) -> Cell:
+        """The cell the robot is in (on its way: the one it left, still held)."""
+        return self.routes[robot][self.at[robot]]
+
+    def held(self) -> dict[str, tuple[Cell, ...]]:
+        """The cells each robot holds: where it is, and where it drives to."""
+        out = {}
+        for robot in self.routes:
+            here = self.position(robot)
+            out[robot] = (here, self.routes[robot][self.moving[robot]]) \
+                if robot in self.moving else (here,)
+        return out

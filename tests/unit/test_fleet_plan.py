@@ -1,0 +1,181 @@
+"""The fleet's planner (LaCAM over PIBT steps) and its execution by cell hand-overs."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+
+from common.cells import Cell
+from common.wavefront import distance_field, distance_fields
+from services.fleet.handover import Handover
+from services.fleet.mapf import GridMapf, NoPlan, Plan, conflicts
+
+
+def _check(plan: Plan, starts: list[Cell], goals: list[Cell]) -> None:
+    assert conflicts(plan.paths) == []
+    assert [p[0] for p in plan.paths] == starts and [p[-1] for p in plan.paths] == goals
+
+
+def test_the_checker_sees_each_conflict() -> None:
+    """The check the other tests rely on refuses each kind of bad step (else they prove nothing)."""
+    assert conflicts([[(0, 0), (1, 0)], [(1, 0), (0, 0)]]) == ["agents 0 and 1 swap at step 1"]
+    assert conflicts([[(0, 0), (1, 0)], [(2, 0), (1, 0)]]) == ["two agents in one cell at step 1"]
+    assert conflicts([[(0, 0), (2, 0)]]) == ["agent 0 jumps at step 0"]
+    square = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    assert conflicts([[square[i], square[(i + 1) % 4]] for i in range(4)]) == \
+        ["agents rotate at step 1"]
+    assert conflicts([[(0, 0), (1, 0)], [(1, 0), (2, 0)]]) == []  # following is fine
+
+
+def _random_instance(seed: int, side: int, agents: int, density: float = 0.2):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((side, side)) < density
+    free = [(x, y) for y in range(side) for x in range(side) if not blocked[y, x]]
+    reach = distance_field(blocked, free[0])
+    cells = [c for c in free if reach[c[1], c[0]] < side * side]
+    starts = [cells[i] for i in rng.permutation(len(cells))[:agents]]
+    goals = [cells[i] for i in rng.permutation(len(cells))[:agents]]
+    return blocked, starts, goals
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_fleets_get_plans_robots_can_drive(seed: int) -> None:
+    blocked, starts, goals = _random_instance(seed, 16, 10 + 8 * seed)
+    mapf = GridMapf(blocked, seed=seed)
+    plan = mapf.plan(starts, goals)
+    _check(plan, starts, goals)
+    assert plan.sum_of_costs() >= mapf.lower_bound(starts, goals)
+
+
+def test_a_plan_is_the_same_for_its_seed() -> None:
+    blocked, starts, goals = _random_instance(3, 16, 30)
+    assert GridMapf(blocked, seed=4).plan(starts, goals).paths == \
+        GridMapf(blocked, seed=4).plan(starts, goals).paths
+
+
+def _grid(picture: str) -> np.ndarray:
+    """A picture, north row first, '#' blocked, as blocked[y, x]."""
+    rows = [line.strip() for line in picture.strip().splitlines()]
+    return np.array([[c == "#" for c in row] for row in reversed(rows)])
+
+
+def test_two_robots_swap_the_ends_of_a_corridor_through_its_bay() -> None:
+    blocked = _grid("""
+        ###.###
+        .......
+    """)
+    starts, goals = [(0, 0), (6, 0)], [(6, 0), (0, 0)]
+    plan = GridMapf(blocked).plan(starts, goals)
+    _check(plan, starts, goals)
+    assert any((3, 1) in p for p in plan.paths)  # one waited in the bay
+
+
+def test_a_goal_on_the_other_robots_only_way() -> None:
+    """Ada's goal is in the corridor Bob must cross: she steps into the bay and back."""
+    blocked = _grid("""
+        ##.####
+        .......
+    """)
+    starts, goals = [(1, 0), (0, 0)], [(3, 0), (6, 0)]
+    plan = GridMapf(blocked).plan(starts, goals)
+    _check(plan, starts, goals)
+    ada = plan.paths[0]
+    assert ada.index((3, 0)) < len(ada) - 1 and any(c != (3, 0) for c in ada[ada.index((3, 0)):])
+
+
+def test_no_way_past_in_a_corridor_without_a_bay() -> None:
+    blocked = _grid(".......")
+    with pytest.raises(NoPlan, match="no plan exists"):
+        GridMapf(blocked).plan([(0, 0), (3, 0)], [(6, 0), (2, 0)])
+
+
+def test_robots_never_rotate() -> None:
+    """Four robots on a 2 x 2 square, each to the next corner: a single step of plain
+    MAPF (a rotation), which robots cannot drive; with no cell free there is no plan."""
+    square = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    with pytest.raises(NoPlan, match="no plan exists"):
+        GridMapf(np.zeros((2, 2), dtype=bool)).plan(square, square[1:] + square[:1])
+    # With two cells more to shuffle through, they get there.
+    plan = GridMapf(np.zeros((2, 3), dtype=bool)).plan(square, square[1:] + square[:1])
+    _check(plan, square, square[1:] + square[:1])
+
+
+def test_an_unreachable_goal_is_no_plan() -> None:
+    blocked = _grid("...#.")
+    with pytest.raises(NoPlan, match="cannot be reached"):
+        GridMapf(blocked).plan([(0, 0)], [(4, 0)])
+
+
+def test_many_goals_at_once_match_one_at_a_time() -> None:
+    blocked, _, goals = _random_instance(7, 20, 40, density=0.3)
+    fields = distance_fields(blocked, goals)
+    for field, goal in zip(fields, goals):
+        assert (field == distance_field(blocked, goal)).all()
+
+
+# --- execution by hand-overs ---------------------------------------------------------------
+
+def _execute(paths: dict[str, list[Cell]], rng: random.Random,
+             slow: dict[str, float]) -> tuple[int, list[str]]:
+    """Drive the plan with uneven move times (``slow``: a robot's time factor); the cells
+    held checked at every event. Returns the events taken and the problems seen."""
+    run = Handover(paths)
+    now = 0.0
+    ends: dict[str, float] = {}  # robot -> when its move ends
+    problems: list[str] = []
+    events = 0
+    while not run.done():
+        for robot in run.ready():
+            run.go(robot)
+            ends[robot] = now + rng.uniform(1.0, 3.0) * slow.get(robot, 1.0)
+        held = [c for cells in run.held().values() for c in cells]
+        if len(set(held)) < len(held):
+            problems.append(f"two robots hold one cell at t={now:.1f}")
+        if not ends:
+            problems.append("deadlock: nobody moves and the plan is not done")
+            break
+        robot = min(ends, key=ends.__getitem__)
+        now = ends.pop(robot)
+        run.arrived(robot)
+        events += 1
+    return events, problems
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_hand_overs_hold_whatever_the_robots_speeds(seed: int) -> None:
+    blocked, starts, goals = _random_instance(seed, 12, 20, density=0.15)
+    plan = GridMapf(blocked, seed=seed).plan(starts, goals)
+    paths = {f"r{i}": p for i, p in enumerate(plan.paths)}
+    rng = random.Random(seed)
+    slow = {"r0": 10.0, "r3": 5.0}  # one robot ten times slower, another five
+    events, problems = _execute(paths, rng, slow)
+    assert problems == []
+    moves = sum(sum(a != b for a, b in zip(p, p[1:])) for p in plan.paths)
+    assert events == moves
+
+
+def test_a_robot_waits_until_the_one_before_it_is_out() -> None:
+    """Bob follows Ada down a row. By the plan's clock he would start into her cell as she
+    starts out of it; by hand-overs he starts once she has arrived in the next one."""
+    paths = {"ada": [(1, 0), (2, 0), (3, 0)], "bob": [(0, 0), (1, 0), (2, 0)]}
+    assert conflicts(list(paths.values())) == []
+    run = Handover(paths)
+    assert run.ready() == ["ada"]
+    run.go("ada")
+    assert not run.may_go("bob")  # she is on her way: (1, 0) is still hers
+    assert run.held() == {"ada": ((1, 0), (2, 0)), "bob": ((0, 0),)}
+    run.arrived("ada")
+    assert run.ready() == ["ada", "bob"]
+    run.go("ada")
+    run.go("bob")
+    run.arrived("bob")  # Bob is quick, Ada slow: he is in (1, 0), she still leaves (2, 0)
+    assert not run.may_go("bob")
+    run.arrived("ada")
+    assert run.ready() == ["bob"]
+    with pytest.raises(ValueError):
+        run.go("ada")  # at the end of her route
+    run.go("bob")
+    run.arrived("bob")
+    assert run.done() and run.position("bob") == (2, 0)
