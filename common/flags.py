@@ -86,6 +86,13 @@ def _number(check: Callable[[float], bool], what: str) -> Callable[[str], float]
 
 # Simulated time per wall second: 0 runs as fast as possible.
 speed = _number(lambda v: 0.0 <= v < float("inf"), "0 (as fast as possible) or more")
+def robot_name(parser: argparse.ArgumentParser) -> None:
+    """``--name``: which robot of a fleet file this role is (its keys go under the name)."""
+    parser.add_argument("--name", metavar="ROBOT", default=None,
+                        help="the robot of a fleet file this role serves; its keys go under "
+                             "the name (ada/nxt/odom)")
+
+
 positive_seconds = _number(lambda v: 0.0 < v < float("inf"), "a positive number of seconds")
 positive = _number(lambda v: 0.0 < v < float("inf"), "positive")
 

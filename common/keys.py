@@ -3,6 +3,13 @@
 ``Keys("lab1").odom == "lab1/nxt/odom"``; ``Keys().odom == "nxt/odom"``. The
 namespace (``--ns NAME`` on every command) lets several robots or test runs
 share one Zenoh network without hearing each other.
+
+In a fleet each robot's own keys sit under its name, the arena's do not:
+``Keys("lab1", robot="ada").odom == "lab1/ada/nxt/odom"`` while its
+``map_grid`` is ``lab1/map/grid``, the one map every robot shares. So
+``*/nxt/odom`` shows the whole fleet. The liveliness tokens of a robot's own
+roles (robot, navigation) are under its name too; the arena's (mapping,
+fleet, viewer, recorder) are not.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ import re
 from dataclasses import dataclass
 
 from common.errors import ConfigError
+from common.mapfile import ROBOT_NAME
 
 _NS = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 
@@ -29,11 +37,16 @@ NAV_CMD = "nav/cmd"              # queryable on the robot: motion commands
 NAV_STATUS = "nav/status"        # NavStatus, navigation -> all
 SIM_CLOCK = "sim/clock"          # SimClock, simulator -> all
 SIM_TRUTH = "sim/truth"          # SimTruth, simulator -> tests and viewers
+FLEET_STEP = "fleet/step"        # queryable on the coordinator: FleetStep -> FleetGrant
 ALIVE = "alive"                  # liveliness tokens: alive/<role>
 VIEWER_READY = "viewer/ready"    # a viewer's token once its first frame is drawn
 
 ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
-       MAP_TICK, NAV_CMD, NAV_STATUS, SIM_CLOCK, SIM_TRUTH)
+       MAP_TICK, NAV_CMD, NAV_STATUS, SIM_CLOCK, SIM_TRUTH, FLEET_STEP)
+# The arena's keys: one for every robot of a fleet.
+ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, FLEET_STEP)
+# Roles of the arena (their tokens are not under a robot's name).
+ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder")
 
 
 def check_namespace(ns: str) -> str:
@@ -46,15 +59,27 @@ def check_namespace(ns: str) -> str:
 
 @dataclass(frozen=True)
 class Keys:
-    """Key expressions under namespace ``ns``."""
+    """Key expressions under namespace ``ns``, for robot ``robot`` of a fleet ('' alone)."""
 
     ns: str = ""
+    robot: str = ""
 
     def __post_init__(self) -> None:
         check_namespace(self.ns)
+        if self.robot and not ROBOT_NAME.fullmatch(self.robot):
+            raise ConfigError(f"--name: {self.robot!r} is not a robot name: "
+                              "[a-z][a-z0-9_-]* (lower case, then digits, _ or -)")
 
     def key(self, relative: str) -> str:
         return f"{self.ns}/{relative}" if self.ns else relative
+
+    def own(self, relative: str) -> str:
+        """A key of this robot's own (under its name in a fleet)."""
+        return self.key(f"{self.robot}/{relative}" if self.robot else relative)
+
+    def of(self, robot: str) -> "Keys":
+        """The same namespace, robot ``robot``'s keys."""
+        return Keys(self.ns, robot)
 
     def relative(self, key: str) -> str:
         """Strip the namespace from a full key (the inverse of :meth:`key`)."""
@@ -62,24 +87,28 @@ class Keys:
         return key[len(prefix):] if prefix and key.startswith(prefix) else key
 
     def alive(self, role: str) -> str:
-        return self.key(f"{ALIVE}/{role}")
+        if role in ARENA_ROLES:
+            return self.key(f"{ALIVE}/{role}")
+        return self.own(f"{ALIVE}/{role}")
 
     @property
     def all_keys(self) -> str:
         """A key expression that matches everything under the namespace."""
         return self.key("**")
 
-    odom = property(lambda self: self.key(ODOM))
-    sonar = property(lambda self: self.key(SONAR))
-    light = property(lambda self: self.key(LIGHT))
-    joint_states = property(lambda self: self.key(JOINT_STATES))
-    cmd_vel = property(lambda self: self.key(CMD_VEL))
-    angle = property(lambda self: self.key(ANGLE))
-    robot_status = property(lambda self: self.key(ROBOT_STATUS))
+    odom = property(lambda self: self.own(ODOM))
+    sonar = property(lambda self: self.own(SONAR))
+    light = property(lambda self: self.own(LIGHT))
+    joint_states = property(lambda self: self.own(JOINT_STATES))
+    cmd_vel = property(lambda self: self.own(CMD_VEL))
+    angle = property(lambda self: self.own(ANGLE))
+    robot_status = property(lambda self: self.own(ROBOT_STATUS))
     map_grid = property(lambda self: self.key(MAP_GRID))
     map_observe = property(lambda self: self.key(MAP_OBSERVE))
     map_tick = property(lambda self: self.key(MAP_TICK))
-    nav_cmd = property(lambda self: self.key(NAV_CMD))
-    nav_status = property(lambda self: self.key(NAV_STATUS))
-    sim_clock = property(lambda self: self.key(SIM_CLOCK))
-    sim_truth = property(lambda self: self.key(SIM_TRUTH))
+    nav_cmd = property(lambda self: self.own(NAV_CMD))
+    nav_status = property(lambda self: self.own(NAV_STATUS))
+    # Each robot's simulator keeps its own time (until one arena simulates them all).
+    sim_clock = property(lambda self: self.own(SIM_CLOCK))
+    sim_truth = property(lambda self: self.own(SIM_TRUTH))
+    fleet_step = property(lambda self: self.key(FLEET_STEP))

@@ -494,6 +494,27 @@ class NavReply(Message):
     range_cm: dict[Heading, int] | None = None
 
 
+# --- fleet/step: the coordinator's cell hand-overs ---------------------------------
+
+@message("gridnav.FleetStep")
+class FleetStep(Message):
+    """A robot of a fleet asks where to go next; ``cell`` is where it is now (an arrival)."""
+
+    robot: str
+    cell: CellT
+
+
+@message("gridnav.FleetGrant")
+class FleetGrant(Message):
+    """The coordinator's answer: drive into ``cell`` now, or wait (``cell`` None), or ``done``
+    (the robot's route has ended; ``detail`` says why when not at its goal)."""
+
+    cell: CellT | None = None
+    done: bool = False
+    detail: str | None = None
+
+
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
                                       SimTruth, RobotStatus, Observation, ForgetTick, GridDelta,
-                                      GridState, NavStatus, NavRequest, NavReply)
+                                      GridState, NavStatus, NavRequest, NavReply, FleetStep,
+                                      FleetGrant)

@@ -14,8 +14,8 @@ import sys
 from typing import Sequence
 
 from common.flags import Parents, command_line, dispatch
-from services import (mapping, mission, navigation, recording, robot, router, secure, viewer,
-                      virtual_brick)
+from services import (fleet, mapping, mission, navigation, recording, robot, router, secure,
+                      viewer, virtual_brick)
 
 
 def _run_command(sub: argparse._SubParsersAction, parents: Parents) -> None:
@@ -26,8 +26,8 @@ def _run_command(sub: argparse._SubParsersAction, parents: Parents) -> None:
 def build_parser() -> argparse.ArgumentParser:
     return command_line(mapping.add_commands, router.add_commands, robot.add_commands,
                         virtual_brick.add_commands, navigation.add_commands,
-                        viewer.add_commands, recording.add_commands, secure.add_commands,
-                        _run_command)
+                        fleet.add_commands, viewer.add_commands, recording.add_commands,
+                        secure.add_commands, _run_command)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -45,9 +45,13 @@ def run(args: argparse.Namespace) -> int:
     from common.errors import ConfigError
     from common.lifecycle import run_role
     from common.mapfile import load_map
+    from services.mission.fleet_run import FleetRun
     from services.mission.mission_run import MissionRun
 
     spec = load_map(args.map)  # a bad map fails here, before any process starts
     if args.backend != "sim" and args.speed not in (0.0, 1.0):
         raise ConfigError(f"--speed: a {args.backend} brick runs in real time; drop --speed")
+    if len(spec.fleet) > 1:
+        fleet = FleetRun(args, spec)  # what a fleet cannot do yet fails here
+        return run_role(lambda: fleet, "run")
     return run_role(lambda: MissionRun(args, spec), "run")

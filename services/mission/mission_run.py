@@ -99,13 +99,7 @@ class MissionRun:
 
     def _start(self, stop_event: threading.Event) -> None:
         args, logs = self.args, self.logs
-        logs.mkdir(parents=True, exist_ok=True)
-        if args.connect:
-            endpoint = args.connect[0]
-        else:
-            endpoint = f"tcp/127.0.0.1:{free_port()}"
-            self.procs["router"] = spawn(gridnav_command("router", "--listen", endpoint),
-                                         logs / "router.log")
+        endpoint = router_endpoint(args, self.procs, logs)
         self.bus = self._connect(endpoint, stop_event)
         self.bus.subscribe(self.keys.nav_status, lambda _k, p: self.statuses.post("nav", p))
         self.bus.subscribe(self.keys.robot_status, lambda _k, p: self._keep_robot_status(p))
@@ -157,19 +151,7 @@ class MissionRun:
         return ["--backend", "nxt", *brick]
 
     def _connect(self, endpoint: str, stop_event: threading.Event) -> ZenohBus:
-        deadline = time.monotonic() + 20.0
-        while True:
-            try:
-                return open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=0.5))
-            except GridnavError:
-                router = self.procs.get("router")
-                if router is not None and router.poll() is not None:
-                    raise GridnavError(f"the router exited (code {router.returncode}); "
-                                       f"see {self.logs / 'router.log'}") from None
-                if stop_event.is_set():
-                    raise Interrupted() from None
-                if time.monotonic() > deadline:
-                    raise
+        return connect_to_router(endpoint, self.procs.get("router"), self.logs, stop_event)
 
     def _keep_robot_status(self, payload: bytes) -> None:
         try:
@@ -241,6 +223,35 @@ class MissionRun:
         for name in ROLE_ORDER:
             if name in self.procs:
                 stop(self.procs[name])
+
+
+def router_endpoint(args: argparse.Namespace, procs: dict[str, subprocess.Popen],
+                    logs: Path) -> str:
+    """The router a run uses: ``--connect``'s, or one it starts (into ``procs``) on a free port."""
+    logs.mkdir(parents=True, exist_ok=True)
+    if args.connect:
+        return args.connect[0]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    procs["router"] = spawn(gridnav_command("router", "--listen", endpoint), logs / "router.log")
+    return endpoint
+
+
+def connect_to_router(endpoint: str, router: subprocess.Popen | None, logs: Path,
+                      stop_event: threading.Event | None = None) -> ZenohBus:
+    """A session on the router at ``endpoint`` (``router``: its process, if this run started
+    it), tried for 20 s; :class:`Interrupted` if a stop comes first."""
+    deadline = time.monotonic() + 20.0
+    while True:
+        try:
+            return open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=0.5))
+        except GridnavError:
+            if router is not None and router.poll() is not None:
+                raise GridnavError(f"the router exited (code {router.returncode}); "
+                                   f"see {logs / 'router.log'}") from None
+            if stop_event is not None and stop_event.is_set():
+                raise Interrupted() from None
+            if time.monotonic() > deadline:
+                raise
 
 
 def _round(mb: float | None) -> float | None:

@@ -33,8 +33,8 @@ from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import ForgetTick, GridDelta, NavOp, NavReply, NavRequest, NavStatus, \
-    Observation
+from common.messages import FleetGrant, FleetStep, ForgetTick, GridDelta, NavOp, NavReply, \
+    NavRequest, NavStatus, Observation
 from services.navigation.navigator import NavigationError, Navigator, NavParams, NavResult
 
 logger = logging.getLogger(__name__)
@@ -124,12 +124,41 @@ class ZenohMapLink:
         self._update(self.keys.map_tick, ForgetTick(count=count).encode())
 
 
+class ZenohFleetLink:
+    """The fleet's coordinator, as one robot's navigator sees it: ``fleet/step`` queries."""
+
+    WAIT_S = 0.05  # between two asks while a robot ahead clears its cell
+
+    def __init__(self, bus: Bus, keys: Keys, timeout_s: float = 60.0) -> None:
+        self.bus, self.keys, self.timeout_s = bus, keys, timeout_s
+        self.warn = RateLimitedWarning(logger)
+
+    def step(self, cell: tuple[int, int]) -> FleetGrant:
+        payload = FleetStep(robot=self.keys.robot, cell=cell).encode()
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            replies = self.bus.get(self.keys.fleet_step, payload=payload, timeout_s=2.0)
+            if replies:
+                try:
+                    return FleetGrant.decode(replies[0])
+                except MessageError as exc:
+                    raise NavigationError(f"bad reply from the coordinator: {exc}") from None
+            if time.monotonic() > deadline:
+                raise NavigationError(f"the fleet's coordinator did not answer for "
+                                      f"{self.timeout_s:g} s")
+            self.warn.warn("away", "the fleet's coordinator does not answer: retrying")
+            time.sleep(0.2)
+
+    def wait(self) -> None:
+        time.sleep(self.WAIT_S)
+
+
 class NavigationRole:
     """Runs the mission for ``spec`` against the robot and mapping roles on the bus."""
 
     def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, params: NavParams,
                  heading: Heading = Heading.N, wait_s: float = 30.0,
-                 wait_for: tuple[str, ...] = ("mapping", "robot")) -> None:
+                 wait_for: tuple[str, ...] = ("mapping", "robot"), fleet: bool = False) -> None:
         self.bus, self.keys, self.spec, self.params = bus, keys, spec, params
         self.heading = heading
         self.wait_s = wait_s
@@ -139,7 +168,8 @@ class NavigationRole:
         self.robot = ZenohRobotLink(bus, keys)
         self.grid = ZenohMapLink(self.replica)
         self.navigator = Navigator(self.robot, self.grid, spec.start, spec.goal, heading,
-                                   spec.unknown_map, params, on_status=self._on_status)
+                                   spec.unknown_map, params, on_status=self._on_status,
+                                   fleet=ZenohFleetLink(bus, keys) if fleet else None)
         self._token: object | None = None  # alive/navigation, while it runs
 
     def _status(self, nav: Navigator, state: str, outcome: str | None = None,

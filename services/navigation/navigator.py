@@ -24,6 +24,11 @@ Two scan strategies:
 
 The robot never drives into a cell it has not seen free since it last moved,
 on an unknown map.
+
+In a fleet (a ``fleet`` link) the coordinator decides the steps: the robot
+asks for its next cell, says where it is each time (its arrival), drives one
+cell when it is given one and waits when it is not (the plan and its
+hand-overs: ``services/fleet``).
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from typing import Callable, Protocol
 
 from common.cells import SEED_SCAN_ORDER, STEP_ORDER, Cell, Heading, in_bounds
 from common.grid_model import GridModel
-from common.messages import NavError, NavOp, NavReply, NavRequest
+from common.messages import FleetGrant, NavError, NavOp, NavReply, NavRequest
 from common.wavefront import follow, next_step
 
 logger = logging.getLogger(__name__)
@@ -77,6 +82,14 @@ class MapLink(Protocol):
         """Moves completed: blocked cells age (the seed's forget counters)."""
 
 
+class FleetLink(Protocol):
+    def step(self, cell: Cell) -> FleetGrant:
+        """Tell the coordinator the robot is in ``cell``; where it may drive next."""
+
+    def wait(self) -> None:
+        """Pause before asking again (a robot ahead has not cleared its cell yet)."""
+
+
 class NavigationError(Exception):
     """The robot failed a command in a way the mission cannot go on from."""
 
@@ -105,6 +118,7 @@ class Navigator:
     unknown_map: bool
     params: NavParams = field(default_factory=NavParams)
     on_status: Callable[["Navigator", str], None] | None = None
+    fleet: FleetLink | None = None
 
     def __post_init__(self) -> None:
         self.cell = self.start
@@ -168,6 +182,8 @@ class Navigator:
         self._status("planning")
         if self.cell == self.goal:
             return self._result("reached")
+        if self.fleet is not None:
+            return self._run_fleet(stop)
         if not self.unknown_map and next_step(self.model.field, self.cell) is None:
             logger.info("the goal %s is unreachable from %s on the known map", self.goal,
                         self.cell)
@@ -194,6 +210,31 @@ class Navigator:
                 if target not in self._seen_free:
                     continue  # it was blocked: the map knows now, replan
             self._move(step, self._run_end(step))
+        return self._result("stopped")
+
+    def _run_fleet(self, stop: Callable[[], bool]) -> NavResult:
+        """The coordinator's cells, one at a time, until it says the route has ended."""
+        assert self.fleet is not None
+        while not stop():
+            if self.sim_time_s > self.params.max_sim_time_s:
+                return self._result("timeout")
+            grant = self.fleet.step(self.cell)
+            if grant.done:
+                if self.cell == self.goal:
+                    return self._result("reached")
+                logger.warning("the coordinator ended this robot's route in %s: %s", self.cell,
+                               grant.detail)
+                return self._result("unreachable")
+            if grant.cell is None:
+                if self.state != "waiting":
+                    self._status("waiting")
+                self.fleet.wait()
+                continue
+            heading = next((h for h in Heading if h.step(self.cell) == tuple(grant.cell)), None)
+            if heading is None:
+                raise NavigationError(f"the coordinator sent {grant.cell}, not next to "
+                                      f"{self.cell}")
+            self._move(heading)
         return self._result("stopped")
 
     def _run_end(self, step: Heading) -> Cell:

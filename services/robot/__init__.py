@@ -47,10 +47,12 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
                    help="the same as --speed 1")
     p.add_argument("--seed", type=int, default=None,
                    help="simulator seed (default: the map's seed)")
-    p.add_argument("--start-heading", choices=HEADINGS, default="N",
-                   help="where the robot faces at the start cell (the seed: N)")
+    p.add_argument("--start-heading", choices=HEADINGS, default=None,
+                   help="where the robot faces at the start cell (default: the map's, else N "
+                        "as in the seed)")
     p.add_argument("--no-noise", action="store_true",
                    help="simulate a perfect robot: no slip, no mismatch, no sensor noise")
+    flags.robot_name(p)
     p.add_argument("--no-square", action="store_true",
                    help="do not fix the heading on the lines while advancing")
     p.set_defaults(func=robot)
@@ -95,8 +97,9 @@ def robot(args: argparse.Namespace) -> int:
     from services.robot.sim_backend import SimBackend
 
     spec = load_map(args.map)
-    heading = Heading(args.start_heading)
-    keys, opts = Keys(args.ns), SessionOptions.from_args(args)
+    spec = spec.for_robot(args.name) if args.name else spec
+    heading = Heading(args.start_heading) if args.start_heading else spec.start_heading
+    keys, opts = Keys(args.ns, robot=args.name or ""), SessionOptions.from_args(args)
 
     def motion(hw: Any, params: MotionParams) -> Motion:
         return Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading, params)

@@ -22,7 +22,8 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
     p.add_argument("--port", type=int, default=2727, help="TCP port (default 2727, nxt-server's)")
     p.add_argument("--config", metavar="ROBOT.yaml", help="robot config: ports, gears, signs")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--start-heading", choices=("N", "E", "S", "W"), default="N")
+    p.add_argument("--start-heading", choices=("N", "E", "S", "W"), default=None,
+                   help="default: the map's, else N")
     p.add_argument("--no-noise", action="store_true")
     p.add_argument("--link", choices=LINK_NAMES, default="usb",
                    help="the link to emulate between the client and the brick: its round trip, "
@@ -51,7 +52,8 @@ def virtual_brick(args: argparse.Namespace) -> int:
 
     def build() -> VirtualBrick:
         sim = Simulator(spec, params, seed=args.seed,
-                        start_heading_rad=Heading(args.start_heading).yaw_rad)
+                        start_heading_rad=(Heading(args.start_heading) if args.start_heading
+                                           else spec.start_heading).yaw_rad)
         bus = open_bus(SessionOptions.from_args(args)) if args.connect else None
         return VirtualBrick(BrickWorld(sim, config), host=args.host, port=args.port,
                             link=LINKS[args.link], seed=sim.seed, bus=bus, keys=Keys(args.ns))

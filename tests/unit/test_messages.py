@@ -10,9 +10,9 @@ import pytest
 
 from common.cells import Heading
 from common.errors import MessageError
-from common.messages import (SCHEMAS, Angle, CmdVel, ForgetTick, GridDelta, GridState,
-                             JointStates, Light, NavError, NavOp, NavReply, NavRequest, NavStatus,
-                             Observation, Odom, RobotStatus, SimClock, SimTruth, Sonar, decode_any)
+from common.messages import (SCHEMAS, Angle, CmdVel, FleetGrant, FleetStep, ForgetTick,
+                             GridDelta, GridState, JointStates, Light, NavError, NavOp, NavReply,
+                             NavRequest, NavStatus, Observation, Odom, RobotStatus, SimClock, SimTruth, Sonar, decode_any)
 
 SAMPLES = [
     Odom(t_s=1.5, x_m=0.3, y_m=-0.6, yaw_rad=1.57, v_mps=0.1, w_radps=-0.2),
@@ -38,6 +38,8 @@ SAMPLES = [
     NavReply(ok=False, cell=(5, 2), heading=Heading.E, t_s=12.5, op=NavOp.SCAN, id=7,
              error=NavError.NAVIGATION_GONE, detail="the navigation role is gone",
              blocked={Heading.S: False, Heading.N: True}, range_cm={Heading.S: 255, Heading.N: 24}),
+    FleetStep(robot="ada", cell=(0, 1)),
+    FleetGrant(cell=(1, 1)),
 ]
 
 

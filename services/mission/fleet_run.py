@@ -1,0 +1,245 @@
+"""``gridnav run FLEET.yaml``: a fleet's mission, every role its own process.
+
+Starts a router (unless ``--connect`` names one), one mapping role for the
+arena, the fleet's coordinator, and per robot a robot role and a navigation
+role whose keys sit under the robot's name (``ada/nxt/odom``). Follows every
+robot's ``nav/status`` and its simulator's truth, and stops everything it
+started, by PID. Exit codes: 0 every robot reached its goal, 3 one did not,
+2 a bad file or flags, 1 anything else.
+
+Each robot's simulator is its own (until one arena simulates them all): it
+holds that robot's body and the cones, not the other robots. The world's
+truth still tells where each body is, so robot-robot contacts are counted
+from it: two bodies' latest true positions (about 15 cm across each) closer
+than that. The timeline's clock is this command's: wall time since the
+roles started, times ``--speed``, the same for every robot; ``makespan_s``
+counts from the first robot's first status to the last arrival.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from common.bus import Inbox, ZenohBus
+from common.errors import ConfigError, GridnavError, MessageError
+from common.keys import Keys
+from common.mapfile import MapSpec
+from common.messages import NavStatus, SimTruth
+from common.procs import gridnav_command, memory_mb, reap, spawn, stop
+from common.wavefront import distance_fields
+from services.mission.mission_run import connect_to_router, router_endpoint
+
+ROLE_ORDER = ("navigation", "robot", "fleet", "mapping", "router")
+BODY_M = 0.15        # a robot's body across [m]: closer centres touch
+FLEET_SPEED = 4.0    # --speed 0 for a fleet: robots' own clocks would run apart
+FINAL_STATUS_S = 10.0
+
+
+class FleetRun:
+    """One ``gridnav run`` of a fleet file: ``args`` its flags, ``spec`` the arena."""
+
+    def __init__(self, args: argparse.Namespace, spec: MapSpec) -> None:
+        if spec.unknown_map:
+            raise ConfigError(f"{args.map}: a fleet on an unknown map needs the robots to tell "
+                              "each other from cones, which is not built yet (docs/fleet.md)")
+        if args.backend != "sim":
+            raise ConfigError(f"--backend {args.backend}: a fleet runs on the sim backend "
+                              "for now (docs/fleet.md)")
+        self.args, self.spec = args, spec
+        self.speed = args.speed or FLEET_SPEED
+        self.keys = Keys(args.ns)
+        self.names = [r.name for r in spec.fleet]
+        self.out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-fleet-"))
+        self.logs = self.out / "logs"
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.bus: ZenohBus | None = None
+        self.inbox = Inbox()
+        self.final: dict[str, NavStatus] = {}
+        self.last: dict[str, NavStatus] = {}
+        self.timeline: dict[str, list[list[float]]] = {r.name: [] for r in spec.fleet}
+        self.truth: dict[str, SimTruth] = {}
+        self.touching: set[tuple[str, str]] = set()
+        self.contacts: list[dict[str, Any]] = []
+        self._lock = threading.Lock()
+        self.t0 = time.monotonic()
+
+    def clock_s(self) -> float:
+        """The fleet's shared clock: wall time since the start, times the speed."""
+        return (time.monotonic() - self.t0) * self.speed
+
+    def run(self, stop_event: threading.Event) -> int:
+        if not self.args.speed:
+            print(f"gridnav run: a fleet runs at --speed {FLEET_SPEED:g} (each robot's simulator "
+                  "keeps its own clock)", file=sys.stderr)
+        self._start()
+        codes = self._watch(stop_event)
+        wall_s = time.monotonic() - self.t0
+        if any(code not in (0, 3) for code in codes.values()) or len(self.final) < len(self.names):
+            bad = [n for n in self.names if codes.get(n) not in (0, 3) or n not in self.final]
+            raise GridnavError(f"the navigation role of {', '.join(bad)} ended without an "
+                               f"outcome; see {self.logs}")
+        report = self.report(wall_s)
+        if self.args.report:
+            Path(self.args.report).write_text(json.dumps(report, indent=2) + "\n")
+        _print_summary(report, self.logs)
+        return 0 if all(r["reached"] for r in report["robots"].values()) else 3
+
+    # --- the roles ---------------------------------------------------------------------
+
+    def _start(self) -> None:
+        args = self.args
+        endpoint = router_endpoint(args, self.procs, self.logs)
+        self.bus = connect_to_router(endpoint, self.procs.get("router"), self.logs)
+        for name in self.names:
+            own = self.keys.of(name)
+            self.bus.subscribe(own.nav_status, lambda _k, p, n=name: self.inbox.post(n, p))
+            self.bus.subscribe(own.sim_truth, lambda _k, p, n=name: self._on_truth(n, p))
+        common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
+        self._spawn("mapping", gridnav_command("mapping", "--map", str(args.map), *common))
+        self._spawn("fleet", gridnav_command("fleet", "--map", str(args.map), *common))
+        for k, name in enumerate(self.names):
+            seed = (args.seed if args.seed is not None else self.spec.seed) + k
+            self._spawn(f"robot-{name}", gridnav_command(
+                "robot", "--map", str(args.map), "--name", name, "--speed", str(self.speed),
+                "--seed", str(seed), *common))
+        self.t0 = time.monotonic()
+        for name in self.names:
+            self._spawn(f"navigation-{name}", gridnav_command(
+                "navigation", "--map", str(args.map), "--name", name, "--strategy", args.strategy,
+                "--max-sim-time", str(args.max_sim_time), *common))
+
+    def _spawn(self, name: str, cmd: list[str]) -> None:
+        self.procs[name] = spawn(cmd, self.logs / f"{name}.log")
+
+    def _watch(self, stop_event: threading.Event) -> dict[str, int]:
+        """Follow the robots until every navigation role has exited; their exit codes."""
+        codes: dict[str, int] = {}
+        while len(codes) < len(self.names):
+            self._take_statuses(0.05)
+            if stop_event.is_set():
+                print("gridnav run: interrupted; stopping the roles", file=sys.stderr)
+                raise GridnavError("interrupted")
+            for name in self.names:
+                if name in codes:
+                    continue
+                ended = reap(self.procs[f"navigation-{name}"])
+                if ended is not None:
+                    codes[name] = ended[0]
+            for role, proc in self.procs.items():
+                if not role.startswith("navigation-") and proc.poll() is not None:
+                    raise GridnavError(f"the {role} role exited early (code {proc.returncode}); "
+                                       f"see {self.logs / (role + '.log')}")
+        deadline = time.monotonic() + FINAL_STATUS_S
+        while len(self.final) < len(self.names) and time.monotonic() < deadline:
+            self._take_statuses(0.1)
+        return codes
+
+    def _take_statuses(self, wait_s: float) -> None:
+        item = self.inbox.get(wait_s)
+        while item is not None:
+            name, payload = item
+            try:
+                st = NavStatus.decode(payload)
+            except MessageError:
+                st = None
+            if st is not None:
+                before = self.last.get(name)
+                if before is None or tuple(before.cell) != tuple(st.cell) or \
+                        not self.timeline[name]:
+                    self.timeline[name].append([round(self.clock_s(), 2), *st.cell])
+                if before is None or before.state != st.state:
+                    print(f"{name:<10} {self.clock_s():7.1f} s  cell {tuple(st.cell)}  "
+                          f"moves {st.moves:<3} {st.state}", flush=True)
+                self.last[name] = st
+                if st.outcome is not None:
+                    self.final[name] = st
+            item = self.inbox.get(0)
+
+    def _on_truth(self, name: str, payload: bytes) -> None:
+        try:
+            truth = SimTruth.decode(payload)
+        except MessageError:
+            return
+        with self._lock:
+            self.truth[name] = truth
+            for other, seen in self.truth.items():
+                if other == name:
+                    continue
+                pair = (min(name, other), max(name, other))
+                close = math.hypot(truth.x_m - seen.x_m, truth.y_m - seen.y_m) < BODY_M
+                if close and pair not in self.touching:
+                    self.touching.add(pair)
+                    self.contacts.append({"robots": list(pair), "t_s": round(self.clock_s(), 2)})
+                elif not close:
+                    self.touching.discard(pair)
+
+    # --- the report --------------------------------------------------------------------
+
+    def report(self, wall_s: float) -> dict[str, Any]:
+        spec = self.spec
+        fields = distance_fields(spec.blocked_mask(), [r.goal for r in spec.fleet])
+        robots: dict[str, Any] = {}
+        for robot in spec.fleet:
+            st = self.final[robot.name]
+            truth = self.truth.get(robot.name)
+            faults = list(truth.faults) if truth is not None else []
+            robots[robot.name] = {
+                "reached": st.outcome == "reached", "reason": st.outcome,
+                "start": list(robot.start), "goal": list(robot.goal), "moves": st.moves,
+                "path": [list(c) for c in st.visited], "timeline": self.timeline[robot.name],
+                "scans": st.scans, "collisions": sum(1 for f in faults if "cone" in f),
+                "sim_time_s": st.t_s,
+            }
+        lower = [int(f[r.start[1], r.start[0]]) for f, r in zip(fields, spec.fleet)]
+        # From the first robot's first status (the roles' start left out) to the last arrival.
+        begin = min((r["timeline"][0][0] for r in robots.values() if r["timeline"]), default=0.0)
+        ends = [r["timeline"][-1][0] - begin for r in robots.values()
+                if r["reached"] and r["timeline"]]
+        return {
+            "robots": robots,
+            "robot_collisions": len(self.contacts),
+            "contacts": self.contacts,
+            "makespan_s": round(max(ends), 2) if ends else None,
+            "sum_of_moves": sum(r["moves"] for r in robots.values()),
+            "lower_bound_moves": sum(lower),
+            "sim_time_s": max(r["sim_time_s"] for r in robots.values()),
+            "wall_time_s": round(wall_s, 3),
+            "speed": self.speed,
+            "peak_rss_mb": {role: _round(memory_mb(p.pid, "VmHWM"))
+                            for role, p in self.procs.items() if p.poll() is None},
+            "map": spec.path,
+        }
+
+    def close(self) -> None:
+        if self.bus is not None:
+            self.bus.close()
+        for kind in ROLE_ORDER:
+            for role, proc in self.procs.items():
+                if role == kind or role.startswith(kind + "-"):
+                    stop(proc)
+
+
+def _round(mb: float | None) -> float | None:
+    return None if mb is None else round(mb, 1)
+
+
+def _print_summary(report: dict[str, Any], logs: Path) -> None:
+    robots = report["robots"]
+    reached = sum(r["reached"] for r in robots.values())
+    print(f"{reached} of {len(robots)} robots reached their goals: {report['sum_of_moves']} moves "
+          f"(lower bound {report['lower_bound_moves']}), makespan {report['makespan_s']} s, "
+          f"robot-robot contacts {report['robot_collisions']}, cone collisions "
+          f"{sum(r['collisions'] for r in robots.values())}")
+    for name, r in robots.items():
+        print(f"  {name:<10} {r['reason']:<11} {r['moves']:>3} moves  path "
+              + " ".join(f"({x},{y})" for x, y in r["path"]))
+    print(f"logs: {logs}")

@@ -1,0 +1,100 @@
+"""A fleet on one arena: ``gridnav run FLEET.yaml``, every robot its own roles, the coordinator."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from common.mapfile import load_map
+from common.procs import free_port, gridnav_command, spawn, stop
+from tests.integration.test_run_command import _run
+
+REPO = Path(__file__).resolve().parents[2]
+ROBOT_KEYS = {"reached", "reason", "start", "goal", "moves", "path", "timeline", "scans",
+              "collisions"}
+FLEET_KEYS = {"robots", "robot_collisions", "makespan_s", "sum_of_moves", "lower_bound_moves",
+              "sim_time_s", "wall_time_s"}
+
+
+def _check_fleet(report: dict, map_path: str) -> None:
+    spec = load_map(REPO / map_path)
+    assert FLEET_KEYS <= set(report)
+    assert set(report["robots"]) == {r.name for r in spec.fleet}
+    cones = set(spec.cones())
+    for robot in spec.fleet:
+        r = report["robots"][robot.name]
+        assert ROBOT_KEYS <= set(r)
+        assert r["reached"] and r["collisions"] == 0
+        path = [tuple(c) for c in r["path"]]
+        assert path[0] == robot.start and path[-1] == robot.goal
+        assert r["moves"] == len(path) - 1 and not set(path) & cones
+        for a, b in zip(path, path[1:]):
+            assert abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1
+        # Every cell entered is on the timeline, in order, on the shared clock.
+        assert [tuple(e[1:]) for e in r["timeline"]] == path
+        times = [e[0] for e in r["timeline"]]
+        assert times == sorted(times)
+    # The world's truth: no two bodies ever touched.
+    assert report["robot_collisions"] == 0, report["contacts"]
+    assert report["sum_of_moves"] >= report["lower_bound_moves"]
+
+
+@pytest.mark.parametrize("map_path", ["config/maps/fleet_corridor.yaml",
+                                      "config/maps/fleet_goal_on_path.yaml",
+                                      "config/maps/fleet_cross.yaml"])
+def test_fleet_scenarios_reach_without_contact(map_path: str, ns: str, tmp_path: Path) -> None:
+    code, report, out = _run(ns, tmp_path, map_path)
+    assert code == 0, out
+    _check_fleet(report, map_path)
+
+
+def test_the_corridor_is_passed_through_its_bay(ns: str, tmp_path: Path) -> None:
+    code, report, out = _run(ns, tmp_path, "config/maps/fleet_corridor.yaml")
+    assert code == 0, out
+    paths = [r["path"] for r in report["robots"].values()]
+    assert any([3, 1] in p for p in paths)  # the bay, north of the corridor's middle
+
+
+def test_a_robot_ten_times_slower_holds_the_others_up_but_never_meets_them(
+        ns: str, tmp_path: Path) -> None:
+    """Roles started by hand: Ada's simulator runs at a tenth of Bob's pace."""
+    map_path = "config/maps/fleet_corridor.yaml"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    common = ["--connect", endpoint, "--ns", ns]
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        procs["router"] = spawn(gridnav_command("router", "--listen", endpoint),
+                                tmp_path / "router.log")
+        procs["mapping"] = spawn(gridnav_command("mapping", "--map", map_path, *common),
+                                 tmp_path / "mapping.log")
+        procs["fleet"] = spawn(gridnav_command("fleet", "--map", map_path, *common),
+                               tmp_path / "fleet.log")
+        for name, speed in (("ada", "1"), ("bob", "10")):
+            procs[f"robot-{name}"] = spawn(gridnav_command(
+                "robot", "--map", map_path, "--name", name, "--speed", speed, *common),
+                tmp_path / f"robot-{name}.log")
+            procs[f"nav-{name}"] = spawn(gridnav_command(
+                "navigation", "--map", map_path, "--name", name, *common),
+                tmp_path / f"nav-{name}.log")
+        for name in ("ada", "bob"):
+            assert procs[f"nav-{name}"].wait(240) == 0, (tmp_path / f"nav-{name}.log").read_text()
+        bob = (tmp_path / "nav-bob.log").read_text()
+        assert "mission reached" in bob and "mission reached" in (tmp_path / "nav-ada.log").read_text()
+        for name in ("ada", "bob"):
+            assert "touched" not in (tmp_path / f"robot-{name}.log").read_text()
+    finally:
+        for proc in reversed(list(procs.values())):
+            stop(proc)
+
+
+def test_fleets_the_coordinator_cannot_run_yet_are_refused(ns: str, tmp_path: Path) -> None:
+    unknown = tmp_path / "unknown_fleet.yaml"
+    unknown.write_text((REPO / "config/maps/fleet_corridor.yaml").read_text() +
+                       "unknown_map: true\n")
+    code, _, out = _run(ns, tmp_path, str(unknown))
+    assert code == 2 and "unknown map" in out
+    code, _, out = _run(ns, tmp_path, "config/maps/fleet_corridor.yaml", "--backend",
+                              "virtual-nxt")
+    assert code == 2 and "sim backend" in out
