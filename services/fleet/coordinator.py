@@ -10,10 +10,17 @@ a robot asks for its next cell and gets it when the robot before it in that
 cell is out. That keeps the plan's guarantees (no two robots in a cell, no
 swaps, no deadlock) whatever the timing.
 
+A robot whose navigation role goes away before its route has ended is dead
+to the fleet: the cells it holds become obstacles, and every robot still on
+its way is planned again from where it is (one driving on: from the cell it
+drives to), robots that have finished standing still where they are. Robots
+that cannot reach their goals then are told so (done, with the reason).
+
 Inputs: queries on ``fleet/step`` (FleetStep: a robot, the cell it is in),
 answered with a FleetGrant (drive into this cell, wait, or done); the grid
-from the mapping role (``map/grid``). Output: liveliness token ``alive/fleet``.
-Bad queries get a refusal with a reason and change nothing.
+from the mapping role (``map/grid``); each robot's ``NAME/alive/navigation``.
+Output: liveliness token ``alive/fleet``. Bad queries get a refusal with a
+reason and change nothing.
 """
 
 from __future__ import annotations
@@ -35,6 +42,8 @@ from services.fleet.mapf import GridMapf, NoPlan
 
 logger = logging.getLogger(__name__)
 
+MAX_RUN_CELLS = 8  # a grant's straight run crosses at most this many cells (as fast's runs)
+
 
 class FleetCoordinator:
     """Plans for ``spec``'s robots on the shared map and hands their cells over in plan order."""
@@ -49,27 +58,68 @@ class FleetCoordinator:
         self.inbox = Inbox()
         self.warn = RateLimitedWarning(logger)
         self.handover: Handover | None = None
-        self.no_plan: str | None = None
+        self.no_plan: dict[str, str] = {}      # robot -> why it has no route
+        self.dead: dict[str, tuple] = {}       # robot -> the cells it held when it went
+        self.finished: set[str] = set()        # robots told their route has ended
+        # A robot that was driving when the plan was made again: (from, to).
+        self.driving: dict[str, tuple] = {}
+        self.where = {name: r.start for name, r in self.robots.items()}  # as last heard
         self._token: object | None = None
         bus.queryable(keys.fleet_step, lambda req: self.inbox.post("step", req))
+        for name in self.robots:
+            bus.watch_alive(keys.of(name).alive("navigation"),
+                            lambda _k, up, n=name: self.inbox.post("alive", (n, up)))
 
     def plan(self) -> None:
-        """Plan every robot from its start on the map as known now."""
-        blocked = self.replica.sync(self.wait_s).wavefront.blocked.astype(bool)
-        robots = list(self.robots.values())
+        """Plan every robot still on its way, from where it is, on the map as known now; the
+        dead robots' cells and the finished ones' are obstacles."""
+        blocked = self.replica.sync(self.wait_s).wavefront.blocked.astype(bool).copy()
+        run = self.handover
+        starts: dict[str, tuple] = {}
+        for name, robot in self.robots.items():
+            if name in self.dead:
+                cells = self.dead[name]
+            elif name in self.finished or name in self.no_plan:
+                cells = (self.where[name],)  # it stays where it is
+            else:
+                starts[name] = robot.start if run is None else \
+                    (run.held()[name][-1] if name in run.moving else run.position(name))
+                continue
+            for x, y in cells:
+                blocked[y, x] = True
+        if run is not None:
+            self.driving = {**{n: v for n, v in self.driving.items() if n in starts},
+                            **{n: run.held()[n] for n in run.moving if n in starts}}
+        names = [n for n in starts if not blocked[self.robots[n].goal[1], self.robots[n].goal[0]]]
+        for name in set(starts) - set(names):
+            self.no_plan[name] = f"its goal {self.robots[name].goal} is held by a stopped robot"
         t0 = time.perf_counter()
         try:
             plan = GridMapf(blocked, seed=self.spec.seed).best_plan(
-                [r.start for r in robots], [r.goal for r in robots],
+                [starts[n] for n in names], [self.robots[n].goal for n in names],
                 time_limit_s=self.plan_limit_s)
         except NoPlan as exc:
-            self.no_plan = str(exc)
+            for name in names:
+                self.no_plan[name] = str(exc)
             logger.warning("no plan for the fleet: %s", exc)
+            self.handover = Handover({})
             return
-        self.handover = Handover({r.name: path for r, path in zip(robots, plan.paths)})
+        self.handover = Handover(dict(zip(names, plan.paths)))
         logger.info("planned %d robots in %.0f ms: %d moves, makespan %d steps, sum of costs %d",
-                    len(robots), 1000 * (time.perf_counter() - t0), plan.moves(), plan.makespan,
+                    len(names), 1000 * (time.perf_counter() - t0), plan.moves(), plan.makespan,
                     plan.sum_of_costs())
+
+    def on_alive(self, name: str, up: bool) -> None:
+        """A robot's navigation came or went; gone before its route ended, it is dead."""
+        run = self.handover
+        if up or run is None or name in self.finished or name in self.dead:
+            return
+        if name not in run.routes:
+            return
+        self.dead[name] = self.driving.get(name) or run.held()[name]
+        logger.warning("%s is gone in %s: an obstacle to the others; planning again", name,
+                       self.dead[name])
+        self.plan()
 
     def run(self, stop: threading.Event) -> int:
         self._token = self.bus.liveliness_token(self.keys.alive("fleet"))
@@ -78,7 +128,11 @@ class FleetCoordinator:
         self.plan()
         while not stop.is_set():
             item = self.inbox.get(0.1)
-            if item is not None:
+            if item is None:
+                continue
+            if item[0] == "alive":
+                self.on_alive(*item[1])
+            else:
                 self.on_step(item[1])
         return 0
 
@@ -95,12 +149,21 @@ class FleetCoordinator:
         """The answer to ``step``; what it changes in the hand-overs."""
         if step.robot not in self.robots:
             return FleetGrant(done=True, detail=f"no robot {step.robot!r} in this fleet")
-        if self.no_plan is not None:
-            return FleetGrant(done=True, detail=f"no plan for the fleet: {self.no_plan}")
+        name = step.robot
+        self.where[name] = tuple(step.cell)
+        if name in self.no_plan:
+            return FleetGrant(done=True, detail=f"no plan: {self.no_plan[name]}")
+        if name in self.dead:
+            return FleetGrant(done=True, detail="it was given up for gone")
         run = self.handover
         if run is None:
             return FleetGrant()  # not planned yet: wait
-        name = step.robot
+        if name in self.driving:
+            # Planned again while it drove: its new route starts where it drives to.
+            was, to = self.driving[name]
+            if tuple(step.cell) == was:
+                return FleetGrant(cell=to)  # a query asked again: the same grant
+            del self.driving[name]
         if name in run.moving:
             target = run.routes[name][run.moving[name]]
             if tuple(step.cell) == run.position(name):
@@ -113,9 +176,10 @@ class FleetCoordinator:
             return FleetGrant(done=True, detail=f"{name} is in {step.cell}, its route has it in "
                                                 f"{run.position(name)}")
         if run.next_cell(name) is None:
+            self.finished.add(name)
             return FleetGrant(done=True)
         if run.may_go(name):
-            return FleetGrant(cell=run.go(name))
+            return FleetGrant(cell=run.go(name, max_cells=MAX_RUN_CELLS))
         return FleetGrant()
 
     def close(self) -> None:

@@ -11,7 +11,10 @@ through each cell. So each robot gets its plan's cells with the waits left out,
 and each cell the list of its visits in plan order; a robot may drive into
 its next cell when its visit is that cell's next one and the visitor before it
 has arrived in the cell after (it is out, not on its way out). A robot on its
-way holds both its cells.
+way holds every cell from the one it left to the one it drives to; it may be
+given a straight run of several cells at once, each of them enterable now
+(it then asks for nothing until it arrives at the run's end, so its grant
+waits on no one and the waits still cannot go round in a circle).
 
 That ordering is the plan's, and the plan has no two robots in one cell at
 one step, no swaps and no rotations (:mod:`services.fleet.mapf`), so the
@@ -72,11 +75,8 @@ class Handover:
         cell = self.next_cell(robot)
         if cell is None:
             return False
-        order = self._visits[cell]
-        turn = self._turn[cell]
         # Its visit is the cell's next, and every visit before it has left the cell.
-        return turn < len(order) and order[turn] == Visit(robot, self.at[robot] + 1) and \
-            self._left(cell, turn)
+        return self._enterable(cell, Visit(robot, self.at[robot] + 1))
 
     def _left(self, cell: Cell, turn: int) -> bool:
         if turn == 0:
@@ -84,15 +84,26 @@ class Handover:
         before = self._visits[cell][turn - 1]
         return self.at[before.robot] > before.index
 
-    def go(self, robot: str) -> Cell:
-        """The robot starts into its next cell (only when :meth:`may_go`); that cell."""
+    def go(self, robot: str, max_cells: int = 1) -> Cell:
+        """The robot starts into its next cell (only when :meth:`may_go`), and on along a
+        straight line while each next cell of its route may be entered too, up to
+        ``max_cells``: the last cell of that run. It holds them all until it arrives."""
         if not self.may_go(robot):
             raise ValueError(f"{robot} may not go now")
-        cell = self.next_cell(robot)
-        assert cell is not None
-        self.moving[robot] = self.at[robot] + 1
-        self._turn[cell] += 1
-        return cell
+        route, k = self.routes[robot], self.at[robot]
+        end = k + 1
+        while end - k < max_cells and end + 1 < len(route) and \
+                _in_line(route[end - 1], route[end], route[end + 1]) and \
+                self._enterable(route[end + 1], Visit(robot, end + 1)):
+            end += 1
+        for i in range(k + 1, end + 1):
+            self._turn[route[i]] += 1
+        self.moving[robot] = end
+        return route[end]
+
+    def _enterable(self, cell: Cell, visit: Visit) -> bool:
+        order, turn = self._visits[cell], self._turn[cell]
+        return turn < len(order) and order[turn] == visit and self._left(cell, turn)
 
     def arrived(self, robot: str) -> None:
         """The robot is in the cell it drove to: the one it left is free for the next."""
@@ -110,10 +121,11 @@ class Handover:
         return self.routes[robot][self.at[robot]]
 
     def held(self) -> dict[str, tuple[Cell, ...]]:
-        """The cells each robot holds: where it is, and where it drives to."""
-        out = {}
-        for robot in self.routes:
-            here = self.position(robot)
-            out[robot] = (here, self.routes[robot][self.moving[robot]]) \
-                if robot in self.moving else (here,)
-        return out
+        """The cells each robot holds: where it is, and those it drives over and to."""
+        return {robot: tuple(route[self.at[robot]:self.moving.get(robot, self.at[robot]) + 1])
+                for robot, route in self.routes.items()}
+
+
+def _in_line(a: Cell, b: Cell, c: Cell) -> bool:
+    """Is c one more step from b the way a went to b?"""
+    return (c[0] - b[0], c[1] - b[1]) == (b[0] - a[0], b[1] - a[1])

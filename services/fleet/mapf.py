@@ -29,6 +29,7 @@ Pure code: numpy arrays in, lists of cells out.
 
 from __future__ import annotations
 
+import heapq
 import random
 import time
 from collections import deque
@@ -40,10 +41,15 @@ from common.cells import Cell
 from common.wavefront import distance_fields
 
 NONE = -1
+PRIORITISED_MAX_AGENTS = 16  # prioritised planning is tried for fleets up to this size
 
 
 class NoPlan(Exception):
-    """No plan within the limits (or none exists: a goal cut off from its start)."""
+    """No plan within the limits."""
+
+
+class NoPlanExists(NoPlan):
+    """None exists: a goal cut off from its start, or every configuration was tried."""
 
 
 @dataclass
@@ -127,21 +133,102 @@ class GridMapf:
 
     def best_plan(self, starts: list[Cell], goals: list[Cell], tries: int = 32,
                   budget_s: float = 1.0, time_limit_s: float = 10.0) -> Plan:
-        """The plan with the fewest moves (then the shortest) of up to ``tries`` searches,
-        each with other tie-breaks, within ``budget_s`` after the first: a search stops at
-        its first solution, and on a small fleet another draw is often much better."""
+        """The plan with the fewest moves (then the shortest) of up to ``tries`` LaCAM
+        searches, each with other tie-breaks, and, for a small fleet, as many prioritised
+        plans (robots one after the other, each by a time-expanded A* round those before
+        it, in other orders), within ``budget_s`` after the first. LaCAM stops at its first
+        solution, which PIBT's pushing makes long (a robot at its goal pushed round and
+        back); prioritised planning is often near the lower bound where it succeeds, and it
+        fails where a robot must step aside for one planned after it."""
         t0 = time.perf_counter()
         best: Plan | None = None
+        failed = NoPlan("no plan found")
         seed = self._rng.random()
+        orders = [sorted(range(len(starts)), key=lambda i: -self.lower_bound([starts[i]],
+                                                                             [goals[i]]))]
         for k in range(tries):
             if best is not None and time.perf_counter() - t0 > budget_s:
                 break
             self._rng.seed(f"{seed}-{k}")
-            plan = self.plan(starts, goals, time_limit_s=time_limit_s)
-            if best is None or (plan.moves(), plan.makespan) < (best.moves(), best.makespan):
-                best = plan
-        assert best is not None
+            found = []
+            try:
+                found.append(self.plan(starts, goals, time_limit_s=time_limit_s))
+            except NoPlanExists:
+                raise
+            except NoPlan as exc:
+                failed = exc  # out of time: a prioritised plan may still do
+            if len(starts) <= PRIORITISED_MAX_AGENTS:
+                order = orders[0] if k == 0 else self._rng.sample(range(len(starts)), len(starts))
+                paths = self.prioritised(starts, goals, order)
+                if paths is not None and not conflicts(paths):
+                    found.append(Plan(paths, 0, 0.0))
+            for plan in found:
+                if best is None or (plan.moves(), plan.makespan) < (best.moves(), best.makespan):
+                    best = plan
+            if best is None and not found and time.perf_counter() - t0 > budget_s:
+                raise failed
+        if best is None:
+            raise failed
         return Plan(best.paths, best.nodes, time.perf_counter() - t0)
+
+    def prioritised(self, starts: list[Cell], goals: list[Cell],
+                    order: list[int]) -> list[list[Cell]] | None:
+        """Robots in ``order``, each on the quickest path that keeps clear of those before it
+        (no shared cell, swap or rotation; once at its goal it stays); None if one finds none."""
+        n = len(starts)
+        fields = distance_fields(self.blocked, goals).reshape(n, -1).tolist()
+        planned: dict[int, list[int]] = {}
+        for i in order:
+            path = self._space_time_astar(self.index(starts[i]), self.index(goals[i]), fields[i],
+                                          list(planned.values()))
+            if path is None:
+                return None
+            planned[i] = path
+        steps = max(len(p) for p in planned.values())
+        return [[self.cell(planned[i][min(t, len(planned[i]) - 1)]) for t in range(steps)]
+                for i in range(n)]
+
+    def _space_time_astar(self, start: int, goal: int, dist: list[int],
+                          others: list[list[int]]) -> list[int] | None:
+        def at(path: list[int], t: int) -> int:
+            return path[min(t, len(path) - 1)]
+
+        horizon = max([len(p) for p in others] + [0]) + 2 * (self.rows + self.cols) + 8
+        # The last step another path is in each cell (for good: at its goal, the horizon).
+        last: dict[int, int] = {}
+        for p in others:
+            for t, v in enumerate(p):
+                last[v] = t
+            last[p[-1]] = horizon + 1
+        occupied = [{at(p, t): k for k, p in enumerate(others)} for t in range(horizon + 2)]
+        if start in occupied[0]:
+            return None
+        frontier = [(dist[start], 0, start)]
+        came: dict[tuple[int, int], tuple[int, int] | None] = {(start, 0): None}
+        while frontier:
+            _, t, v = heapq.heappop(frontier)
+            if v == goal and t > last.get(goal, -1) - 1 and all(
+                    at(p, u) != goal for p in others for u in range(t, len(p))):
+                out = [v]
+                key: tuple[int, int] | None = came[(v, t)]
+                while key is not None:
+                    out.append(key[0])
+                    key = came[key]
+                return out[::-1]
+            if t >= horizon:
+                continue
+            now, nxt = occupied[t], occupied[t + 1]
+            for w in self.neighbours[v] + [v]:
+                if w in nxt or (w, t + 1) in came:
+                    continue
+                j = now.get(w)
+                if j is not None and j != NONE and at(others[j], t + 1) == v:
+                    continue  # a swap
+                if w != v and _follows_into_cycle(v, w, t, others, now, at):
+                    continue
+                came[(w, t + 1)] = (v, t)
+                heapq.heappush(frontier, (t + 1 + dist[w], t + 1, w))
+        return None
 
     def plan(self, starts: list[Cell], goals: list[Cell], time_limit_s: float = 10.0,
              max_nodes: int = 200_000) -> Plan:
@@ -157,7 +244,7 @@ class GridMapf:
         fields = distance_fields(self.blocked, goals).reshape(n, size)
         for i, s in enumerate(starts):
             if fields[i, self.index(s)] >= size:
-                raise NoPlan(f"agent {i}'s goal {goals[i]} cannot be reached from {s}")
+                raise NoPlanExists(f"agent {i}'s goal {goals[i]} cannot be reached from {s}")
         self._dist = [row.tolist() for row in fields]
         self._goal = [self.index(g) for g in goals]
         start = tuple(self.index(s) for s in starts)
@@ -197,7 +284,7 @@ class GridMapf:
             child = _Node(nxt, node, *self._priorities(node, nxt))
             explored[nxt] = child
             stack.append(child)
-        raise NoPlan("no plan exists: every configuration reachable was tried")
+        raise NoPlanExists("no plan exists: every configuration reachable was tried")
 
     # --- the search's parts ---------------------------------------------------------------
 
@@ -308,6 +395,24 @@ class GridMapf:
                 return len(ahead) > 1
             came_from, v = v, ahead[0]
         return False  # round a loop of corridor: as good as no fork
+
+
+def _follows_into_cycle(v: int, w: int, t: int, others: list[list[int]], now: dict[int, int],
+                        at) -> bool:
+    """Moving v -> w at step t: does the chain of robots leaving the cells ahead come back
+    into v at the same step (a rotation)?"""
+    cell = w
+    for _ in range(len(others) + 1):
+        j = now.get(cell)
+        if j is None:
+            return False
+        ahead = at(others[j], t + 1)
+        if ahead == cell:
+            return False  # it stays: a plain vertex conflict, checked elsewhere
+        if ahead == v:
+            return True
+        cell = ahead
+    return True
 
 
 def _ranked(priorities: list[float]) -> list[int]:

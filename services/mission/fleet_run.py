@@ -4,8 +4,9 @@ Starts a router (unless ``--connect`` names one), one mapping role for the
 arena, the fleet's coordinator, and per robot a robot role and a navigation
 role whose keys sit under the robot's name (``ada/nxt/odom``). Follows every
 robot's ``nav/status`` and its simulator's truth, and stops everything it
-started, by PID. Exit codes: 0 every robot reached its goal, 3 one did not,
-2 a bad file or flags, 1 anything else.
+started, by PID. Exit codes: 0 every robot reached its goal, 3 one did not
+(its navigation role died, say: the others go on without it), 2 a bad file
+or flags, 1 anything else.
 
 Each robot's simulator is its own (until one arena simulates them all): it
 holds that robot's body and the cones, not the other robots. The world's
@@ -69,6 +70,7 @@ class FleetRun:
         self.truth: dict[str, SimTruth] = {}
         self.touching: set[tuple[str, str]] = set()
         self.contacts: list[dict[str, Any]] = []
+        self.ended_s: dict[str, float] = {}  # when each navigation role exited (shared clock)
         self._lock = threading.Lock()
         self.t0 = time.monotonic()
 
@@ -83,10 +85,14 @@ class FleetRun:
         self._start()
         codes = self._watch(stop_event)
         wall_s = time.monotonic() - self.t0
-        if any(code not in (0, 3) for code in codes.values()) or len(self.final) < len(self.names):
-            bad = [n for n in self.names if codes.get(n) not in (0, 3) or n not in self.final]
-            raise GridnavError(f"the navigation role of {', '.join(bad)} ended without an "
-                               f"outcome; see {self.logs}")
+        lost = [n for n in self.names if codes.get(n) not in (0, 3) or n not in self.final]
+        if len(lost) == len(self.names):
+            raise GridnavError(f"every robot's navigation role ended without an outcome; "
+                               f"see {self.logs}")
+        for name in lost:  # the others went on without it
+            print(f"gridnav run: {name}'s navigation role ended with code {codes.get(name)}; "
+                  f"see {self.logs / f'navigation-{name}.log'}", file=sys.stderr)
+            self.final[name] = self._lost(name, codes.get(name))
         report = self.report(wall_s)
         if self.args.report:
             Path(self.args.report).write_text(json.dumps(report, indent=2) + "\n")
@@ -117,6 +123,23 @@ class FleetRun:
                 "navigation", "--map", str(args.map), "--name", name, "--strategy", args.strategy,
                 "--max-sim-time", str(args.max_sim_time), *common))
 
+    def _lost(self, name: str, code: int | None) -> NavStatus:
+        """The outcome of a robot whose navigation role died: where it was last heard of."""
+        last = self.last.get(name)
+        robot = next(r for r in self.spec.fleet if r.name == name)
+        cells = [tuple(e[1:]) for e in self.timeline[name]] or [robot.start]
+        truth = self.truth.get(name)
+        if truth is not None:  # where its body is (it may have driven on after its last status)
+            c = self.spec.cell_size_m
+            here = (int(truth.x_m // c), int(truth.y_m // c))
+            if here != cells[-1]:
+                cells.append(here)
+        return NavStatus(state="lost", cell=cells[-1], heading=last.heading if last else "N",
+                         t_s=last.t_s if last else 0.0, moves=len(cells) - 1,
+                         scans=last.scans if last else 0, outcome="lost", visited=tuple(cells),
+                         start=robot.start, goal=robot.goal,
+                         detail=f"its navigation role ended with code {code}")
+
     def _spawn(self, name: str, cmd: list[str]) -> None:
         self.procs[name] = spawn(cmd, self.logs / f"{name}.log")
 
@@ -134,6 +157,7 @@ class FleetRun:
                 ended = reap(self.procs[f"navigation-{name}"])
                 if ended is not None:
                     codes[name] = ended[0]
+                    self.ended_s[name] = round(self.clock_s(), 2)
             for role, proc in self.procs.items():
                 if not role.startswith("navigation-") and proc.poll() is not None:
                     raise GridnavError(f"the {role} role exited early (code {proc.returncode}); "
@@ -199,6 +223,8 @@ class FleetRun:
                 "scans": st.scans, "collisions": sum(1 for f in faults if "cone" in f),
                 "sim_time_s": st.t_s,
             }
+            if st.outcome == "lost":
+                robots[robot.name]["lost_at_s"] = self.ended_s.get(robot.name)
         lower = [int(f[r.start[1], r.start[0]]) for f, r in zip(fields, spec.fleet)]
         # From the first robot's first status (the roles' start left out) to the last arrival.
         begin = min((r["timeline"][0][0] for r in robots.values() if r["timeline"]), default=0.0)

@@ -26,9 +26,9 @@ The robot never drives into a cell it has not seen free since it last moved,
 on an unknown map.
 
 In a fleet (a ``fleet`` link) the coordinator decides the steps: the robot
-asks for its next cell, says where it is each time (its arrival), drives one
-cell when it is given one and waits when it is not (the plan and its
-hand-overs: ``services/fleet``).
+asks for its next cell, says where it is each time (its arrival), drives to
+the cell it is given (a straight run of one or more) and waits when it is
+given none (the plan and its hand-overs: ``services/fleet``).
 """
 
 from __future__ import annotations
@@ -230,11 +230,13 @@ class Navigator:
                     self._status("waiting")
                 self.fleet.wait()
                 continue
-            heading = next((h for h in Heading if h.step(self.cell) == tuple(grant.cell)), None)
+            dx, dy = grant.cell[0] - self.cell[0], grant.cell[1] - self.cell[1]
+            heading = next((h for h in Heading if (dx and not dy and h.dx * dx > 0) or
+                            (dy and not dx and h.dy * dy > 0)), None)
             if heading is None:
-                raise NavigationError(f"the coordinator sent {grant.cell}, not next to "
-                                      f"{self.cell}")
-            self._move(heading)
+                raise NavigationError(f"the coordinator sent {grant.cell}, not straight ahead "
+                                      f"of {self.cell}")
+            self._move(heading, tuple(grant.cell))
         return self._result("stopped")
 
     def _run_end(self, step: Heading) -> Cell:

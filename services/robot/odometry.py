@@ -14,6 +14,8 @@ import math
 TWO_PI = 2.0 * math.pi
 SLIP_VAR_RAD2_PER_M = math.radians(0.6) ** 2  # random heading error per metre of travel
 FIX_SD_RAD = math.radians(0.5)  # a fix's spread as counted (0.32 deg rms: bench/walk.py)
+# Where a sweep's light readings come 8 deg apart (Bluetooth), a fix is coarser.
+SLOW_FIX_SD_RAD = math.radians(1.0)
 
 
 def wrap_rad(angle: float) -> float:
@@ -121,7 +123,9 @@ class OdometryCalibration:
         self._base = at
         self._travel = 0.0
 
-    def fix(self, error_rad: float, at: tuple[float, float]) -> None:
+    def fix(self, error_rad: float, at: tuple[float, float], sd_rad: float = FIX_SD_RAD) -> None:
+        """A heading fix: the estimate was ``error_rad`` off at running totals ``at``; the fix
+        itself good to ``sd_rad``."""
         x = (at[0] - self._base[0], at[1] - self._base[1])
         self.restart(at)
         if abs(x[0]) + abs(x[1]) < 0.05:
@@ -129,7 +133,7 @@ class OdometryCalibration:
         y = error_rad + x[0] * self.a + x[1] * self.b  # = x . (a_true, b_true)
         p = self._p
         px = (p[0][0] * x[0] + p[0][1] * x[1], p[1][0] * x[0] + p[1][1] * x[1])
-        noise = FIX_SD_RAD ** 2
+        noise = sd_rad ** 2
         denom = self._lam * noise + x[0] * px[0] + x[1] * px[1]
         k = (px[0] / denom, px[1] / denom)
         resid = y - (x[0] * self.a + x[1] * self.b)

@@ -49,7 +49,8 @@ from services.robot.hardware import Hardware, Reading
 from services.robot.line_squaring import Edge, Sample, crossing, heading_error
 from services.robot.motion_params import MotionParams
 from services.robot.mount_ring import RATE_WINDOW_S, MountRing
-from services.robot.odometry import Odometry, OdometryCalibration, wrap_rad
+from services.robot.odometry import (FIX_SD_RAD, SLOW_FIX_SD_RAD, Odometry, OdometryCalibration,
+                                     wrap_rad)
 from services.robot.pose_history import Pose, PoseHistory, along
 
 Step = Generator[None, None, "Outcome"]
@@ -60,6 +61,7 @@ DETECT_STEP_SHARE = 0.5    # crossing a line at speed, the sensor moves this sha
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SLOW_SWEEP_STEP_RAD = math.radians(8)
+SLOW_SWEEP_S = 0.1         # light readings this far apart: a sweep steps SLOW_SWEEP_STEP_RAD
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
@@ -566,10 +568,10 @@ class Motion:
 
     def _sweep_power(self, interval_s: float) -> int:
         """Power for a squaring sweep: a light reading every SWEEP_STEP_RAD of heading, at most
-        (SLOW_SWEEP_STEP_RAD where readings come slower than every 0.1 s: the edges are placed
+        (SLOW_SWEEP_STEP_RAD where readings come SLOW_SWEEP_S apart or more: the edges are placed
         between tachos afterwards, and each is crossed both ways)."""
         p = self.params
-        step = SWEEP_STEP_RAD if interval_s < 0.1 else SLOW_SWEEP_STEP_RAD
+        step = SWEEP_STEP_RAD if interval_s < SLOW_SWEEP_S else SLOW_SWEEP_STEP_RAD
         w = step / max(interval_s, p.control_period_s)  # [rad/s]
         wheel_mps = w * self.est.axle_track_m / 2.0
         return int(max(MIN_POWER, min(p.square_power, 100.0 * wheel_mps / self._top_mps)))
@@ -643,7 +645,8 @@ class Motion:
         if fix is not None:
             error, mid = fix
             if p.learn_odometry:
-                self.calibration.fix(error, mid)
+                coarse = self._light_pace.interval_s >= SLOW_SWEEP_S
+                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
                 self.calibration.apply(self.est)
             else:
                 self.calibration.restart(mid)

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import ast
+import json
+import os
+import re
+import signal
 import subprocess
 from pathlib import Path
 
 import pytest
 
 from common.mapfile import load_map
-from common.procs import free_port, gridnav_command, spawn, stop
-from tests.integration.test_run_command import _run
+from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+from tests.integration.test_run_command import _processes_with, _run
 
 REPO = Path(__file__).resolve().parents[2]
 ROBOT_KEYS = {"reached", "reason", "start", "goal", "moves", "path", "timeline", "scans",
@@ -98,3 +103,49 @@ def test_fleets_the_coordinator_cannot_run_yet_are_refused(ns: str, tmp_path: Pa
     code, _, out = _run(ns, tmp_path, "config/maps/fleet_corridor.yaml", "--backend",
                               "virtual-nxt")
     assert code == 2 and "sim backend" in out
+
+
+def test_a_robot_whose_navigation_is_killed_is_an_obstacle_the_others_pass(
+        ns: str, tmp_path: Path) -> None:
+    """Cy's navigation role is killed after its first move: its robot halts where it is, the
+    coordinator plans Ada and Bob again round it, and they reach their goals."""
+    out = tmp_path / "out"
+    report = tmp_path / "report.json"
+    proc = subprocess.Popen(gridnav_command("run", "config/maps/fleet_open.yaml", "--ns", ns,
+                                            "--report", str(report), "--out", str(out)),
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        log = out / "logs" / "navigation-cy.log"
+        wait_for(lambda: log.exists() and "moved to" in log.read_text(), 120, 0.05,
+                 what="cy's first move")
+        victims = [pid for pid in _processes_with(ns) if "--name cy" in _cmdline(pid)
+                   and " navigation " in _cmdline(pid)]
+        assert len(victims) == 1
+        os.kill(victims[0], signal.SIGKILL)
+        output = proc.communicate(timeout=240)[0]
+    finally:
+        stop(proc)
+    assert proc.returncode == 3, output
+    body = json.loads(report.read_text())
+    assert body["robots"]["cy"]["reason"] == "lost"
+    assert body["robots"]["ada"]["reached"] and body["robots"]["bob"]["reached"]
+    assert body["robot_collisions"] == 0, body["contacts"]
+    fleet_log = (out / "logs" / "fleet.log").read_text()
+    gone = re.search(r"cy is gone in (\(.*\)): an obstacle to the others; planning again",
+                     fleet_log)
+    assert gone, fleet_log
+    held = {tuple(c) for c in ast.literal_eval(gone.group(1))}
+    assert tuple(body["robots"]["cy"]["path"][-1]) in held  # where its body stopped
+    lost_at = body["robots"]["cy"]["lost_at_s"]
+    for name in ("ada", "bob"):
+        # Once cy was gone, nobody entered the cells it held.
+        entered = {tuple(e[1:]) for e in body["robots"][name]["timeline"] if e[0] > lost_at}
+        assert not entered & held, f"{name} drove into a cell cy held"
+    assert _processes_with(ns) == []
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""

@@ -117,8 +117,8 @@ def test_many_goals_at_once_match_one_at_a_time() -> None:
 
 # --- execution by hand-overs ---------------------------------------------------------------
 
-def _execute(paths: dict[str, list[Cell]], rng: random.Random,
-             slow: dict[str, float]) -> tuple[int, list[str]]:
+def _execute(paths: dict[str, list[Cell]], rng: random.Random, slow: dict[str, float],
+             runs: bool = False) -> tuple[int, list[str]]:
     """Drive the plan with uneven move times (``slow``: a robot's time factor); the cells
     held checked at every event. Returns the events taken and the problems seen."""
     run = Handover(paths)
@@ -128,8 +128,10 @@ def _execute(paths: dict[str, list[Cell]], rng: random.Random,
     events = 0
     while not run.done():
         for robot in run.ready():
-            run.go(robot)
-            ends[robot] = now + rng.uniform(1.0, 3.0) * slow.get(robot, 1.0)
+            before = run.at[robot]
+            run.go(robot, max_cells=rng.randint(1, 4) if runs else 1)
+            cells = run.moving[robot] - before
+            ends[robot] = now + rng.uniform(1.0, 3.0) * cells * slow.get(robot, 1.0)
         held = [c for cells in run.held().values() for c in cells]
         if len(set(held)) < len(held):
             problems.append(f"two robots hold one cell at t={now:.1f}")
@@ -138,19 +140,20 @@ def _execute(paths: dict[str, list[Cell]], rng: random.Random,
             break
         robot = min(ends, key=ends.__getitem__)
         now = ends.pop(robot)
+        events += run.moving[robot] - run.at[robot]
         run.arrived(robot)
-        events += 1
     return events, problems
 
 
+@pytest.mark.parametrize("runs", [False, True], ids=["cell by cell", "straight runs"])
 @pytest.mark.parametrize("seed", range(5))
-def test_hand_overs_hold_whatever_the_robots_speeds(seed: int) -> None:
+def test_hand_overs_hold_whatever_the_robots_speeds(seed: int, runs: bool) -> None:
     blocked, starts, goals = _random_instance(seed, 12, 20, density=0.15)
     plan = GridMapf(blocked, seed=seed).plan(starts, goals)
     paths = {f"r{i}": p for i, p in enumerate(plan.paths)}
     rng = random.Random(seed)
     slow = {"r0": 10.0, "r3": 5.0}  # one robot ten times slower, another five
-    events, problems = _execute(paths, rng, slow)
+    events, problems = _execute(paths, rng, slow, runs)
     assert problems == []
     moves = sum(sum(a != b for a, b in zip(p, p[1:])) for p in plan.paths)
     assert events == moves
@@ -179,3 +182,59 @@ def test_a_robot_waits_until_the_one_before_it_is_out() -> None:
     run.go("bob")
     run.arrived("bob")
     assert run.done() and run.position("bob") == (2, 0)
+
+
+def test_a_straight_run_holds_its_cells_until_its_end() -> None:
+    paths = {"ada": [(0, 0), (1, 0), (2, 0), (3, 0), (3, 1)],
+             "bob": [(0, 1), (0, 1), (0, 0), (1, 0), (2, 0)]}
+    assert conflicts(list(paths.values())) == []
+    run = Handover(paths)
+    assert run.go("ada", max_cells=8) == (3, 0)  # the run ends where the route turns
+    assert run.held()["ada"] == ((0, 0), (1, 0), (2, 0), (3, 0))
+    assert not run.may_go("bob")                 # (0, 0) is still Ada's
+    run.arrived("ada")
+    assert run.position("ada") == (3, 0) and run.may_go("bob")
+    assert run.go("bob", max_cells=8) == (0, 0)  # it turns there
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_prioritised_plans_are_fit_for_robots_or_none(seed: int) -> None:
+    blocked, starts, goals = _random_instance(seed, 10, 8, density=0.15)
+    mapf = GridMapf(blocked, seed=seed)
+    paths = mapf.prioritised(starts, goals, list(range(len(starts))))
+    if paths is not None:
+        assert conflicts(paths) == []
+        assert [p[0] for p in paths] == starts and [p[-1] for p in paths] == goals
+    try:
+        best = mapf.best_plan(starts, goals)
+    except NoPlan:
+        assert paths is None  # LaCAM tried every configuration: there is none to find
+        return
+    _check(best, starts, goals)
+
+
+def test_the_best_plan_of_four_crossing_robots_is_near_the_bound() -> None:
+    """The seed's arena, four robots crossing it: prioritised planning finds 48 moves
+    against the bound's 38, where LaCAM's first plan makes 56 (a robot pushed round)."""
+    blocked = _grid("""
+        .....#....
+        .###.#.##.
+        ...#...#..
+        ..##....#.
+        #....##...
+    """)
+    starts, goals = [(0, 2), (9, 2), (4, 4), (4, 0)], [(9, 2), (0, 2), (4, 0), (4, 4)]
+    mapf = GridMapf(blocked)
+    best = mapf.best_plan(starts, goals)
+    _check(best, starts, goals)
+    assert best.moves() <= 1.3 * mapf.lower_bound(starts, goals)
+
+
+def test_no_prioritised_plan_where_one_must_step_aside_for_a_later_one() -> None:
+    blocked = _grid("""
+        ###.###
+        .......
+    """)
+    starts, goals = [(0, 0), (6, 0)], [(6, 0), (0, 0)]
+    assert GridMapf(blocked).prioritised(starts, goals, [0, 1]) is None
+    _check(GridMapf(blocked).best_plan(starts, goals), starts, goals)  # LaCAM's, then
