@@ -8,7 +8,9 @@ The shipped fleet scenarios (``config/maps/fleet_*.yaml``), each through
 of its robots alone (a fleet file of that one robot): every robot reached,
 robot-robot contacts and cone collisions (the world's truth), sum of moves
 over its lower bound (each robot's own shortest path), and the makespan (on
-the fleet's shared clock) beside the slowest robot's time alone.
+the fleet's shared clock) beside the slowest robot's time alone. Then 16
+robots on a 12 x 12 field through one router: the mission, and each kind of
+role's peak RSS.
 
 Then the coordinator alone.
 The MAPF benchmark's ``random-32-32-20`` kind: a 32 x 32 grid with 20 % of
@@ -116,6 +118,40 @@ def scenarios() -> None:
     print()
 
 
+def sixteen(out: Path) -> None:
+    """16 robots on a 12 x 12 field (10 % cones) through one router: the mission, and the
+    largest peak RSS of each kind of role."""
+    rng = np.random.default_rng(16)
+    blocked = rng.random((12, 12)) < 0.10
+    cells = [(x, y) for y in range(12) for x in range(12) if not blocked[y, x]]
+    reach = distance_field(blocked, cells[0])
+    cells = [c for c in cells if reach[c[1], c[0]] < 144]
+    starts = [cells[i] for i in rng.permutation(len(cells))[:16]]
+    goals = [cells[i] for i in rng.permutation(len(cells))[:16]]
+    rows = ["".join("#" if blocked[y, x] else "." for x in range(12)) for y in range(11, -1, -1)]
+    text = "size: {rows: 12, cols: 12}\ngrid: |\n" + "".join(f"  {r}\n" for r in rows) + \
+        "robots:\n" + "".join(f"  - {{name: r{k}, start: {list(s)}, goal: {list(g)}}}\n"
+                               for k, (s, g) in enumerate(zip(starts, goals)))
+    path = out / "sixteen.yaml"
+    path.write_text(text)
+    report = _run(path, out / "sixteen")
+    if not report:
+        print("16 robots through one router: the run failed")
+        return
+    robots = report["robots"].values()
+    kinds: dict[str, float] = {}
+    for role, mb in report["peak_rss_mb"].items():
+        kind = role.split("-")[0]
+        if mb is not None:
+            kinds[kind] = max(kinds.get(kind, 0.0), mb)
+    print(f"16 robots through one router on a 12 x 12 field: {sum(r['reached'] for r in robots)}"
+          f"/16 reached, contacts {report['robot_collisions']}, moves {report['sum_of_moves']} "
+          f"(lower bound {report['lower_bound_moves']}), makespan {report['makespan_s']} s, "
+          f"{report['wall_time_s']:.0f} s wall; largest peak RSS per role: "
+          + ", ".join(f"{k} {v:.0f} MB" for k, v in sorted(kinds.items())) + " (target 100)")
+    print()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--instances", type=int, default=5)
@@ -126,6 +162,8 @@ def main() -> int:
     args = parser.parse_args()
     if not args.skip_scenarios:
         scenarios()
+        with tempfile.TemporaryDirectory() as tmp:
+            sixteen(Path(tmp))
     print(f"{'agents':>6} {'solved':>7} {'median ms':>10} {'max ms':>8} {'soc/lb':>7} "
           f"{'mks/lb':>7} {'configs':>8}")
     for n in args.agents:

@@ -38,13 +38,14 @@ NAV_STATUS = "nav/status"        # NavStatus, navigation -> all
 SIM_CLOCK = "sim/clock"          # SimClock, simulator -> all
 SIM_TRUTH = "sim/truth"          # SimTruth, simulator -> tests and viewers
 FLEET_STEP = "fleet/step"        # queryable on the coordinator: FleetStep -> FleetGrant
+FLEET_STATUS = "fleet/status"    # FleetStatus, coordinator -> viewers (on every change)
 ALIVE = "alive"                  # liveliness tokens: alive/<role>
 VIEWER_READY = "viewer/ready"    # a viewer's token once its first frame is drawn
 
 ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
-       MAP_TICK, NAV_CMD, NAV_STATUS, SIM_CLOCK, SIM_TRUTH, FLEET_STEP)
+       MAP_TICK, NAV_CMD, NAV_STATUS, SIM_CLOCK, SIM_TRUTH, FLEET_STEP, FLEET_STATUS)
 # The arena's keys: one for every robot of a fleet.
-ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, FLEET_STEP)
+ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, FLEET_STEP, FLEET_STATUS)
 # Roles of the arena (their tokens are not under a robot's name).
 ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder")
 
@@ -112,3 +113,4 @@ class Keys:
     sim_clock = property(lambda self: self.own(SIM_CLOCK))
     sim_truth = property(lambda self: self.own(SIM_TRUTH))
     fleet_step = property(lambda self: self.key(FLEET_STEP))
+    fleet_status = property(lambda self: self.key(FLEET_STATUS))

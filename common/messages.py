@@ -514,7 +514,16 @@ class FleetGrant(Message):
     detail: str | None = None
 
 
+@message("gridnav.FleetStatus")
+class FleetStatus(Message):
+    """The coordinator's hand-overs: the cells each robot holds now (where it is, and those it
+    drives over and to), and the robots given up for gone."""
+
+    held: dict[str, tuple[CellT, ...]]
+    gone: tuple[str, ...] = ()
+
+
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
                                       SimTruth, RobotStatus, Observation, ForgetTick, GridDelta,
                                       GridState, NavStatus, NavRequest, NavReply, FleetStep,
-                                      FleetGrant)
+                                      FleetGrant, FleetStatus)

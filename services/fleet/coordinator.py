@@ -36,7 +36,7 @@ from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import FleetGrant, FleetStep
+from common.messages import FleetGrant, FleetStatus, FleetStep
 from services.fleet.handover import Handover
 from services.fleet.mapf import GridMapf, NoPlan
 
@@ -65,6 +65,7 @@ class FleetCoordinator:
         self.driving: dict[str, tuple] = {}
         self.where = {name: r.start for name, r in self.robots.items()}  # as last heard
         self._token: object | None = None
+        self._published: FleetStatus | None = None
         bus.queryable(keys.fleet_step, lambda req: self.inbox.post("step", req))
         for name in self.robots:
             bus.watch_alive(keys.of(name).alive("navigation"),
@@ -126,6 +127,7 @@ class FleetCoordinator:
         if not wait_for_roles(self.bus, self.keys, ("mapping",), self.wait_s, stop):
             return 0
         self.plan()
+        self.publish()
         while not stop.is_set():
             item = self.inbox.get(0.1)
             if item is None:
@@ -134,7 +136,22 @@ class FleetCoordinator:
                 self.on_alive(*item[1])
             else:
                 self.on_step(item[1])
+            self.publish()
         return 0
+
+    def publish(self) -> None:
+        """``fleet/status`` when what the robots hold has changed (for the viewers)."""
+        run = self.handover
+        held = dict(run.held()) if run is not None else {}
+        for name, cells in self.driving.items():
+            held[name] = cells  # planned again while it drove: it holds both still
+        for name in self.robots:
+            if name not in held:  # finished, dead, or without a route: where it stands
+                held[name] = self.dead.get(name) or (self.where[name],)
+        status = FleetStatus(held=held, gone=tuple(sorted(self.dead)))
+        if status != self._published:
+            self._published = status
+            self.bus.put(self.keys.fleet_status, status.encode(), lossless=True)
 
     def on_step(self, req: Request) -> None:
         try:

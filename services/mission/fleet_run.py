@@ -32,14 +32,14 @@ from typing import Any
 
 from common.bus import Inbox, ZenohBus
 from common.errors import ConfigError, GridnavError, MessageError
-from common.keys import Keys
+from common.keys import VIEWER_READY, Keys
 from common.mapfile import MapSpec
 from common.messages import NavStatus, SimTruth
 from common.procs import gridnav_command, memory_mb, reap, spawn, stop
 from common.wavefront import distance_fields
 from services.mission.mission_run import connect_to_router, router_endpoint
 
-ROLE_ORDER = ("navigation", "robot", "fleet", "mapping", "router")
+ROLE_ORDER = ("navigation", "viewer", "robot", "fleet", "mapping", "router")
 BODY_M = 0.15        # a robot's body across [m]: closer centres touch
 FLEET_SPEED = 4.0    # --speed 0 for a fleet: robots' own clocks would run apart
 FINAL_STATUS_S = 10.0
@@ -61,6 +61,7 @@ class FleetRun:
         self.names = [r.name for r in spec.fleet]
         self.out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-fleet-"))
         self.logs = self.out / "logs"
+        self.draw = (spec.draw_map or args.draw or args.serve is not None) and not args.no_draw
         self.procs: dict[str, subprocess.Popen] = {}
         self.bus: ZenohBus | None = None
         self.inbox = Inbox()
@@ -71,6 +72,7 @@ class FleetRun:
         self.touching: set[tuple[str, str]] = set()
         self.contacts: list[dict[str, Any]] = []
         self.ended_s: dict[str, float] = {}  # when each navigation role exited (shared clock)
+        self.peak_mb: dict[str, float | None] = {}  # the exited roles' peak RSS
         self._lock = threading.Lock()
         self.t0 = time.monotonic()
 
@@ -96,7 +98,9 @@ class FleetRun:
         report = self.report(wall_s)
         if self.args.report:
             Path(self.args.report).write_text(json.dumps(report, indent=2) + "\n")
-        _print_summary(report, self.logs)
+        if "viewer" in self.procs:
+            stop(self.procs["viewer"], timeout_s=30)  # it writes map.png and closes the video
+        _print_summary(report, self.logs, self.out if self.draw else None)
         return 0 if all(r["reached"] for r in report["robots"].values()) else 3
 
     # --- the roles ---------------------------------------------------------------------
@@ -117,11 +121,19 @@ class FleetRun:
             self._spawn(f"robot-{name}", gridnav_command(
                 "robot", "--map", str(args.map), "--name", name, "--speed", str(self.speed),
                 "--seed", str(seed), *common))
+        wait_for = "mapping,robot"
+        if self.draw:
+            viewer = ["--out", str(self.out), "--cell-size-m", str(self.spec.cell_size_m),
+                      "--robots", ",".join(self.names)]
+            viewer += ["--serve", str(args.serve)] if args.serve is not None else []
+            viewer += ["--snapshots"] if args.snapshots else []
+            self._spawn("viewer", gridnav_command("viewer", *viewer, *common))
+            wait_for += f",{VIEWER_READY}"
         self.t0 = time.monotonic()
         for name in self.names:
             self._spawn(f"navigation-{name}", gridnav_command(
                 "navigation", "--map", str(args.map), "--name", name, "--strategy", args.strategy,
-                "--max-sim-time", str(args.max_sim_time), *common))
+                "--max-sim-time", str(args.max_sim_time), "--wait-for", wait_for, *common))
 
     def _lost(self, name: str, code: int | None) -> NavStatus:
         """The outcome of a robot whose navigation role died: where it was last heard of."""
@@ -158,6 +170,7 @@ class FleetRun:
                 if ended is not None:
                     codes[name] = ended[0]
                     self.ended_s[name] = round(self.clock_s(), 2)
+                    self.peak_mb[f"navigation-{name}"] = ended[1]
             for role, proc in self.procs.items():
                 if not role.startswith("navigation-") and proc.poll() is not None:
                     raise GridnavError(f"the {role} role exited early (code {proc.returncode}); "
@@ -240,8 +253,9 @@ class FleetRun:
             "sim_time_s": max(r["sim_time_s"] for r in robots.values()),
             "wall_time_s": round(wall_s, 3),
             "speed": self.speed,
-            "peak_rss_mb": {role: _round(memory_mb(p.pid, "VmHWM"))
-                            for role, p in self.procs.items() if p.poll() is None},
+            "peak_rss_mb": {role: _round(self.peak_mb[role] if role in self.peak_mb
+                                         else memory_mb(p.pid, "VmHWM"))
+                            for role, p in self.procs.items()},
             "map": spec.path,
         }
 
@@ -258,7 +272,7 @@ def _round(mb: float | None) -> float | None:
     return None if mb is None else round(mb, 1)
 
 
-def _print_summary(report: dict[str, Any], logs: Path) -> None:
+def _print_summary(report: dict[str, Any], logs: Path, drawn: Path | None) -> None:
     robots = report["robots"]
     reached = sum(r["reached"] for r in robots.values())
     print(f"{reached} of {len(robots)} robots reached their goals: {report['sum_of_moves']} moves "
@@ -268,4 +282,6 @@ def _print_summary(report: dict[str, Any], logs: Path) -> None:
     for name, r in robots.items():
         print(f"  {name:<10} {r['reason']:<11} {r['moves']:>3} moves  path "
               + " ".join(f"({x},{y})" for x, y in r["path"]))
+    if drawn is not None:
+        print(f"map: {drawn / 'map.png'}  video: {drawn / 'run.mp4'}")
     print(f"logs: {logs}")

@@ -20,6 +20,8 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
                    help="video frames per simulated second (default 2)")
     p.add_argument("--video-fps", type=int, default=20, help="video playback rate (default 20)")
     p.add_argument("--cell-size-m", type=flags.positive, default=0.30)
+    p.add_argument("--robots", type=flags.names, default=(), metavar="NAMES",
+                   help="a fleet: its robots' names (their keys are under them), comma separated")
     p.set_defaults(func=viewer)
 
 
@@ -38,4 +40,5 @@ def viewer(args: argparse.Namespace) -> int:
     return run_role(lambda: ViewerRole(open_bus(SessionOptions.from_args(args)), Keys(args.ns),
                                        out, args.serve, args.serve_host, args.video_rate,
                                        args.video_fps, args.snapshots,
-                                       cell_size_m=args.cell_size_m), "viewer")
+                                       cell_size_m=args.cell_size_m, robots=args.robots),
+                       "viewer")

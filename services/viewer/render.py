@@ -6,6 +6,10 @@ robot has not found yet (faint), blocked cells being forgotten (lighter as
 their counter runs down, with the counter when cells are big enough), the
 planned path, the path travelled, the robot by odometry (filled, with its
 heading) and its true pose when known (a ring), a legend and a status line.
+A fleet: every robot in its own colour, with its goal (a flag in the cell's
+corner), the path it travelled, the cells the coordinator has handed it
+(outlined: where it is and where it drives to), its pose by odometry and its
+true pose; the status line lists the robots.
 
 Rendering is vectorised so a 200 x 200 grid keeps well over 30 frames/s:
 cell colours are one small image scaled up with nearest-neighbour, the grid
@@ -38,6 +42,24 @@ TEXT = (230, 230, 230)
 
 MAX_IMAGE_PX = 900
 PANEL_PX = 64
+# A fleet's robots, in turn (BGR): distinct hues, none of them the map's own colours.
+ROBOT_COLOURS = ((255, 80, 200), (0, 200, 255), (255, 255, 255), (80, 80, 255),
+                 (255, 200, 120), (160, 255, 120), (200, 120, 255), (40, 40, 40))
+
+
+@dataclass
+class RobotView:
+    """One robot of a fleet, as a frame shows it."""
+
+    name: str
+    colour: tuple[int, int, int]
+    goal: Cell
+    travelled: list[Cell] = field(default_factory=list)
+    held: tuple[Cell, ...] = ()
+    odom: tuple[float, float, float] | None = None
+    truth: tuple[float, float, float] | None = None
+    state: str = ""
+    moves: int = 0
 
 
 @dataclass
@@ -63,6 +85,7 @@ class Scene:
     t_s: float = 0.0
     state: str = ""
     outcome: str | None = None
+    robots: list[RobotView] = field(default_factory=list)  # a fleet's (then start/goal unused)
 
 
 def cell_px(rows: int, cols: int) -> int:
@@ -86,7 +109,8 @@ def render(scene: Scene, px: int | None = None) -> np.ndarray:
         for (x, y), left in scene.counters.items():
             fade = max(0.0, min(1.0, left / scene.forget_after))
             cells[y, x] = [int(g + (c - g) * (0.35 + 0.65 * fade)) for g, c in zip(GREEN, CONE)]
-    for (x, y), colour in ((scene.start, START), (scene.goal, GOAL)):
+    ends = () if scene.robots else ((scene.start, START), (scene.goal, GOAL))
+    for (x, y), colour in ends:
         if 0 <= x < cols and 0 <= y < rows and not (scene.blocked is not None and scene.blocked[y, x]):
             cells[y, x] = colour
     grid = cv2.resize(cells[::-1], (cols * px, rows * px), interpolation=cv2.INTER_NEAREST)
@@ -114,12 +138,41 @@ def render(scene: Scene, px: int | None = None) -> np.ndarray:
         cx, cy = _to_px(scene.truth, scale, rows * px)
         cv2.circle(grid, (cx, cy), radius + 2, TRUTH, max(1, px // 20), cv2.LINE_AA)
     if scene.odom is not None:
-        cx, cy = _to_px(scene.odom, scale, rows * px)
-        yaw = scene.odom[2]
-        cv2.circle(grid, (cx, cy), radius, ROBOT, -1, cv2.LINE_AA)
-        tip = (int(cx + 1.6 * radius * math.cos(yaw)), int(cy - 1.6 * radius * math.sin(yaw)))
-        cv2.line(grid, (cx, cy), tip, TEXT, max(1, px // 20), cv2.LINE_AA)
+        _robot(grid, scene.odom, ROBOT, scale, rows * px, radius, px)
+    for robot in scene.robots:
+        _fleet_robot(grid, robot, rows, px, scale, radius)
     return np.vstack([grid, _panel(scene, grid.shape[1])])
+
+
+def _robot(grid: np.ndarray, pose: tuple[float, float, float], colour: tuple[int, int, int],
+           scale: float, height: int, radius: int, px: int) -> None:
+    """A robot by odometry: a disc with a stroke along its heading."""
+    cx, cy = _to_px(pose, scale, height)
+    cv2.circle(grid, (cx, cy), radius, colour, -1, cv2.LINE_AA)
+    tip = (int(cx + 1.6 * radius * math.cos(pose[2])), int(cy - 1.6 * radius * math.sin(pose[2])))
+    cv2.line(grid, (cx, cy), tip, TEXT, max(1, px // 20), cv2.LINE_AA)
+
+
+def _fleet_robot(grid: np.ndarray, robot: RobotView, rows: int, px: int, scale: float,
+                 radius: int) -> None:
+    inset, width = max(1, px // 20), max(1, px // 30)
+    for x, y in robot.held:  # outlined
+        x0, y0 = x * px + inset, (rows - 1 - y) * px + inset
+        cv2.rectangle(grid, (x0, y0), (x0 + px - 1 - 2 * inset, y0 + px - 1 - 2 * inset),
+                      robot.colour, width)
+    # The goal: a flag in the cell's top left corner.
+    gx, gy = robot.goal[0] * px + 2 * inset, (rows - 1 - robot.goal[1]) * px + 2 * inset
+    side = max(2, px // 5)
+    cv2.rectangle(grid, (gx, gy), (gx + side, gy + side), robot.colour, -1)
+    if len(robot.travelled) >= 2:
+        pts = np.array([[x * px + px // 2, (rows - 1 - y) * px + px // 2]
+                        for x, y in robot.travelled], dtype=np.int32)
+        cv2.polylines(grid, [pts], False, robot.colour, max(1, px // 15), cv2.LINE_AA)
+    if robot.truth is not None:
+        cx, cy = _to_px(robot.truth, scale, rows * px)
+        cv2.circle(grid, (cx, cy), radius + 2, TRUTH, max(1, px // 20), cv2.LINE_AA)
+    if robot.odom is not None:
+        _robot(grid, robot.odom, robot.colour, scale, rows * px, radius, px)
 
 
 def _to_px(pose: tuple[float, float, float], scale: float, height: int) -> tuple[int, int]:
@@ -132,11 +185,17 @@ def _panel(scene: Scene, width: int) -> np.ndarray:
     outcome = f"  outcome: {scene.outcome}" if scene.outcome else f"  {scene.state}"
     status = (f"t {scene.t_s:7.1f} s  moves {scene.moves}  scans {scene.scans}  "
               f"replans {scene.replans}{outcome}")
+    legend: tuple[tuple[str, tuple[int, int, int]], ...] = (
+        ("start", START), ("goal", GOAL), ("cone", CONE), ("not found", CONE_UNSEEN),
+        ("planned", PLANNED), ("travelled", TRAVELLED), ("odometry", ROBOT), ("true pose", TRUTH))
+    if scene.robots:
+        status = f"t {scene.t_s:7.1f} s  " + "  ".join(
+            f"{r.name} {r.state} {r.moves}" for r in scene.robots)
+        legend = tuple((r.name, r.colour) for r in scene.robots) + (
+            ("cone", CONE), ("not found", CONE_UNSEEN), ("true pose", TRUTH))
     cv2.putText(panel, status, (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT, 1, cv2.LINE_AA)
     x = 6
-    for label, colour in (("start", START), ("goal", GOAL), ("cone", CONE),
-                          ("not found", CONE_UNSEEN), ("planned", PLANNED),
-                          ("travelled", TRAVELLED), ("odometry", ROBOT), ("true pose", TRUTH)):
+    for label, colour in legend:
         cv2.rectangle(panel, (x, 38), (x + 12, 50), colour, -1)
         cv2.putText(panel, label, (x + 16, 49), cv2.FONT_HERSHEY_SIMPLEX, 0.4, TEXT, 1,
                     cv2.LINE_AA)

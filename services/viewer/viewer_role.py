@@ -2,6 +2,8 @@
 
 Inputs: ``map/grid`` (queried at start so it can join late, then the deltas),
 ``nav/status``, ``nxt/odom``, ``sim/truth`` and ``sim/clock`` when present.
+For a fleet (``robots``: their names) the same keys under each robot's name,
+and ``fleet/status`` for the cells each robot holds.
 
 Outputs, with ``--out DIR``: ``map.png`` (the last frame, written at the end
 and whenever the mission ends), ``run.mp4`` (a frame every
@@ -35,9 +37,9 @@ from common.errors import MessageError
 from common.grid_replica import GridReplica
 from common.keys import VIEWER_READY, Keys
 from common.logs import RateLimitedWarning
-from common.messages import NavStatus, Odom, SimTruth
+from common.messages import FleetStatus, NavStatus, Odom, SimTruth
 from services.viewer.live_page import serve_live_page
-from services.viewer.render import Scene, render
+from services.viewer.render import ROBOT_COLOURS, RobotView, Scene, render
 
 logger = logging.getLogger(__name__)
 
@@ -47,7 +49,7 @@ class ViewerRole:
     def __init__(self, bus: Bus, keys: Keys, out: Path | None = None, serve_port: int | None = None,
                  serve_host: str = "127.0.0.1", video_rate: float = 2.0, video_fps: int = 20,
                  snapshots: bool = False, max_fps: float = 15.0,
-                 cell_size_m: float = 0.30) -> None:
+                 cell_size_m: float = 0.30, robots: tuple[str, ...] = ()) -> None:
         self.bus, self.keys = bus, keys
         self.out = out
         self.video_rate, self.video_fps = video_rate, video_fps
@@ -76,11 +78,23 @@ class ViewerRole:
         self._snap = 0
         self._serve = (serve_host, serve_port) if serve_port is not None else None
         self.http: ThreadingHTTPServer | None = None
-        for key, kind in ((keys.map_grid, "grid"), (keys.nav_status, "status"),
-                          (keys.odom, "odom"), (keys.sim_truth, "truth")):
-            bus.subscribe(key, lambda _k, p, kind=kind: self.inbox.post(kind, p))
-        follow_sim_clock(bus, keys.sim_clock, self.clock,
-                         lambda exc: self.warn.warn("clock", "dropped a bad clock message: %s", exc))
+        # A fleet: each robot's own state, by name (the single robot's fields stay empty).
+        self.robots = robots
+        self.fleet_status: dict[str, NavStatus] = {}
+        self.fleet_odom: dict[str, Odom] = {}
+        self.fleet_truth: dict[str, SimTruth] = {}
+        self.fleet_trail: dict[str, list[tuple[int, int]]] = {name: [] for name in robots}
+        self.held: FleetStatus | None = None
+        own = [keys.of(name) for name in robots] if robots else [keys]
+        bus.subscribe(keys.map_grid, lambda _k, p: self.inbox.post("grid", p))
+        for k, name in zip(own, robots or ("",)):
+            for key, kind in ((k.nav_status, "status"), (k.odom, "odom"), (k.sim_truth, "truth")):
+                bus.subscribe(key, lambda _k, p, kind=f"{kind}:{name}": self.inbox.post(kind, p))
+            follow_sim_clock(bus, k.sim_clock, self.clock,
+                             lambda exc: self.warn.warn("clock", "dropped a bad clock message: %s",
+                                                        exc))
+        if robots:
+            bus.subscribe(keys.fleet_status, lambda _k, p: self.inbox.post("held", p))
         self._token: object | None = None  # alive/viewer, once it runs
         # Ready once its first frame is out: `gridnav run` has navigation wait for
         # this, so the video and the live page start with the mission.
@@ -96,8 +110,13 @@ class ViewerRole:
             self._dirty = True
 
     def handle(self, kind: str, payload: bytes) -> None:
+        kind, _, name = kind.partition(":")
         try:
-            if kind == "grid":
+            if name:
+                self._handle_robot(kind, name, payload)
+            elif kind == "held":
+                self.held = FleetStatus.decode(payload)
+            elif kind == "grid":
                 self.grid.feed(payload)  # a gap drops the grid: the loop fetches it again
                 self._map_changed = True
             elif kind == "status":
@@ -115,11 +134,58 @@ class ViewerRole:
         except (MessageError, ValueError) as exc:
             self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
 
+    def _handle_robot(self, kind: str, name: str, payload: bytes) -> None:
+        """A fleet robot's status, odometry or truth."""
+        if kind == "status":
+            st = NavStatus.decode(payload)
+            self.fleet_status[name] = st
+            trail = self.fleet_trail[name]
+            if not trail or trail[-1] != tuple(st.cell):
+                trail.append(tuple(st.cell))
+        elif kind == "odom":
+            self.fleet_odom[name] = odom = Odom.decode(payload)
+            self.clock.advance(odom.t_s)
+        else:
+            self.fleet_truth[name] = truth = SimTruth.decode(payload)
+            self.clock.advance(truth.t_s)
+
+    @property
+    def finished(self) -> bool:
+        """Has the mission (every robot's, in a fleet) an outcome?"""
+        if self.robots:
+            return all(n in self.fleet_status and self.fleet_status[n].outcome
+                       for n in self.robots)
+        return self.status is not None and self.status.outcome is not None
+
+    def _fleet_views(self) -> list[RobotView]:
+        views = []
+        held = self.held.held if self.held is not None else {}
+        for k, name in enumerate(self.robots):
+            st, odom, truth = (self.fleet_status.get(name), self.fleet_odom.get(name),
+                               self.fleet_truth.get(name))
+            views.append(RobotView(
+                name=name, colour=ROBOT_COLOURS[k % len(ROBOT_COLOURS)],
+                goal=tuple(st.goal) if st else (0, 0),
+                travelled=list(st.visited) if st and st.visited else list(self.fleet_trail[name]),
+                held=tuple(held.get(name, ())),
+                odom=(odom.x_m, odom.y_m, odom.yaw_rad) if odom else None,
+                truth=(truth.x_m, truth.y_m, truth.yaw_rad) if truth else None,
+                state=(st.outcome or st.state) if st else "waiting", moves=st.moves if st else 0))
+        return views
+
     def scene(self) -> Scene:
         m = self.grid.model
         assert m is not None
         st = self.status
         travelled = list(st.visited) if st and st.visited else list(self._trail)
+        if self.robots:
+            truths = list(self.fleet_truth.values())
+            return Scene(rows=m.rows, cols=m.cols, cell_size_m=self.cell_size_m,
+                         blocked=m.wavefront.blocked, counters=m.counters(),
+                         forget_after=m.forget_after_moves,
+                         true_cones=set(truths[0].cones) if truths else set(),
+                         t_s=max((s.t_s for s in self.fleet_status.values()), default=0.0),
+                         robots=self._fleet_views())
         return Scene(rows=m.rows, cols=m.cols, cell_size_m=self.cell_size_m, start=m.start,
                      goal=m.goal, blocked=m.wavefront.blocked, counters=m.counters(),
                      forget_after=m.forget_after_moves,
@@ -191,7 +257,7 @@ class ViewerRole:
                 if self._map_changed:
                     self._snapshot(frame)
                     self._map_changed = False
-                if self.status is not None and self.status.outcome and self.out is not None:
+                if self.finished and self.out is not None:
                     cv2.imwrite(str(self.out / "map.png"), frame)
             elif self._frame is not None:
                 self._video(self._frame)  # time went on, the picture did not change
@@ -217,6 +283,10 @@ class ViewerRole:
             self.bus.close()
 
     def status_json(self) -> dict[str, Any]:
+        if self.robots:
+            return {"robots": {v.name: {"state": v.state, "moves": v.moves,
+                                        "held": [list(c) for c in v.held]}
+                               for v in self._fleet_views()}}
         st = self.status
         if st is None:
             return {"t_s": 0.0, "cell": [], "moves": 0, "scans": 0, "replans": 0,

@@ -10,10 +10,12 @@ import signal
 import subprocess
 from pathlib import Path
 
+import cv2
 import pytest
 
 from common.mapfile import load_map
 from common.procs import free_port, gridnav_command, spawn, stop, wait_for
+from services.viewer.render import ROBOT_COLOURS, cell_px
 from tests.integration.test_run_command import _processes_with, _run
 
 REPO = Path(__file__).resolve().parents[2]
@@ -55,11 +57,26 @@ def test_fleet_scenarios_reach_without_contact(map_path: str, ns: str, tmp_path:
     _check_fleet(report, map_path)
 
 
-def test_the_corridor_is_passed_through_its_bay(ns: str, tmp_path: Path) -> None:
-    code, report, out = _run(ns, tmp_path, "config/maps/fleet_corridor.yaml")
-    assert code == 0, out
-    paths = [r["path"] for r in report["robots"].values()]
+def test_the_corridor_is_passed_through_its_bay_and_drawn(ns: str, tmp_path: Path) -> None:
+    report = tmp_path / "report.json"
+    res = subprocess.run(gridnav_command("run", "config/maps/fleet_corridor.yaml", "--ns", ns,
+                                         "--draw", "--report", str(report), "--out",
+                                         str(tmp_path / "out")),
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert _processes_with(ns) == [], "a role outlived gridnav run"
+    assert res.returncode == 0, res.stdout + res.stderr
+    body = json.loads(report.read_text())
+    paths = [r["path"] for r in body["robots"].values()]
     assert any([3, 1] in p for p in paths)  # the bay, north of the corridor's middle
+    frame = cv2.imread(str(tmp_path / "out" / "map.png"))
+    assert frame is not None and (tmp_path / "out" / "run.mp4").stat().st_size > 0
+    # Each robot's goal flagged in its colour (in the cell's top left corner).
+    px = cell_px(2, 7)
+    flag = 2 * max(1, px // 20) + 2
+    for k, name in enumerate(("ada", "bob")):
+        x, y = body["robots"][name]["goal"]
+        pixel = frame[(1 - y) * px + flag, x * px + flag].astype(int)
+        assert (abs(pixel - ROBOT_COLOURS[k]) <= 40).all(), (name, pixel)
 
 
 def test_a_robot_ten_times_slower_holds_the_others_up_but_never_meets_them(

@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 def test_contacts_come_from_the_bodies_true_positions(tmp_path: Path) -> None:
     spec = load_map(REPO / "config/maps/fleet_corridor.yaml")
     args = argparse.Namespace(map="fleet.yaml", backend="sim", speed=4.0, ns="",
-                              out=str(tmp_path), seed=None)
+                              out=str(tmp_path), seed=None, draw=False, no_draw=True, serve=None)
     run = FleetRun(args, spec)
 
     def at(name: str, x_m: float) -> None:

@@ -10,9 +10,10 @@ import pytest
 
 from common.cells import Heading
 from common.errors import MessageError
-from common.messages import (SCHEMAS, Angle, CmdVel, FleetGrant, FleetStep, ForgetTick,
-                             GridDelta, GridState, JointStates, Light, NavError, NavOp, NavReply,
-                             NavRequest, NavStatus, Observation, Odom, RobotStatus, SimClock, SimTruth, Sonar, decode_any)
+from common.messages import (SCHEMAS, Angle, CmdVel, FleetGrant, FleetStatus, FleetStep,
+                             ForgetTick, GridDelta, GridState, JointStates, Light, NavError,
+                             NavOp, NavReply, NavRequest, NavStatus, Observation, Odom,
+                             RobotStatus, SimClock, SimTruth, Sonar, decode_any)
 
 SAMPLES = [
     Odom(t_s=1.5, x_m=0.3, y_m=-0.6, yaw_rad=1.57, v_mps=0.1, w_radps=-0.2),
@@ -40,6 +41,7 @@ SAMPLES = [
              blocked={Heading.S: False, Heading.N: True}, range_cm={Heading.S: 255, Heading.N: 24}),
     FleetStep(robot="ada", cell=(0, 1)),
     FleetGrant(cell=(1, 1)),
+    FleetStatus(held={"ada": ((0, 0), (1, 0)), "bob": ((3, 1),)}, gone=("cy",)),
 ]
 
 

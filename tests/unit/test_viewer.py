@@ -12,7 +12,7 @@ import pytest
 from tests.support.memory_bus import MemoryBus
 from common.keys import Keys
 from common.mapfile import load_map
-from common.messages import NavStatus, Odom, SimTruth
+from common.messages import FleetStatus, NavStatus, Odom, SimTruth
 from common.procs import wait_for
 from services.mapping.mapping_role import MappingRole
 from services.viewer import render as R
@@ -82,18 +82,34 @@ def test_large_grids_render_small_cells() -> None:
     assert img.shape[0] == 200 * R.cell_px(200, 200) + R.PANEL_PX and img.shape[1] <= R.MAX_IMAGE_PX
 
 
-def test_viewer_role_writes_map_png_and_a_video(tmp_path: Path) -> None:
-    net = MemoryBus()
-    keys = Keys("unit")
-    spec = load_map(REPO / "config/mappa.yaml")
-    mapping = MappingRole(net.attach(), keys, spec)
+def _mapping_and_viewer(net: MemoryBus, keys: Keys, map_path: str, **viewer_args):
+    """A mapping role and a viewer on ``net``, each on its thread: the viewer, its stop, its
+    thread, and the mapping role's stop."""
+    mapping = MappingRole(net.attach(), keys, load_map(REPO / map_path))
     map_stop = threading.Event()
     threading.Thread(target=mapping.run, args=(map_stop,), daemon=True).start()
-    viewer = ViewerRole(net.attach(), keys, out=tmp_path, video_rate=2.0, snapshots=True,
-                        max_fps=1000)  # joins late: it fetches the grid with a query
+    viewer = ViewerRole(net.attach(), keys, max_fps=1000, **viewer_args)
     stop = threading.Event()
     thread = threading.Thread(target=viewer.run, args=(stop,), daemon=True)
     thread.start()
+    return viewer, stop, thread, map_stop
+
+
+def _stop_and_read(viewer: ViewerRole, stop: threading.Event, thread: threading.Thread,
+                   map_stop: threading.Event, out: Path) -> np.ndarray:
+    """Stop the viewer (it writes its last frame) and the mapping role; that frame."""
+    stop.set()
+    thread.join(10)
+    viewer.close()
+    map_stop.set()
+    return cv2.imread(str(out / "map.png"))
+
+
+def test_viewer_role_writes_map_png_and_a_video(tmp_path: Path) -> None:
+    net, keys = MemoryBus(), Keys("unit")
+    # It joins late: it fetches the grid with a query.
+    viewer, stop, thread, map_stop = _mapping_and_viewer(
+        net, keys, "config/mappa.yaml", out=tmp_path, video_rate=2.0, snapshots=True)
     pub = net.attach()
     for i, cell in enumerate([(5, 2), (6, 2), (6, 3)]):
         t = 5.0 * i
@@ -109,11 +125,7 @@ def test_viewer_role_writes_map_png_and_a_video(tmp_path: Path) -> None:
     pub.put(keys.map_observe, Observation(cells=((7, 2, True),)).encode())
     wait_for(lambda: viewer.grid.model is not None and
              viewer.grid.model.blocked_cells() == [(7, 2)], 10, what="the delta to reach the viewer")
-    stop.set()
-    thread.join(10)
-    viewer.close()
-    map_stop.set()
-    img = cv2.imread(str(tmp_path / "map.png"))
+    img = _stop_and_read(viewer, stop, thread, map_stop, tmp_path)
     px = R.cell_px(5, 10)
     assert close_to(cell_colour(img, (7, 2), 5, px), R.CONE)  # the cone found
     cap = cv2.VideoCapture(str(tmp_path / "run.mp4"))
@@ -157,3 +169,41 @@ def test_viewer_follows_the_sim_clock_and_is_ready_after_its_first_frame(tmp_pat
         viewer.close()
         map_stop.set()
     assert viewer.video_frames == 9  # slots at 0, 0.5, ... 4.0 s
+
+
+def test_a_fleet_each_robot_in_its_colour_with_its_held_cells(tmp_path: Path) -> None:
+    """The viewer of a fleet: each robot's keys under its name, the coordinator's
+    fleet/status; every robot drawn in its colour, its goal flagged, its held cells outlined."""
+    net, keys = MemoryBus(), Keys("unit")
+    viewer, stop, thread, map_stop = _mapping_and_viewer(
+        net, keys, "config/maps/fleet_corridor.yaml", out=tmp_path, robots=("ada", "bob"))
+    pub = net.attach()
+    for name, cell, goal in (("ada", (1, 0), (6, 0)), ("bob", (5, 0), (0, 0))):
+        own = keys.of(name)
+        xy = ((cell[0] + .5) * .3, (cell[1] + .5) * .3)
+        pub.put(own.odom, Odom(t_s=1.0, x_m=xy[0], y_m=xy[1], yaw_rad=0.0, v_mps=0.0,
+                               w_radps=0.0).encode())
+        pub.put(own.nav_status, NavStatus(state="moving", cell=cell, heading="E", t_s=1.0,
+                                          goal=goal, outcome="reached").encode())
+    pub.put(keys.fleet_status,
+            FleetStatus(held={"ada": ((1, 0), (2, 0)), "bob": ((5, 0),)}).encode())
+    wait_for(lambda: viewer.finished and viewer.held is not None and viewer.frames_rendered > 0,
+             10, what="both robots and the hand-overs")
+    img = _stop_and_read(viewer, stop, thread, map_stop, tmp_path)
+    px = R.cell_px(2, 7)
+    ada, bob = R.ROBOT_COLOURS[0], R.ROBOT_COLOURS[1]
+
+    def corner(cell, dx, dy):  # a pixel of a cell, from its top left corner
+        x, y = cell[0] * px + dx, (2 - 1 - cell[1]) * px + dy
+        return img[y, x]
+
+    below = px // 2 + px // 8  # under the middle: on the disc, off its heading stroke
+    assert close_to(corner((1, 0), px // 2, below), ada)   # Ada's disc
+    assert close_to(corner((5, 0), px // 2, below), bob)   # Bob's
+
+    edge = max(1, px // 20)
+    assert close_to(corner((2, 0), px // 2, edge), ada)          # the cell she drives to
+    assert close_to(corner((6, 0), 2 * edge + 2, 2 * edge + 2), ada)  # her goal's flag
+    assert close_to(corner((0, 0), 2 * edge + 2, 2 * edge + 2), bob)
+    assert not close_to(corner((3, 0), px // 2, edge), ada)      # no one holds (3, 0)
+    assert viewer.status_json()["robots"]["ada"]["held"] == [[1, 0], [2, 0]]
