@@ -498,10 +498,12 @@ class NavReply(Message):
 
 @message("gridnav.FleetStep")
 class FleetStep(Message):
-    """A robot of a fleet asks where to go next; ``cell`` is where it is now (an arrival)."""
+    """A robot of a fleet asks where to go next; ``cell`` is where it is now (an arrival).
+    ``blocked``: the cell it was handed holds a cone (its sonar saw it), so it stayed."""
 
     robot: str
     cell: CellT
+    blocked: CellT | None = None
 
 
 @message("gridnav.FleetGrant")

@@ -13,7 +13,8 @@ swaps, no deadlock) whatever the timing.
 A robot whose navigation role goes away before its route has ended is dead
 to the fleet: the cells it holds become obstacles, and every robot still on
 its way is planned again from where it is (one driving on: from the cell it
-drives to), robots that have finished standing still where they are. Robots
+drives to, holding the cells it drives over until it arrives), robots that
+have finished standing still where they are. Robots
 that cannot reach their goals then are told so (done, with the reason).
 
 Inputs: queries on ``fleet/step`` (FleetStep: a robot, the cell it is in),
@@ -36,7 +37,7 @@ from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import FleetGrant, FleetStatus, FleetStep
+from common.messages import FleetGrant, FleetStatus, FleetStep, ForgetTick
 from services.fleet.handover import Handover
 from services.fleet.mapf import GridMapf, NoPlan
 
@@ -61,20 +62,34 @@ class FleetCoordinator:
         self.no_plan: dict[str, str] = {}      # robot -> why it has no route
         self.dead: dict[str, tuple] = {}       # robot -> the cells it held when it went
         self.finished: set[str] = set()        # robots told their route has ended
-        # A robot that was driving when the plan was made again: (from, to).
-        self.driving: dict[str, tuple] = {}
         self.where = {name: r.start for name, r in self.robots.items()}  # as last heard
         self._token: object | None = None
         self._published: FleetStatus | None = None
+        self._moves = 0  # robots' moves not yet counted as a tick of the map's forgetting
         bus.queryable(keys.fleet_step, lambda req: self.inbox.post("step", req))
         for name in self.robots:
             bus.watch_alive(keys.of(name).alive("navigation"),
                             lambda _k, up, n=name: self.inbox.post("alive", (n, up)))
 
-    def plan(self) -> None:
-        """Plan every robot still on its way, from where it is, on the map as known now; the
-        dead robots' cells and the finished ones' are obstacles."""
+    def _start_of(self, name: str, staying: tuple[str, ...]) -> tuple:
+        """Where a robot's new route starts: the cell it drives to, if it is driving."""
+        run = self.handover
+        if name in staying:
+            return self.where[name]
+        if run is None:
+            return self.robots[name].start
+        if name in run.moving:
+            return run.held()[name][-1]
+        return run.position(name)
+
+    def plan(self, extra_cone: tuple | None = None, staying: tuple[str, ...] = ()) -> None:
+        """Plan every robot still on its way, from where it is, on the map as known now (and
+        ``extra_cone``, just seen); the dead robots' cells and the finished ones' are
+        obstacles. On an unknown map the cells not seen yet count as free."""
+        self.replica.update(lambda exc: self.warn.warn("grid", "dropped a bad map/grid: %s", exc))
         blocked = self.replica.sync(self.wait_s).wavefront.blocked.astype(bool).copy()
+        if extra_cone is not None:
+            blocked[extra_cone[1], extra_cone[0]] = True
         run = self.handover
         starts: dict[str, tuple] = {}
         for name, robot in self.robots.items():
@@ -83,14 +98,18 @@ class FleetCoordinator:
             elif name in self.finished or name in self.no_plan:
                 cells = (self.where[name],)  # it stays where it is
             else:
-                starts[name] = robot.start if run is None else \
-                    (run.held()[name][-1] if name in run.moving else run.position(name))
+                starts[name] = self._start_of(name, staying)
                 continue
             for x, y in cells:
                 blocked[y, x] = True
-        if run is not None:
-            self.driving = {**{n: v for n, v in self.driving.items() if n in starts},
-                            **{n: run.held()[n] for n in run.moving if n in starts}}
+        # Robots on their way keep what they hold: the new plan starts them where they drive.
+        driving = {} if run is None else {n: run.held()[n] for n in run.moving if n in starts}
+        for name, cell in starts.items():
+            if blocked[cell[1], cell[0]]:
+                # Handed a cell the map now knows holds a cone (its own scan got to the map
+                # first): it is not going there.
+                driving.pop(name, None)
+                starts[name] = self.where[name]
         names = [n for n in starts if not blocked[self.robots[n].goal[1], self.robots[n].goal[0]]]
         for name in set(starts) - set(names):
             self.no_plan[name] = f"its goal {self.robots[name].goal} is held by a stopped robot"
@@ -105,10 +124,32 @@ class FleetCoordinator:
             logger.warning("no plan for the fleet: %s", exc)
             self.handover = Handover({})
             return
-        self.handover = Handover(dict(zip(names, plan.paths)))
+        self.handover = Handover(dict(zip(names, plan.paths)),
+                                 {n: c for n, c in driving.items() if n in names})
         logger.info("planned %d robots in %.0f ms: %d moves, makespan %d steps, sum of costs %d",
                     len(names), 1000 * (time.perf_counter() - t0), plan.moves(), plan.makespan,
                     plan.sum_of_costs())
+
+    def _aged(self, moves: int) -> None:
+        """The map's blocked cells age one tick per robot's move of one robot alone: so a
+        fleet ages them by its moves over its size (else eight robots would forget a cone
+        eight times as fast, and walk into the dead ends they had just left)."""
+        self._moves += moves
+        size = max(1, len(self.robots) - len(self.dead))
+        if self._moves >= size:
+            ticks, self._moves = divmod(self._moves, size)
+            self.bus.put(self.keys.map_tick, ForgetTick(count=ticks, source="fleet").encode(),
+                         lossless=True)
+
+    def on_cone(self, name: str, here: tuple, cone: tuple) -> None:
+        """``name``, in ``here``, saw a cone in the cell it was handed: it stayed, and every
+        robot is planned again round the cone (the map's replica may not have it yet)."""
+        run = self.handover
+        if run is not None and name in run.moving:
+            run.cancel(name)
+        self.where[name] = here
+        logger.info("%s saw a cone in %s: planning again", name, cone)
+        self.plan(extra_cone=cone, staying=(name,))
 
     def on_alive(self, name: str, up: bool) -> None:
         """A robot's navigation came or went; gone before its route ended, it is dead."""
@@ -117,7 +158,7 @@ class FleetCoordinator:
             return
         if name not in run.routes:
             return
-        self.dead[name] = self.driving.get(name) or run.held()[name]
+        self.dead[name] = run.held()[name]
         logger.warning("%s is gone in %s: an obstacle to the others; planning again", name,
                        self.dead[name])
         self.plan()
@@ -143,8 +184,6 @@ class FleetCoordinator:
         """``fleet/status`` when what the robots hold has changed (for the viewers)."""
         run = self.handover
         held = dict(run.held()) if run is not None else {}
-        for name, cells in self.driving.items():
-            held[name] = cells  # planned again while it drove: it holds both still
         for name in self.robots:
             if name not in held:  # finished, dead, or without a route: where it stands
                 held[name] = self.dead.get(name) or (self.where[name],)
@@ -175,12 +214,12 @@ class FleetCoordinator:
         run = self.handover
         if run is None:
             return FleetGrant()  # not planned yet: wait
-        if name in self.driving:
-            # Planned again while it drove: its new route starts where it drives to.
-            was, to = self.driving[name]
-            if tuple(step.cell) == was:
-                return FleetGrant(cell=to)  # a query asked again: the same grant
-            del self.driving[name]
+        if step.blocked is not None:
+            self.on_cone(name, tuple(step.cell), tuple(step.blocked))
+            run = self.handover
+            assert run is not None
+            if name in self.no_plan:
+                return FleetGrant(done=True, detail=f"no plan: {self.no_plan[name]}")
         if name in run.moving:
             target = run.routes[name][run.moving[name]]
             if tuple(step.cell) == run.position(name):
@@ -188,7 +227,9 @@ class FleetCoordinator:
             if tuple(step.cell) != target:
                 return FleetGrant(done=True, detail=f"{name} is in {step.cell}, on its way "
                                                     f"from {run.position(name)} to {target}")
+            moved = run.moving[name] - run.at[name]
             run.arrived(name)
+            self._aged(moved)
         if tuple(step.cell) != run.position(name):
             return FleetGrant(done=True, detail=f"{name} is in {step.cell}, its route has it in "
                                                 f"{run.position(name)}")
@@ -196,7 +237,9 @@ class FleetCoordinator:
             self.finished.add(name)
             return FleetGrant(done=True)
         if run.may_go(name):
-            return FleetGrant(cell=run.go(name, max_cells=MAX_RUN_CELLS))
+            # On an unknown map a robot looks into each cell before it drives in: one at a time.
+            runs = 1 if self.spec.unknown_map else MAX_RUN_CELLS
+            return FleetGrant(cell=run.go(name, max_cells=runs))
         return FleetGrant()
 
     def close(self) -> None:

@@ -42,12 +42,18 @@ class Visit:
 class Handover:
     """Routes and the per-cell order of visits; each robot's progress along its route."""
 
-    def __init__(self, paths: dict[str, list[Cell]]) -> None:
+    def __init__(self, paths: dict[str, list[Cell]],
+                 driving: dict[str, tuple[Cell, ...]] | None = None) -> None:
+        """``paths``: the plan. ``driving``: robots on their way when it was made (planned
+        from the cell they drive to): the cells they hold, that one last; their routes begin
+        with those cells, held until they arrive, and so before every other visit."""
+        driving = driving or {}
         self.routes: dict[str, list[Cell]] = {}
         timed: dict[Cell, list[tuple[int, int, Visit]]] = {}
         for rank, (robot, path) in enumerate(paths.items()):
+            held = list(driving.get(robot, ()))[:-1]
             route: list[Cell] = []
-            for t, cell in enumerate(path):
+            for t, cell in [(k - len(held), c) for k, c in enumerate(held)] + list(enumerate(path)):
                 if route and route[-1] == cell:
                     continue  # a wait: the robot stays
                 timed.setdefault(cell, []).append((t, rank, Visit(robot, len(route))))
@@ -58,10 +64,15 @@ class Handover:
                         for cell, vs in timed.items()}
         # The next visit to let in, per cell; each start's first visit is the robot there.
         self._turn = {cell: 0 for cell in self._visits}
-        for route in self.routes.values():
-            self._turn[route[0]] = 1
         self.at = {robot: 0 for robot in self.routes}     # each robot's index on its route
         self.moving: dict[str, int] = {}                  # robot -> the index it drives to
+        for robot, route in self.routes.items():
+            self._turn[route[0]] = 1
+            cells = len(driving.get(robot, ())) - 1
+            if cells > 0:  # on its way already: the cells up to where it drives are its
+                for cell in route[1:cells + 1]:
+                    self._turn[cell] += 1
+                self.moving[robot] = cells
 
     def next_cell(self, robot: str) -> Cell | None:
         """Where the robot goes next; None at the end of its route."""
@@ -104,6 +115,12 @@ class Handover:
     def _enterable(self, cell: Cell, visit: Visit) -> bool:
         order, turn = self._visits[cell], self._turn[cell]
         return turn < len(order) and order[turn] == visit and self._left(cell, turn)
+
+    def cancel(self, robot: str) -> None:
+        """The robot did not go after all (a cone in the way): what it was handed is free."""
+        route, end = self.routes[robot], self.moving.pop(robot)
+        for i in range(self.at[robot] + 1, end + 1):
+            self._turn[route[i]] -= 1
 
     def arrived(self, robot: str) -> None:
         """The robot is in the cell it drove to: the one it left is free for the next."""

@@ -12,8 +12,10 @@ Each robot's simulator is its own (until one arena simulates them all): it
 holds that robot's body and the cones, not the other robots. The world's
 truth still tells where each body is, so robot-robot contacts are counted
 from it: two bodies' latest true positions (about 15 cm across each) closer
-than that. The timeline's clock is this command's: wall time since the
-roles started, times ``--speed``, the same for every robot; ``makespan_s``
+than that. The timeline is the truth's too: a cell is entered when the body
+is in it (3 cm clear of its borders), on this command's clock: wall time
+since the roles started, times ``--speed``, the same for every robot (a
+real robot, with no truth: the cells navigation reports). ``makespan_s``
 counts from the first robot's first status to the last arrival.
 """
 
@@ -41,6 +43,7 @@ from services.mission.mission_run import connect_to_router, router_endpoint
 
 ROLE_ORDER = ("navigation", "viewer", "robot", "fleet", "mapping", "router")
 BODY_M = 0.15        # a robot's body across [m]: closer centres touch
+ENTER_M = 0.03       # the timeline: a body this far inside a cell has entered it [m]
 FLEET_SPEED = 4.0    # --speed 0 for a fleet: robots' own clocks would run apart
 FINAL_STATUS_S = 10.0
 
@@ -49,9 +52,6 @@ class FleetRun:
     """One ``gridnav run`` of a fleet file: ``args`` its flags, ``spec`` the arena."""
 
     def __init__(self, args: argparse.Namespace, spec: MapSpec) -> None:
-        if spec.unknown_map:
-            raise ConfigError(f"{args.map}: a fleet on an unknown map needs the robots to tell "
-                              "each other from cones, which is not built yet (docs/fleet.md)")
         if args.backend != "sim":
             raise ConfigError(f"--backend {args.backend}: a fleet runs on the sim backend "
                               "for now (docs/fleet.md)")
@@ -71,6 +71,7 @@ class FleetRun:
         self.truth: dict[str, SimTruth] = {}
         self.touching: set[tuple[str, str]] = set()
         self.contacts: list[dict[str, Any]] = []
+        self.first_status_s: float | None = None  # the missions' start, on the shared clock
         self.ended_s: dict[str, float] = {}  # when each navigation role exited (shared clock)
         self.peak_mb: dict[str, float | None] = {}  # the exited roles' peak RSS
         self._lock = threading.Lock()
@@ -129,7 +130,6 @@ class FleetRun:
             viewer += ["--snapshots"] if args.snapshots else []
             self._spawn("viewer", gridnav_command("viewer", *viewer, *common))
             wait_for += f",{VIEWER_READY}"
-        self.t0 = time.monotonic()
         for name in self.names:
             self._spawn(f"navigation-{name}", gridnav_command(
                 "navigation", "--map", str(args.map), "--name", name, "--strategy", args.strategy,
@@ -189,9 +189,12 @@ class FleetRun:
             except MessageError:
                 st = None
             if st is not None:
+                if self.first_status_s is None:
+                    self.first_status_s = self.clock_s()
                 before = self.last.get(name)
-                if before is None or tuple(before.cell) != tuple(st.cell) or \
-                        not self.timeline[name]:
+                if name not in self.truth and (before is None or tuple(before.cell) !=
+                                               tuple(st.cell) or not self.timeline[name]):
+                    # No world's truth (a real robot): the cells as navigation reports them.
                     self.timeline[name].append([round(self.clock_s(), 2), *st.cell])
                 if before is None or before.state != st.state:
                     print(f"{name:<10} {self.clock_s():7.1f} s  cell {tuple(st.cell)}  "
@@ -208,6 +211,7 @@ class FleetRun:
             return
         with self._lock:
             self.truth[name] = truth
+            self._enter(name, truth)
             for other, seen in self.truth.items():
                 if other == name:
                     continue
@@ -218,6 +222,19 @@ class FleetRun:
                     self.contacts.append({"robots": list(pair), "t_s": round(self.clock_s(), 2)})
                 elif not close:
                     self.touching.discard(pair)
+
+    def _enter(self, name: str, truth: SimTruth) -> None:
+        """The timeline from the world's truth: a cell is entered when the body is in it,
+        ENTER_M clear of its borders (so a body on a line does not flicker between two)."""
+        c = self.spec.cell_size_m
+        cell = (int(truth.x_m // c), int(truth.y_m // c))
+        line = self.timeline[name]
+        if line and tuple(line[-1][1:]) == cell:
+            return
+        inside = min(truth.x_m - cell[0] * c, (cell[0] + 1) * c - truth.x_m,
+                     truth.y_m - cell[1] * c, (cell[1] + 1) * c - truth.y_m)
+        if not line or inside >= ENTER_M:
+            line.append([round(self.clock_s(), 2), *cell])
 
     # --- the report --------------------------------------------------------------------
 
@@ -240,7 +257,7 @@ class FleetRun:
                 robots[robot.name]["lost_at_s"] = self.ended_s.get(robot.name)
         lower = [int(f[r.start[1], r.start[0]]) for f, r in zip(fields, spec.fleet)]
         # From the first robot's first status (the roles' start left out) to the last arrival.
-        begin = min((r["timeline"][0][0] for r in robots.values() if r["timeline"]), default=0.0)
+        begin = self.first_status_s or 0.0
         ends = [r["timeline"][-1][0] - begin for r in robots.values()
                 if r["reached"] and r["timeline"]]
         return {

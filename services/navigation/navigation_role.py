@@ -133,8 +133,8 @@ class ZenohFleetLink:
         self.bus, self.keys, self.timeout_s = bus, keys, timeout_s
         self.warn = RateLimitedWarning(logger)
 
-    def step(self, cell: tuple[int, int]) -> FleetGrant:
-        payload = FleetStep(robot=self.keys.robot, cell=cell).encode()
+    def step(self, cell: tuple[int, int], blocked: tuple[int, int] | None = None) -> FleetGrant:
+        payload = FleetStep(robot=self.keys.robot, cell=cell, blocked=blocked).encode()
         deadline = time.monotonic() + self.timeout_s
         while True:
             replies = self.bus.get(self.keys.fleet_step, payload=payload, timeout_s=2.0)

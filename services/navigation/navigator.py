@@ -83,8 +83,9 @@ class MapLink(Protocol):
 
 
 class FleetLink(Protocol):
-    def step(self, cell: Cell) -> FleetGrant:
-        """Tell the coordinator the robot is in ``cell``; where it may drive next."""
+    def step(self, cell: Cell, blocked: Cell | None = None) -> FleetGrant:
+        """Tell the coordinator the robot is in ``cell`` (and, with ``blocked``, that the cell
+        it was handed holds a cone); where it may drive next."""
 
     def wait(self) -> None:
         """Pause before asking again (a robot ahead has not cleared its cell yet)."""
@@ -215,10 +216,12 @@ class Navigator:
     def _run_fleet(self, stop: Callable[[], bool]) -> NavResult:
         """The coordinator's cells, one at a time, until it says the route has ended."""
         assert self.fleet is not None
+        blocked: Cell | None = None
         while not stop():
             if self.sim_time_s > self.params.max_sim_time_s:
                 return self._result("timeout")
-            grant = self.fleet.step(self.cell)
+            grant = self.fleet.step(self.cell, blocked)
+            blocked = None
             if grant.done:
                 if self.cell == self.goal:
                     return self._result("reached")
@@ -236,7 +239,21 @@ class Navigator:
             if heading is None:
                 raise NavigationError(f"the coordinator sent {grant.cell}, not straight ahead "
                                       f"of {self.cell}")
+            target = heading.step(self.cell)
+            if self.unknown_map and target not in self._seen_free:
+                # Look before driving in (the coordinator hands one cell at a time here): a
+                # cone is reported and the robot stays. No other robot can be what the sonar
+                # sees there: the cell is handed over only once the robot before is out.
+                if self.params.strategy is Strategy.FAST:
+                    self._rotate(heading)
+                self._scan([heading])
+                if target not in self._seen_free:
+                    blocked = target
+                    continue
+            before = self.cell
             self._move(heading, tuple(grant.cell))
+            if self.cell == before:  # the guard saw a cone come in
+                blocked = target
         return self._result("stopped")
 
     def _run_end(self, step: Heading) -> Cell:
@@ -285,7 +302,8 @@ class Navigator:
             self._visits[cell] = self._visits.get(cell, 0) + 1
         if passed:
             self._seen_free.clear()
-            self.grid.tick(len(passed))
+            if self.fleet is None:  # a fleet's coordinator ages the map for all its robots
+                self.grid.tick(len(passed))
         if not reply.ok:  # blocked: the guard saw a cone appear ahead
             self.blocked_moves += 1
             ahead = heading.step(self.cell)

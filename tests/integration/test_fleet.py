@@ -50,7 +50,8 @@ def _check_fleet(report: dict, map_path: str) -> None:
 
 @pytest.mark.parametrize("map_path", ["config/maps/fleet_corridor.yaml",
                                       "config/maps/fleet_goal_on_path.yaml",
-                                      "config/maps/fleet_cross.yaml"])
+                                      "config/maps/fleet_cross.yaml",
+                                      "config/maps/fleet_cone_appears.yaml"])
 def test_fleet_scenarios_reach_without_contact(map_path: str, ns: str, tmp_path: Path) -> None:
     code, report, out = _run(ns, tmp_path, map_path)
     assert code == 0, out
@@ -111,15 +112,24 @@ def test_a_robot_ten_times_slower_holds_the_others_up_but_never_meets_them(
             stop(proc)
 
 
-def test_fleets_the_coordinator_cannot_run_yet_are_refused(ns: str, tmp_path: Path) -> None:
-    unknown = tmp_path / "unknown_fleet.yaml"
-    unknown.write_text((REPO / "config/maps/fleet_corridor.yaml").read_text() +
-                       "unknown_map: true\n")
-    code, _, out = _run(ns, tmp_path, str(unknown))
-    assert code == 2 and "unknown map" in out
+def test_fleets_on_other_backends_are_refused_for_now(ns: str, tmp_path: Path) -> None:
     code, _, out = _run(ns, tmp_path, "config/maps/fleet_corridor.yaml", "--backend",
-                              "virtual-nxt")
+                        "virtual-nxt")
     assert code == 2 and "sim backend" in out
+
+
+def test_on_an_unknown_field_the_cones_seen_are_everyone_s(ns: str, tmp_path: Path) -> None:
+    """Eight robots, cones unknown: the map learns them from every robot's sonar, the
+    coordinator plans all again when one is seen, and no robot is recorded as a cone."""
+    map_path = "config/maps/fleet_unknown_field.yaml"
+    code, report, out = _run(ns, tmp_path, map_path)
+    assert code == 0, out
+    _check_fleet(report, map_path)
+    spec = load_map(REPO / map_path)
+    log = (tmp_path / "out" / "logs" / "fleet.log").read_text()
+    seen = {ast.literal_eval(m) for m in re.findall(r"saw a cone in (\(\d+, \d+\))", log)}
+    assert seen and seen <= set(spec.cones())  # every cone reported is a real one
+    assert len({line.split()[4] for line in log.splitlines() if "saw a cone" in line}) > 1
 
 
 def test_a_robot_whose_navigation_is_killed_is_an_obstacle_the_others_pass(

@@ -238,3 +238,20 @@ def test_no_prioritised_plan_where_one_must_step_aside_for_a_later_one() -> None
     starts, goals = [(0, 0), (6, 0)], [(6, 0), (0, 0)]
     assert GridMapf(blocked).prioritised(starts, goals, [0, 1]) is None
     _check(GridMapf(blocked).best_plan(starts, goals), starts, goals)  # LaCAM's, then
+
+
+def test_a_plan_made_again_keeps_what_a_driving_robot_holds() -> None:
+    """Planned again while Ada drives from (1, 0) to (2, 0): her new route starts at (2, 0),
+    but (1, 0) stays hers until she arrives, so Bob, planned through it, waits."""
+    paths = {"ada": [(2, 0), (3, 0)], "bob": [(0, 0), (1, 0), (2, 0)]}
+    run = Handover(paths, driving={"ada": ((1, 0), (2, 0))})
+    assert run.held()["ada"] == ((1, 0), (2, 0)) and run.moving == {"ada": 1}
+    assert not run.may_go("bob")
+    run.arrived("ada")
+    assert run.position("ada") == (2, 0) and run.may_go("bob")
+    run.go("ada")
+    run.go("bob")
+    run.arrived("bob")
+    assert not run.may_go("bob")  # (2, 0): Ada still holds it on her way to (3, 0)
+    run.arrived("ada")
+    assert run.may_go("bob")
