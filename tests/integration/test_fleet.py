@@ -21,6 +21,8 @@ from tests.integration.test_run_command import _processes_with, _run
 REPO = Path(__file__).resolve().parents[2]
 ROBOT_KEYS = {"reached", "reason", "start", "goal", "moves", "path", "timeline", "scans",
               "collisions"}
+# The fleet's simulators at 8x real time (gridnav run's default for a fleet is 4x).
+QUICK = ("--speed", "8")
 FLEET_KEYS = {"robots", "robot_collisions", "makespan_s", "sum_of_moves", "lower_bound_moves",
               "sim_time_s", "wall_time_s"}
 
@@ -53,7 +55,7 @@ def _check_fleet(report: dict, map_path: str) -> None:
                                       "config/maps/fleet_cross.yaml",
                                       "config/maps/fleet_cone_appears.yaml"])
 def test_fleet_scenarios_reach_without_contact(map_path: str, ns: str, tmp_path: Path) -> None:
-    code, report, out = _run(ns, tmp_path, map_path)
+    code, report, out = _run(ns, tmp_path, map_path, *QUICK)
     assert code == 0, out
     _check_fleet(report, map_path)
 
@@ -122,7 +124,7 @@ def test_on_an_unknown_field_the_cones_seen_are_everyone_s(ns: str, tmp_path: Pa
     """Eight robots, cones unknown: the map learns them from every robot's sonar, the
     coordinator plans all again when one is seen, and no robot is recorded as a cone."""
     map_path = "config/maps/fleet_unknown_field.yaml"
-    code, report, out = _run(ns, tmp_path, map_path)
+    code, report, out = _run(ns, tmp_path, map_path, *QUICK)
     assert code == 0, out
     _check_fleet(report, map_path)
     spec = load_map(REPO / map_path)
