@@ -178,3 +178,43 @@ def _cmdline(pid: int) -> str:
         return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
     except OSError:
         return ""
+
+
+def test_a_robot_stopped_for_a_while_mid_run_holds_no_one_up_it_need_not(
+        ns: str, tmp_path: Path) -> None:
+    """Cy's robot role is frozen (SIGSTOP) after its first move, as a stalled motor or a
+    dead link would stop it: Ada goes on meanwhile; Cy is let go again and every robot
+    reaches its goal, no two bodies ever touching."""
+    out = tmp_path / "out"
+    report = tmp_path / "report.json"
+    proc = subprocess.Popen(gridnav_command("run", "config/maps/fleet_open.yaml", "--ns", ns,
+                                            "--report", str(report), "--out", str(out)),
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    frozen = None
+    try:
+        logs = out / "logs"
+        cy, ada = logs / "navigation-cy.log", logs / "navigation-ada.log"
+        wait_for(lambda: cy.exists() and "moved to" in cy.read_text(), 120, 0.05,
+                 what="cy's first move")
+        robots = [pid for pid in _processes_with(ns) if "--name cy" in _cmdline(pid)
+                  and " robot " in _cmdline(pid)]
+        assert len(robots) == 1
+        frozen = robots[0]
+        os.kill(frozen, signal.SIGSTOP)
+        moved = ada.read_text().count("moved to")
+        cy_moves = cy.read_text().count("moved to")
+        wait_for(lambda: ada.read_text().count("moved to") >= moved + 3 or
+                 "mission reached" in ada.read_text(), 120, 0.1, what="Ada to go on")
+        assert cy.read_text().count("moved to") == cy_moves  # Cy stood still meanwhile
+        os.kill(frozen, signal.SIGCONT)
+        frozen = None
+        output = proc.communicate(timeout=240)[0]
+    finally:
+        if frozen is not None:
+            os.kill(frozen, signal.SIGCONT)
+        stop(proc)
+    assert proc.returncode == 0, output
+    body = json.loads(report.read_text())
+    assert all(r["reached"] for r in body["robots"].values())
+    assert body["robot_collisions"] == 0, body["contacts"]
+    assert _processes_with(ns) == []
