@@ -78,9 +78,7 @@ class FleetCoordinator:
             return self.where[name]
         if run is None:
             return self.robots[name].start
-        if name in run.moving:
-            return run.held()[name][-1]
-        return run.position(name)
+        return run.routes[name][run.moving.get(name, run.at[name])]
 
     def plan(self, extra_cone: tuple | None = None, staying: tuple[str, ...] = ()) -> None:
         """Plan every robot still on its way, from where it is, on the map as known now (and
@@ -103,7 +101,8 @@ class FleetCoordinator:
             for x, y in cells:
                 blocked[y, x] = True
         # Robots on their way keep what they hold: the new plan starts them where they drive.
-        driving = {} if run is None else {n: run.held()[n] for n in run.moving if n in starts}
+        driving = {} if run is None else \
+            {n: cells for n, cells in run.held().items() if n in run.moving and n in starts}
         for name, cell in starts.items():
             if blocked[cell[1], cell[0]]:
                 # Handed a cell the map now knows holds a cone (its own scan got to the map
@@ -207,19 +206,15 @@ class FleetCoordinator:
             return FleetGrant(done=True, detail=f"no robot {step.robot!r} in this fleet")
         name = step.robot
         self.where[name] = tuple(step.cell)
+        if self.handover is None:
+            return FleetGrant()  # not planned yet: wait
+        if step.blocked is not None and name not in self.no_plan and name not in self.dead:
+            self.on_cone(name, tuple(step.cell), tuple(step.blocked))
         if name in self.no_plan:
             return FleetGrant(done=True, detail=f"no plan: {self.no_plan[name]}")
         if name in self.dead:
             return FleetGrant(done=True, detail="it was given up for gone")
         run = self.handover
-        if run is None:
-            return FleetGrant()  # not planned yet: wait
-        if step.blocked is not None:
-            self.on_cone(name, tuple(step.cell), tuple(step.blocked))
-            run = self.handover
-            assert run is not None
-            if name in self.no_plan:
-                return FleetGrant(done=True, detail=f"no plan: {self.no_plan[name]}")
         if name in run.moving:
             target = run.routes[name][run.moving[name]]
             if tuple(step.cell) == run.position(name):

@@ -111,6 +111,7 @@ class GridMapf:
         self.blocked = np.asarray(blocked, dtype=bool)
         self.rows, self.cols = self.blocked.shape
         self._rng = random.Random(seed)
+        self._fields_of: tuple[tuple[Cell, ...], list[list[int]]] = ((), [])
         cols = self.cols
         free = ~self.blocked
         self.neighbours: list[list[int]] = [[] for _ in range(self.rows * cols)]
@@ -126,10 +127,20 @@ class GridMapf:
     def index(self, cell: Cell) -> int:
         return cell[1] * self.cols + cell[0]
 
+    def _fields(self, goals: list[Cell]) -> list[list[int]]:
+        """Each goal's distance field, flat (computed once for the same goals: a best plan's
+        tries all use them)."""
+        key = tuple(goals)
+        if self._fields_of[0] != key:
+            size = self.rows * self.cols
+            self._fields_of = (key, distance_fields(self.blocked, goals).reshape(-1, size)
+                               .tolist())
+        return self._fields_of[1]
+
     def lower_bound(self, starts: list[Cell], goals: list[Cell]) -> int:
         """The sum of each agent's own shortest path (the usual lower bound on sum of costs)."""
-        fields = distance_fields(self.blocked, goals)
-        return int(sum(fields[i, s[1], s[0]] for i, s in enumerate(starts)))
+        fields = self._fields(goals)
+        return int(sum(fields[i][self.index(s)] for i, s in enumerate(starts)))
 
     def best_plan(self, starts: list[Cell], goals: list[Cell], tries: int = 32,
                   budget_s: float = 1.0, time_limit_s: float = 10.0) -> Plan:
@@ -144,8 +155,8 @@ class GridMapf:
         best: Plan | None = None
         failed = NoPlan("no plan found")
         seed = self._rng.random()
-        orders = [sorted(range(len(starts)), key=lambda i: -self.lower_bound([starts[i]],
-                                                                             [goals[i]]))]
+        fields = self._fields(goals)
+        longest_first = sorted(range(len(starts)), key=lambda i: -fields[i][self.index(starts[i])])
         for k in range(tries):
             if best is not None and time.perf_counter() - t0 > budget_s:
                 break
@@ -158,7 +169,8 @@ class GridMapf:
             except NoPlan as exc:
                 failed = exc  # out of time: a prioritised plan may still do
             if len(starts) <= PRIORITISED_MAX_AGENTS:
-                order = orders[0] if k == 0 else self._rng.sample(range(len(starts)), len(starts))
+                order = longest_first if k == 0 else \
+                    self._rng.sample(range(len(starts)), len(starts))
                 paths = self.prioritised(starts, goals, order)
                 if paths is not None and not conflicts(paths):
                     found.append(Plan(paths, 0, 0.0))
@@ -176,7 +188,7 @@ class GridMapf:
         """Robots in ``order``, each on the quickest path that keeps clear of those before it
         (no shared cell, swap or rotation; once at its goal it stays); None if one finds none."""
         n = len(starts)
-        fields = distance_fields(self.blocked, goals).reshape(n, -1).tolist()
+        fields = self._fields(goals)
         planned: dict[int, list[int]] = {}
         for i in order:
             path = self._space_time_astar(self.index(starts[i]), self.index(goals[i]), fields[i],
@@ -194,11 +206,12 @@ class GridMapf:
             return path[min(t, len(path) - 1)]
 
         horizon = max([len(p) for p in others] + [0]) + 2 * (self.rows + self.cols) + 8
-        # The last step another path is in each cell (for good: at its goal, the horizon).
+        # The last step another path is in each cell (for good: at its goal, past the horizon).
         last: dict[int, int] = {}
         for p in others:
             for t, v in enumerate(p):
-                last[v] = t
+                last[v] = max(last.get(v, -1), t)
+        for p in others:
             last[p[-1]] = horizon + 1
         occupied = [{at(p, t): k for k, p in enumerate(others)} for t in range(horizon + 2)]
         if start in occupied[0]:
@@ -207,8 +220,7 @@ class GridMapf:
         came: dict[tuple[int, int], tuple[int, int] | None] = {(start, 0): None}
         while frontier:
             _, t, v = heapq.heappop(frontier)
-            if v == goal and t > last.get(goal, -1) - 1 and all(
-                    at(p, u) != goal for p in others for u in range(t, len(p))):
+            if v == goal and t > last.get(goal, -1):  # it may stay there for good
                 out = [v]
                 key: tuple[int, int] | None = came[(v, t)]
                 while key is not None:
@@ -241,11 +253,10 @@ class GridMapf:
             if not (0 <= c[0] < self.cols and 0 <= c[1] < self.rows) or self.blocked[c[1], c[0]]:
                 raise ValueError(f"{c} is not a free cell of the grid")
         size = self.rows * self.cols
-        fields = distance_fields(self.blocked, goals).reshape(n, size)
+        self._dist = self._fields(goals)
         for i, s in enumerate(starts):
-            if fields[i, self.index(s)] >= size:
+            if self._dist[i][self.index(s)] >= size:
                 raise NoPlanExists(f"agent {i}'s goal {goals[i]} cannot be reached from {s}")
-        self._dist = [row.tolist() for row in fields]
         self._goal = [self.index(g) for g in goals]
         start = tuple(self.index(s) for s in starts)
         goal = tuple(self._goal)

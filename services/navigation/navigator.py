@@ -203,13 +203,8 @@ class Navigator:
                 self._shut_in()
                 continue
             self._shut_in_moves = 0
-            target = step.step(self.cell)
-            if self.unknown_map and target not in self._seen_free:
-                if self.params.strategy is Strategy.FAST:
-                    self._rotate(step)
-                self._scan([step])
-                if target not in self._seen_free:
-                    continue  # it was blocked: the map knows now, replan
+            if self.unknown_map and not self._looked_free(step):
+                continue  # it was blocked: the map knows now, replan
             self._move(step, self._run_end(step))
         return self._result("stopped")
 
@@ -240,21 +235,26 @@ class Navigator:
                 raise NavigationError(f"the coordinator sent {grant.cell}, not straight ahead "
                                       f"of {self.cell}")
             target = heading.step(self.cell)
-            if self.unknown_map and target not in self._seen_free:
-                # Look before driving in (the coordinator hands one cell at a time here): a
-                # cone is reported and the robot stays. No other robot can be what the sonar
-                # sees there: the cell is handed over only once the robot before is out.
-                if self.params.strategy is Strategy.FAST:
-                    self._rotate(heading)
-                self._scan([heading])
-                if target not in self._seen_free:
-                    blocked = target
-                    continue
+            # Look before driving in (the coordinator hands one cell at a time here): a cone
+            # is reported and the robot stays. No other robot can be what the sonar sees
+            # there: the cell is handed over only once the robot before is out.
+            if self.unknown_map and not self._looked_free(heading):
+                blocked = target
+                continue
             before = self.cell
             self._move(heading, tuple(grant.cell))
             if self.cell == before:  # the guard saw a cone come in
                 blocked = target
         return self._result("stopped")
+
+    def _looked_free(self, step: Heading) -> bool:
+        """Is the next cell along ``step`` free? Seen so since the robot last moved, or now:
+        ``fast`` turns to face it and looks, ``seed`` looks with the mount."""
+        if step.step(self.cell) not in self._seen_free:
+            if self.params.strategy is Strategy.FAST:
+                self._rotate(step)
+            self._scan([step])
+        return step.step(self.cell) in self._seen_free
 
     def _run_end(self, step: Heading) -> Cell:
         """Where to drive along ``step`` without stopping: the plan's straight stretch ahead.

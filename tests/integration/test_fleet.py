@@ -138,19 +138,10 @@ def test_a_robot_whose_navigation_is_killed_is_an_obstacle_the_others_pass(
         ns: str, tmp_path: Path) -> None:
     """Cy's navigation role is killed after its first move: its robot halts where it is, the
     coordinator plans Ada and Bob again round it, and they reach their goals."""
-    out = tmp_path / "out"
-    report = tmp_path / "report.json"
-    proc = subprocess.Popen(gridnav_command("run", "config/maps/fleet_open.yaml", "--ns", ns,
-                                            "--report", str(report), "--out", str(out)),
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out, report = tmp_path / "out", tmp_path / "report.json"
+    proc = _open_field_until_cy_moved(ns, out, report)
     try:
-        log = out / "logs" / "navigation-cy.log"
-        wait_for(lambda: log.exists() and "moved to" in log.read_text(), 120, 0.05,
-                 what="cy's first move")
-        victims = [pid for pid in _processes_with(ns) if "--name cy" in _cmdline(pid)
-                   and " navigation " in _cmdline(pid)]
-        assert len(victims) == 1
-        os.kill(victims[0], signal.SIGKILL)
+        os.kill(_role_of(ns, "navigation", "cy"), signal.SIGKILL)
         output = proc.communicate(timeout=240)[0]
     finally:
         stop(proc)
@@ -173,6 +164,29 @@ def test_a_robot_whose_navigation_is_killed_is_an_obstacle_the_others_pass(
     assert _processes_with(ns) == []
 
 
+def _open_field_until_cy_moved(ns: str, out: Path, report: Path) -> subprocess.Popen:
+    """``gridnav run`` of the open field's three robots, once Cy has made its first move."""
+    proc = subprocess.Popen(gridnav_command("run", "config/maps/fleet_open.yaml", "--ns", ns,
+                                            "--report", str(report), "--out", str(out)),
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log = out / "logs" / "navigation-cy.log"
+    try:
+        wait_for(lambda: log.exists() and "moved to" in log.read_text(), 120, 0.05,
+                 what="cy's first move")
+    except BaseException:
+        stop(proc)
+        raise
+    return proc
+
+
+def _role_of(ns: str, role: str, robot: str) -> int:
+    """The PID of ``robot``'s ``role`` process (its command line names both)."""
+    pids = [pid for pid in _processes_with(ns) if f"--name {robot}" in _cmdline(pid)
+            and f" {role} " in _cmdline(pid)]
+    assert len(pids) == 1, pids
+    return pids[0]
+
+
 def _cmdline(pid: int) -> str:
     try:
         return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
@@ -185,21 +199,13 @@ def test_a_robot_stopped_for_a_while_mid_run_holds_no_one_up_it_need_not(
     """Cy's robot role is frozen (SIGSTOP) after its first move, as a stalled motor or a
     dead link would stop it: Ada goes on meanwhile; Cy is let go again and every robot
     reaches its goal, no two bodies ever touching."""
-    out = tmp_path / "out"
-    report = tmp_path / "report.json"
-    proc = subprocess.Popen(gridnav_command("run", "config/maps/fleet_open.yaml", "--ns", ns,
-                                            "--report", str(report), "--out", str(out)),
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out, report = tmp_path / "out", tmp_path / "report.json"
+    proc = _open_field_until_cy_moved(ns, out, report)
     frozen = None
     try:
         logs = out / "logs"
         cy, ada = logs / "navigation-cy.log", logs / "navigation-ada.log"
-        wait_for(lambda: cy.exists() and "moved to" in cy.read_text(), 120, 0.05,
-                 what="cy's first move")
-        robots = [pid for pid in _processes_with(ns) if "--name cy" in _cmdline(pid)
-                  and " robot " in _cmdline(pid)]
-        assert len(robots) == 1
-        frozen = robots[0]
+        frozen = _role_of(ns, "robot", "cy")
         os.kill(frozen, signal.SIGSTOP)
         moved = ada.read_text().count("moved to")
         cy_moves = cy.read_text().count("moved to")
