@@ -4,13 +4,16 @@
                           [--skip-scenarios]
 
 The shipped fleet scenarios (``config/maps/fleet_*.yaml``), each through
-``gridnav run`` as a user runs it (the sim backend, ``--speed 4``), and each
-of its robots alone (a fleet file of that one robot): every robot reached,
-robot-robot contacts and cone collisions (the world's truth), sum of moves
-over its lower bound (each robot's own shortest path), and the makespan (on
-the fleet's shared clock) beside the slowest robot's time alone. Then 16
-robots on a 12 x 12 field through one router: the mission, and each kind of
-role's peak RSS.
+``gridnav run`` as a user runs it (the sim backend: one arena, as fast as
+possible), and each of its robots alone (a fleet file of that one robot):
+every robot reached, robot-robot contacts and cone collisions (the world's
+truth), sum of moves over its lower bound (each robot's own shortest path),
+the makespan (on the arena's clock) beside the slowest robot's time alone,
+and the run's wall time. Then two of them on virtual bricks
+(``--backend virtual-nxt``, USB-like links, real time): the same columns,
+the makespan beside the sim backend's. Then 16 robots on a 12 x 12 field
+through one router: the mission, and each kind of role's peak RSS (the
+robot role is one process for the 16).
 
 Then the coordinator alone.
 The MAPF benchmark's ``random-32-32-20`` kind: a 32 x 32 grid with 20 % of
@@ -69,12 +72,12 @@ def instance(seed: int, agents: int, side: int = 32, density: float = 0.2):
     return blocked, starts, goals
 
 
-def _run(map_path: Path, out: Path) -> dict:
+def _run(map_path: Path, out: Path, *flags: str) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     report = out / "report.json"
-    subprocess.run(gridnav_command("run", str(map_path), "--speed", "4", "--report", str(report),
-                                   "--out", str(out / "run")), cwd=ROOT, capture_output=True,
-                   text=True, timeout=600)
+    subprocess.run(gridnav_command("run", str(map_path), "--report", str(report),
+                                   "--out", str(out / "run"), *flags), cwd=ROOT,
+                   capture_output=True, text=True, timeout=900)
     return json.loads(report.read_text()) if report.exists() else {}
 
 
@@ -89,10 +92,23 @@ def _alone(spec, robot) -> str:
             f"{list(robot.goal)}, heading: {robot.heading.value}}}\n")
 
 
-def scenarios() -> None:
-    print(f"{'scenario':<22} {'robots':>6} {'reached':>7} {'contacts':>8} {'cones':>5} "
-          f"{'moves':>5} {'lb':>4} {'ratio':>5} {'makespan s':>10} {'slowest alone s':>15}")
+HEAD = (f"{'scenario':<22} {'robots':>6} {'reached':>7} {'contacts':>8} {'cones':>5} "
+        f"{'moves':>5} {'lb':>4} {'ratio':>5} {'makespan s':>10}")
+
+
+def _row(name: str, fleet: dict) -> str:
+    robots = fleet["robots"].values()
+    return (f"{name:<22} {len(robots):>6} {sum(r['reached'] for r in robots):>7} "
+            f"{fleet['robot_collisions']:>8} {sum(r['collisions'] for r in robots):>5} "
+            f"{fleet['sum_of_moves']:>5} {fleet['lower_bound_moves']:>4} "
+            f"{fleet['sum_of_moves'] / fleet['lower_bound_moves']:>5.2f} "
+            f"{fleet['makespan_s']:>10.1f}")
+
+
+def scenarios() -> dict[str, dict]:
+    print(f"{HEAD} {'slowest alone s':>15} {'wall s':>6}")
     ratios = []
+    runs: dict[str, dict] = {}
     for map_path in sorted((ROOT / "config" / "maps").glob("fleet_*.yaml")):
         spec = load_map(map_path)
         with tempfile.TemporaryDirectory() as tmp:
@@ -105,16 +121,29 @@ def scenarios() -> None:
         if not fleet:
             print(f"{map_path.stem:<22} failed")
             continue
-        robots = fleet["robots"].values()
-        ratio = fleet["sum_of_moves"] / fleet["lower_bound_moves"]
-        ratios.append(ratio)
-        print(f"{map_path.stem:<22} {len(robots):>6} {sum(r['reached'] for r in robots):>7} "
-              f"{fleet['robot_collisions']:>8} {sum(r['collisions'] for r in robots):>5} "
-              f"{fleet['sum_of_moves']:>5} {fleet['lower_bound_moves']:>4} {ratio:>5.2f} "
-              f"{fleet['makespan_s']:>10.1f} {max(alone):>15.1f}", flush=True)
+        runs[map_path.stem] = fleet
+        ratios.append(fleet["sum_of_moves"] / fleet["lower_bound_moves"])
+        print(f"{_row(map_path.stem, fleet)} {max(alone):>15.1f} {fleet['wall_time_s']:>6.1f}",
+              flush=True)
     if ratios:
         print(f"sum of moves over the lower bound, mean over {len(ratios)} scenarios: "
               f"{statistics.mean(ratios):.2f} (target 1.3)")
+    print()
+    return runs
+
+
+def bricks(sim: dict[str, dict]) -> None:
+    """Fleets of virtual bricks in one arena, each robot's bridge over a USB-like link."""
+    print(f"{HEAD} {'vs sim':>6}   (--backend virtual-nxt --link usb, real time)")
+    for name in ("fleet_corridor", "fleet_cross"):
+        with tempfile.TemporaryDirectory() as tmp:
+            fleet = _run(ROOT / "config" / "maps" / f"{name}.yaml", Path(tmp), "--backend",
+                         "virtual-nxt", "--link", "usb")
+        if not fleet:
+            print(f"{name:<22} failed")
+            continue
+        ratio = fleet["makespan_s"] / sim[name]["makespan_s"] if name in sim else math.nan
+        print(f"{_row(name, fleet)} {ratio:>5.2f}x", flush=True)
     print()
 
 
@@ -161,7 +190,7 @@ def main() -> int:
                         help="only the coordinator alone")
     args = parser.parse_args()
     if not args.skip_scenarios:
-        scenarios()
+        bricks(scenarios())
         with tempfile.TemporaryDirectory() as tmp:
             sixteen(Path(tmp))
     print(f"{'agents':>6} {'solved':>7} {'median ms':>10} {'max ms':>8} {'soc/lb':>7} "

@@ -300,12 +300,15 @@ class Inbox:
     def __init__(self, maxsize: int = 10000) -> None:
         self._q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize)
         self.dropped = 0
+        self.wake: threading.Event | None = None  # set at every post (a loop over several inboxes)
 
     def post(self, kind: str, item: Any) -> None:
         try:
             self._q.put_nowait((kind, item))
         except queue.Full:  # a flood must not block zenoh's threads
             self.dropped += 1
+        if self.wake is not None:
+            self.wake.set()
 
     def get(self, timeout_s: float | None) -> tuple[str, Any] | None:
         try:

@@ -406,6 +406,7 @@ class NavOp(enum.Enum):
     CENTER = "center"      # re-centre in the cell on its lines
     SCAN = "scan"          # look at neighbouring cells with the sonar
     STOP = "stop"          # cancel the running command, halt the motors
+    WAIT = "wait"          # stand still for ``settle_s`` of robot time (a fleet robot's turn)
 
 
 class NavError(enum.Enum):
@@ -431,7 +432,9 @@ MAX_SETTLE_DEG = 45.0
 class NavRequest(Message):
     """A motion command, sent as a query on ``nav/cmd``; the reply is a :class:`NavReply`.
 
-    ``rotate`` needs ``heading``; ``scan`` takes ``directions`` (absolute, the
+    ``rotate`` needs ``heading``; ``wait`` needs ``settle_s`` (it stands still
+    that long in robot time: on one clock with other robots, a wait is time
+    that passes, where a pause between commands stops the clock); ``scan`` takes ``directions`` (absolute, the
     seed's S, E, N, W when absent) and may override the seed's 2 s settle and
     1 s window: ``settle_s`` waits that long in each direction, ``settle_deg``
     waits in each direction until the robot's model of the sonar mount says the
@@ -458,6 +461,8 @@ class NavRequest(Message):
     def __post_init__(self) -> None:
         if self.op is NavOp.ROTATE and self.heading is None:
             raise ValueError("rotate needs a heading (N, E, S or W)")
+        if self.op is NavOp.WAIT and self.settle_s is None:
+            raise ValueError("wait needs settle_s, the seconds to stand still")
         if self.directions is not None and not 0 < len(self.directions) <= MAX_SCAN_DIRECTIONS:
             raise ValueError(f"directions: expected 1 to {MAX_SCAN_DIRECTIONS} of N, E, S, W")
         for name in ("settle_s", "window_s"):
@@ -509,11 +514,14 @@ class FleetStep(Message):
 @message("gridnav.FleetGrant")
 class FleetGrant(Message):
     """The coordinator's answer: drive into ``cell`` now, or wait (``cell`` None), or ``done``
-    (the robot's route has ended; ``detail`` says why when not at its goal)."""
+    (the robot's route has ended; ``detail`` says why when not at its goal). ``shut_in``:
+    wait, with no way to the goal on the map as known (an unknown map's cones, which age:
+    the coordinator plans again as they are forgotten or seen gone)."""
 
     cell: CellT | None = None
     done: bool = False
     detail: str | None = None
+    shut_in: bool = False
 
 
 @message("gridnav.FleetStatus")

@@ -22,3 +22,23 @@ class Throttle:
             self._last_wall = wall
             return True
         return False
+
+
+class TruthPacer:
+    """When a simulated world's ``sim/truth`` goes out: every 0.1 s of its time (at most 20
+    times a wall second), and at once, lossless, when it has news a report counts: a fault (a
+    cone or another robot touched) or a cell the body entered (a fleet's timeline)."""
+
+    def __init__(self) -> None:
+        self._throttle = Throttle(0.1, 0.05)
+        self._faults = 0
+        self._cell: tuple[int, int] | None = None
+
+    def due(self, faults: int, cell: tuple[int, int], t_s: float,
+            force: bool = False) -> tuple[bool, bool]:
+        """(send now, lossless) for a world with ``faults`` recorded, its body in ``cell``."""
+        news = force or faults > self._faults or cell != self._cell
+        if news or self._throttle.due(t_s):
+            self._faults, self._cell = faults, cell
+            return True, news
+        return False, False

@@ -27,19 +27,23 @@ def line_coverage(x_m: float, y_m: float, width_m: float, height_m: float, cell_
 
 
 def sonar_range_cm(x_m: float, y_m: float, beam_rad: float, cones: Iterable[Cell], cell_m: float,
-                   cone_radius_m: float, half_beam_rad: float) -> float:
-    """Range to the nearest cone surface inside the beam [cm]; 255 if none within 2.55 m.
+                   cone_radius_m: float, half_beam_rad: float,
+                   bodies: Iterable[tuple[float, float]] = (), body_radius_m: float = 0.0) -> float:
+    """Range to the nearest cone (or other robot's body) surface inside the beam [cm]; 255 if
+    none within 2.55 m.
 
-    Cones stand at the centres of their cells; a cone is in the beam when its
-    centre lies within ``half_beam_rad`` of the beam's axis, widened by the
-    cone's own angular radius.
+    Cones stand at the centres of their cells; ``bodies`` are other robots'
+    centres, each a circle of ``body_radius_m``. A circle is in the beam when
+    its centre lies within ``half_beam_rad`` of the beam's axis, widened by
+    the circle's own angular radius.
     """
+    circles = [((cx + 0.5) * cell_m, (cy + 0.5) * cell_m, cone_radius_m) for cx, cy in cones]
+    circles += [(bx, by, body_radius_m) for bx, by in bodies]
     best = SONAR_MAX_M
-    r = cone_radius_m
     cos_b, sin_b = math.cos(beam_rad), math.sin(beam_rad)
-    for cx, cy in cones:
-        vx = (cx + 0.5) * cell_m - x_m
-        vy = (cy + 0.5) * cell_m - y_m
+    for cx, cy, r in circles:
+        vx = cx - x_m
+        vy = cy - y_m
         d = math.hypot(vx, vy)
         if d - r >= best or d <= r:
             continue

@@ -17,8 +17,9 @@ and its centre of mass, a little off the mount's axis, swings under the
 body's linear acceleration when it points sideways. Its beam is a cone of about
 +-15 degrees, 0-255 cm in 1 cm steps, with noise and the odd missing echo.
 
-Faults (the body touching a cone, the robot leaving the arena) are recorded
-with their time. Physics runs at a fixed step (5 ms by default, at most
+Faults (the body touching a cone or, in an :class:`~common.simworld.arena.Arena`,
+another robot's body; the robot leaving the arena) are recorded with their
+time. Physics runs at a fixed step (5 ms by default, at most
 10 ms); everything random comes from one seeded generator, so a run is
 deterministic for a seed. Pure code: no clocks, no I/O.
 """
@@ -28,6 +29,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
+from typing import Callable
 
 from common.cells import Cell
 from common.mapfile import MapEvent, MapSpec
@@ -36,6 +38,7 @@ from common.simworld.params import SimParams
 from common.simworld.sensors import line_coverage, sonar_range_cm
 
 TWO_PI = 2.0 * math.pi
+ENTER_M = 0.03  # a body this far inside a cell has entered it (one on a line does not flicker)
 
 
 @dataclass
@@ -92,6 +95,11 @@ class Simulator:
         self._sensor_rng.seed(self.seed * 1_000_003)
         self.fault_log: list[tuple[float, str]] = []
         self._touching: Cell | None = None
+        # In an arena: this body's name, and where the other robots' bodies are (name, x, y).
+        self.name = "robot"
+        self.others: Callable[[], list[tuple[str, float, float]]] | None = None
+        self._touching_robots: set[str] = set()
+        self._entered: Cell = spec.start
         self._outside = False
         self._apply_events()
 
@@ -165,9 +173,10 @@ class Simulator:
                              p.light_spot_m)
 
     def sonar_true_cm(self, x_m: float, y_m: float, beam_rad: float) -> float:
-        """Range to the nearest cone surface inside the beam [cm]; 255 if none."""
+        """Range to the nearest cone (or other robot) surface inside the beam [cm]; 255 if none."""
+        bodies = [(x, y) for _, x, y in self.others()] if self.others is not None else ()
         return sonar_range_cm(x_m, y_m, beam_rad, self.cones, self.cell_m, self.p.cone_radius_m,
-                              self.p.sonar_half_beam_rad)
+                              self.p.sonar_half_beam_rad, bodies, self.p.body_radius_m)
 
     # --- time ----------------------------------------------------------------------------
 
@@ -267,6 +276,12 @@ class Simulator:
         if touching is not None and touching != self._touching:
             self.fault_log.append((self.t_s, f"touched the cone at {touching}"))
         self._touching = touching
+        if self.others is not None:
+            near = {name for name, x, y in self.others()
+                    if math.hypot(x - s.x_m, y - s.y_m) < 2.0 * self.p.body_radius_m}
+            for name in sorted(near - self._touching_robots):
+                self.fault_log.append((self.t_s, f"touched robot {name}"))
+            self._touching_robots = near
         outside = not (0.0 <= s.x_m <= self.width_m and 0.0 <= s.y_m <= self.height_m)
         if outside and not self._outside:
             self.fault_log.append((self.t_s, f"left the arena at ({s.x_m:.2f}, {s.y_m:.2f}) m"))
@@ -291,6 +306,17 @@ class Simulator:
     def true_cell(self) -> Cell:
         c = self.cell_m
         return (int(self.state.x_m // c), int(self.state.y_m // c))
+
+    def cell_entered(self) -> Cell:
+        """The cell the body last entered: it is in it, ENTER_M clear of its borders (or was,
+        and has not entered another since)."""
+        c = self.cell_m
+        x, y = self.state.x_m, self.state.y_m
+        cell = (int(x // c), int(y // c))
+        if cell != self._entered and min(x - cell[0] * c, (cell[0] + 1) * c - x,
+                                         y - cell[1] * c, (cell[1] + 1) * c - y) >= ENTER_M:
+            self._entered = cell
+        return self._entered
 
     def offset_in_cell_m(self) -> tuple[float, float]:
         """The robot's offset from the centre of its true cell [m]."""

@@ -32,12 +32,14 @@ import time
 
 from common.bus import Bus, Inbox, Request
 from common.errors import MessageError
+from common.grid_model import GridModel
 from common.grid_replica import GridReplica
 from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
 from common.messages import FleetGrant, FleetStatus, FleetStep, ForgetTick
+from common.wavefront import distance_fields
 from services.fleet.handover import Handover
 from services.fleet.mapf import GridMapf, NoPlan
 
@@ -60,6 +62,10 @@ class FleetCoordinator:
         self.warn = RateLimitedWarning(logger)
         self.handover: Handover | None = None
         self.no_plan: dict[str, str] = {}      # robot -> why it has no route
+        # On an unknown map: robots with no way to their goal as the map is known now; they
+        # wait where they are, and every robot is planned again once the map has changed.
+        self.shut_in: dict[str, str] = {}      # robot -> why
+        self._shut_rev = -1                    # the map's revision when they were shut in
         self.dead: dict[str, tuple] = {}       # robot -> the cells it held when it went
         self.finished: set[str] = set()        # robots told their route has ended
         self.where = {name: r.start for name, r in self.robots.items()}  # as last heard
@@ -74,18 +80,15 @@ class FleetCoordinator:
     def _start_of(self, name: str, staying: tuple[str, ...]) -> tuple:
         """Where a robot's new route starts: the cell it drives to, if it is driving."""
         run = self.handover
-        if name in staying:
-            return self.where[name]
-        if run is None:
-            return self.robots[name].start
+        if name in staying or run is None or name not in run.routes:
+            return self.where[name]  # (its start, before the first plan)
         return run.routes[name][run.moving.get(name, run.at[name])]
 
     def plan(self, extra_cone: tuple | None = None, staying: tuple[str, ...] = ()) -> None:
         """Plan every robot still on its way, from where it is, on the map as known now (and
         ``extra_cone``, just seen); the dead robots' cells and the finished ones' are
         obstacles. On an unknown map the cells not seen yet count as free."""
-        self.replica.update(lambda exc: self.warn.warn("grid", "dropped a bad map/grid: %s", exc))
-        blocked = self.replica.sync(self.wait_s).wavefront.blocked.astype(bool).copy()
+        blocked = self._map().wavefront.blocked.astype(bool).copy()
         if extra_cone is not None:
             blocked[extra_cone[1], extra_cone[0]] = True
         run = self.handover
@@ -93,7 +96,7 @@ class FleetCoordinator:
         for name, robot in self.robots.items():
             if name in self.dead:
                 cells = self.dead[name]
-            elif name in self.finished or name in self.no_plan:
+            elif name in self.finished or name in self.no_plan or name in self.shut_in:
                 cells = (self.where[name],)  # it stays where it is
             else:
                 starts[name] = self._start_of(name, staying)
@@ -118,6 +121,9 @@ class FleetCoordinator:
                 [starts[n] for n in names], [self.robots[n].goal for n in names],
                 time_limit_s=self.plan_limit_s)
         except NoPlan as exc:
+            if self.spec.unknown_map:
+                self._shut(names, blocked, starts, str(exc))
+                return
             for name in names:
                 self.no_plan[name] = str(exc)
             logger.warning("no plan for the fleet: %s", exc)
@@ -129,6 +135,48 @@ class FleetCoordinator:
                     len(names), 1000 * (time.perf_counter() - t0), plan.moves(), plan.makespan,
                     plan.sum_of_costs())
 
+    def _shut(self, names: list[str], blocked, starts: dict[str, tuple], why: str) -> None:
+        """No plan on an unknown map: the robots with no way to their goal wait (shut in), and
+        the others are planned round them; if that fails too, every one waits. They are
+        planned again once the map has changed (a cone forgotten, or seen gone)."""
+        fields = distance_fields(blocked, [self.robots[n].goal for n in names])
+        unreached = blocked.size
+        stuck = [n for n, f in zip(names, fields)
+                 if f[starts[n][1], starts[n][0]] >= unreached]
+        if not stuck or len(stuck) == len(names):
+            stuck = names
+        for name in stuck:
+            self.shut_in[name] = why
+            self.where[name] = starts[name]
+        self._shut_rev = self._map().rev
+        self.warn.warn("shut", "shut in (%s): %s; waiting for a way to open", why,
+                       ", ".join(stuck))
+        if len(stuck) < len(names):
+            self.plan()
+        else:
+            self.handover = Handover({})
+
+    def _check_shut_in(self, name: str) -> None:
+        """A shut-in robot asked again: that counts as a move for the map's ageing (a robot
+        alone shut in looks round and moves on), and once the map has changed every robot
+        is planned again."""
+        self._aged(1)
+        if self._map().rev != self._shut_rev:
+            logger.debug("the map changed while %s was shut in: planning again",
+                         ", ".join(self.shut_in))
+            self.shut_in.clear()
+            self.plan()
+
+    def _map(self) -> GridModel:
+        """The map as the mapping role has it now: asked for, not as far as its deltas have
+        come (a robot's scan is in the map before its next command; so, at ``--speed 0`` on
+        one arena, the plan is the same whatever the timing)."""
+        self.replica.update(lambda exc: self.warn.warn("grid", "dropped a bad map/grid: %s", exc))
+        if not self.replica.fetch(min(2.0, self.wait_s)):
+            self.warn.warn("fetch", "the mapping role did not answer: planning on the map as "
+                                    "its deltas have come")
+        return self.replica.sync(self.wait_s)
+
     def _aged(self, moves: int) -> None:
         """The map's blocked cells age one tick per robot's move of one robot alone: so a
         fleet ages them by its moves over its size (else eight robots would forget a cone
@@ -137,8 +185,9 @@ class FleetCoordinator:
         size = max(1, len(self.robots) - len(self.dead))
         if self._moves >= size:
             ticks, self._moves = divmod(self._moves, size)
-            self.bus.put(self.keys.map_tick, ForgetTick(count=ticks, source="fleet").encode(),
-                         lossless=True)
+            # A query: the tick is in the map when the next robot asks.
+            self.bus.get(self.keys.map_tick, ForgetTick(count=ticks, source="fleet").encode(),
+                         timeout_s=min(2.0, self.wait_s))
 
     def on_cone(self, name: str, here: tuple, cone: tuple) -> None:
         """``name``, in ``here``, saw a cone in the cell it was handed: it stayed, and every
@@ -192,13 +241,20 @@ class FleetCoordinator:
             self.bus.put(self.keys.fleet_status, status.encode(), lossless=True)
 
     def on_step(self, req: Request) -> None:
+        # Finished at once: the asker's get returns only once the query is (a query left to
+        # the garbage collector kept each robot waiting until the next one came, or 0.1 s).
         try:
-            step = FleetStep.decode(req.payload or b"")
+            req.reply(self._grant_for(req.payload).encode())
+        finally:
+            req.finish()
+
+    def _grant_for(self, payload: bytes | None) -> FleetGrant:
+        try:
+            step = FleetStep.decode(payload or b"")
         except MessageError as exc:
             self.warn.warn("bad", "refused a bad fleet/step query: %s", exc)
-            req.reply(FleetGrant(done=True, detail=f"bad request: {exc}").encode())
-            return
-        req.reply(self.grant(step).encode())
+            return FleetGrant(done=True, detail=f"bad request: {exc}")
+        return self.grant(step)
 
     def grant(self, step: FleetStep) -> FleetGrant:
         """The answer to ``step``; what it changes in the hand-overs."""
@@ -210,6 +266,10 @@ class FleetCoordinator:
             return FleetGrant()  # not planned yet: wait
         if step.blocked is not None and name not in self.no_plan and name not in self.dead:
             self.on_cone(name, tuple(step.cell), tuple(step.blocked))
+        if name in self.shut_in:
+            self._check_shut_in(name)
+            if name in self.shut_in:
+                return FleetGrant(shut_in=True, detail=self.shut_in[name])
         if name in self.no_plan:
             return FleetGrant(done=True, detail=f"no plan: {self.no_plan[name]}")
         if name in self.dead:

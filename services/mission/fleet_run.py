@@ -8,22 +8,24 @@ started, by PID. Exit codes: 0 every robot reached its goal, 3 one did not
 (its navigation role died, say: the others go on without it), 2 a bad file
 or flags, 1 anything else.
 
-Each robot's simulator is its own (until one arena simulates them all): it
-holds that robot's body and the cones, not the other robots. The world's
-truth still tells where each body is, so robot-robot contacts are counted
-from it: two bodies' latest true positions (about 15 cm across each) closer
-than that. The timeline is the truth's too: a cell is entered when the body
-is in it (3 cm clear of its borders), on this command's clock: wall time
-since the roles started, times ``--speed``, the same for every robot (a
-real robot, with no truth: the cells navigation reports). ``makespan_s``
-counts from the first robot's first status to the last arrival.
+One simulated arena holds every robot (``gridnav robot --arena``: one
+process, one clock; ``services/robot/arena_host.py``): each robot's sonar
+sees the others' bodies as it sees cones, and the world records every
+contact between two bodies (16 cm across each), which the report counts.
+The timeline is the world's truth: a cell is entered when the body is in it
+(3 cm clear of its borders), on the arena's clock. At ``--speed 0`` (the
+default) the arena's time passes only while every robot runs a command, so
+a run is the same for the same seed. With ``--backend virtual-nxt`` each
+robot's bridge drives its own virtual brick through nxt-python, in real time
+over the emulated ``--link``, and the bricks share one arena
+(``gridnav virtual-brick --arena``). ``makespan_s`` counts from the first
+robot's first status to the last arrival.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import tempfile
@@ -37,14 +39,13 @@ from common.errors import ConfigError, GridnavError, MessageError
 from common.keys import VIEWER_READY, Keys
 from common.mapfile import MapSpec
 from common.messages import NavStatus, SimTruth
-from common.procs import gridnav_command, memory_mb, reap, spawn, stop
+from common.simworld.world import ENTER_M
+from common.procs import free_port, gridnav_command, memory_mb, reap, spawn, stop
 from common.wavefront import distance_fields
 from services.mission.mission_run import connect_to_router, router_endpoint
 
-ROLE_ORDER = ("navigation", "viewer", "robot", "fleet", "mapping", "router")
-BODY_M = 0.15        # a robot's body across [m]: closer centres touch
-ENTER_M = 0.03       # the timeline: a body this far inside a cell has entered it [m]
-FLEET_SPEED = 4.0    # --speed 0 for a fleet: robots' own clocks would run apart
+ROLE_ORDER = ("navigation", "viewer", "robot", "virtual-brick", "fleet", "mapping", "router")
+CONTACT_PREFIX = "touched robot "  # the world's fault for a contact between two bodies
 FINAL_STATUS_S = 10.0
 
 
@@ -52,11 +53,11 @@ class FleetRun:
     """One ``gridnav run`` of a fleet file: ``args`` its flags, ``spec`` the arena."""
 
     def __init__(self, args: argparse.Namespace, spec: MapSpec) -> None:
-        if args.backend != "sim":
-            raise ConfigError(f"--backend {args.backend}: a fleet runs on the sim backend "
-                              "for now (docs/fleet.md)")
+        if args.backend not in ("sim", "virtual-nxt"):
+            raise ConfigError(f"--backend {args.backend}: a fleet runs on the sim backend or "
+                              "on virtual bricks for now (docs/fleet.md)")
         self.args, self.spec = args, spec
-        self.speed = args.speed or FLEET_SPEED
+        self.speed = args.speed if args.backend == "sim" else 1.0  # a brick's own pace
         self.keys = Keys(args.ns)
         self.names = [r.name for r in spec.fleet]
         self.out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-fleet-"))
@@ -69,7 +70,6 @@ class FleetRun:
         self.last: dict[str, NavStatus] = {}
         self.timeline: dict[str, list[list[float]]] = {r.name: [] for r in spec.fleet}
         self.truth: dict[str, SimTruth] = {}
-        self.touching: set[tuple[str, str]] = set()
         self.contacts: list[dict[str, Any]] = []
         self.first_status_s: float | None = None  # the missions' start, on the shared clock
         self.ended_s: dict[str, float] = {}  # when each navigation role exited (shared clock)
@@ -78,13 +78,11 @@ class FleetRun:
         self.t0 = time.monotonic()
 
     def clock_s(self) -> float:
-        """The fleet's shared clock: wall time since the start, times the speed."""
-        return (time.monotonic() - self.t0) * self.speed
+        """The arena's clock, as its truth last told it."""
+        with self._lock:
+            return max((t.t_s for t in self.truth.values()), default=0.0)
 
     def run(self, stop_event: threading.Event) -> int:
-        if not self.args.speed:
-            print(f"gridnav run: a fleet runs at --speed {FLEET_SPEED:g} (each robot's simulator "
-                  "keeps its own clock)", file=sys.stderr)
         self._start()
         codes = self._watch(stop_event)
         wall_s = time.monotonic() - self.t0
@@ -117,11 +115,22 @@ class FleetRun:
         common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
         self._spawn("mapping", gridnav_command("mapping", "--map", str(args.map), *common))
         self._spawn("fleet", gridnav_command("fleet", "--map", str(args.map), *common))
-        for k, name in enumerate(self.names):
-            seed = (args.seed if args.seed is not None else self.spec.seed) + k
-            self._spawn(f"robot-{name}", gridnav_command(
-                "robot", "--map", str(args.map), "--name", name, "--speed", str(self.speed),
-                "--seed", str(seed), *common))
+        seed = ["--seed", str(args.seed)] if args.seed is not None else []
+        if args.backend == "sim":
+            self._spawn("robot", gridnav_command("robot", "--map", str(args.map), "--arena",
+                                                 "--speed", str(self.speed), *seed, *common))
+        else:
+            # One virtual brick per robot, all in one arena (connected: the world's truth);
+            # each robot's bridge drives its own brick through nxt-python, in real time.
+            ports = [free_port() for _ in self.names]
+            config = ["--config", args.config] if args.config else []
+            self._spawn("virtual-brick", gridnav_command(
+                "virtual-brick", "--map", str(args.map), "--arena", "--ports",
+                ",".join(map(str, ports)), "--link", args.link, *seed, *config, *common))
+            for name, port in zip(self.names, ports):
+                self._spawn(f"robot-{name}", gridnav_command(
+                    "robot", "--map", str(args.map), "--name", name, "--backend", "nxt",
+                    *config, "--nxt-server", f"127.0.0.1:{port}", *common))
         wait_for = "mapping,robot"
         if self.draw:
             viewer = ["--out", str(self.out), "--cell-size-m", str(self.spec.cell_size_m),
@@ -210,18 +219,17 @@ class FleetRun:
         except MessageError:
             return
         with self._lock:
+            before = self.truth.get(name)
             self.truth[name] = truth
             self._enter(name, truth)
-            for other, seen in self.truth.items():
-                if other == name:
-                    continue
-                pair = (min(name, other), max(name, other))
-                close = math.hypot(truth.x_m - seen.x_m, truth.y_m - seen.y_m) < BODY_M
-                if close and pair not in self.touching:
-                    self.touching.add(pair)
-                    self.contacts.append({"robots": list(pair), "t_s": round(self.clock_s(), 2)})
-                elif not close:
-                    self.touching.discard(pair)
+            # A contact the world recorded since this body's last truth: once per pair (both
+            # bodies record it when both move).
+            for fault in truth.faults[len(before.faults) if before else 0:]:
+                if fault.startswith(CONTACT_PREFIX):
+                    pair = sorted((name, fault.removeprefix(CONTACT_PREFIX)))
+                    if not any(c["robots"] == pair and abs(c["t_s"] - truth.t_s) < 1.0
+                               for c in self.contacts):
+                        self.contacts.append({"robots": pair, "t_s": round(truth.t_s, 2)})
 
     def _enter(self, name: str, truth: SimTruth) -> None:
         """The timeline from the world's truth: a cell is entered when the body is in it,
@@ -234,13 +242,12 @@ class FleetRun:
         inside = min(truth.x_m - cell[0] * c, (cell[0] + 1) * c - truth.x_m,
                      truth.y_m - cell[1] * c, (cell[1] + 1) * c - truth.y_m)
         if not line or inside >= ENTER_M:
-            line.append([round(self.clock_s(), 2), *cell])
+            line.append([round(truth.t_s, 2), *cell])
 
     # --- the report --------------------------------------------------------------------
 
     def report(self, wall_s: float) -> dict[str, Any]:
         spec = self.spec
-        fields = distance_fields(spec.blocked_mask(), [r.goal for r in spec.fleet])
         robots: dict[str, Any] = {}
         for robot in spec.fleet:
             st = self.final[robot.name]
@@ -255,7 +262,7 @@ class FleetRun:
             }
             if st.outcome == "lost":
                 robots[robot.name]["lost_at_s"] = self.ended_s.get(robot.name)
-        lower = [int(f[r.start[1], r.start[0]]) for f, r in zip(fields, spec.fleet)]
+        lower = _lower_bounds(spec)
         # From the first robot's first status (the roles' start left out) to the last arrival.
         begin = self.first_status_s or 0.0
         ends = [r["timeline"][-1][0] - begin for r in robots.values()
@@ -283,6 +290,21 @@ class FleetRun:
             for role, proc in self.procs.items():
                 if role == kind or role.startswith(kind + "-"):
                     stop(proc)
+
+
+def _lower_bounds(spec: MapSpec) -> list[int]:
+    """Each robot's own shortest path on the true map: the map at the start, or, where a
+    robot's goal is walled off then, once the events have added and taken away their cones."""
+    at_start = spec.blocked_mask()
+    goals = [r.goal for r in spec.fleet]
+    fields = distance_fields(at_start, goals)
+    after = at_start.copy()
+    for event in spec.events:
+        after[event.cell[1], event.cell[0]] = event.add
+    later = distance_fields(after, goals)
+    return [int(f[r.start[1], r.start[0]] if f[r.start[1], r.start[0]] < at_start.size
+                else g[r.start[1], r.start[0]])
+            for f, g, r in zip(fields, later, spec.fleet)]
 
 
 def _round(mb: float | None) -> float | None:

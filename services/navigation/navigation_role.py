@@ -127,8 +127,6 @@ class ZenohMapLink:
 class ZenohFleetLink:
     """The fleet's coordinator, as one robot's navigator sees it: ``fleet/step`` queries."""
 
-    WAIT_S = 0.05  # between two asks while a robot ahead clears its cell
-
     def __init__(self, bus: Bus, keys: Keys, timeout_s: float = 60.0) -> None:
         self.bus, self.keys, self.timeout_s = bus, keys, timeout_s
         self.warn = RateLimitedWarning(logger)
@@ -148,9 +146,6 @@ class ZenohFleetLink:
                                       f"{self.timeout_s:g} s")
             self.warn.warn("away", "the fleet's coordinator does not answer: retrying")
             time.sleep(0.2)
-
-    def wait(self) -> None:
-        time.sleep(self.WAIT_S)
 
 
 class NavigationRole:

@@ -44,6 +44,9 @@ from common.grid_model import GridModel
 from common.messages import FleetGrant, NavError, NavOp, NavReply, NavRequest
 from common.wavefront import follow, next_step
 
+FLEET_WAIT_S = 0.2  # robot time between two asks while a robot ahead clears its cell
+SHUT_IN_WAIT_S = 2.0  # ... and while shut in: about a move's time (each ask ages the map by one)
+
 logger = logging.getLogger(__name__)
 
 
@@ -86,9 +89,6 @@ class FleetLink(Protocol):
     def step(self, cell: Cell, blocked: Cell | None = None) -> FleetGrant:
         """Tell the coordinator the robot is in ``cell`` (and, with ``blocked``, that the cell
         it was handed holds a cone); where it may drive next."""
-
-    def wait(self) -> None:
-        """Pause before asking again (a robot ahead has not cleared its cell yet)."""
 
 
 class NavigationError(Exception):
@@ -224,9 +224,15 @@ class Navigator:
                                grant.detail)
                 return self._result("unreachable")
             if grant.cell is None:
-                if self.state != "waiting":
-                    self._status("waiting")
-                self.fleet.wait()
+                state = "shut_in" if grant.shut_in else "waiting"
+                if self.state != state:
+                    if grant.shut_in:
+                        logger.info("shut in: %s; waiting for a way to open", grant.detail)
+                    self._status(state)
+                # Robot time, as the robot's command: on one simulated clock with other
+                # robots, the time a robot waits is time that passes for them.
+                self._cmd(NavRequest(op=NavOp.WAIT,
+                                     settle_s=SHUT_IN_WAIT_S if grant.shut_in else FLEET_WAIT_S))
                 continue
             dx, dy = grant.cell[0] - self.cell[0], grant.cell[1] - self.cell[1]
             heading = next((h for h in Heading if (dx and not dy and h.dx * dx > 0) or

@@ -53,6 +53,10 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
     p.add_argument("--no-noise", action="store_true",
                    help="simulate a perfect robot: no slip, no mismatch, no sensor noise")
     flags.robot_name(p)
+    p.add_argument("--arena", action="store_true",
+                   help="simulate every robot of the fleet file in one arena, in this one "
+                        "process on one clock (each robot's keys under its name; its sonar "
+                        "sees the others)")
     p.add_argument("--no-square", action="store_true",
                    help="do not fix the heading on the lines while advancing")
     p.set_defaults(func=robot)
@@ -85,21 +89,27 @@ def brick_connector(args: argparse.Namespace) -> Callable[[], Any]:
 def robot(args: argparse.Namespace) -> int:
     from common.bus import SessionOptions, open_bus
     from common.cells import Heading
+    from common.errors import ConfigError
     from common.keys import Keys
     from common.lifecycle import run_role
     from common.mapfile import load_map
     from common.robot_config import load_robot_config
-    from common.simworld import SimParams
     from services.robot.motion_params import MotionParams
     from services.robot.nxt_backend import NxtHardware
     from services.robot.primitives import Motion
     from services.robot.robot_role import RobotRole
     from services.robot.sim_backend import SimBackend
 
+    opts = SessionOptions.from_args(args)
     spec = load_map(args.map)
+    if args.arena:
+        if args.backend != "sim" or args.name or args.start_heading:
+            raise ConfigError("--arena simulates the file's robots as it lists them: not with "
+                              "--backend nxt, --name or --start-heading")
+        return run_role(lambda: _arena(args, spec, opts), "robot")
     spec = spec.for_robot(args.name) if args.name else spec
     heading = Heading(args.start_heading) if args.start_heading else spec.start_heading
-    keys, opts = Keys(args.ns, robot=args.name or ""), SessionOptions.from_args(args)
+    keys = Keys(args.ns, robot=args.name or "")
 
     def motion(hw: Any, params: MotionParams) -> Motion:
         return Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading, params)
@@ -115,13 +125,42 @@ def robot(args: argparse.Namespace) -> int:
                              backend="nxt")
     else:
         def build() -> RobotRole:
-            sim = SimBackend(spec, SimParams().quiet() if args.no_noise else SimParams(),
-                             seed=args.seed, start_heading_rad=heading.yaw_rad)
+            sim = SimBackend(spec, sim_params(args), seed=args.seed,
+                             start_heading_rad=heading.yaw_rad)
             params = MotionParams(square_on_lines=not args.no_square)
             return RobotRole(open_bus(opts), keys, sim, motion(sim, params), speed=args.speed,
                              simulator=sim)
 
     return run_role(build, "robot")
+
+
+def sim_params(args: argparse.Namespace) -> Any:
+    from common.simworld import SimParams
+
+    return SimParams().quiet() if args.no_noise else SimParams()
+
+
+def _arena(args: argparse.Namespace, spec: Any, opts: Any) -> Any:
+    """Every robot of ``spec`` on one simulated arena, one role each, one bus, one clock."""
+    from common.bus import open_bus
+    from common.keys import Keys
+    from common.simworld.arena import Arena
+    from services.robot.arena_host import ArenaHost
+    from services.robot.motion_params import MotionParams
+    from services.robot.primitives import Motion
+    from services.robot.robot_role import RobotRole
+    from services.robot.sim_backend import SimBackend
+
+    arena = Arena(spec, sim_params(args), seed=args.seed, make=SimBackend)
+    bus = open_bus(opts)
+    roles = []
+    for robot in spec.fleet:
+        body = arena.bodies[robot.name]
+        motion = Motion(body, spec.rows, spec.cols, spec.cell_size_m, robot.start, robot.heading,
+                        MotionParams(square_on_lines=not args.no_square))
+        roles.append(RobotRole(bus, Keys(args.ns, robot=robot.name), body, motion,
+                               speed=args.speed, simulator=body))
+    return ArenaHost(roles, args.speed)
 
 
 def calibrate(args: argparse.Namespace) -> int:

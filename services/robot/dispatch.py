@@ -18,6 +18,8 @@ def primitive_for(motion: Motion, request: NavRequest) -> Step:
         return motion.rotate(request.heading or motion.heading)
     if request.op is NavOp.ADVANCE:
         return motion.advance(to=request.to, guard=request.guard)
+    if request.op is NavOp.WAIT:
+        return motion.hold(request.settle_s or 0.0)
     if request.op is NavOp.CENTER:
         return motion.center()
     if request.op is NavOp.SCAN:

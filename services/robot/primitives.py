@@ -764,6 +764,12 @@ class Motion:
         return self._missed_fix or \
             self.calibration.drift_sd_rad(ahead_m) > p.square_drift_sd_rad
 
+    def hold(self, duration_s: float) -> Step:
+        """Stand still for ``duration_s`` of robot time."""
+        self.hw.set_wheel_power(0, 0)
+        yield from self._wait(duration_s)
+        return Outcome()
+
     def back_to_cell(self) -> Step:
         """Back to the middle of the believed cell along the heading (after a cut-short advance)."""
         try:

@@ -39,7 +39,7 @@ from common.bus import Bus, Inbox, Request
 from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
-from common.rates import Throttle
+from common.rates import Throttle, TruthPacer
 from common.messages import (Angle, CmdVel, JointStates, Light, NavError, NavOp, NavReply,
                              NavRequest, Odom, RobotStatus, SimClock, Sonar)
 from common.simworld import Simulator
@@ -80,11 +80,17 @@ class RobotRole:
         self.bad_messages = 0
         self._joints_last: tuple[float, tuple[float, float, float]] | None = None
         self._token: object | None = None  # alive/robot, once the hardware is open
+        self._truth = TruthPacer()
+        self.navigation_up = False  # this robot's navigation role holds alive/navigation
+        self.navigation_seen = False  # it has, once
+        # A host that steps several robots on one clock (services.robot.arena_host) holds a
+        # finished command's reply until it releases it (:meth:`release`), one robot at a time.
+        self.hold_replies = False
+        self._held: list[tuple[Request, NavReply]] = []
         self._throttles = {
             "odom": Throttle(1.0 / odom_rate_hz, 0.02),
             "sensors": Throttle(0.1, 0.05),
             "clock": Throttle(0.0, 0.01),
-            "truth": Throttle(0.1, 0.05),
             "status": Throttle(0.5, 0.1),
         }
         bus.subscribe(keys.cmd_vel, lambda _k, p: self.inbox.post("cmd_vel", p))
@@ -96,42 +102,61 @@ class RobotRole:
     # --- the loop ------------------------------------------------------------------------
 
     def run(self, stop: threading.Event) -> int:
-        self.hw.open(stop)
-        if stop.is_set():
+        if not self.open(stop):
             return 0
-        self._token = self.bus.liveliness_token(self.keys.alive("robot"))
-        logger.info("robot: %s backend, cell %s facing %s, speed %s", self.backend,
-                    self.motion.cell, self.motion.heading.value,
-                    "as fast as possible" if self.speed == 0 else f"{self.speed}x")
         wall0, t0 = time.monotonic(), self.hw.now()
         try:
             while not stop.is_set():
-                for kind, item in self.inbox.drain():
-                    self.handle(kind, item)
-                if self.speed == 0 and not self._active():
+                self.take_inputs()
+                if self.speed == 0 and not self.active():
                     # As fast as possible, and nothing to do: time stands still
                     # until a command arrives, so a mission's simulated time
                     # does not depend on how fast its processes talk.
-                    self._publish()
+                    self.publish()
                     self._wait_inbox(0.05)
                     continue
-                self._control()
-                try:
-                    self.drive.period()
-                except BrickLost as exc:
-                    self._brick_lost(str(exc))
-                    continue
-                self._publish()
+                self.step()
                 if self.speed > 0:
                     ahead = wall0 + (self.hw.now() - t0) / self.speed - time.monotonic()
                     if ahead > 0:
                         self._wait_inbox(ahead)
         finally:
-            self.hw.stop_all()
-            if self._running is not None:
-                self.drive.cancel()
-                self._finish(refusal(NavError.STOPPED, "the robot role stopped"))
+            self.shut_down()
         return 0
+
+    def open(self, stop: threading.Event) -> bool:
+        """Open the hardware and declare ``alive/robot``; False if ``stop`` came first."""
+        self.hw.open(stop)
+        if stop.is_set():
+            return False
+        self._token = self.bus.liveliness_token(self.keys.alive("robot"))
+        logger.info("robot %s: %s backend, cell %s facing %s, speed %s", self.keys.robot or "-",
+                    self.backend, self.motion.cell, self.motion.heading.value,
+                    "as fast as possible" if self.speed == 0 else f"{self.speed}x")
+        return True
+
+    def take_inputs(self) -> None:
+        """Handle whatever arrived on the bus."""
+        for kind, item in self.inbox.drain():
+            self.handle(kind, item)
+
+    def step(self) -> None:
+        """One control period: the running primitive, the hardware's period, telemetry."""
+        self._control()
+        try:
+            self.drive.period()
+        except BrickLost as exc:
+            self._brick_lost(str(exc))
+            return
+        self.publish()
+
+    def shut_down(self) -> None:
+        """Stop the motors; a command still running ends ``stopped``."""
+        self.hw.stop_all()
+        if self._running is not None:
+            self.drive.cancel()
+            self._finish(refusal(NavError.STOPPED, "the robot role stopped"))
+        self.release()
 
     def _brick_lost(self, why: str) -> None:
         """The hardware is gone: the running command ends now; new ones wait for it."""
@@ -140,9 +165,9 @@ class RobotRole:
             self._finish(refusal(NavError.FAULT, why))
         self._teleop = False
         self.warn.warn("link", "%s", why)
-        self._publish(force=True)
+        self.publish(force=True)
 
-    def _active(self) -> bool:
+    def active(self) -> bool:
         """Something is moving or about to: a command, teleop, the sonar mount."""
         m = self.motion
         mount_moving = m.mount_active and \
@@ -180,6 +205,8 @@ class RobotRole:
 
     def handle(self, kind: str, item: Any) -> None:
         if kind == "navigation":
+            self.navigation_up = bool(item)
+            self.navigation_seen = self.navigation_seen or self.navigation_up
             if item:
                 logger.info("the navigation role is here")
             elif self._running is None:
@@ -263,15 +290,29 @@ class RobotRole:
         self._running = None
         self.hw.set_wheel_power(0, 0)
         self.commands_done += 1
-        self._publish(force=True)
-        body = self._reply(req, outcome, cmd)
-        for waiter in self._waiting:
-            self._answer(waiter, body)
+        self.publish(force=True)
+        body = self._reply(req, outcome, cmd, send=False)
+        for waiter in [req] + self._waiting:
+            if self.hold_replies:
+                self._held.append((waiter, body))
+            else:
+                self._answer(waiter, body)
         self._waiting.clear()
         if cmd.id is not None:
             self._results[cmd.id] = body
             while len(self._results) > 256:
                 self._results.popitem(last=False)
+
+    @property
+    def held(self) -> bool:
+        """A finished command's reply waits for :meth:`release`."""
+        return bool(self._held)
+
+    def release(self) -> None:
+        """Send the replies held back."""
+        held, self._held = self._held, []
+        for req, body in held:
+            self._answer(req, body)
 
     def _answer(self, req: Request, body: NavReply) -> None:
         try:
@@ -279,15 +320,17 @@ class RobotRole:
         finally:
             req.finish()
 
-    def _reply(self, req: Request, outcome: Outcome, cmd: NavRequest | None) -> NavReply:
+    def _reply(self, req: Request, outcome: Outcome, cmd: NavRequest | None,
+               send: bool = True) -> NavReply:
         body = reply_to(outcome, self.motion, cmd, self.hw.now())
-        self._answer(req, body)
+        if send:
+            self._answer(req, body)
         if not outcome.ok and outcome.error not in (NavError.BUSY, NavError.BAD_REQUEST):
             logger.warning("%s ended: %s (%s)", cmd.op.value if cmd else "command",
                            outcome.error.value if outcome.error else None, outcome.detail)
         return body
 
-    def _publish(self, force: bool = False) -> None:
+    def publish(self, force: bool = False) -> None:
         """Telemetry that is due; with ``force`` (a command ended, the link changed) the state
         now, put lossless: the robot may stand still, and its state go unrepeated, for long."""
         t = self.hw.now()
@@ -315,8 +358,11 @@ class RobotRole:
             self._joints_last = (t, pos)
             put(k.joint_states, JointStates(t_s=t, names=("left_wheel", "right_wheel", "sonar_mount"),
                                             position_rad=pos, velocity_radps=vel).encode())
-        if self.sim is not None and (force or th["truth"].due(t)):
-            put(k.sim_truth, self.sim.truth().encode(), force)
+        if self.sim is not None:
+            send, lossless = self._truth.due(len(self.sim.fault_log), self.sim.cell_entered(), t,
+                                             force)
+            if send:
+                put(k.sim_truth, self.sim.truth().encode(), lossless)
         if force or th["status"].due(t):
             running = self._running[0].op.value if self._running else None
             state = "busy" if running else ("fault" if self.hw.faults() else "idle")

@@ -152,11 +152,11 @@ class VirtualBrick:
                 else:  # a telegram, or an unknown opcode (its length unknown too: the rest is lost)
                     on_telegram(frame)
 
-    def close(self) -> None:
+    def close(self, close_bus: bool = True) -> None:
         if self.sock is not None:
             self.sock.close()
         self.world.stop()
-        if self.bus is not None:
+        if self.bus is not None and close_bus:
             self.bus.close()
 
 
@@ -196,3 +196,30 @@ class _Schedule:
                 action()
             except OSError:  # the client went away: what is left is for nobody
                 return
+
+
+class BrickArena:
+    """Several virtual bricks, one per robot of an arena, each served from its own thread."""
+
+    def __init__(self, bricks: list[VirtualBrick], bus: Bus | None = None) -> None:
+        self.bricks, self.bus = bricks, bus
+
+    def run(self, stop: threading.Event) -> int:
+        threads = [threading.Thread(target=brick.run, args=(stop,), name=f"brick-{k}", daemon=True)
+                   for k, brick in enumerate(self.bricks)]
+        for thread in threads:
+            thread.start()
+        for brick, thread in zip(self.bricks, threads):
+            while not brick.listening.wait(0.1):
+                if not thread.is_alive():
+                    raise ConfigError(f"--ports: the brick on port {brick.port} did not listen")
+        stop.wait()
+        for thread in threads:
+            thread.join(5)
+        return 0
+
+    def close(self) -> None:
+        for brick in self.bricks:
+            brick.close(close_bus=False)
+        if self.bus is not None:
+            self.bus.close()

@@ -1,4 +1,4 @@
-"""``gridnav run`` of a fleet: robot-robot contacts counted from the world's truth."""
+"""``gridnav run`` of a fleet: robot-robot contacts counted from what the world recorded."""
 
 from __future__ import annotations
 
@@ -12,20 +12,22 @@ from services.mission.fleet_run import FleetRun
 REPO = Path(__file__).resolve().parents[2]
 
 
-def test_contacts_come_from_the_bodies_true_positions(tmp_path: Path) -> None:
+def test_contacts_are_the_worlds_once_a_pair(tmp_path: Path) -> None:
     spec = load_map(REPO / "config/maps/fleet_corridor.yaml")
-    args = argparse.Namespace(map="fleet.yaml", backend="sim", speed=4.0, ns="",
+    args = argparse.Namespace(map="fleet.yaml", backend="sim", speed=0.0, ns="",
                               out=str(tmp_path), seed=None, draw=False, no_draw=True, serve=None)
     run = FleetRun(args, spec)
 
-    def at(name: str, x_m: float) -> None:
-        run._on_truth(name, SimTruth(t_s=0.0, x_m=x_m, y_m=0.15, yaw_rad=0.0).encode())
+    def truth(name: str, t_s: float, *faults: str) -> None:
+        run._on_truth(name, SimTruth(t_s=t_s, x_m=0.15, y_m=0.15, yaw_rad=0.0,
+                                     faults=faults).encode())
 
-    at("ada", 0.15)
-    at("bob", 0.45)                  # a cell apart: no contact
-    at("bob", 0.28)                  # 13 cm: the bodies (15 cm across) touch
-    at("ada", 0.16)                  # still touching: the same contact
-    at("bob", 0.45)
-    at("bob", 0.20)                  # again: a second one
-    run._on_truth("bob", b"junk")    # a bad message changes nothing
-    assert [c["robots"] for c in run.contacts] == [["ada", "bob"], ["ada", "bob"]]
+    truth("ada", 1.0)
+    truth("ada", 2.0, "touched robot bob")                     # a contact
+    truth("bob", 2.0, "touched robot ada")                     # the same, as bob saw it
+    truth("ada", 2.1, "touched robot bob")                     # nothing new
+    truth("ada", 3.0, "touched robot bob", "touched the cone at (3, 1)")  # a cone: not a robot
+    truth("ada", 9.0, "touched robot bob", "touched the cone at (3, 1)", "touched robot bob")
+    run._on_truth("bob", b"junk")                              # a bad message changes nothing
+    assert run.contacts == [{"robots": ["ada", "bob"], "t_s": 2.0},
+                            {"robots": ["ada", "bob"], "t_s": 9.0}]
