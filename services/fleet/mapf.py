@@ -321,6 +321,10 @@ class GridMapf:
         n = len(config)
         occ_from, occ_to = self._occ_from, self._occ_to
         to = [NONE] * n
+        # This step's tie-break between cells equally near: one draw per cell (a shuffle of
+        # each agent's options cost ~40 % of a step).
+        rnd = self._rng.random
+        self._tie = [rnd() for _ in range(self.rows * self.cols)]
         for i, v in enumerate(config):
             occ_from[v] = i
         try:
@@ -350,10 +354,11 @@ class GridMapf:
         occ_from, occ_to = self._occ_from, self._occ_to
         here = config[i]
         dist = self._dist[i]
-        options = self.neighbours[here] + [here]
-        self._rng.shuffle(options)
-        # Nearer the goal first; among equals a cell nobody stands on (no one to push).
-        options.sort(key=lambda v: (dist[v], occ_from[v] != NONE))
+        tie = self._tie
+        # Nearer the goal first; among equals a cell nobody stands on (no one to push), then
+        # this step's draw.
+        options = sorted(self.neighbours[here] + [here],
+                         key=lambda v: 4 * dist[v] + 2 * (occ_from[v] != NONE) + tie[v])
         # Head to head in a corridor with an agent that must get past: pushing it back
         # only shuttles the two; going back first, and pulling it along to where the
         # corridor branches, lets them pass (LaCAM2's swap).
