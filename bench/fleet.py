@@ -43,6 +43,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -81,15 +82,12 @@ def _run(map_path: Path, out: Path, *flags: str) -> dict:
     return json.loads(report.read_text()) if report.exists() else {}
 
 
-def _alone(spec, robot) -> str:
-    """The arena with only ``robot`` in it, as a map file."""
-    mask = spec.blocked_mask()
-    rows = ["".join("#" if mask[y, x] else "." for x in range(spec.cols))
-            for y in range(spec.rows - 1, -1, -1)]
-    return (f"size: {{rows: {spec.rows}, cols: {spec.cols}}}\ncell_size_m: {spec.cell_size_m}\n"
-            f"seed: {spec.seed}\ngrid: |\n" + "".join(f"  {r}\n" for r in rows) +
-            f"robots:\n  - {{name: {robot.name}, start: {list(robot.start)}, goal: "
-            f"{list(robot.goal)}, heading: {robot.heading.value}}}\n")
+def _alone(map_path: Path, robot) -> str:
+    """The same file (cones, events, unknown or not) with only ``robot`` in it."""
+    doc = yaml.safe_load(map_path.read_text())
+    doc["robots"] = [{"name": robot.name, "start": list(robot.start), "goal": list(robot.goal),
+                      "heading": robot.heading.value}]
+    return yaml.safe_dump(doc)
 
 
 HEAD = (f"{'scenario':<22} {'robots':>6} {'reached':>7} {'contacts':>8} {'cones':>5} "
@@ -116,7 +114,7 @@ def scenarios() -> dict[str, dict]:
             alone = []
             for robot in spec.fleet:
                 solo = Path(tmp) / f"{robot.name}.yaml"
-                solo.write_text(_alone(spec, robot))
+                solo.write_text(_alone(map_path, robot))
                 alone.append(_run(solo, Path(tmp) / robot.name).get("sim_time_s", math.nan))
         if not fleet:
             print(f"{map_path.stem:<22} failed")
