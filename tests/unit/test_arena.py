@@ -125,7 +125,7 @@ def _send(client, robot: str, got: list, **request) -> threading.Thread:
 
 def test_the_clock_starts_once_every_robot_s_navigation_is_up(host) -> None:
     arena, arena_host, roles, client = host
-    client.liveliness_token(Keys("unit", robot="ada").alive("navigation"))
+    ada = client.liveliness_token(Keys("unit", robot="ada").alive("navigation"))
     got: list = []
     _send(client, "ada", got, op="wait", settle_s=0.5)
     wait_for(lambda: roles["ada"].active(), 10, what="ada's wait to start")
@@ -134,7 +134,9 @@ def test_the_clock_starts_once_every_robot_s_navigation_is_up(host) -> None:
     assert arena.bodies["ada"].t_s == 0.0 and got == []  # bob's navigation is not up yet
     client.liveliness_token(Keys("unit", robot="bob").alive("navigation"))
     _send(client, "bob", got, op="wait", settle_s=0.5)
-    wait_for(lambda: len(got) == 2, 20, what="both replies")
+    wait_for(lambda: len(got) == 1, 20, what="ada's reply")
+    ada.undeclare()  # her navigation is done: bob's reply need not wait for her next command
+    wait_for(lambda: len(got) == 2, 20, what="bob's reply")
     assert {robot: reply.t_s for robot, reply in got} == {"ada": pytest.approx(0.5),
                                                           "bob": pytest.approx(0.5)}
 
