@@ -40,6 +40,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +52,7 @@ sys.path.insert(0, str(ROOT))
 from common.mapfile import load_map  # noqa: E402
 from common.procs import gridnav_command  # noqa: E402
 from common.wavefront import distance_field, distance_fields  # noqa: E402
-from services.fleet.mapf import GridMapf, NoPlan, conflicts  # noqa: E402
+from services.fleet.mapf import JIT_MIN_AGENTS, GridMapf, NoPlan, conflicts  # noqa: E402
 
 
 def instance(seed: int, agents: int, side: int = 32, density: float = 0.2):
@@ -191,6 +192,11 @@ def main() -> int:
         bricks(scenarios())
         with tempfile.TemporaryDirectory() as tmp:
             sixteen(Path(tmp))
+    t0 = time.perf_counter()
+    blocked, starts, goals = instance(0, JIT_MIN_AGENTS)
+    GridMapf(blocked).plan(starts, goals)  # compiles the step kernel, once a process
+    print(f"(PIBT's step compiled for {JIT_MIN_AGENTS} agents and more: "
+          f"{time.perf_counter() - t0:.1f} s, before the timings)")
     print(f"{'agents':>6} {'solved':>7} {'median ms':>10} {'max ms':>8} {'soc/lb':>7} "
           f"{'mks/lb':>7} {'configs':>8}")
     for n in args.agents:

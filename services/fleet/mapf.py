@@ -39,9 +39,11 @@ import numpy as np
 
 from common.cells import Cell
 from common.wavefront import distance_fields
+from services.fleet.pibt_kernels import _k_step, jit_step
 
 NONE = -1
 PRIORITISED_MAX_AGENTS = 16  # prioritised planning is tried for fleets up to this size
+JIT_MIN_AGENTS = 65  # from this many agents (more than a fleet file has) PIBT steps are compiled
 
 
 class NoPlan(Exception):
@@ -69,9 +71,10 @@ class _Node:
 
     config: tuple[int, ...]
     parent: "_Node | None"
-    priorities: list[float]
-    order: list[int]
+    priorities: np.ndarray
+    order: "list[int] | np.ndarray"  # an array for the compiled step kernel
     tree: deque = field(default_factory=lambda: deque([_Constraint()]))
+    arr: np.ndarray | None = None     # the configuration as an array, for the compiled kernel
 
 
 @dataclass(frozen=True)
@@ -107,7 +110,10 @@ class Plan:
 class GridMapf:
     """The free cells of a grid as a graph, and plans on it."""
 
-    def __init__(self, blocked: np.ndarray, seed: int = 0) -> None:
+    def __init__(self, blocked: np.ndarray, seed: int = 0, backend: str = "auto") -> None:
+        if backend not in ("auto", "python", "jit"):
+            raise ValueError(f"backend: auto, python or jit, not {backend!r}")
+        self.backend = backend
         self.blocked = np.asarray(blocked, dtype=bool)
         self.rows, self.cols = self.blocked.shape
         self._rng = random.Random(seed)
@@ -120,6 +126,11 @@ class GridMapf:
             for nx, ny in ((x, y + 1), (x + 1, y), (x, y - 1), (x - 1, y)):
                 if 0 <= nx < cols and 0 <= ny < self.rows and free[ny, nx]:
                     self.neighbours[v].append(int(ny) * cols + int(nx))
+        # The same graph as the step kernels take it (services.fleet.pibt_kernels).
+        self._nbr = [NONE] * (4 * self.rows * cols)
+        for v, around in enumerate(self.neighbours):
+            self._nbr[4 * v:4 * v + len(around)] = around
+        self._ncount = [len(around) for around in self.neighbours]
 
     def cell(self, v: int) -> Cell:
         return (v % self.cols, v // self.cols)
@@ -257,16 +268,16 @@ class GridMapf:
         for i, s in enumerate(starts):
             if self._dist[i][self.index(s)] >= size:
                 raise NoPlanExists(f"agent {i}'s goal {goals[i]} cannot be reached from {s}")
+        self._kernel_args(n)
         self._goal = [self.index(g) for g in goals]
         start = tuple(self.index(s) for s in starts)
         goal = tuple(self._goal)
         # Ties in the first priorities: the agent with further to go first.
-        first = [self._dist[i][start[i]] / size for i in range(n)]
-        root = _Node(start, None, first, _ranked(first))
+        self._goal_arr = np.asarray(self._goal, dtype=np.int64)
+        root = self._node(start, None, np.array([self._dist[i][start[i]] / size
+                                                 for i in range(n)]))
         explored: dict[tuple[int, ...], _Node] = {start: root}
         stack = [root]
-        self._occ_from = [NONE] * size
-        self._occ_to = [NONE] * size
         while stack:
             if time.perf_counter() - t0 > time_limit_s or len(explored) > max_nodes:
                 raise NoPlan(f"no plan within {time_limit_s:g} s and {max_nodes} "
@@ -292,19 +303,27 @@ class GridMapf:
             if seen is not None:
                 stack.append(seen)  # round again: search on from there, with its constraints
                 continue
-            child = _Node(nxt, node, *self._priorities(node, nxt))
+            child = self._node(nxt, node)
             explored[nxt] = child
             stack.append(child)
         raise NoPlanExists("no plan exists: every configuration reachable was tried")
 
     # --- the search's parts ---------------------------------------------------------------
 
-    def _priorities(self, parent: _Node, config: tuple[int, ...]) -> tuple[list[float], list[int]]:
-        # Away from its goal an agent's priority grows by one a step; at it, it drops back
-        # to its fraction (the first tie-break), so agents still on their way go first.
-        out = [p + 1.0 if config[i] != self._goal[i] else p - int(p)
-               for i, p in enumerate(parent.priorities)]
-        return out, _ranked(out)
+    def _node(self, config: tuple[int, ...], parent: _Node | None,
+              priorities: np.ndarray | None = None) -> _Node:
+        """A configuration's node: its agents' priorities (from its parent's, or given) and
+        their order, highest first (ties: the lower index)."""
+        arr = np.asarray(config, dtype=np.int64)
+        if priorities is None:
+            assert parent is not None
+            # Away from its goal an agent's priority grows by one a step; at it, it drops back
+            # to its fraction (the first tie-break), so agents still on their way go first.
+            p = parent.priorities
+            priorities = np.where(arr != self._goal_arr, p + 1.0, p - np.floor(p))
+        order = np.argsort(-priorities, kind="stable")
+        return _Node(config, parent, priorities, order if self._jit else order.tolist(),
+                     arr=arr if self._jit else None)
 
     def _backtrack(self, node: _Node) -> list[list[Cell]]:
         configs = []
@@ -312,105 +331,51 @@ class GridMapf:
         while at is not None:
             configs.append(at.config)
             at = at.parent
-        configs.reverse()
-        return [[self.cell(c[i]) for c in configs] for i in range(len(node.config))]
+        steps = np.array(configs[::-1], dtype=np.int64)  # [t, agent]
+        xs, ys = (steps % self.cols).T.tolist(), (steps // self.cols).T.tolist()
+        return [list(zip(x, y)) for x, y in zip(xs, ys)]
+
+    def _kernel_args(self, n: int) -> None:
+        """The step kernel, and what it takes, for ``n`` agents: lists for the plain one,
+        arrays for the compiled one."""
+        size = self.rows * self.cols
+        jit = self.backend == "jit" or (self.backend == "auto" and n >= JIT_MIN_AGENTS)
+        flat = [d for field_ in self._dist for d in field_]
+        self._np_rng = np.random.default_rng(self._rng.getrandbits(64))
+        if jit:
+            self._kernel = jit_step()
+            self._args = [np.asarray(a, dtype=np.int64) for a in
+                          (self._nbr, self._ncount, flat)]
+            self._scratch = [np.full(size, NONE, dtype=np.int64),
+                             np.full(size, NONE, dtype=np.int64),
+                             np.full(n, NONE, dtype=np.int64), np.zeros(n, dtype=np.int64),
+                             np.zeros(5 * (n + 1), dtype=np.int64),
+                             np.zeros(5 * (n + 1), dtype=np.float64)]
+        else:
+            self._kernel = _k_step
+            self._args = [self._nbr, self._ncount, flat]
+            self._scratch = [[NONE] * size, [NONE] * size, [NONE] * n, [0] * n,
+                             [0] * (5 * (n + 1)), [0.0] * (5 * (n + 1))]
+        self._jit = jit
 
     def _step(self, node: _Node, low: _Constraint) -> tuple[int, ...] | None:
         """One PIBT step from ``node`` under ``low``'s constraints; None if none fits them."""
-        config = node.config
-        n = len(config)
-        occ_from, occ_to = self._occ_from, self._occ_to
-        to = [NONE] * n
-        # This step's tie-break between cells equally near: one draw per cell (a shuffle of
-        # each agent's options cost ~40 % of a step).
-        rnd = self._rng.random
-        self._tie = [rnd() for _ in range(self.rows * self.cols)]
-        for i, v in enumerate(config):
-            occ_from[v] = i
-        try:
-            for i, v in zip(low.who, low.where):
-                if occ_to[v] != NONE:
-                    return None
-                j = occ_from[v]
-                if j != NONE and j != i and to[j] == config[i]:
-                    return None  # a swap
-                to[i] = v
-                occ_to[v] = i
-            for i in node.order:
-                if to[i] == NONE:
-                    self._pibt(i, NONE, config, to)  # moved, or stays where it is
-            if len(set(to)) < n or _rotates(config, to, occ_from):
-                return None  # one stayed where a constraint sent another
-            return tuple(to)
-        finally:
-            for v in config:
-                occ_from[v] = NONE
-            for v in to:
-                if v != NONE:
-                    occ_to[v] = NONE
-
-    def _pibt(self, i: int, pusher: int, config: tuple[int, ...], to: list[int]) -> bool:
-        """PIBT's call for agent ``i`` (``pusher`` wants its cell); False if it must stay."""
-        occ_from, occ_to = self._occ_from, self._occ_to
-        here = config[i]
-        dist = self._dist[i]
-        tie = self._tie
-        # Nearer the goal first; among equals a cell nobody stands on (no one to push), then
-        # this step's draw.
-        options = sorted(self.neighbours[here] + [here],
-                         key=lambda v: 4 * dist[v] + 2 * (occ_from[v] != NONE) + tie[v])
-        # Head to head in a corridor with an agent that must get past: pushing it back
-        # only shuttles the two; going back first, and pulling it along to where the
-        # corridor branches, lets them pass (LaCAM2's swap).
-        puller = self._swap_partner(i, options[0], config, to)
-        if puller != NONE:
-            options.reverse()
-        for v in options:
-            if occ_to[v] != NONE:
-                continue
-            j = occ_from[v]
-            if j != NONE and j != i and to[j] == here:
-                continue  # a swap
-            if j != NONE and j != i and to[j] != NONE and _closes_cycle(i, j, config, to, occ_from):
-                continue
-            to[i] = v
-            occ_to[v] = i
-            if j != NONE and j != i and to[j] == NONE and not self._pibt(j, i, config, to):
-                continue  # j stays where it is, in v (it took v over): try the next cell
-            if puller != NONE and v != here and to[puller] == NONE and occ_to[here] == NONE:
-                to[puller] = here
-                occ_to[here] = puller
-            return True
-        to[i] = here
-        owner = occ_to[here]
-        if owner not in (NONE, i, pusher):
-            return False
-        occ_to[here] = i
-        return False
-
-
-    def _swap_partner(self, i: int, best: int, config: tuple[int, ...], to: list[int]) -> int:
-        """The agent on ``i``'s best cell if the two must pass each other in a corridor
-        (it wants ``i``'s cell, and behind it the corridor ends) and can (behind ``i`` it
-        branches); else NONE."""
-        j = self._occ_from[best]
-        if j == NONE or j == i or to[j] != NONE:
-            return NONE
-        here = config[i]
-        if self._dist[j][here] >= self._dist[j][best]:
-            return NONE  # j does not need i's cell
-        if self._branches(best, here) or not self._branches(here, best):
-            return NONE
-        return j
-
-    def _branches(self, v: int, came_from: int) -> bool:
-        """Does the way on from ``v`` (away from ``came_from``) reach a fork before a dead end?"""
-        for _ in range(len(self.neighbours)):
-            ahead = [u for u in self.neighbours[v] if u != came_from]
-            if len(ahead) != 1:
-                return len(ahead) > 1
-            came_from, v = v, ahead[0]
-        return False  # round a loop of corridor: as good as no fork
+        size = self.rows * self.cols
+        # This step's tie-break between cells equally near: one draw per cell.
+        tie = self._np_rng.random(size)
+        nbr, ncount, dist = self._args
+        occ_from, occ_to, to, state, opts, keys = self._scratch
+        if self._jit:
+            config, order = node.arr, node.order
+            who, where = np.asarray(low.who, dtype=np.int64), np.asarray(low.where, dtype=np.int64)
+        else:
+            config, order, who, where, tie = node.config, node.order, low.who, low.where, \
+                tie.tolist()
+        ok = self._kernel(config, order, who, where, len(low.who), nbr, ncount, dist, tie,
+                          occ_from, occ_to, to, state, opts, keys, size)
+        if not ok:
+            return None
+        return tuple(to.tolist()) if self._jit else tuple(to)
 
 
 def _follows_into_cycle(v: int, w: int, t: int, others: list[list[int]], now: dict[int, int],
@@ -429,43 +394,6 @@ def _follows_into_cycle(v: int, w: int, t: int, others: list[list[int]], now: di
             return True
         cell = ahead
     return True
-
-
-def _ranked(priorities: list[float]) -> list[int]:
-    return sorted(range(len(priorities)), key=lambda i: -priorities[i])
-
-
-def _closes_cycle(i: int, j: int, config: tuple[int, ...], to: list[int],
-                  occ_from: list[int]) -> bool:
-    """Would ``i`` moving into ``j``'s cell close a rotation (j's chain of moves ending
-    in the cell ``i`` leaves)?"""
-    here = config[i]
-    seen = 0
-    while j != NONE and to[j] != NONE and to[j] != config[j]:
-        if to[j] == here:
-            return True
-        j = occ_from[to[j]]
-        seen += 1
-        if seen > len(to):
-            return True
-    return False
-
-
-def _rotates(config: tuple[int, ...], to: list[int], occ_from: list[int]) -> bool:
-    """Does the step move some agents around a cycle, each into the cell the next leaves?"""
-    state = [0] * len(config)  # 0 unvisited, 1 on the current walk, 2 done
-    for start in range(len(config)):
-        walk = []
-        i = start
-        while i != NONE and state[i] == 0 and to[i] != config[i]:
-            state[i] = 1
-            walk.append(i)
-            i = occ_from[to[i]]
-        if i != NONE and state[i] == 1:
-            return True
-        for k in walk:
-            state[k] = 2
-    return False
 
 
 def conflicts(paths: list[list[Cell]]) -> list[str]:

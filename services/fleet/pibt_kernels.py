@@ -1,0 +1,208 @@
+"""One PIBT step, as kernels in the Python subset numba compiles (and plain Python too).
+
+:class:`services.fleet.mapf.GridMapf` runs them as plain Python on lists for a
+fleet (a few dozen robots: microseconds, and no numba in the coordinator's
+memory), and JIT-compiled on arrays for hundreds of agents, where a step in
+plain Python costs milliseconds. The same code either way, so a plan is the
+same on both.
+
+The arrays: cells are flat indices ``y * cols + x``; ``nbr[4 v + k]`` for
+``k < ncount[v]`` are the free neighbours of ``v``; ``dist[i * size + v]``
+is agent ``i``'s distance from ``v`` to its goal; ``tie[v]`` is this step's
+draw for cell ``v`` (the tie-break between cells equally near);
+``occ_from[v]`` / ``occ_to[v]`` are the agent in ``v`` before / after the
+step (-1: none), all -1 between steps; ``to[i]`` is where agent ``i`` goes;
+``state``, ``opts`` and ``keys`` are scratch (``n``, and 5 per agent).
+"""
+
+from __future__ import annotations
+
+import types
+from typing import Callable
+
+NONE = -1
+
+
+def _k_branches(v, came_from, nbr, ncount, size):
+    """Does the way on from ``v`` (away from ``came_from``) reach a fork before a dead end?"""
+    for _ in range(size):
+        count = 0
+        ahead = NONE
+        for k in range(ncount[v]):
+            u = nbr[4 * v + k]
+            if u != came_from:
+                count += 1
+                ahead = u
+        if count != 1:
+            return count > 1
+        came_from = v
+        v = ahead
+    return False  # round a loop of corridor: as good as no fork
+
+
+def _k_swap_partner(i, best, config, nbr, ncount, dist, occ_from, to, size):
+    """The agent on ``i``'s best cell if the two must pass each other in a corridor (it wants
+    ``i``'s cell, and behind it the corridor ends) and can (behind ``i`` it branches)."""
+    j = occ_from[best]
+    if j == NONE or j == i or to[j] != NONE:
+        return NONE
+    here = config[i]
+    if dist[j * size + here] >= dist[j * size + best]:
+        return NONE  # j does not need i's cell
+    if _k_branches(best, here, nbr, ncount, size) or \
+            not _k_branches(here, best, nbr, ncount, size):
+        return NONE
+    return j
+
+
+def _k_closes_cycle(i, j, config, to, occ_from):
+    """Would ``i`` moving into ``j``'s cell close a rotation (j's chain of moves ending in the
+    cell ``i`` leaves)?"""
+    here = config[i]
+    seen = 0
+    n = len(to)
+    while j != NONE and to[j] != NONE and to[j] != config[j]:
+        if to[j] == here:
+            return True
+        j = occ_from[to[j]]
+        seen += 1
+        if seen > n:
+            return True
+    return False
+
+
+def _k_rotates(config, to, occ_from, state):
+    """Does the step move some agents around a cycle, each into the cell the next leaves?"""
+    n = len(config)
+    for k in range(n):
+        state[k] = 0  # 0 unvisited, 1 on the current walk, 2 done
+    for start in range(n):
+        i = start
+        while i != NONE and state[i] == 0 and to[i] != config[i]:
+            state[i] = 1
+            i = occ_from[to[i]]
+        if i != NONE and state[i] == 1:
+            return True
+        k = start
+        while k != NONE and state[k] == 1:
+            state[k] = 2
+            k = occ_from[to[k]]
+    return False
+
+
+def _k_pibt(i, pusher, config, nbr, ncount, dist, tie, occ_from, occ_to, to, size, opts, keys,
+            depth):
+    """PIBT's call for agent ``i`` (``pusher`` wants its cell); False if it must stay.
+    ``opts`` and ``keys`` hold five places per ``depth`` of the calls (no allocation)."""
+    here = config[i]
+    m = ncount[here] + 1
+    at = 5 * depth
+    for k in range(m):
+        v = here if k == m - 1 else nbr[4 * here + k]
+        # Nearer the goal first; among equals a cell nobody stands on (no one to push), then
+        # this step's draw.
+        key = 4.0 * dist[i * size + v] + (2.0 if occ_from[v] != NONE else 0.0) + tie[v]
+        b = at + k - 1
+        while b >= at and keys[b] > key:  # insertion sort: five at most
+            keys[b + 1] = keys[b]
+            opts[b + 1] = opts[b]
+            b -= 1
+        keys[b + 1] = key
+        opts[b + 1] = v
+    # Head to head in a corridor with an agent that must get past: pushing it back only
+    # shuttles the two; going back first, and pulling it along to where the corridor
+    # branches, lets them pass (LaCAM2's swap).
+    puller = _k_swap_partner(i, opts[at], config, nbr, ncount, dist, occ_from, to, size)
+    for r in range(m):
+        v = opts[at + m - 1 - r] if puller != NONE else opts[at + r]
+        if occ_to[v] != NONE:
+            continue
+        j = occ_from[v]
+        if j != NONE and j != i and to[j] == here:
+            continue  # a swap
+        if j != NONE and j != i and to[j] != NONE and _k_closes_cycle(i, j, config, to, occ_from):
+            continue
+        to[i] = v
+        occ_to[v] = i
+        if j != NONE and j != i and to[j] == NONE and \
+                not _k_pibt(j, i, config, nbr, ncount, dist, tie, occ_from, occ_to, to, size,
+                            opts, keys, depth + 1):
+            continue  # j stays where it is, in v (it took v over): try the next cell
+        if puller != NONE and v != here and to[puller] == NONE and occ_to[here] == NONE:
+            to[puller] = here
+            occ_to[here] = puller
+        return True
+    to[i] = here
+    owner = occ_to[here]
+    if owner != NONE and owner != i and owner != pusher:
+        return False
+    occ_to[here] = i
+    return False
+
+
+def _k_step(config, order, who, where, constraints, nbr, ncount, dist, tie, occ_from, occ_to,
+            to, state, opts, keys, size):
+    """One PIBT step from ``config`` with the first ``constraints`` of (``who``, ``where``)
+    fixed; 1 with ``to`` filled, 0 if no step fits them (nothing else changed)."""
+    n = len(config)
+    for i in range(n):
+        to[i] = NONE
+    for i in range(n):
+        occ_from[config[i]] = i
+    ok = 1
+    for k in range(constraints):
+        i = who[k]
+        v = where[k]
+        if occ_to[v] != NONE:
+            ok = 0
+            break
+        j = occ_from[v]
+        if j != NONE and j != i and to[j] == config[i]:
+            ok = 0  # a swap
+            break
+        to[i] = v
+        occ_to[v] = i
+    if ok == 1:
+        for k in range(n):
+            i = order[k]
+            if to[i] == NONE:
+                _k_pibt(i, NONE, config, nbr, ncount, dist, tie, occ_from, occ_to, to, size,
+                        opts, keys, 0)
+        for i in range(n):
+            if occ_to[to[i]] != i:
+                ok = 0  # one stayed where a constraint sent another
+                break
+        if ok == 1 and _k_rotates(config, to, occ_from, state):
+            ok = 0
+    for i in range(n):
+        occ_from[config[i]] = NONE
+    for i in range(n):
+        if to[i] != NONE:
+            occ_to[to[i]] = NONE
+    return ok
+
+
+_PY_KERNELS: dict[str, Callable] = {
+    "branches": _k_branches, "swap_partner": _k_swap_partner, "closes_cycle": _k_closes_cycle,
+    "rotates": _k_rotates, "pibt": _k_pibt, "step": _k_step,
+}
+_jit_step: Callable | None = None
+
+
+def jit_step() -> Callable:
+    """:func:`_k_step` compiled by numba, with every kernel it calls (once a process)."""
+    global _jit_step
+    if _jit_step is None:
+        import numba  # deferred: ~0.25 s and ~60 MB, only for hundreds of agents
+
+        # Not cached on disk: numba's cache of these (recursive, calling each other through
+        # the copies' globals) crashed the process that loaded it. Compiling takes ~3 s.
+        opts = {"nogil": True, "boundscheck": False}
+        # Copies of the kernels whose global names are the compiled kernels (numba looks
+        # their callees up when it compiles them), leaving the plain ones as they are.
+        names: dict = {"NONE": NONE, "__name__": __name__}
+        for name, fn in _PY_KERNELS.items():
+            names[fn.__name__] = numba.njit(**opts)(
+                types.FunctionType(fn.__code__, names, fn.__name__))
+        _jit_step = names["_k_step"]
+    return _jit_step
