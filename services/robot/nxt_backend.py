@@ -42,6 +42,8 @@ logger = logging.getLogger(__name__)
 RECONNECT_S = (0.2, 5.0)  # first and longest wait between connection attempts
 SLOW_LINK_S = 0.06        # a cycle slower than this: Bluetooth-like, every telegram counts
 SEARCH_KEEP_S = 0.1       # a sensor asked for this recently is read on, every cycle
+LIGHT_FIRST_S = 0.025     # tachos slower than this, not batched (USB): while the light is
+                          # searched, they are read every other cycle, the light every cycle
 PACE_PROBES = 3           # tacho reads timed at connection, for the link's first pace
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
@@ -300,14 +302,22 @@ class NxtHardware:
         period = 1.0 / self.cfg.tacho_hz
         sensors = {"light": lambda: _light_percent(parts["light"].get_lightness()),
                    "sonar": lambda: int(parts["sonar"].get_distance())}
+        light_only = False  # this cycle reads the light and not the tachos
         while not self._stop.is_set():
             start = time.monotonic()
             self._send_motors(parts)
             light = self._is_wanted("light")
             batch = self._tacho_interval > SLOW_LINK_S and _batchable(parts["brick"])
             batched = light and batch
-            # The pace the primitives steer by is the ordinary cycle's, not a line search's.
-            self._read_tachos(parts, pace=not light, batch=batch, light=batched)
+            # A line search or a sweep over a link whose tacho pair costs two round trips:
+            # a light reading every round trip and a half, not every three (the primitives
+            # place each reading between the tachos read around it, or carry the last two
+            # on).
+            light_only = light and not batch and self._tacho_interval > LIGHT_FIRST_S and \
+                not light_only
+            if not light_only:
+                # The pace the primitives steer by is the ordinary cycle's, not a search's.
+                self._read_tachos(parts, pace=not light, batch=batch, light=batched)
             for sensor, read in sensors.items():
                 if sensor == "light" and batched:
                     continue
