@@ -41,6 +41,18 @@ TWO_PI = 2.0 * math.pi
 ENTER_M = 0.03  # a body this far inside a cell has entered it (one on a line does not flicker)
 
 
+def cell_entered(x_m: float, y_m: float, cell_m: float, last: Cell | None) -> Cell:
+    """The cell a body at (x, y) has entered, given the one it entered ``last``: its own cell
+    once it is ENTER_M clear of that cell's borders (at once if there is no ``last``), else
+    still ``last``."""
+    cell = (int(x_m // cell_m), int(y_m // cell_m))
+    if last is None or (cell != last and min(
+            x_m - cell[0] * cell_m, (cell[0] + 1) * cell_m - x_m,
+            y_m - cell[1] * cell_m, (cell[1] + 1) * cell_m - y_m) >= ENTER_M):
+        return cell
+    return last
+
+
 @dataclass
 class RobotState:
     """The true state of the robot."""
@@ -310,12 +322,7 @@ class Simulator:
     def cell_entered(self) -> Cell:
         """The cell the body last entered: it is in it, ENTER_M clear of its borders (or was,
         and has not entered another since)."""
-        c = self.cell_m
-        x, y = self.state.x_m, self.state.y_m
-        cell = (int(x // c), int(y // c))
-        if cell != self._entered and min(x - cell[0] * c, (cell[0] + 1) * c - x,
-                                         y - cell[1] * c, (cell[1] + 1) * c - y) >= ENTER_M:
-            self._entered = cell
+        self._entered = cell_entered(self.state.x_m, self.state.y_m, self.cell_m, self._entered)
         return self._entered
 
     def offset_in_cell_m(self) -> tuple[float, float]:

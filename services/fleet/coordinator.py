@@ -84,11 +84,14 @@ class FleetCoordinator:
             return self.where[name]  # (its start, before the first plan)
         return run.routes[name][run.moving.get(name, run.at[name])]
 
-    def plan(self, extra_cone: tuple | None = None, staying: tuple[str, ...] = ()) -> None:
-        """Plan every robot still on its way, from where it is, on the map as known now (and
-        ``extra_cone``, just seen); the dead robots' cells and the finished ones' are
-        obstacles. On an unknown map the cells not seen yet count as free."""
-        blocked = self._map().wavefront.blocked.astype(bool).copy()
+    def plan(self, extra_cone: tuple | None = None, staying: tuple[str, ...] = (),
+             model: GridModel | None = None) -> None:
+        """Plan every robot still on its way, from where it is, on the map as known now
+        (``model``, if just fetched; and ``extra_cone``, just seen); the dead robots' cells and
+        the finished ones' are obstacles. On an unknown map the cells not seen yet count as
+        free."""
+        model = self._map() if model is None else model
+        blocked = model.wavefront.blocked.astype(bool).copy()
         if extra_cone is not None:
             blocked[extra_cone[1], extra_cone[0]] = True
         run = self.handover
@@ -122,7 +125,7 @@ class FleetCoordinator:
                 time_limit_s=self.plan_limit_s)
         except NoPlan as exc:
             if self.spec.unknown_map:
-                self._shut(names, blocked, starts, str(exc))
+                self._shut(names, blocked, starts, str(exc), model)
                 return
             for name in names:
                 self.no_plan[name] = str(exc)
@@ -135,7 +138,8 @@ class FleetCoordinator:
                     len(names), 1000 * (time.perf_counter() - t0), plan.moves(), plan.makespan,
                     plan.sum_of_costs())
 
-    def _shut(self, names: list[str], blocked, starts: dict[str, tuple], why: str) -> None:
+    def _shut(self, names: list[str], blocked, starts: dict[str, tuple], why: str,
+              model: GridModel) -> None:
         """No plan on an unknown map: the robots with no way to their goal wait (shut in), and
         the others are planned round them; if that fails too, every one waits. They are
         planned again once the map has changed (a cone forgotten, or seen gone)."""
@@ -148,11 +152,11 @@ class FleetCoordinator:
         for name in stuck:
             self.shut_in[name] = why
             self.where[name] = starts[name]
-        self._shut_rev = self._map().rev
+        self._shut_rev = model.rev
         self.warn.warn("shut", "shut in (%s): %s; waiting for a way to open", why,
                        ", ".join(stuck))
         if len(stuck) < len(names):
-            self.plan()
+            self.plan(model=model)
         else:
             self.handover = Handover({})
 
@@ -161,11 +165,12 @@ class FleetCoordinator:
         alone shut in looks round and moves on), and once the map has changed every robot
         is planned again."""
         self._aged(1)
-        if self._map().rev != self._shut_rev:
+        model = self._map()
+        if model.rev != self._shut_rev:
             logger.debug("the map changed while %s was shut in: planning again",
                          ", ".join(self.shut_in))
             self.shut_in.clear()
-            self.plan()
+            self.plan(model=model)
 
     def _map(self) -> GridModel:
         """The map as the mapping role has it now: asked for, not as far as its deltas have

@@ -117,7 +117,9 @@ class GridMapf:
         self.blocked = np.asarray(blocked, dtype=bool)
         self.rows, self.cols = self.blocked.shape
         self._rng = random.Random(seed)
-        self._fields_of: tuple[tuple[Cell, ...], list[list[int]]] = ((), [])
+        # The goals' distance fields (see _fields), per agent and flat, for the last goals.
+        self._fields_of: tuple[tuple[Cell, ...], list[list[int]], np.ndarray] = \
+            ((), [], np.zeros(0, dtype=np.int64))
         cols = self.cols
         free = ~self.blocked
         self.neighbours: list[list[int]] = [[] for _ in range(self.rows * cols)]
@@ -144,8 +146,8 @@ class GridMapf:
         key = tuple(goals)
         if self._fields_of[0] != key:
             size = self.rows * self.cols
-            self._fields_of = (key, distance_fields(self.blocked, goals).reshape(-1, size)
-                               .tolist())
+            fields = distance_fields(self.blocked, goals).reshape(-1, size)
+            self._fields_of = (key, fields.tolist(), fields.ravel().astype(np.int64))
         return self._fields_of[1]
 
     def lower_bound(self, starts: list[Cell], goals: list[Cell]) -> int:
@@ -340,12 +342,12 @@ class GridMapf:
         arrays for the compiled one."""
         size = self.rows * self.cols
         jit = self.backend == "jit" or (self.backend == "auto" and n >= JIT_MIN_AGENTS)
-        flat = [d for field_ in self._dist for d in field_]
+        flat = self._fields_of[2]  # the goals' fields, as _fields computed them for this plan
         self._np_rng = np.random.default_rng(self._rng.getrandbits(64))
         if jit:
             self._kernel = jit_step()
-            self._args = [np.asarray(a, dtype=np.int64) for a in
-                          (self._nbr, self._ncount, flat)]
+            self._args = [np.asarray(self._nbr, dtype=np.int64),
+                          np.asarray(self._ncount, dtype=np.int64), flat]
             self._scratch = [np.full(size, NONE, dtype=np.int64),
                              np.full(size, NONE, dtype=np.int64),
                              np.full(n, NONE, dtype=np.int64), np.zeros(n, dtype=np.int64),
@@ -353,7 +355,7 @@ class GridMapf:
                              np.zeros(5 * (n + 1), dtype=np.float64)]
         else:
             self._kernel = _k_step
-            self._args = [self._nbr, self._ncount, flat]
+            self._args = [self._nbr, self._ncount, flat.tolist()]
             self._scratch = [[NONE] * size, [NONE] * size, [NONE] * n, [0] * n,
                              [0] * (5 * (n + 1)), [0.0] * (5 * (n + 1))]
         self._jit = jit

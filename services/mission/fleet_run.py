@@ -39,7 +39,7 @@ from common.errors import ConfigError, GridnavError, MessageError
 from common.keys import VIEWER_READY, Keys
 from common.mapfile import MapSpec
 from common.messages import NavStatus, SimTruth
-from common.simworld.world import ENTER_M
+from common.simworld.world import cell_entered
 from common.procs import free_port, gridnav_command, memory_mb, reap, spawn, stop
 from common.wavefront import distance_fields
 from services.mission.mission_run import connect_to_router, router_endpoint
@@ -233,15 +233,11 @@ class FleetRun:
 
     def _enter(self, name: str, truth: SimTruth) -> None:
         """The timeline from the world's truth: a cell is entered when the body is in it,
-        ENTER_M clear of its borders (so a body on a line does not flicker between two)."""
-        c = self.spec.cell_size_m
-        cell = (int(truth.x_m // c), int(truth.y_m // c))
+        clear of its borders (``common.simworld.world.cell_entered``)."""
         line = self.timeline[name]
-        if line and tuple(line[-1][1:]) == cell:
-            return
-        inside = min(truth.x_m - cell[0] * c, (cell[0] + 1) * c - truth.x_m,
-                     truth.y_m - cell[1] * c, (cell[1] + 1) * c - truth.y_m)
-        if not line or inside >= ENTER_M:
+        last = tuple(line[-1][1:]) if line else None
+        cell = cell_entered(truth.x_m, truth.y_m, self.spec.cell_size_m, last)
+        if cell != last:
             line.append([round(truth.t_s, 2), *cell])
 
     # --- the report --------------------------------------------------------------------
