@@ -146,6 +146,8 @@ class Bus(Protocol):
 
     def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> Any: ...
 
+    def flush(self, timeout_s: float = 2.0) -> None: ...
+
     def close(self) -> None: ...
 
 
@@ -270,6 +272,15 @@ class ZenohBus:
         sub = self._session.liveliness().declare_subscriber(key, on_sample, history=True)
         self._declared.append(sub)
         return sub
+
+    def flush(self, timeout_s: float = 2.0) -> None:
+        """Return once what this session has put so far has reached the router (or after
+        ``timeout_s``). A put returns once its message is queued, and closing the session
+        drops what is still queued: a role that publishes a burst and ends (a replay) lost
+        the second half of a mission that way. A query sent after the puts goes out behind
+        them, and its end comes back only once the router has taken them in."""
+        for _ in self._session.get(f"gridnav-flush/{self._session.zid()}", timeout=timeout_s):
+            pass  # nobody answers this key: the router's end of the query is all that comes
 
     def close(self) -> None:
         for item in reversed(self._declared):

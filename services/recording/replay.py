@@ -76,6 +76,7 @@ class Replayer:
                     pass  # recorded as it was seen: replayed as it was, not followed
             self.bus.put(self.keys.key(channel.topic), message.data, lossless=True)
             self.published += 1
+        self.bus.flush()  # every message out before the session closes
         logger.info("replayed %d messages", self.published)
         return 0
 

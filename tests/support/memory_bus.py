@@ -105,6 +105,9 @@ class MemoryBus:
                 callback(token, True)
         return entry
 
+    def flush(self, timeout_s: float = 2.0) -> None:
+        pass  # a put here reaches its subscribers before it returns
+
     def close(self) -> None:
         pass
 
