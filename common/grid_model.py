@@ -20,7 +20,7 @@ import numpy as np
 
 from common.errors import MessageError
 from common.cells import Cell, in_bounds
-from common.mapfile import MapSpec
+from common.mapfile import DEFAULT_CELL_SIZE_M, MapSpec
 from common.messages import GridDelta, GridState
 from common.wavefront import Wavefront
 
@@ -34,8 +34,10 @@ class GridModel:
 
     def __init__(self, rows: int, cols: int, start: Cell, goal: Cell,
                  permanent: np.ndarray | None = None, forget_after_moves: int = 0,
-                 unknown_map: bool = False, backend: str = "auto") -> None:
+                 unknown_map: bool = False, backend: str = "auto",
+                 cell_size_m: float = DEFAULT_CELL_SIZE_M) -> None:
         self.rows, self.cols = rows, cols
+        self.cell_size_m = cell_size_m
         self.start, self.goal = start, goal
         self.forget_after_moves = forget_after_moves
         self.unknown_map = unknown_map
@@ -51,7 +53,7 @@ class GridModel:
         """The grid a mission starts with: the map's cones, or none if they are unknown."""
         known = None if spec.unknown_map else spec.blocked_mask()
         return cls(spec.rows, spec.cols, spec.start, spec.goal, known,
-                   spec.forget_after_moves, spec.unknown_map, backend)
+                   spec.forget_after_moves, spec.unknown_map, backend, spec.cell_size_m)
 
     # --- queries -----------------------------------------------------------------
 
@@ -164,7 +166,8 @@ class GridModel:
                          goal=self.goal, blocked=GridState.pack_mask(blocked),
                          counters=per_cell[flat].tobytes(), field=zlib.compress(field, 1),
                          replans=self.replans, unknown_map=self.unknown_map,
-                         forget_after_moves=self.forget_after_moves)
+                         forget_after_moves=self.forget_after_moves,
+                         cell_size_m=self.cell_size_m)
 
     @classmethod
     def from_state(cls, state: GridState, backend: str = "auto") -> "GridModel":
@@ -178,7 +181,7 @@ class GridModel:
         permanent = np.zeros_like(blocked)
         permanent.flat[flat[counters == PERMANENT]] = True
         model = cls(state.rows, state.cols, state.start, state.goal, permanent,
-                    state.forget_after_moves, state.unknown_map, backend)
+                    state.forget_after_moves, state.unknown_map, backend, state.cell_size_m)
         for i, c in zip(flat[counters > 0], counters[counters > 0]):
             model._aging[int(i)] = int(c)
             model.wavefront.set_blocked((int(i) % state.cols, int(i) // state.cols), True)

@@ -50,6 +50,21 @@ ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, FLEET_STEP, FLEET_STATUS)
 ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder")
 
 
+def split_robot(relative: str) -> tuple[str, str]:
+    """``ada/nxt/odom`` -> ("ada", "nxt/odom"); ``map/grid`` -> ("", "map/grid").
+
+    A key of one robot of a fleet sits under the robot's name; the arena's
+    keys and a lone robot's do not. Keys that are none of ours come back as
+    ("", key).
+    """
+    if relative in ALL:
+        return "", relative
+    robot, _, rest = relative.partition("/")
+    if rest in ALL and ROBOT_NAME.fullmatch(robot):
+        return robot, rest
+    return "", relative
+
+
 def check_namespace(ns: str) -> str:
     """Return ``ns`` if it is a usable namespace ('' for none); raise ConfigError if not."""
     if ns and not _NS.match(ns):

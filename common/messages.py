@@ -329,8 +329,11 @@ class GridState(Message):
     replans: int = 0
     unknown_map: bool = False
     forget_after_moves: int = 0
+    cell_size_m: float = 0.30        # the side of a cell (the map file's cell_size_m)
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.cell_size_m <= 5.0:
+            raise ValueError(f"bad cell size {self.cell_size_m}")
         if not (0 < self.rows <= 1 << 14 and 0 < self.cols <= 1 << 14):
             raise ValueError(f"bad size {self.rows} x {self.cols}")
 

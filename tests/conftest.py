@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import uuid
 from pathlib import Path
 from typing import Iterator
@@ -32,11 +34,11 @@ def ns() -> str:
     return "t" + uuid.uuid4().hex[:12]
 
 
-@pytest.fixture
-def router(tmp_path: Path) -> Iterator[str]:
+@contextlib.contextmanager
+def running_router(log_dir: Path) -> Iterator[str]:
     """A ``gridnav router`` process on a free 127.0.0.1 port; yields its endpoint."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    log = tmp_path / "router.log"
+    log = log_dir / "router.log"
     proc = spawn(gridnav_command("router", "--listen", endpoint), log)
     try:
         from common.bus import SessionOptions, open_bus
@@ -53,3 +55,17 @@ def router(tmp_path: Path) -> Iterator[str]:
         yield endpoint
     finally:
         stop(proc)
+
+
+@pytest.fixture
+def router(tmp_path: Path) -> Iterator[str]:
+    """A router for one test."""
+    with running_router(tmp_path) as endpoint:
+        yield endpoint
+
+
+@pytest.fixture(scope="module")
+def module_router(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A router shared by the tests of one module (each still under its own namespace)."""
+    with running_router(tmp_path_factory.mktemp("router")) as endpoint:
+        yield endpoint

@@ -12,6 +12,10 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
     p = sub.add_parser("record", parents=[parents.session],
                        help="record everything the roles publish into an MCAP file")
     p.add_argument("--out", required=True, metavar="RUN.mcap")
+    p.add_argument("--format", choices=("ros2", "gridnav"), default="ros2",
+                   help="ros2 (default): a ROS 2-profile MCAP, ROS 2 topics in CDR that Foxglove "
+                        "and ros2 bag open, with gridnav's messages kept for gridnav replay; "
+                        "gridnav: gridnav's msgpack messages only")
     p.set_defaults(func=record)
 
     p = sub.add_parser("replay", parents=[parents.session],
@@ -33,7 +37,7 @@ def record(args: argparse.Namespace) -> int:
     from services.recording.record import Recorder
 
     return run_role(lambda: Recorder(open_bus(SessionOptions.from_args(args)), Keys(args.ns),
-                                     Path(args.out)), "record")
+                                     Path(args.out), args.format), "record")
 
 
 def replay(args: argparse.Namespace) -> int:

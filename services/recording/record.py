@@ -1,10 +1,18 @@
 """``gridnav record``: keep a run in an MCAP file.
 
-Recording subscribes to everything under the namespace and writes one MCAP
-channel per key and message schema (``map/grid`` carries two: GridState and
-GridDelta). Each schema is stored with a JSON description of its fields;
-messages keep their msgpack bytes (message encoding ``msgpack``), stamped
-with the wall time they arrived. ``gridnav replay`` publishes them again.
+Recording subscribes to everything under the namespace. Two formats:
+
+- ``ros2`` (the default): a ROS 2-profile MCAP (:mod:`.ros2_file`): the
+  run as ROS 2 topics (``/map``, ``/odom``, ``/tf``, ...; see
+  :mod:`common.ros2.view`) in CDR, which Foxglove and ``ros2 bag`` open, and
+  every gridnav message as it was, in ``/gridnav/<key>`` envelopes;
+- ``gridnav``: one MCAP channel per key and message schema (``map/grid``
+  carries two: GridState and GridDelta), each schema stored with a JSON
+  description of its fields, messages in their msgpack bytes (message
+  encoding ``msgpack``).
+
+Messages are stamped (MCAP log time) with the wall time they arrived; ROS
+headers carry robot time. ``gridnav replay`` publishes either format again.
 """
 
 from __future__ import annotations
@@ -20,7 +28,8 @@ from typing import Any, BinaryIO
 from common.bus import Bus, Inbox
 from common.errors import MessageError
 from common.keys import Keys
-from common.messages import SCHEMAS, unpack
+from common.messages import SCHEMAS, GridState, unpack
+from common.ros2.view import RosView, feed_quietly
 
 logger = logging.getLogger(__name__)
 
@@ -38,12 +47,30 @@ def schema_description(name: str) -> bytes:
     return json.dumps({"schema": name, "version": cls.VERSION, "fields": fields}).encode()
 
 
+FORMATS = ("ros2", "gridnav")
+
+
+def schema_of(payload: bytes) -> str:
+    """A gridnav payload's schema name, 'raw' for what is not one."""
+    try:
+        body = unpack(payload)
+        schema = body.get("_s") if isinstance(body, dict) else None
+    except MessageError:
+        schema = None
+    return schema if isinstance(schema, str) else "raw"
+
+
 class Recorder:
     """Writes everything published under the namespace into the MCAP file ``out``."""
 
-    def __init__(self, bus: Bus, keys: Keys, out: Path) -> None:
+    def __init__(self, bus: Bus, keys: Keys, out: Path, fmt: str = "ros2") -> None:
+        if fmt not in FORMATS:
+            raise ValueError(f"unknown recording format {fmt!r}")
         self.bus, self.keys = bus, keys
         self.out = out
+        self.format = fmt
+        self.ros: Any = None    # the ROS 2 writer (format ros2)
+        self.view: RosView | None = None
         self._file: BinaryIO | None = None
         self.writer: Any = None
         self._schemas: dict[str, int] = {}
@@ -55,12 +82,7 @@ class Recorder:
         bus.subscribe(keys.all_keys, lambda k, p: self.inbox.post(k, (time.time_ns(), p)))
 
     def _channel(self, key: str, payload: bytes) -> int:
-        try:
-            body = unpack(payload)
-            schema = body.get("_s") if isinstance(body, dict) else None
-        except MessageError:
-            schema = None
-        name = schema if isinstance(schema, str) else "raw"
+        name = schema_of(payload)
         channel = self._channels.get((key, name))
         if channel is None:
             schema_id = self._schemas.get(name)
@@ -77,17 +99,40 @@ class Recorder:
         key = self.keys.relative(full_key)
         if key.startswith("alive/"):
             return
+        if self.ros is not None:
+            self.ros.write_envelope(key, schema_of(payload), payload, stamp_ns)
+            assert self.view is not None
+            for sample in feed_quietly(self.view, key, payload):
+                self.ros.write(sample.topic, sample.typename, sample.msg, stamp_ns,
+                               sample.latched)
+            self.messages += 1
+            return
         self._sequence += 1
         self.writer.add_message(self._channel(key, payload), log_time=stamp_ns, data=payload,
                                 publish_time=stamp_ns, sequence=self._sequence)
         self.messages += 1
 
+    def _fetch_grid(self) -> GridState | None:
+        """The mapping role's full grid (a recording that joined late, or missed a delta)."""
+        for payload in self.bus.get(self.keys.map_grid, timeout_s=1.0):
+            try:
+                return GridState.decode(payload)
+            except MessageError:
+                pass
+        return None
+
     def run(self, stop: threading.Event) -> int:
         from mcap.writer import Writer
 
+        from services.recording.ros2_file import Ros2Writer
+
         self._file = open(self.out, "wb")
-        self.writer = Writer(self._file)
-        self.writer.start(profile="", library="nxt-gridnav")
+        if self.format == "ros2":
+            self.ros = self.writer = Ros2Writer(self._file)
+            self.view = RosView(fetch_grid=self._fetch_grid)
+        else:
+            self.writer = Writer(self._file)
+            self.writer.start(profile="", library="nxt-gridnav")
         self._token = self.bus.liveliness_token(self.keys.alive("recorder"))
         logger.info("recording %s into %s", self.keys.all_keys, self.out)
         while not stop.is_set():
@@ -103,7 +148,7 @@ class Recorder:
                     self.write(key, stamp, payload)
                 self.writer.finish()
                 logger.info("recorded %d messages on %d channels", self.messages,
-                            len(self._channels))
+                            self.ros.channels if self.ros is not None else len(self._channels))
         finally:
             if self._file is not None:
                 self._file.close()

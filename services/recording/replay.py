@@ -1,5 +1,8 @@
 """``gridnav replay``: publish a recorded MCAP file again.
 
+Either format ``gridnav record`` writes: a ROS 2 recording's gridnav
+envelopes (its ROS topics follow from them), or a gridnav one's channels.
+
 The messages go out again, in order, under any namespace, at their recorded
 pace times ``--speed`` (0: as fast as possible), each put lossless: a replay
 is only worth what it keeps. It also answers ``map/grid`` queries with the
@@ -12,12 +15,14 @@ import logging
 import threading
 import time
 from pathlib import Path
+from typing import Iterator
 
 from common.bus import Bus, Inbox, Request
 from common.errors import ConfigError, MessageError
 from common.grid_replica import GridReplica
 from common.keys import Keys
 from common.lifecycle import wait_for_roles
+from services.recording.ros2_file import PROFILE, envelopes
 
 logger = logging.getLogger(__name__)
 
@@ -36,7 +41,7 @@ class Replayer:
         self._file = open(path, "rb")
         try:
             self.reader = make_reader(self._file)
-            self.reader.get_header()
+            self.profile = self.reader.get_header().profile
         except Exception as exc:
             self._file.close()
             raise ConfigError(f"{path}: not an MCAP file ({exc})") from None
@@ -58,27 +63,35 @@ class Replayer:
             return 0
         first_log: int | None = None
         wall0 = time.monotonic()
-        for schema, channel, message in self.reader.iter_messages(log_time_order=True):
+        for log_time, key, data in self._messages():
             if stop.is_set():
                 break
             for kind, item in self.inbox.drain():
                 self._answer(item)
             if first_log is None:
-                first_log = message.log_time
+                first_log = log_time
             if self.speed > 0:
-                due = wall0 + (message.log_time - first_log) / 1e9 / self.speed
+                due = wall0 + (log_time - first_log) / 1e9 / self.speed
                 while time.monotonic() < due and not stop.is_set():
                     self._serve_for(min(0.05, due - time.monotonic()))
-            if channel.topic == "map/grid":
+            if key == "map/grid":
                 try:
-                    self.grid.feed(message.data)
+                    self.grid.feed(data)
                 except MessageError:
                     pass  # recorded as it was seen: replayed as it was, not followed
-            self.bus.put(self.keys.key(channel.topic), message.data, lossless=True)
+            self.bus.put(self.keys.key(key), data, lossless=True)
             self.published += 1
         self.bus.flush()  # every message out before the session closes
         logger.info("replayed %d messages", self.published)
         return 0
+
+    def _messages(self) -> Iterator[tuple[int, str, bytes]]:
+        """(log time, key, payload) of the recorded gridnav messages, in time order."""
+        if self.profile == PROFILE:
+            yield from envelopes(self.reader)
+            return
+        for _, channel, message in self.reader.iter_messages(log_time_order=True):
+            yield message.log_time, channel.topic, message.data
 
     def _serve_for(self, seconds: float) -> None:
         item = self.inbox.get(max(0.0, seconds))
