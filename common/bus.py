@@ -47,6 +47,8 @@ class SessionOptions:
     listen: tuple[str, ...] = ()
     config_file: str | None = None
     connect_timeout_s: float = 10.0
+    # Zenoh timestamps on every sample: what advanced publishers (ROS 2's TRANSIENT_LOCAL) need.
+    timestamping: bool = False
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "SessionOptions":
@@ -93,6 +95,8 @@ def zenoh_config(opts: SessionOptions) -> Any:
         # robot halts that much sooner when it loses sight of the navigation role.
         conf.insert_json5("transport/link/tx/lease", "3000")
     conf.insert_json5("mode", _json(opts.mode))
+    if opts.timestamping:
+        conf.insert_json5("timestamping/enabled", "true")
     connect = list(opts.connect)
     if not connect and not opts.config_file and opts.mode != "router":
         connect = [DEFAULT_ENDPOINT]

@@ -23,6 +23,16 @@ from common.messages import GridDelta, GridState, decode_any
 logger = logging.getLogger(__name__)
 
 
+def fetch_state(bus: Bus, keys: Keys, timeout_s: float) -> GridState | None:
+    """The mapping role's full grid, asked once; None if it did not answer (or answered badly)."""
+    for payload in bus.get(keys.map_grid, timeout_s=timeout_s):
+        try:
+            return GridState.decode(payload)
+        except MessageError as exc:
+            logger.warning("dropped a bad map/grid reply: %s", exc)
+    return None
+
+
 class GridReplica:
     """The grid as the mapping role last told it; ``model`` is None until the first state.
 
@@ -46,12 +56,10 @@ class GridReplica:
 
     def fetch(self, timeout_s: float) -> bool:
         """Ask once for the full state; True when the replica has a grid afterwards."""
-        for payload in self.bus.get(self.keys.map_grid, timeout_s=timeout_s):
-            try:
-                self.apply(GridState.decode(payload), replace=True)
-                return True
-            except MessageError as exc:
-                logger.warning("dropped a bad map/grid reply: %s", exc)
+        state = fetch_state(self.bus, self.keys, timeout_s)
+        if state is not None:
+            self.apply(state, replace=True)
+            return True
         return self.model is not None
 
     def sync(self, timeout_s: float) -> GridModel:

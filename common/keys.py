@@ -35,6 +35,7 @@ MAP_OBSERVE = "map/observe"      # Observation, navigation -> mapping
 MAP_TICK = "map/tick"            # ForgetTick, navigation -> mapping (one per move / re-scan)
 NAV_CMD = "nav/cmd"              # queryable on the robot: motion commands
 NAV_STATUS = "nav/status"        # NavStatus, navigation -> all
+NAV_GOAL = "nav/goal"            # queryable on the navigation role: NavGoal -> NavGoalReply
 SIM_CLOCK = "sim/clock"          # SimClock, simulator -> all
 SIM_TRUTH = "sim/truth"          # SimTruth, simulator -> tests and viewers
 FLEET_STEP = "fleet/step"        # queryable on the coordinator: FleetStep -> FleetGrant
@@ -43,11 +44,11 @@ ALIVE = "alive"                  # liveliness tokens: alive/<role>
 VIEWER_READY = "viewer/ready"    # a viewer's token once its first frame is drawn
 
 ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
-       MAP_TICK, NAV_CMD, NAV_STATUS, SIM_CLOCK, SIM_TRUTH, FLEET_STEP, FLEET_STATUS)
+       MAP_TICK, NAV_CMD, NAV_STATUS, NAV_GOAL, SIM_CLOCK, SIM_TRUTH, FLEET_STEP, FLEET_STATUS)
 # The arena's keys: one for every robot of a fleet.
 ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, FLEET_STEP, FLEET_STATUS)
 # Roles of the arena (their tokens are not under a robot's name).
-ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder")
+ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder", "ros2")
 
 
 def split_robot(relative: str) -> tuple[str, str]:
@@ -124,6 +125,7 @@ class Keys:
     map_tick = property(lambda self: self.key(MAP_TICK))
     nav_cmd = property(lambda self: self.own(NAV_CMD))
     nav_status = property(lambda self: self.own(NAV_STATUS))
+    nav_goal = property(lambda self: self.own(NAV_GOAL))
     # Each robot's simulator keeps its own time (until one arena simulates them all).
     sim_clock = property(lambda self: self.own(SIM_CLOCK))
     sim_truth = property(lambda self: self.own(SIM_TRUTH))

@@ -226,6 +226,11 @@ class JointStates(Message):
     velocity_radps: tuple[float, ...]
 
 
+# Teleop's limits: beyond what an NXT drives, refused (not clamped) by the robot and the bridges.
+MAX_LINEAR_MPS = 1.0
+MAX_ANGULAR_RADPS = 20.0
+
+
 @message("gridnav.CmdVel")
 class CmdVel(Message):
     linear_mps: float
@@ -502,6 +507,29 @@ class NavReply(Message):
     range_cm: dict[Heading, int] | None = None
 
 
+# --- nav/goal: goals as a service -------------------------------------------------------
+
+@message("gridnav.NavGoal")
+class NavGoal(Message):
+    """A request to the navigation role: ``go`` to cell ``to`` (a new goal, replacing the
+    current one), or ``cancel`` the current goal (the robot stops where it is and waits)."""
+
+    op: str = "go"                   # go, cancel
+    to: CellT | None = None
+    source: str = ""                 # who asked (bridge, teleop, page): for the log
+
+
+@message("gridnav.NavGoalReply")
+class NavGoalReply(Message):
+    """The answer: ``accepted``, or refused with ``reason`` (outside, on_cone, unreachable,
+    busy, bad_request)."""
+
+    accepted: bool
+    goal: CellT | None = None
+    reason: str | None = None
+    detail: str | None = None
+
+
 # --- fleet/step: the coordinator's cell hand-overs ---------------------------------
 
 @message("gridnav.FleetStep")
@@ -538,5 +566,5 @@ class FleetStatus(Message):
 
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
                                       SimTruth, RobotStatus, Observation, ForgetTick, GridDelta,
-                                      GridState, NavStatus, NavRequest, NavReply, FleetStep,
-                                      FleetGrant, FleetStatus)
+                                      GridState, NavStatus, NavRequest, NavReply, NavGoal,
+                                      NavGoalReply, FleetStep, FleetGrant, FleetStatus)

@@ -14,8 +14,8 @@ import sys
 from typing import Sequence
 
 from common.flags import Parents, command_line, dispatch
-from services import (fleet, mapping, mission, navigation, recording, robot, router, secure,
-                      viewer, virtual_brick)
+from services import (fleet, mapping, mission, navigation, recording, robot, ros2, router,
+                      secure, viewer, virtual_brick)
 
 
 def _run_command(sub: argparse._SubParsersAction, parents: Parents) -> None:
@@ -26,7 +26,7 @@ def _run_command(sub: argparse._SubParsersAction, parents: Parents) -> None:
 def build_parser() -> argparse.ArgumentParser:
     return command_line(mapping.add_commands, router.add_commands, robot.add_commands,
                         virtual_brick.add_commands, navigation.add_commands,
-                        fleet.add_commands, viewer.add_commands, recording.add_commands,
+                        fleet.add_commands, viewer.add_commands, recording.add_commands, ros2.add_commands,
                         secure.add_commands, _run_command)
 
 

@@ -28,7 +28,8 @@ from typing import Any, BinaryIO
 from common.bus import Bus, Inbox
 from common.errors import MessageError
 from common.keys import Keys
-from common.messages import SCHEMAS, GridState, unpack
+from common.grid_replica import fetch_state
+from common.messages import SCHEMAS, unpack
 from common.ros2.view import RosView, feed_quietly
 
 logger = logging.getLogger(__name__)
@@ -112,15 +113,6 @@ class Recorder:
                                 publish_time=stamp_ns, sequence=self._sequence)
         self.messages += 1
 
-    def _fetch_grid(self) -> GridState | None:
-        """The mapping role's full grid (a recording that joined late, or missed a delta)."""
-        for payload in self.bus.get(self.keys.map_grid, timeout_s=1.0):
-            try:
-                return GridState.decode(payload)
-            except MessageError:
-                pass
-        return None
-
     def run(self, stop: threading.Event) -> int:
         from mcap.writer import Writer
 
@@ -129,7 +121,8 @@ class Recorder:
         self._file = open(self.out, "wb")
         if self.format == "ros2":
             self.ros = self.writer = Ros2Writer(self._file)
-            self.view = RosView(fetch_grid=self._fetch_grid)
+            # A recording that joined late, or missed a delta, asks for the full grid.
+            self.view = RosView(fetch_grid=lambda: fetch_state(self.bus, self.keys, 1.0))
         else:
             self.writer = Writer(self._file)
             self.writer.start(profile="", library="nxt-gridnav")

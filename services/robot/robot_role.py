@@ -40,7 +40,7 @@ from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.rates import Throttle, TruthPacer
-from common.messages import (Angle, CmdVel, JointStates, Light, NavError, NavOp, NavReply,
+from common.messages import (MAX_ANGULAR_RADPS, MAX_LINEAR_MPS, Angle, CmdVel, JointStates, Light, NavError, NavOp, NavReply,
                              NavRequest, Odom, RobotStatus, SimClock, Sonar)
 from common.simworld import Simulator
 from services.robot.dispatch import primitive_for, refusal, reply_to
@@ -52,8 +52,6 @@ from services.robot.primitives import Motion, Outcome, Step
 logger = logging.getLogger(__name__)
 
 CMD_VEL_TIMEOUT_S = 0.5
-MAX_LINEAR_MPS = 1.0       # beyond what an NXT drives: refused, not clamped
-MAX_ANGULAR_RADPS = 20.0
 
 
 class RobotRole:
