@@ -127,6 +127,16 @@ class GridModel:
             self.replans += 1
         return changes
 
+    def set_goal(self, goal: Cell) -> None:
+        """A new goal (goals as a service): the distance field is computed again towards it."""
+        if not in_bounds(goal, self.rows, self.cols):
+            raise ValueError(f"goal {goal} is outside the {self.cols} x {self.rows} grid")
+        self.goal = goal
+        self.wavefront = Wavefront(self.wavefront.blocked.copy(), goal,
+                                   backend=self.wavefront.backend)
+        self.rev += 1
+        self.replans += 1
+
     def tick(self, count: int = 1) -> list[Cell]:
         """``count`` forget ticks; return the cells that became free."""
         if count <= 0:

@@ -33,6 +33,7 @@ ROBOT_STATUS = "nxt/status"      # RobotStatus, robot -> all
 MAP_GRID = "map/grid"            # GridDelta published on change; queryable: GridState
 MAP_OBSERVE = "map/observe"      # Observation, navigation -> mapping
 MAP_TICK = "map/tick"            # ForgetTick, navigation -> mapping (one per move / re-scan)
+MAP_GOAL = "map/goal"            # queryable on the mapping role: NavGoal -> GridState (new goal)
 NAV_CMD = "nav/cmd"              # queryable on the robot: motion commands
 NAV_STATUS = "nav/status"        # NavStatus, navigation -> all
 NAV_GOAL = "nav/goal"            # queryable on the navigation role: NavGoal -> NavGoalReply
@@ -44,9 +45,9 @@ ALIVE = "alive"                  # liveliness tokens: alive/<role>
 VIEWER_READY = "viewer/ready"    # a viewer's token once its first frame is drawn
 
 ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
-       MAP_TICK, NAV_CMD, NAV_STATUS, NAV_GOAL, SIM_CLOCK, SIM_TRUTH, FLEET_STEP, FLEET_STATUS)
+       MAP_TICK, MAP_GOAL, NAV_CMD, NAV_STATUS, NAV_GOAL, SIM_CLOCK, SIM_TRUTH, FLEET_STEP, FLEET_STATUS)
 # The arena's keys: one for every robot of a fleet.
-ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, FLEET_STEP, FLEET_STATUS)
+ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, MAP_GOAL, FLEET_STEP, FLEET_STATUS)
 # Roles of the arena (their tokens are not under a robot's name).
 ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder", "ros2")
 
@@ -123,6 +124,7 @@ class Keys:
     map_grid = property(lambda self: self.key(MAP_GRID))
     map_observe = property(lambda self: self.key(MAP_OBSERVE))
     map_tick = property(lambda self: self.key(MAP_TICK))
+    map_goal = property(lambda self: self.key(MAP_GOAL))
     nav_cmd = property(lambda self: self.own(NAV_CMD))
     nav_status = property(lambda self: self.own(NAV_STATUS))
     nav_goal = property(lambda self: self.own(NAV_GOAL))

@@ -402,6 +402,7 @@ class NavStatus(Message):
     goal: CellT = (0, 0)
     strategy: str = "fast"
     detail: str | None = None
+    distance: int = -1               # cells from here to the goal on the map as known (-1: none)
 
 
 # --- nav/cmd: the robot's motion commands ------------------------------------------

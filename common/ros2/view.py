@@ -24,7 +24,8 @@ simulation). A robot of a fleet gets its own namespace and frames
 becomes '_'); the map is the arena's, ``/map``.
 
 ``/map``: 0 free, 100 a cone, and on an unknown map -1 for a cell nobody has
-seen yet (seen: observed by a sonar scan, or visited). A view that starts
+seen free yet (seen: observed free by a sonar scan, or visited; a cone that
+was forgotten is unknown again unless it was seen free). A view that starts
 late knows only what it has seen since, and the cones.
 """
 
@@ -196,7 +197,9 @@ class RosView:
         return new
 
     def _observe(self, obs: Observation) -> list[RosSample]:
-        if self._mark([(x, y) for x, y, _ in obs.cells]) and self.model is not None:
+        # Seen free only: a cone shows once the mapping role has it (and, forgotten, is unknown).
+        if self._mark([(x, y) for x, y, blocked in obs.cells if not blocked]) \
+                and self.model is not None:
             return self._map_samples(with_cones=False)
         return []
 

@@ -32,7 +32,7 @@ from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.heap import trim_heap
 from common.mapfile import MapSpec
-from common.messages import ForgetTick, GridState, Observation
+from common.messages import ForgetTick, GridState, NavGoal, Observation
 from common.grid_model import GridModel
 
 logger = logging.getLogger(__name__)
@@ -58,6 +58,7 @@ class MappingRole:
         bus.queryable(keys.map_grid, lambda req: self.inbox.post("query", req))
         bus.queryable(keys.map_observe, lambda req: self.inbox.post("observe_q", req))
         bus.queryable(keys.map_tick, lambda req: self.inbox.post("tick_q", req))
+        bus.queryable(keys.map_goal, lambda req: self.inbox.post("goal_q", req))
         logger.info("mapping %s: %d x %d, %s, %d cones known, backend %s", spec.path,
                     spec.rows, spec.cols, "unknown map" if spec.unknown_map else "known map",
                     self.model.blocked_count(), self.model.wavefront.backend)
@@ -73,8 +74,8 @@ class MappingRole:
         except (MessageError, OSError) as exc:
             logger.warning("ignoring the saved state %s: %s", self.state_path, exc)
             return None
-        if (model.rows, model.cols, model.start, model.goal) != (spec.rows, spec.cols, spec.start,
-                                                                 spec.goal):
+        # The goal may differ: one set while it ran (nav/goal) is the mission's goal now.
+        if (model.rows, model.cols, model.start) != (spec.rows, spec.cols, spec.start):
             logger.warning("ignoring the saved state %s: it is of another map", self.state_path)
             return None
         logger.info("restored the grid from %s (revision %d, %d blocked)", self.state_path,
@@ -103,6 +104,9 @@ class MappingRole:
         if kind in ("observe_q", "tick_q"):
             self.on_update_query(kind, item)
             return
+        if kind == "goal_q":
+            self.on_goal_query(item)
+            return
         try:
             if kind == "observe":
                 self.on_observation(Observation.decode(item))
@@ -127,6 +131,27 @@ class MappingRole:
         except (MessageError, ValueError) as exc:
             self.bad_messages += 1
             self.warn.warn(kind, "refused a bad %s query: %s", kind[:-2], exc)
+            req.reply_err(str(exc).encode())
+        finally:
+            req.finish()
+
+    def on_goal_query(self, req: Request) -> None:
+        """A new goal (the navigation role accepted it): the field towards it, as a full state
+        on ``map/grid`` for every replica, and in the reply."""
+        try:
+            goal = NavGoal.decode(req.payload or b"")
+            if goal.op != "go" or goal.to is None:
+                raise ValueError(f"a map/goal query needs op go and a cell, got {goal.op!r}")
+            self.model.set_goal((int(goal.to[0]), int(goal.to[1])))
+            logger.info("new goal %s (from %s)", self.model.goal, goal.source or "?")
+            state = self.model.to_state().encode()
+            self._last_delta = b""
+            self._save()
+            self.bus.put(self.keys.map_grid, state, lossless=True)
+            req.reply(state)
+        except (MessageError, ValueError) as exc:
+            self.bad_messages += 1
+            self.warn.warn("goal", "refused a bad map/goal query: %s", exc)
             req.reply_err(str(exc).encode())
         finally:
             req.finish()

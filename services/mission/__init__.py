@@ -30,6 +30,9 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents,
     p.add_argument("--link", choices=links, default="usb",
                    help="with --backend virtual-nxt: the link the virtual brick emulates "
                         "(default usb)")
+    p.add_argument("--stay", action="store_true",
+                   help="after reaching the goal, wait for the next one (nav/goal: a ROS 2 "
+                        "goal pose, the operator's page) until stopped (Ctrl-C)")
     p.add_argument("--no-draw", action="store_true", help="do not start the viewer")
     p.add_argument("--draw", action="store_true",
                    help="start the viewer even if the map does not ask for it (DrawMap: 0)")
@@ -52,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     if args.backend != "sim" and args.speed not in (0.0, 1.0):
         raise ConfigError(f"--speed: a {args.backend} brick runs in real time; drop --speed")
     if len(spec.fleet) > 1:
+        if args.stay:
+            raise ConfigError("--stay: a fleet's goals are the coordinator's; not for fleets yet")
         fleet = FleetRun(args, spec)  # what a fleet cannot do yet fails here
         return run_role(lambda: fleet, "run")
     return run_role(lambda: MissionRun(args, spec), "run")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import subprocess
 import sys
 import tempfile
@@ -46,6 +47,9 @@ MAX_RESTARTS = 2
 FINAL_STATUS_S = 10.0
 
 
+STAY_STOP_S = 30.0  # --stay: how long the navigation role has to end once stopped
+
+
 class Interrupted(Exception):
     """A stop (Ctrl-C, SIGTERM) came while the mission ran."""
 
@@ -68,6 +72,7 @@ class MissionRun:
         self.truth: SimTruth | None = None
         self.final: NavStatus | None = None
         self.navigation_peak_mb: float | None = None
+        self._stay_ended: float | None = None  # --stay: when the navigation role was told to stop
 
     # --- the run ---------------------------------------------------------------------
 
@@ -122,7 +127,8 @@ class MissionRun:
         wait_for = "mapping,robot" + (f",{VIEWER_READY}" if self.draw else "")
         self.commands["navigation"] = gridnav_command(
             "navigation", "--map", str(args.map), "--strategy", args.strategy,
-            "--max-sim-time", str(args.max_sim_time), "--wait-for", wait_for, *common)
+            "--max-sim-time", str(args.max_sim_time), "--wait-for", wait_for,
+            *(["--stay"] if args.stay else []), *common)
         self._spawn("navigation")
 
     def _spawn(self, name: str) -> None:
@@ -188,7 +194,15 @@ class MissionRun:
         while True:
             self._show_statuses(0.05)
             if stop_event.is_set():
-                raise Interrupted()
+                if not self.args.stay:
+                    raise Interrupted()
+                # --stay runs until stopped: that is its end, with the last goal's outcome.
+                if self._stay_ended is None:
+                    self._stay_ended = time.monotonic()
+                    self.progress.note("stopping: the robot stays where it is")
+                    nav.send_signal(signal.SIGINT)
+                elif time.monotonic() - self._stay_ended > STAY_STOP_S:
+                    raise Interrupted()
             ended = reap(nav)
             if ended is not None:
                 code, self.navigation_peak_mb = ended

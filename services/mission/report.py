@@ -28,7 +28,7 @@ def mission_report(final: NavStatus, spec: MapSpec, robot: RobotStatus | None,
         "reached": final.outcome == "reached",
         "reason": final.outcome,
         "start": list(spec.start),
-        "goal": list(spec.goal),
+        "goal": list(final.goal),  # the last goal set (nav/goal), else the map's
         "moves": final.moves,
         "path": [list(c) for c in final.visited],
         "scans": final.scans,

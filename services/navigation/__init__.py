@@ -24,6 +24,8 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
     p.add_argument("--wait-for", type=flags.names, default=("mapping", "robot"), metavar="ROLES",
                    help="liveliness tokens to wait for before starting (default "
                         "mapping,robot; add viewer/ready to have the video start with the run)")
+    p.add_argument("--stay", action="store_true",
+                   help="after reaching a goal, wait for the next one (nav/goal) until stopped")
     flags.robot_name(p)
     p.set_defaults(func=navigation)
 
@@ -48,4 +50,4 @@ def navigation(args: argparse.Namespace) -> int:
                                            Keys(args.ns, robot=args.name or ""), spec, params,
                                            Heading(args.start_heading) if args.start_heading
                                            else spec.start_heading, args.wait_s,
-                                           wait_for, fleet=fleet), "navigation")
+                                           wait_for, fleet=fleet, stay=args.stay), "navigation")

@@ -8,11 +8,21 @@ observations and forget ticks as queries on ``map/observe`` and ``map/tick``
 next replan). Deltas published on ``map/grid`` by others are applied too; a
 gap in revisions fetches the full state again.
 
+Goals as a service: ``nav/goal`` (a queryable, NavGoal -> NavGoalReply)
+takes a new goal while the mission runs (it replaces the current one from the
+end of the move under way) or cancels the current one (the robot's command is
+stopped at once). A goal is refused, with a reason, when it is outside the
+map, on a known cone, unreachable on the map as known, within
+``GOAL_MIN_INTERVAL_S`` of the last accepted one (a flood), or for a robot of a
+fleet (the coordinator plans the fleet's goals). The mapping role computes the
+field towards an accepted goal (``map/goal``). With ``--stay`` the role waits
+for the next goal after reaching one (state ``idle``) until it is stopped.
+
 Outputs: ``nav/status`` (NavStatus) on every change of state, and the final
 one with the outcome and the cells visited; liveliness token
 ``alive/navigation`` while it runs. Exit code 0 when the goal was reached (or
-the role was told to stop), 3 when not (unreachable, or ``--max-sim-time``
-passed), 1 on anything else.
+the role was told to stop), 3 when not (unreachable, cancelled, or
+``--max-sim-time`` passed), 1 on anything else.
 """
 
 from __future__ import annotations
@@ -24,8 +34,8 @@ import threading
 import time
 from typing import Any
 
-from common.bus import Bus
-from common.cells import Heading
+from common.bus import Bus, Inbox, Request
+from common.cells import Heading, in_bounds
 from common.errors import GridnavError, MessageError
 from common.grid_model import GridModel
 from common.grid_replica import GridReplica
@@ -33,13 +43,15 @@ from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import FleetGrant, FleetStep, ForgetTick, GridDelta, NavOp, NavReply, \
-    NavRequest, NavStatus, Observation
+from common.messages import FleetGrant, FleetStep, ForgetTick, GridDelta, GridState, NavGoal, \
+    NavGoalReply, NavOp, NavReply, NavRequest, NavStatus, Observation
+from common.wavefront import Wavefront
 from services.navigation.navigator import NavigationError, Navigator, NavParams, NavResult
 
 logger = logging.getLogger(__name__)
 
-EXIT_CODES = {"reached": 0, "stopped": 0, "unreachable": 3, "timeout": 3}
+EXIT_CODES = {"reached": 0, "stopped": 0, "unreachable": 3, "timeout": 3, "cancelled": 3}
+GOAL_MIN_INTERVAL_S = 0.25  # a goal sooner than this after the last accepted one is refused
 
 
 class ZenohRobotLink:
@@ -153,7 +165,8 @@ class NavigationRole:
 
     def __init__(self, bus: Bus, keys: Keys, spec: MapSpec, params: NavParams,
                  heading: Heading = Heading.N, wait_s: float = 30.0,
-                 wait_for: tuple[str, ...] = ("mapping", "robot"), fleet: bool = False) -> None:
+                 wait_for: tuple[str, ...] = ("mapping", "robot"), fleet: bool = False,
+                 stay: bool = False) -> None:
         self.bus, self.keys, self.spec, self.params = bus, keys, spec, params
         self.heading = heading
         self.wait_s = wait_s
@@ -166,12 +179,102 @@ class NavigationRole:
                                    spec.unknown_map, params, on_status=self._on_status,
                                    fleet=ZenohFleetLink(bus, keys) if fleet else None)
         self._token: object | None = None  # alive/navigation, while it runs
+        self.fleet, self.stay = fleet, stay
+        self.warn = RateLimitedWarning(logger)
+        self.goals = Inbox(maxsize=1000)
+        self._last_goal = -float("inf")  # monotonic time of the last accepted goal
+        self._idle = threading.Event()   # set while a --stay robot waits for a goal
+        self._wake = threading.Event()   # a goal for the waiting robot
+        bus.queryable(keys.nav_goal, lambda req: self.goals.post("goal", req))
+
+    # --- goals as a service -----------------------------------------------------------
+
+    def _answer_goal(self, req: Request, reply: NavGoalReply) -> None:
+        try:
+            req.reply(reply.encode())
+        finally:
+            req.finish()
+
+    def _refuse(self, req: Request, reason: str, detail: str,
+                goal: tuple[int, int] | None = None) -> None:
+        self.warn.warn(f"goal_{reason}", "refused a goal %s: %s (%s)", goal, reason, detail)
+        self._answer_goal(req, NavGoalReply(accepted=False, goal=goal, reason=reason,
+                                            detail=detail))
+
+    def on_goal(self, req: Request) -> None:
+        """One nav/goal request: accepted (and sent to the mapping role) or refused."""
+        try:
+            goal = NavGoal.decode(req.payload or b"")
+        except MessageError as exc:
+            self._refuse(req, "bad_request", str(exc))
+            return
+        if self.fleet:
+            self._refuse(req, "fleet", "a fleet's goals are the coordinator's: not yet settable")
+            return
+        nav = self.navigator
+        if goal.op == "cancel":
+            if self._idle.is_set():
+                self._refuse(req, "no_goal", "the robot is waiting for a goal")
+                return
+            nav.cancel()
+            try:
+                self.robot.command(NavRequest(op=NavOp.STOP))  # the running command ends now
+            except NavigationError as exc:
+                logger.warning("cancel: could not stop the robot: %s", exc)
+            logger.info("goal %s cancelled (by %s)", nav.goal, goal.source or "?")
+            self._answer_goal(req, NavGoalReply(accepted=True, goal=nav.goal))
+            return
+        if goal.op != "go" or goal.to is None:
+            self._refuse(req, "bad_request", f"op {goal.op!r}: go with a cell, or cancel")
+            return
+        cell = (int(goal.to[0]), int(goal.to[1]))
+        if time.monotonic() - self._last_goal < GOAL_MIN_INTERVAL_S:
+            self._refuse(req, "too_often", f"at most one goal per {GOAL_MIN_INTERVAL_S:g} s", cell)
+            return
+        model = self.replica.model
+        if model is None:
+            self._refuse(req, "busy", "no map yet", cell)
+            return
+        if not in_bounds(cell, model.rows, model.cols):
+            self._refuse(req, "outside", f"the map is {model.cols} x {model.rows}", cell)
+            return
+        blocked = model.wavefront.blocked
+        if blocked[cell[1], cell[0]]:
+            self._refuse(req, "on_cone", "a cone is known there", cell)
+            return
+        field = Wavefront(blocked, cell).field
+        if int(field[nav.cell[1], nav.cell[0]]) >= model.rows * model.cols:
+            self._refuse(req, "unreachable", f"no way from {nav.cell} on the map as known", cell)
+            return
+        replies = self.bus.get(self.keys.map_goal, timeout_s=5.0,
+                               payload=NavGoal(op="go", to=cell, source=goal.source).encode())
+        try:
+            self.replica.apply(GridState.decode(replies[0]), replace=True)
+        except (IndexError, MessageError) as exc:
+            self._refuse(req, "busy", f"the mapping role did not take the goal ({exc})", cell)
+            return
+        nav.set_goal(cell)
+        self._last_goal = time.monotonic()
+        logger.info("new goal %s (from %s)", cell, goal.source or "?")
+        self._wake.set()
+        self._answer_goal(req, NavGoalReply(accepted=True, goal=cell))
+
+    def _serve_goals(self) -> None:
+        for _, req in self.goals.drain():
+            try:
+                self.on_goal(req)
+            except Exception:  # a bad request must not take the mission down
+                logger.exception("a nav/goal request failed")
 
     def _status(self, nav: Navigator, state: str, outcome: str | None = None,
                 detail: str | None = None) -> NavStatus:
         planned = nav.planned_path() if outcome is None else []
         grid = self.replica.model  # as last known: a status never waits for the mapping role
-        return NavStatus(state=state, cell=nav.cell, heading=nav.heading.value,
+        distance = -1
+        if grid is not None and grid.goal == nav.goal:
+            d = int(grid.field[nav.cell[1], nav.cell[0]])
+            distance = d if d < grid.rows * grid.cols else -1
+        return NavStatus(distance=distance, state=state, cell=nav.cell, heading=nav.heading.value,
                          t_s=round(nav.sim_time_s, 4), path=tuple(planned), moves=nav.moves,
                          scans=nav.scans, replans=grid.replans if grid is not None else 0,
                          outcome=outcome, visited=tuple(nav.path) if outcome else (),
@@ -192,7 +295,15 @@ class NavigationRole:
 
         def mission() -> None:
             try:
-                box["result"] = self.navigator.run(stop.is_set)
+                while True:
+                    box.pop("result", None)
+                    self._wake.clear()  # a goal from now on wakes the wait after this run
+                    box["result"] = result = self.navigator.run(stop.is_set)
+                    if not self.stay or stop.is_set():
+                        break
+                    self._wait_for_goal(result.reason, stop)
+                    if stop.is_set():
+                        break
             except (NavigationError, GridnavError) as exc:
                 box["error"] = str(exc)
             except Exception as exc:  # reported, then the role ends with exit 1
@@ -202,7 +313,8 @@ class NavigationRole:
         worker = threading.Thread(target=mission, name="mission", daemon=True)
         worker.start()
         while worker.is_alive():
-            if stop.wait(0.1):
+            self._serve_goals()
+            if stop.wait(0.05):
                 # Cancel what the robot is doing now: the mission's pending
                 # command then returns with 'stopped'.
                 try:
@@ -227,6 +339,18 @@ class NavigationRole:
         if outcome == "error":
             return 1
         return EXIT_CODES[outcome]
+
+    def _wait_for_goal(self, reason: str, stop: threading.Event) -> None:
+        """--stay: the goal's end in nav/status, then idle until a new goal or a stop."""
+        nav = self.navigator
+        logger.info("goal %s: %s; waiting for the next goal", nav.goal, reason)
+        self._idle.set()
+        self.bus.put(self.keys.nav_status, self._status(nav, reason).encode(), lossless=True)
+        self.bus.put(self.keys.nav_status, self._status(nav, "idle").encode(), lossless=True)
+        while not self._wake.wait(0.1):
+            if stop.is_set():
+                break
+        self._idle.clear()
 
     def close(self) -> None:
         self.bus.close()

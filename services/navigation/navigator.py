@@ -95,6 +95,14 @@ class NavigationError(Exception):
     """The robot failed a command in a way the mission cannot go on from."""
 
 
+class Cancelled(Exception):
+    """The goal was cancelled: the robot's command was stopped (``reply`` says where it is)."""
+
+    def __init__(self, reply: NavReply) -> None:
+        super().__init__("cancelled")
+        self.reply = reply
+
+
 @dataclass
 class NavResult:
     reached: bool
@@ -134,6 +142,22 @@ class Navigator:
         self._rng = random.Random(self.params.seed)
         self._visits: dict[Cell, int] = {self.start: 1}
         self._shut_in_moves = 0
+        self._cancel = False
+
+    # --- goals as a service -----------------------------------------------------------
+
+    def set_goal(self, goal: Cell) -> None:
+        """Head for ``goal`` from now on (the map's field already points to it)."""
+        self.goal = goal
+        self._cancel = False
+
+    def cancel(self) -> None:
+        """Give up the current goal; the caller stops the robot's running command."""
+        self._cancel = True
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancel
 
     # --- helpers -----------------------------------------------------------------
 
@@ -155,6 +179,8 @@ class Navigator:
         if self.t0 is None:
             self.t0 = reply.t_s
         self.t = max(self.t, reply.t_s)
+        if self._cancel and not reply.ok and reply.error is NavError.STOPPED:
+            raise Cancelled(reply)
         if not reply.ok and reply.error is not NavError.BLOCKED:
             raise NavigationError(f"{request.op.value} failed: "
                                   f"{reply.error.value if reply.error else 'error'} ({reply.detail})")
@@ -179,6 +205,14 @@ class Navigator:
     # --- the mission -------------------------------------------------------------------
 
     def run(self, stop: Callable[[], bool] = lambda: False) -> NavResult:
+        """Drive to the goal; the result once it is reached, or cannot be, or was cancelled."""
+        try:
+            return self._run(stop)
+        except Cancelled as c:
+            self.heading = c.reply.heading
+            return self._result("cancelled")
+
+    def _run(self, stop: Callable[[], bool]) -> NavResult:
         self._cmd(NavRequest(op=NavOp.STOP))  # a round trip: the robot is there and still
         self._status("planning")
         if self.cell == self.goal:
@@ -190,6 +224,8 @@ class Navigator:
                         self.cell)
             return self._result("unreachable")
         while not stop():
+            if self._cancel:
+                return self._result("cancelled")
             if self.cell == self.goal:
                 return self._result("reached")
             if self.sim_time_s > self.params.max_sim_time_s:
@@ -292,8 +328,12 @@ class Navigator:
         guard = self.unknown_map and self.params.strategy is Strategy.FAST
         start = self.cell
         target = heading.step(start)
-        reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard,
-                                     to=None if to in (None, target) else to))
+        cancelled: Cancelled | None = None
+        try:
+            reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard,
+                                         to=None if to in (None, target) else to))
+        except Cancelled as c:  # stopped on its way: the cells it did pass count
+            cancelled, reply = c, c.reply
         passed: list[Cell] = []
         while self.cell != reply.cell and len(passed) < self.model.rows + self.model.cols:
             self.cell = heading.step(self.cell)
@@ -310,6 +350,8 @@ class Navigator:
             self._seen_free.clear()
             if self.fleet is None:  # a fleet's coordinator ages the map for all its robots
                 self.grid.tick(len(passed))
+        if cancelled is not None:
+            raise cancelled
         if not reply.ok:  # blocked: the guard saw a cone appear ahead
             self.blocked_moves += 1
             ahead = heading.step(self.cell)

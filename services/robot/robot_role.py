@@ -242,6 +242,8 @@ class RobotRole:
             return
         if cmd.op is NavOp.STOP:
             if self._running is not None:
+                # An advance cut short: the next command first drives back to the cell's middle.
+                self._recenter = self._recenter or self._running[0].op is NavOp.ADVANCE
                 self.drive.cancel()  # its finally stops the motors
                 self._finish(refusal(NavError.STOPPED, "stopped by request"))
             self.hw.set_wheel_power(0, 0)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import struct
 import subprocess
-import threading
 import time
 from pathlib import Path
 from typing import Any, Iterator
@@ -21,83 +20,10 @@ import pytest
 
 from common.mapfile import load_map
 from common.procs import gridnav_command, spawn, stop, wait_for
+from tests.support.ros_peer import DOMAIN, RosPeer, data_key, store, twist
 
 REPO = Path(__file__).resolve().parents[2]
-DOMAIN = 7
 MAP = REPO / "config/maps/known.yaml"
-
-
-def _store() -> Any:
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
-def _key(topic: str, typename: str) -> str:
-    pkg, kind, name = typename.split("/")
-    return (f"{DOMAIN}/{topic.lstrip('/')}/{pkg}::{kind}::dds_::{name}_/"
-            f"{_store().hash_rihs01(typename)}")
-
-
-class RosPeer:
-    """A minimal rmw_zenoh peer: subscribes, publishes with attachments, reads the graph."""
-
-    def __init__(self, endpoint: str) -> None:
-        import zenoh
-
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", f'["{endpoint}"]')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(conf)
-        self.ts = _store()
-        self.samples: dict[str, list[tuple[Any, bytes]]] = {}
-        self.lock = threading.Lock()
-        self.gid = bytes(range(16))
-        self.seq = 0
-        self._subs: list[Any] = []
-
-    def subscribe(self, topic: str, typename: str, late: bool = False) -> None:
-        import zenoh.ext
-
-        def on_sample(sample: Any) -> None:
-            msg = self.ts.deserialize_cdr(sample.payload.to_bytes(), typename)
-            att = sample.attachment.to_bytes() if sample.attachment is not None else b""
-            with self.lock:
-                self.samples.setdefault(topic, []).append((msg, att))
-
-        key = _key(topic, typename)
-        if late:  # TRANSIENT_LOCAL, as rmw_zenoh subscribes: ask publishers for their cache
-            self._subs.append(zenoh.ext.declare_advanced_subscriber(
-                self.session, key, on_sample,
-                history=zenoh.ext.HistoryConfig(detect_late_publishers=True)))
-        else:
-            self._subs.append(self.session.declare_subscriber(key, on_sample))
-
-    def got(self, topic: str) -> list[tuple[Any, bytes]]:
-        with self.lock:
-            return list(self.samples.get(topic, []))
-
-    def publish(self, topic: str, typename: str, msg: Any) -> None:
-        self.seq += 1
-        att = struct.pack("<qqB", self.seq, time.time_ns(), 16) + self.gid
-        self.session.put(_key(topic, typename), bytes(self.ts.serialize_cdr(msg, typename)),
-                         attachment=att)
-
-    def graph(self) -> list[str]:
-        return [str(r.ok.key_expr) for r in
-                self.session.liveliness().get(f"@ros2_lv/{DOMAIN}/**", timeout=2.0)
-                if r.ok is not None]
-
-    def close(self) -> None:
-        for s in self._subs:
-            s.undeclare()
-        self.session.close()
-
-
-def _twist(ts: Any, v: float, w: float) -> Any:
-    T, V = ts.types["geometry_msgs/msg/Twist"], ts.types["geometry_msgs/msg/Vector3"]
-    return T(linear=V(v, 0.0, 0.0), angular=V(0.0, 0.0, w))
 
 
 @pytest.fixture
@@ -136,7 +62,7 @@ def test_ros2_peer_sees_the_graph_odom_map_and_drives_with_a_twist(router: str,
         node = [t for t in graph if "/NN/" in t]
         assert len(node) == 1 and node[0].endswith("/NN/%/%/gridnav_bridge"), node
         zid = node[0].split("/")[2]
-        odom_hash = _store().hash_rihs01("nav_msgs/msg/Odometry")
+        odom_hash = store().hash_rihs01("nav_msgs/msg/Odometry")
         assert any(t.startswith(f"@ros2_lv/{DOMAIN}/{zid}/0/") and
                    f"/MP/%/%/gridnav_bridge/%odom/nav_msgs::msg::dds_::Odometry_/{odom_hash}/"
                    in t for t in graph), graph
@@ -190,7 +116,7 @@ def test_ros2_peer_sees_the_graph_odom_map_and_drives_with_a_twist(router: str,
         yaw0 = 0.0
         t_end = time.monotonic() + 1.5
         while time.monotonic() < t_end:
-            peer.publish("/cmd_vel", "geometry_msgs/msg/Twist", _twist(peer.ts, 0.0, 1.0))
+            peer.publish("/cmd_vel", "geometry_msgs/msg/Twist", twist(peer.ts, 0.0, 1.0))
             time.sleep(0.05)  # a teleop's publishing rate, not a wait for a condition
 
         def turned() -> bool:
@@ -201,8 +127,8 @@ def test_ros2_peer_sees_the_graph_odom_map_and_drives_with_a_twist(router: str,
         assert math.hypot(after.x - before.x, after.y - before.y) < 0.1  # turned in place
         # A Twist beyond the limits moves nothing, and the bridge lives on.
         n = len(peer.got("/odom"))
-        peer.publish("/cmd_vel", "geometry_msgs/msg/Twist", _twist(peer.ts, 50.0, 0.0))
-        peer.session.put(_key("/cmd_vel", "geometry_msgs/msg/Twist"), b"\x00\x01\x00\x00junk")
+        peer.publish("/cmd_vel", "geometry_msgs/msg/Twist", twist(peer.ts, 50.0, 0.0))
+        peer.session.put(data_key("/cmd_vel", "geometry_msgs/msg/Twist"), b"\x00\x01\x00\x00junk")
         wait_for(lambda: len(peer.got("/odom")) > n + 10, 10, what="odometry after bad twists")
         last = peer.got("/odom")[-1][0]
         assert abs(last.twist.twist.linear.x) < 0.05

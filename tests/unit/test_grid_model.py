@@ -118,3 +118,17 @@ def test_wire_sizes_on_a_million_cells() -> None:
     base = m.rev
     one = m.delta(base, 0, m.observe([(500, 500, not blocked[500, 500])])).encode()
     assert len(one) <= 1024
+
+
+def test_a_new_goal_gives_a_field_towards_it_and_a_state_that_carries_it() -> None:
+    m = GridModel(3, 5, (0, 1), (4, 1), forget_after_moves=3, cell_size_m=0.25)
+    m.observe([(2, 1, True)])
+    rev = m.rev
+    m.set_goal((0, 0))
+    assert m.goal == (0, 0) and m.field[0, 0] == 0 and m.field[1, 1] == 2 and m.rev > rev
+    assert m.wavefront.blocked[1, 2]  # the cones stay
+    copy = GridModel.from_state(m.to_state())
+    assert copy.goal == (0, 0) and copy.cell_size_m == 0.25
+    assert (copy.field == m.field).all()
+    with pytest.raises(ValueError):
+        m.set_goal((5, 0))

@@ -12,7 +12,8 @@ from common.cells import Heading
 from common.errors import MessageError
 from common.messages import (SCHEMAS, Angle, CmdVel, FleetGrant, FleetStatus, FleetStep,
                              ForgetTick, GridDelta, GridState, JointStates, Light, NavError,
-                             NavOp, NavReply, NavRequest, NavStatus, Observation, Odom,
+                             NavGoal, NavGoalReply, NavOp, NavReply, NavRequest, NavStatus,
+                             Observation, Odom,
                              RobotStatus, SimClock, SimTruth, Sonar, decode_any)
 
 SAMPLES = [
@@ -39,6 +40,8 @@ SAMPLES = [
     NavReply(ok=False, cell=(5, 2), heading=Heading.E, t_s=12.5, op=NavOp.SCAN, id=7,
              error=NavError.NAVIGATION_GONE, detail="the navigation role is gone",
              blocked={Heading.S: False, Heading.N: True}, range_cm={Heading.S: 255, Heading.N: 24}),
+    NavGoal(op="go", to=(3, 1), source="ros2"),
+    NavGoalReply(accepted=False, goal=(9, 9), reason="outside", detail="the map is 5 x 5"),
     FleetStep(robot="ada", cell=(0, 1)),
     FleetGrant(cell=(1, 1)),
     FleetStatus(held={"ada": ((0, 0), (1, 0)), "bob": ((3, 1),)}, gone=("cy",)),

@@ -174,3 +174,58 @@ def test_guarded_advance_catches_a_cone_appearing_mid_move() -> None:
     assert result.reached and sim.faults() == ()
     assert result.blocked_moves == 1  # the guard, not a scan, saw it
     assert (1, 1) not in result.path
+
+
+class GoalChangingRobot(RecordingRobot):
+    """After ``after`` advances, calls ``hook`` (a goal set or a cancel while it runs)."""
+
+    def __init__(self, motion: Motion, after: int, hook: object) -> None:
+        super().__init__(motion)
+        self.after, self.hook, self.advances = after, hook, 0
+
+    def command(self, request: NavRequest) -> NavReply:
+        reply = super().command(request)
+        if request.op is NavOp.ADVANCE:
+            self.advances += 1
+            if self.advances == self.after:
+                self.hook()  # type: ignore[operator]
+        return reply
+
+
+def _navigator(spec: MapSpec, robot_for: object) -> tuple[Navigator, LocalMap, Simulator]:
+    sim = SimBackend(spec, SimParams(), seed=1)
+    motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+    grid = LocalMap(GridModel.from_spec(spec))
+    robot = robot_for(motion)  # type: ignore[operator]
+    nav = Navigator(robot, grid, spec.start, spec.goal, Heading.N, spec.unknown_map,
+                    NavParams(strategy=Strategy.SEED))
+    return nav, grid, sim
+
+
+def test_a_goal_set_while_it_runs_is_where_the_robot_ends() -> None:
+    spec = load_map(MAPS / "free.yaml")  # (0, 0) -> (9, 4), no cones
+    box: dict[str, Navigator] = {}
+
+    def new_goal() -> None:
+        box["nav"].grid.model.set_goal((0, 4))
+        box["nav"].set_goal((0, 4))
+
+    nav, grid, sim = _navigator(spec, lambda m: GoalChangingRobot(m, 2, new_goal))
+    box["nav"] = nav
+    result = nav.run()
+    assert result.reached and nav.cell == (0, 4) and result.goal == (0, 4)
+    assert sim.faults() == ()
+
+
+def test_cancel_stops_the_mission_where_it_is() -> None:
+    spec = load_map(MAPS / "free.yaml")
+    box: dict[str, Navigator] = {}
+    nav, grid, sim = _navigator(spec, lambda m: GoalChangingRobot(m, 3, lambda: box["nav"].cancel()))
+    box["nav"] = nav
+    result = nav.run()
+    assert not result.reached and result.reason == "cancelled"
+    assert result.moves == 3 and nav.cell != spec.goal
+    nav.set_goal((2, 0))  # a new goal after a cancel: it goes on from where it stopped
+    grid.model.set_goal((2, 0))
+    again = nav.run()
+    assert again.reached and nav.cell == (2, 0)
