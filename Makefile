@@ -21,12 +21,14 @@ $(VENV)/.test: $(VENV)/.runtime
 	touch $@
 
 # System packages the tests use: iproute2 (ip netns) for the multi-host test,
-# Debian's chromium for the live page's browser test, openssl for the TLS secured mode.
+# Debian's chromium for the live page's browser test, openssl for the TLS secured mode, tmux
+# for the terminal teleop's test.
 .sysdeps:
 	@need=""; \
 	command -v ip >/dev/null 2>&1 || need="$$need iproute2"; \
 	command -v chromium >/dev/null 2>&1 || need="$$need chromium"; \
 	command -v openssl >/dev/null 2>&1 || need="$$need openssl"; \
+	command -v tmux >/dev/null 2>&1 || need="$$need tmux"; \
 	if [ -n "$$need" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$need; \

@@ -39,6 +39,15 @@ class Heading(enum.Enum):
         """Yaw in the odometry frame: 0 = east, counter-clockwise positive [rad]."""
         return _YAW[self]
 
+    @classmethod
+    def nearest(cls, yaw_rad: float) -> "Heading":
+        """The heading closest to ``yaw_rad`` (0 = east, counter-clockwise)."""
+        import math
+
+        def off(h: "Heading") -> float:
+            return abs(math.remainder(yaw_rad - _YAW[h], 2 * math.pi))
+        return min(cls, key=off)
+
     def step(self, cell: Cell) -> Cell:
         """The cell one move from ``cell`` in this direction."""
         return (cell[0] + self.dx, cell[1] + self.dy)

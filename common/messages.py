@@ -203,6 +203,9 @@ class Odom(Message):
     yaw_rad: float        # 0 = east, counter-clockwise positive
     v_mps: float
     w_radps: float
+    # The pose the primitives steer by: the same integration plus the fixes the white lines
+    # gave (x, y, yaw); the raw pose above drifts. (ROS: map -> odom is est * odom^-1.)
+    est: tuple[float, float, float] | None = None
 
 
 @message("gridnav.Sonar")
@@ -426,6 +429,8 @@ class NavError(enum.Enum):
     BLOCKED = "blocked"                  # a cone (or the arena's edge) in the way
     FAULT = "fault"                      # the hardware failed: a collision, a lost brick
     STOPPED = "stopped"                  # cancelled by a stop request or the robot's shutdown
+    TELEOP = "teleop"                    # teleop took the robot over (nxt/cmd_vel): the next
+    #                                      command waits until it ends and the robot re-localised
     NAVIGATION_GONE = "navigation_gone"  # cancelled because the navigation role went out of
     #                                      sight (a broken link): send it again once back
     NO_LINE = "no_line"                  # no white line where one was expected

@@ -15,7 +15,7 @@ from typing import Sequence
 
 from common.flags import Parents, command_line, dispatch
 from services import (fleet, mapping, mission, navigation, recording, robot, ros2, router,
-                      secure, viewer, virtual_brick)
+                      secure, teleop, viewer, virtual_brick)
 
 
 def _run_command(sub: argparse._SubParsersAction, parents: Parents) -> None:
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     return command_line(mapping.add_commands, router.add_commands, robot.add_commands,
                         virtual_brick.add_commands, navigation.add_commands,
                         fleet.add_commands, viewer.add_commands, recording.add_commands, ros2.add_commands,
+                        teleop.add_commands,
                         secure.add_commands, _run_command)
 
 

@@ -17,8 +17,10 @@ gridnav key                ROS 2 topic                            type
 
 Axes are REP 103's, which are the arena's: x east, y north, the origin at the
 south-west corner of cell (0, 0), yaw counter-clockwise from east. The odometry
-frame is the arena's (the robot starts at its start cell's middle), so
-map -> odom is the identity. Stamps are robot time (simulated time in
+frame is the arena's (the robot starts at its start cell's middle); ``/odom``
+is the raw wheel odometry, which drifts, and map -> odom carries the fixes the
+white lines gave (the robot's estimate times the raw pose's inverse), as a
+localiser's does. Stamps are robot time (simulated time in
 simulation). A robot of a fleet gets its own namespace and frames
 (``/ada/odom``, ``ada/base_link``; ROS names take no '-', so a name's '-'
 becomes '_'); the map is the arena's, ``/map``.
@@ -258,7 +260,8 @@ class RosView:
         self._robot(robot, o.t_s)
         odom, base = self._frame(robot, "odom"), self._frame(robot, "base_link")
         msg = self._odometry(o.t_s, odom, base, o.x_m, o.y_m, o.yaw_rad, o.v_mps, o.w_radps)
-        tf = self._tf(o.t_s, ("map", odom, 0.0, 0.0, 0.0), (odom, base, o.x_m, o.y_m, o.yaw_rad))
+        tf = self._tf(o.t_s, ("map", odom, *map_to_odom(o)),
+                      (odom, base, o.x_m, o.y_m, o.yaw_rad))
         return [self._sample("odom", robot, msg, o.t_s), self._sample("tf", robot, tf, o.t_s)]
 
     def _sonar(self, robot: str, s: Sonar) -> list[RosSample]:
@@ -308,6 +311,16 @@ class RosView:
         msg = self._odometry(t.t_s, "map", self._frame(robot, "ground_truth"),
                              t.x_m, t.y_m, t.yaw_rad)
         return [self._sample("ground_truth", robot, msg, t.t_s)]
+
+
+def map_to_odom(o: Odom) -> tuple[float, float, float]:
+    """map -> odom (x, y, yaw): the line fixes the raw odometry lacks, ``est * odom^-1``."""
+    if o.est is None:
+        return 0.0, 0.0, 0.0
+    ex, ey, eyaw = o.est
+    yaw = math.remainder(eyaw - o.yaw_rad, 2 * math.pi)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return ex - (c * o.x_m - s * o.y_m), ey - (s * o.x_m + c * o.y_m), yaw
 
 
 def feed_quietly(view: RosView, key: str, payload: bytes) -> list[RosSample]:

@@ -95,12 +95,20 @@ class NavigationError(Exception):
     """The robot failed a command in a way the mission cannot go on from."""
 
 
-class Cancelled(Exception):
-    """The goal was cancelled: the robot's command was stopped (``reply`` says where it is)."""
+class CommandInterrupted(Exception):
+    """The robot's command was stopped before its end (``reply`` says where the robot is)."""
 
     def __init__(self, reply: NavReply) -> None:
-        super().__init__("cancelled")
+        super().__init__(type(self).__name__)
         self.reply = reply
+
+
+class Cancelled(CommandInterrupted):
+    """The goal was cancelled."""
+
+
+class TeleopTookOver(CommandInterrupted):
+    """Teleop took the robot over: the mission waits, then goes on from where it is left."""
 
 
 @dataclass
@@ -181,6 +189,8 @@ class Navigator:
         self.t = max(self.t, reply.t_s)
         if self._cancel and not reply.ok and reply.error is NavError.STOPPED:
             raise Cancelled(reply)
+        if reply.error is NavError.TELEOP and self.fleet is None:
+            raise TeleopTookOver(reply)
         if not reply.ok and reply.error is not NavError.BLOCKED:
             raise NavigationError(f"{request.op.value} failed: "
                                   f"{reply.error.value if reply.error else 'error'} ({reply.detail})")
@@ -230,19 +240,45 @@ class Navigator:
                 return self._result("reached")
             if self.sim_time_s > self.params.max_sim_time_s:
                 return self._result("timeout")
-            if self.unknown_map and self.params.strategy is Strategy.SEED:
-                self._scan(list(SEED_SCAN_ORDER))
-            step = next_step(self.model.field, self.cell, prefer=self.heading)
-            if step is None:
-                if not self.unknown_map:
+            try:
+                if not self._step_once():
                     return self._result("unreachable")
-                self._shut_in()
-                continue
-            self._shut_in_moves = 0
-            if self.unknown_map and not self._looked_free(step):
-                continue  # it was blocked: the map knows now, replan
-            self._move(step, self._run_end(step))
+            except TeleopTookOver:
+                self._after_teleop()
         return self._result("stopped")
+
+    def _step_once(self) -> bool:
+        """One step of the seed's rule (scan, replan, move); False if the goal is unreachable."""
+        if self.unknown_map and self.params.strategy is Strategy.SEED:
+            self._scan(list(SEED_SCAN_ORDER))
+        step = next_step(self.model.field, self.cell, prefer=self.heading)
+        if step is None:
+            if not self.unknown_map:
+                return False
+            self._shut_in()
+            return True
+        self._shut_in_moves = 0
+        if self.unknown_map and not self._looked_free(step):
+            return True  # it was blocked: the map knows now, replan
+        self._move(step, self._run_end(step))
+        return True
+
+    def _after_teleop(self) -> None:
+        """Teleop drives: wait for it to end (the robot holds this STOP until then and
+        re-localises), then go on from the cell and heading it reports."""
+        logger.info("teleop took the robot over: the mission waits")
+        self._status("teleop")
+        reply = self.robot.command(NavRequest(op=NavOp.STOP))
+        if reply.t_s:
+            self.t = max(self.t, reply.t_s)
+        cell = (int(reply.cell[0]), int(reply.cell[1]))
+        if cell != self.cell:
+            logger.info("teleop left the robot in %s (it was in %s)", cell, self.cell)
+            self.cell = cell
+            self.path.append(cell)
+            self._visits[cell] = self._visits.get(cell, 0) + 1
+        self.heading = reply.heading
+        self._seen_free.clear()  # what it saw before no longer tells about the cells around it
 
     def _run_fleet(self, stop: Callable[[], bool]) -> NavResult:
         """The coordinator's cells, one at a time, until it says the route has ended."""
@@ -328,11 +364,11 @@ class Navigator:
         guard = self.unknown_map and self.params.strategy is Strategy.FAST
         start = self.cell
         target = heading.step(start)
-        cancelled: Cancelled | None = None
+        cancelled: CommandInterrupted | None = None
         try:
             reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard,
                                          to=None if to in (None, target) else to))
-        except Cancelled as c:  # stopped on its way: the cells it did pass count
+        except CommandInterrupted as c:  # stopped on its way: the cells it did pass count
             cancelled, reply = c, c.reply
         passed: list[Cell] = []
         while self.cell != reply.cell and len(passed) < self.model.rows + self.model.cols:

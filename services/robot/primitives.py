@@ -778,6 +778,16 @@ class Motion:
             self.hw.set_wheel_power(0, 0)
         return Outcome()
 
+    def relocalise(self) -> Step:
+        """After teleop: the cell odometry puts the robot in and the heading nearest its yaw,
+        then the seed's re-centring there (to the lines and back, squared on them)."""
+        c = self.cell_m
+        x, y = self.est.x_m, self.est.y_m
+        self.cell = (min(max(int(x // c), 0), self.cols - 1), min(max(int(y // c), 0), self.rows - 1))
+        self.heading = Heading.nearest(self.est.yaw_rad)
+        outcome = yield from self.center()
+        return outcome
+
     # --- center --------------------------------------------------------------------------------
 
     def center(self) -> Step:

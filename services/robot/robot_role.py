@@ -10,7 +10,12 @@ Inputs:
 - liveliness of ``alive/navigation``: when that token goes (the navigation
   role died or lost its link), the running command is cancelled at once.
 - ``nxt/cmd_vel`` (CmdVel): teleop; the wheels stop after 0.5 s without one
-  (as ros2_control's ``cmd_vel_timeout``). Ignored while a command runs.
+  (as ros2_control's ``cmd_vel_timeout``). Teleop overrides autonomy (the
+  twist_mux pattern): a cmd_vel while a command runs stops that command (its
+  reply: ``teleop``), and commands that arrive while teleop drives wait; when
+  it ends the robot re-localises (the cell its odometry puts it in, re-centred
+  and squared on the lines) before the next command. A robot of a fleet
+  ignores cmd_vel while a command runs (the coordinator holds its cells).
 - ``nxt/angle`` (Angle): the sonar mount's target, while no scan runs.
 
 Outputs: ``nxt/odom``, ``nxt/sonar``, ``nxt/light``, ``nxt/joint_states``,
@@ -74,6 +79,8 @@ class RobotRole:
         self._cmd_vel: CmdVel | None = None
         self._cmd_vel_t = -math.inf
         self._teleop = False
+        self._teleop_held: list[Request] = []  # commands that came while teleop drove
+        self._relocalise = False  # teleop drove: re-localise before the next command
         self.commands_done = 0
         self.bad_messages = 0
         self._joints_last: tuple[float, tuple[float, float, float]] | None = None
@@ -154,6 +161,9 @@ class RobotRole:
         if self._running is not None:
             self.drive.cancel()
             self._finish(refusal(NavError.STOPPED, "the robot role stopped"))
+        for req in self._teleop_held:
+            self._reply(req, refusal(NavError.STOPPED, "the robot role stopped"), None)
+        self._teleop_held.clear()
         self.release()
 
     def _brick_lost(self, why: str) -> None:
@@ -188,6 +198,9 @@ class RobotRole:
                 self.hw.set_wheel_power(0, 0)
                 self._teleop = False
                 logger.info("no cmd_vel for %.1f s: wheels stopped", CMD_VEL_TIMEOUT_S)
+                held, self._teleop_held = self._teleop_held, []
+                for req in held:  # the first runs (re-localised first), a retry joins it
+                    self.on_command(req)
             elif self._cmd_vel is not None:
                 self.hw.set_wheel_power(*self._wheel_powers(self._cmd_vel))
 
@@ -240,6 +253,15 @@ class RobotRole:
         if cmd.id is not None and self._running is not None and self._running[0].id == cmd.id:
             self._waiting.append(req)  # a retry of the running one: answered when it ends
             return
+        if self._teleop and not self.keys.robot:
+            self._teleop_held.append(req)  # teleop has the robot: this waits for its end
+            return
+        if cmd.op is NavOp.STOP and self._running is None and self._relocalise:
+            # The navigation's way to learn where teleop left the robot: it re-localises.
+            self._relocalise = False
+            self.drive.start(self.motion.relocalise())
+            self._running = (cmd, req)
+            return
         if cmd.op is NavOp.STOP:
             if self._running is not None:
                 # An advance cut short: the next command first drives back to the cell's middle.
@@ -255,7 +277,10 @@ class RobotRole:
             return
         self._teleop = False
         step = primitive_for(self.motion, cmd)
-        if self._recenter and cmd.op is not NavOp.SCAN:
+        if self._relocalise:
+            self._relocalise = self._recenter = False
+            step = _then(self.motion.relocalise(), step)
+        elif self._recenter and cmd.op is not NavOp.SCAN:
             self._recenter = False
             step = _then(self.motion.back_to_cell(), step)
         self.drive.start(step)
@@ -266,12 +291,17 @@ class RobotRole:
             raise MessageError(f"cmd_vel out of range: {msg.linear_mps} m/s, "
                                f"{msg.angular_radps} rad/s")
         if self._running is not None:
-            self.warn.warn("cmd_vel_busy", "cmd_vel ignored while %s runs",
-                           self._running[0].op.value)
-            return
+            if self.keys.robot:  # a fleet's robot: its cells are the coordinator's
+                self.warn.warn("cmd_vel_busy", "cmd_vel ignored while %s runs",
+                               self._running[0].op.value)
+                return
+            logger.info("teleop takes over: %s stopped", self._running[0].op.value)
+            self.drive.cancel()
+            self._finish(refusal(NavError.TELEOP, "teleop took the robot over"))
         self._cmd_vel = msg
         self._cmd_vel_t = self.hw.now()
         self._teleop = True
+        self._relocalise = True
 
     def on_angle(self, msg: Angle) -> None:
         if abs(msg.target_rad) > math.pi + 1e-6:
@@ -340,9 +370,9 @@ class RobotRole:
         if self.sim is not None and (force or th["clock"].due(t)):
             put(k.sim_clock, SimClock(t_s=t).encode(), force)
         if force or th["odom"].due(t):
-            o = self.motion.odom
+            o, e = self.motion.odom, self.motion.est
             put(k.odom, Odom(t_s=t, x_m=o.x_m, y_m=o.y_m, yaw_rad=o.yaw_rad, v_mps=o.v_mps,
-                             w_radps=o.w_radps).encode(), force)
+                             w_radps=o.w_radps, est=(e.x_m, e.y_m, e.yaw_rad)).encode(), force)
         if th["sensors"].due(t):
             light, sonar = self.hw.last_readings()  # ask for nothing new: the NXT is slow
             if light is not None:

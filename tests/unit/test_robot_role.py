@@ -150,3 +150,27 @@ def test_out_of_range_teleop_is_refused(robot) -> None:
     cmd(op="stop")  # a round trip: both were handled
     assert role.bad_messages == before + 2
     assert not role._teleop and sim._power == [0, 0] and sim.mount_tacho_deg() == 0
+
+
+@pytest.mark.parametrize("robot", [1.0], indirect=True)
+def test_teleop_overrides_a_command_and_the_next_waits_then_relocalises(robot) -> None:
+    role, sim, client, keys, cmd = robot
+    replies: list[NavReply] = []
+    run = threading.Thread(target=lambda: replies.append(cmd(op="rotate", heading="S")))
+    run.start()
+    wait_for(lambda: role._running is not None, 10, what="the rotation to start")
+    client.put(keys.cmd_vel, CmdVel(linear_mps=0.0, angular_radps=1.0).encode())
+    run.join(10)
+    assert replies and replies[0].error is NavError.TELEOP  # stopped at once, said why
+    # A command sent while teleop drives waits for its end, then the robot re-localises
+    # (back in its cell's middle, squared on the lines) before the command runs.
+    later: list[NavReply] = []
+    nxt = threading.Thread(target=lambda: later.append(cmd(op="rotate", heading="E")))
+    nxt.start()
+    wait_for(lambda: len(role._teleop_held) == 1, 10, what="the command to be held")
+    assert role._teleop and not later
+    nxt.join(60)
+    assert later and later[0].ok and later[0].heading is Heading.E
+    assert role.motion.squares > 0
+    x, y = role.motion.cell_center(later[0].cell)
+    assert math.hypot(sim.state.x_m - x, sim.state.y_m - y) < 0.04
