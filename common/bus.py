@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Protocol
 
 from common.errors import BusError, ConfigError
+from common.keys import check_namespace
 
 logger = logging.getLogger(__name__)
 
@@ -49,12 +50,17 @@ class SessionOptions:
     connect_timeout_s: float = 10.0
     # Zenoh timestamps on every sample: what advanced publishers (ROS 2's TRANSIENT_LOCAL) need.
     timestamping: bool = False
+    # ``--ns``: zenoh's own session namespace. Every key the session puts, subscribes,
+    # queries, serves or declares alive goes under it on the wire, and what it receives
+    # comes without it, so a role's keys are the same under any namespace.
+    namespace: str = ""
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "SessionOptions":
         return cls(mode=args.mode or "client", connect=tuple(args.connect or ()),
                    listen=tuple(args.listen or ()), config_file=args.zenoh_config,
-                   connect_timeout_s=args.connect_timeout_s)
+                   connect_timeout_s=args.connect_timeout_s,
+                   namespace=check_namespace(getattr(args, "ns", "") or ""))
 
 
 def zenoh_error_text(exc: BaseException) -> str:
@@ -97,6 +103,8 @@ def zenoh_config(opts: SessionOptions) -> Any:
     conf.insert_json5("mode", _json(opts.mode))
     if opts.timestamping:
         conf.insert_json5("timestamping/enabled", "true")
+    if opts.namespace:
+        conf.insert_json5("namespace", _json(check_namespace(opts.namespace)))
     connect = list(opts.connect)
     if not connect and not opts.config_file and opts.mode != "router":
         connect = [DEFAULT_ENDPOINT]

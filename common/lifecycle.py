@@ -81,6 +81,7 @@ def wait_for_roles(bus: Bus, keys: Keys, roles: tuple[str, ...], timeout_s: floa
             return False
         missing = [r for r in missing if not bus.alive(keys.alive(r), 0.5)]
         if missing and time.monotonic() > deadline:
-            raise BusError(f"no {' and no '.join(missing)} role answered within {timeout_s:g} s "
-                           f"(namespace {keys.ns or 'none'})")
+            where = f" (namespace {keys.ns})" if keys.ns else ""
+            raise BusError(f"no {' and no '.join(missing)} role answered within {timeout_s:g} s"
+                           f"{where}: are they under the same --ns?")
     return True

@@ -27,4 +27,4 @@ def fleet(args: argparse.Namespace) -> int:
 
     spec = load_map(args.map)
     return run_role(lambda: FleetCoordinator(open_bus(SessionOptions.from_args(args)),
-                                             Keys(args.ns), spec, args.wait_s), "fleet")
+                                             Keys(), spec, args.wait_s), "fleet")

@@ -61,5 +61,5 @@ def mapping(args: argparse.Namespace) -> int:
     spec = load_map(args.map)
     trim_heap()  # the YAML parse of a large map leaves freed heap behind
     state = Path(args.state) if args.state else None
-    return run_role(lambda: MappingRole(open_bus(SessionOptions.from_args(args)), Keys(args.ns),
+    return run_role(lambda: MappingRole(open_bus(SessionOptions.from_args(args)), Keys(),
                                         spec, backend=args.planner, state_path=state), "mapping")

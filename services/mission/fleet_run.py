@@ -58,7 +58,7 @@ class FleetRun:
                               "on virtual bricks for now (docs/fleet.md)")
         self.args, self.spec = args, spec
         self.speed = args.speed if args.backend == "sim" else 1.0  # a brick's own pace
-        self.keys = Keys(args.ns)
+        self.keys = Keys()  # the session is under --ns (zenoh's namespace)
         self.names = [r.name for r in spec.fleet]
         self.out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-fleet-"))
         self.logs = self.out / "logs"
@@ -107,7 +107,7 @@ class FleetRun:
     def _start(self) -> None:
         args = self.args
         endpoint = router_endpoint(args, self.procs, self.logs)
-        self.bus = connect_to_router(endpoint, self.procs.get("router"), self.logs)
+        self.bus = connect_to_router(endpoint, self.procs.get("router"), self.logs, ns=self.args.ns)
         for name in self.names:
             own = self.keys.of(name)
             self.bus.subscribe(own.nav_status, lambda _k, p, n=name: self.inbox.post(n, p))

@@ -59,7 +59,7 @@ class MissionRun:
 
     def __init__(self, args: argparse.Namespace, spec: MapSpec) -> None:
         self.args, self.spec = args, spec
-        self.keys = Keys(args.ns)
+        self.keys = Keys()  # the session is under --ns (zenoh's namespace)
         self.out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="gridnav-run-"))
         self.logs = self.out / "logs"
         self.draw = (spec.draw_map or args.draw or args.serve is not None) and not args.no_draw
@@ -157,7 +157,8 @@ class MissionRun:
         return ["--backend", "nxt", *brick]
 
     def _connect(self, endpoint: str, stop_event: threading.Event) -> ZenohBus:
-        return connect_to_router(endpoint, self.procs.get("router"), self.logs, stop_event)
+        return connect_to_router(endpoint, self.procs.get("router"), self.logs, stop_event,
+                                 self.args.ns)
 
     def _keep_robot_status(self, payload: bytes) -> None:
         try:
@@ -251,13 +252,14 @@ def router_endpoint(args: argparse.Namespace, procs: dict[str, subprocess.Popen]
 
 
 def connect_to_router(endpoint: str, router: subprocess.Popen | None, logs: Path,
-                      stop_event: threading.Event | None = None) -> ZenohBus:
-    """A session on the router at ``endpoint`` (``router``: its process, if this run started
-    it), tried for 20 s; :class:`Interrupted` if a stop comes first."""
+                      stop_event: threading.Event | None = None, ns: str = "") -> ZenohBus:
+    """A session on the router at ``endpoint`` under namespace ``ns`` (``router``: its process,
+    if this run started it), tried for 20 s; :class:`Interrupted` if a stop comes first."""
     deadline = time.monotonic() + 20.0
     while True:
         try:
-            return open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=0.5))
+            return open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=0.5,
+                                           namespace=ns))
         except GridnavError:
             if router is not None and router.poll() is not None:
                 raise GridnavError(f"the router exited (code {router.returncode}); "

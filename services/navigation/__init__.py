@@ -47,7 +47,7 @@ def navigation(args: argparse.Namespace) -> int:
     params = NavParams(strategy=Strategy(args.strategy), max_sim_time_s=args.max_sim_time,
                        cell_size_m=spec.cell_size_m, seed=spec.seed)
     return run_role(lambda: NavigationRole(open_bus(SessionOptions.from_args(args)),
-                                           Keys(args.ns, robot=args.name or ""), spec, params,
+                                           Keys(robot=args.name or ""), spec, params,
                                            Heading(args.start_heading) if args.start_heading
                                            else spec.start_heading, args.wait_s,
                                            wait_for, fleet=fleet, stay=args.stay), "navigation")

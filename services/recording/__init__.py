@@ -36,7 +36,7 @@ def record(args: argparse.Namespace) -> int:
     from common.lifecycle import run_role
     from services.recording.record import Recorder
 
-    return run_role(lambda: Recorder(open_bus(SessionOptions.from_args(args)), Keys(args.ns),
+    return run_role(lambda: Recorder(open_bus(SessionOptions.from_args(args)), Keys(),
                                      Path(args.out), args.format), "record")
 
 
@@ -48,5 +48,5 @@ def replay(args: argparse.Namespace) -> int:
     from common.lifecycle import run_role
     from services.recording.replay import Replayer
 
-    return run_role(lambda: Replayer(open_bus(SessionOptions.from_args(args)), Keys(args.ns),
+    return run_role(lambda: Replayer(open_bus(SessionOptions.from_args(args)), Keys(),
                                      Path(args.file), args.speed, args.wait_for), "replay")

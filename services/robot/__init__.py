@@ -109,7 +109,7 @@ def robot(args: argparse.Namespace) -> int:
         return run_role(lambda: _arena(args, spec, opts), "robot")
     spec = spec.for_robot(args.name) if args.name else spec
     heading = Heading(args.start_heading) if args.start_heading else spec.start_heading
-    keys = Keys(args.ns, robot=args.name or "")
+    keys = Keys(robot=args.name or "")
 
     def motion(hw: Any, params: MotionParams) -> Motion:
         return Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading, params)
@@ -158,7 +158,7 @@ def _arena(args: argparse.Namespace, spec: Any, opts: Any) -> Any:
         body = arena.bodies[robot.name]
         motion = Motion(body, spec.rows, spec.cols, spec.cell_size_m, robot.start, robot.heading,
                         MotionParams(square_on_lines=not args.no_square))
-        roles.append(RobotRole(bus, Keys(args.ns, robot=robot.name), body, motion,
+        roles.append(RobotRole(bus, Keys(robot=robot.name), body, motion,
                                speed=args.speed, simulator=body))
     return ArenaHost(roles, args.speed)
 

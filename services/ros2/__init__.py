@@ -43,7 +43,9 @@ def ros2(args: argparse.Namespace) -> int:
         rmw.check_ros_namespace(args.ros_namespace)
     except ValueError as exc:
         raise ConfigError(f"--ros-namespace: {exc}") from None
-    # Timestamps: /map's advanced publisher (transient local) needs them, as rmw_zenoh's do.
-    opts = dataclasses.replace(SessionOptions.from_args(args), timestamping=True)
-    return run_role(lambda: Ros2Bridge(open_bus(opts), Keys(args.ns),
-                                       args.domain, args.ros_namespace, args.robots), "ros2")
+    opts = SessionOptions.from_args(args)
+    # The ROS 2 side's keys are not under --ns: a session of its own, with the timestamps
+    # /map's advanced publisher (transient local) needs, as rmw_zenoh's sessions have.
+    ros_opts = dataclasses.replace(opts, namespace="", timestamping=True)
+    return run_role(lambda: Ros2Bridge(open_bus(opts), Keys(), args.domain, args.ros_namespace,
+                                       args.robots, ros=open_bus(ros_opts)), "ros2")

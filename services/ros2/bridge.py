@@ -47,7 +47,7 @@ class _Publisher:
         import zenoh
         import zenoh.ext
 
-        session = bridge.bus.session
+        session = bridge.ros.session
         self.typename = sample.typename
         self.key = rmw.data_key(bridge.domain, sample.topic, sample.typename)
         self.gid = rmw.new_gid()
@@ -80,13 +80,16 @@ class Ros2Bridge:
     """Publishes the run under ``keys`` on ROS 2 ``domain``, topics under ``ros_namespace``."""
 
     def __init__(self, bus: Bus, keys: Keys, domain: int = 0, ros_namespace: str = "",
-                 robots: tuple[str, ...] = ()) -> None:
+                 robots: tuple[str, ...] = (), ros: Bus | None = None) -> None:
+        """``bus``: gridnav's session (under ``--ns``); ``ros``: the ROS 2 side's, whose keys
+        are not under it (``bus`` itself when it has no namespace)."""
         import zenoh
 
         self.bus, self.keys, self.domain = bus, keys, domain
+        self.ros = ros if ros is not None else bus
         self.ros_namespace = rmw.check_ros_namespace(ros_namespace)
         self.robots = robots or ("",)
-        self.node = rmw.Node(domain, str(bus.session.zid()), self.ros_namespace, NODE_NAME)
+        self.node = rmw.Node(domain, str(self.ros.session.zid()), self.ros_namespace, NODE_NAME)
         self.view = RosView(self.ros_namespace, fetch_grid=lambda: fetch_state(bus, keys, 1.0))
         self.warn = RateLimitedWarning(logger)
         self.inbox = Inbox(maxsize=100_000)
@@ -95,7 +98,7 @@ class Ros2Bridge:
         self._declared: list[Any] = []
         self.published = 0
         self.forwarded = {"cmd_vel": 0, "goal_pose": 0}
-        session = bus.session
+        session = self.ros.session
         self._declared.append(session.liveliness().declare_token(self.node.token()))
         bus.subscribe(keys.all_keys, lambda k, p: self.inbox.post("gridnav", (k, p)))
         for robot in self.robots:
@@ -221,4 +224,6 @@ class Ros2Bridge:
                 item.undeclare()
             except Exception:
                 pass
+        if self.ros is not self.bus:
+            self.ros.close()
         self.bus.close()

@@ -36,5 +36,5 @@ def teleop(args: argparse.Namespace) -> int:
     if not sys.stdin.isatty():
         raise ConfigError("gridnav teleop reads keys from a terminal: run it in one")
     return run_role(lambda: Teleop(open_bus(SessionOptions.from_args(args)),
-                                   Keys(args.ns, robot=args.name or ""), args.linear,
+                                   Keys(robot=args.name or ""), args.linear,
                                    args.angular), "teleop")

@@ -37,7 +37,7 @@ def viewer(args: argparse.Namespace) -> int:
     if args.video_fps <= 0:
         raise ConfigError("--video-fps must be positive")
     out = Path(args.out) if args.out else None
-    return run_role(lambda: ViewerRole(open_bus(SessionOptions.from_args(args)), Keys(args.ns),
+    return run_role(lambda: ViewerRole(open_bus(SessionOptions.from_args(args)), Keys(),
                                        out, args.serve, args.serve_host, args.video_rate,
                                        args.video_fps, args.snapshots,
                                        cell_size_m=args.cell_size_m, robots=args.robots),

@@ -65,7 +65,7 @@ def virtual_brick(args: argparse.Namespace) -> int:
             bus = open_bus(SessionOptions.from_args(args)) if args.connect else None
             return BrickArena([VirtualBrick(BrickWorld(body, config, name=f"gridnav-{name}"),
                                             host=args.host, port=port, link=LINKS[args.link],
-                                            seed=body.seed, bus=bus, keys=Keys(args.ns, robot=name))
+                                            seed=body.seed, bus=bus, keys=Keys(robot=name))
                                for (name, body), port in zip(bodies.items(), ports)], bus)
 
         return run_role(arena, "virtual-brick")
@@ -76,7 +76,7 @@ def virtual_brick(args: argparse.Namespace) -> int:
                                            else spec.start_heading).yaw_rad)
         bus = open_bus(SessionOptions.from_args(args)) if args.connect else None
         return VirtualBrick(BrickWorld(sim, config), host=args.host, port=args.port,
-                            link=LINKS[args.link], seed=sim.seed, bus=bus, keys=Keys(args.ns))
+                            link=LINKS[args.link], seed=sim.seed, bus=bus, keys=Keys())
 
     return run_role(build, "virtual-brick")
 

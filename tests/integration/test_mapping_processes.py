@@ -96,6 +96,15 @@ def test_namespaces_keep_runs_apart(router, ns, tmp_path, client):
         assert client.get(other.map_grid, timeout_s=0.5) == []
         state = GridState.decode(client.get(Keys(ns).map_grid)[0])
         assert GridModel.from_state(state).blocked_cells() == []
+        # --ns is zenoh's session namespace: a session under it sees the role's keys, token
+        # and queryable without the prefix, and one under another namespace none of them.
+        for name, sees in ((ns, True), (ns + "x", False)):
+            inside = open_bus(SessionOptions(connect=(router,), namespace=name))
+            try:
+                assert (inside.alive(Keys().alive("mapping"), 0.5) != []) == sees, name
+                assert bool(inside.get(Keys().map_grid, timeout_s=0.5)) == sees, name
+            finally:
+                inside.close()
     finally:
         stop(proc)
 
