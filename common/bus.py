@@ -54,6 +54,12 @@ class SessionOptions:
     # queries, serves or declares alive goes under it on the wire, and what it receives
     # comes without it, so a role's keys are the same under any namespace.
     namespace: str = ""
+    # How soon a silent link counts as broken [s]; None: zenoh's default (10 s). The robot
+    # role and the router take SHORT_LEASE_S, so the robot halts ~3 s after it loses sight
+    # of the navigation role. Not every session: a client whose router has a backlog for
+    # it (a slow subscriber of a full-speed replay) hears no keep-alive for seconds, and
+    # with a short lease it would drop the link and what was on its way.
+    lease_s: float | None = None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "SessionOptions":
@@ -61,6 +67,9 @@ class SessionOptions:
                    listen=tuple(args.listen or ()), config_file=args.zenoh_config,
                    connect_timeout_s=args.connect_timeout_s,
                    namespace=check_namespace(getattr(args, "ns", "") or ""))
+
+
+SHORT_LEASE_S = 3.0
 
 
 def zenoh_error_text(exc: BaseException) -> str:
@@ -97,9 +106,10 @@ def zenoh_config(opts: SessionOptions) -> Any:
         conf.insert_json5("scouting/gossip/enabled", "false")
         # Roles mostly talk across hosts; the shared-memory pool costs ~10 MB a process.
         conf.insert_json5("transport/shared_memory/enabled", "false")
-        # A broken link is noticed in ~3 s (zenoh's default lease is 10 s): the
-        # robot halts that much sooner when it loses sight of the navigation role.
-        conf.insert_json5("transport/link/tx/lease", "3000")
+    lease_s = opts.lease_s if opts.lease_s is not None else \
+        (SHORT_LEASE_S if opts.mode == "router" else None)
+    if lease_s is not None and not opts.config_file:
+        conf.insert_json5("transport/link/tx/lease", _json(int(lease_s * 1000)))
     conf.insert_json5("mode", _json(opts.mode))
     if opts.timestamping:
         conf.insert_json5("timestamping/enabled", "true")

@@ -28,6 +28,7 @@ the role was told to stop), 3 when not (unreachable, cancelled, or
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import os
 import threading
@@ -68,13 +69,13 @@ class ZenohRobotLink:
                  retry_s: float = 5.0) -> None:
         self.bus, self.keys, self.timeout_s, self.retry_s = bus, keys, timeout_s, retry_s
         self._prefix = f"{os.getpid()}-{time.monotonic_ns()}"
-        self._count = 0
+        self._ids = itertools.count(1)  # the mission and a cancel may both send: next() is atomic
         self.warn = RateLimitedWarning(logger)
 
     def command(self, request: NavRequest) -> NavReply:
-        self._count += 1
+        n = next(self._ids)
         op = request.op.value
-        payload = dataclasses.replace(request, id=f"{self._prefix}-{self._count}").encode()
+        payload = dataclasses.replace(request, id=f"{self._prefix}-{n}").encode()
         deadline = time.monotonic() + self.timeout_s
         while True:
             sent = time.monotonic()

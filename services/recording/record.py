@@ -163,9 +163,15 @@ def channels_of(path: Path) -> dict[str, Any]:
 
 
 def messages_of(path: Path, topic: str) -> list[bytes]:
-    """The payloads recorded on ``topic`` (a key without its namespace), in recorded order."""
+    """The gridnav payloads recorded on key ``topic`` (without its namespace), in recorded
+    order, from a recording in either format."""
     from mcap.reader import make_reader
 
+    from services.recording.ros2_file import PROFILE, envelopes
+
     with open(path, "rb") as f:
+        reader = make_reader(f)
+        if reader.get_header().profile == PROFILE:
+            return [data for _, key, data in envelopes(reader) if key == topic]
         return [message.data for _, _, message in
-                make_reader(f).iter_messages(topics=[topic], log_time_order=True)]
+                reader.iter_messages(topics=[topic], log_time_order=True)]

@@ -26,6 +26,8 @@ from services.recording.ros2_file import PROFILE, envelopes
 
 logger = logging.getLogger(__name__)
 
+FLUSH_S = 120.0  # the longest the last messages may take to get through (see run)
+
 
 class Replayer:
     """Publishes the recording at ``path`` under ``keys``, after the roles in ``wait_for`` are up."""
@@ -81,7 +83,9 @@ class Replayer:
                     pass  # recorded as it was seen: replayed as it was, not followed
             self.bus.put(self.keys.key(key), data, lossless=True)
             self.published += 1
-        self.bus.flush()  # every message out before the session closes
+        # Every message out before the session closes. A slow subscriber holds the router
+        # up (the puts are lossless), and the router the query behind them: give it time.
+        self.bus.flush(timeout_s=FLUSH_S)
         logger.info("replayed %d messages", self.published)
         return 0
 

@@ -87,7 +87,9 @@ def brick_connector(args: argparse.Namespace) -> Callable[[], Any]:
 
 
 def robot(args: argparse.Namespace) -> int:
-    from common.bus import SessionOptions, open_bus
+    import dataclasses
+
+    from common.bus import SHORT_LEASE_S, SessionOptions, open_bus
     from common.cells import Heading
     from common.errors import ConfigError
     from common.keys import Keys
@@ -100,7 +102,8 @@ def robot(args: argparse.Namespace) -> int:
     from services.robot.robot_role import RobotRole
     from services.robot.sim_backend import SimBackend
 
-    opts = SessionOptions.from_args(args)
+    # A short lease: the robot halts ~3 s after it loses sight of the navigation role.
+    opts = dataclasses.replace(SessionOptions.from_args(args), lease_s=SHORT_LEASE_S)
     spec = load_map(args.map)
     if args.arena:
         if args.backend != "sim" or args.name or args.start_heading:

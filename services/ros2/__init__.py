@@ -26,6 +26,9 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
     p.add_argument("--ros-namespace", default="", metavar="/NAME",
                    help="put every topic under this ROS namespace (a fleet's robots get one "
                         "each below it: /NAME/ada/odom)")
+    p.add_argument("--ros-connect", action="append", metavar="ENDPOINT",
+                   help="the ROS 2 side's router (rmw_zenohd, e.g. tcp/HOST:7447) when it is not "
+                        "gridnav's: the bridge then joins both networks")
     p.add_argument("--robots", type=flags.names, default=(), metavar="NAMES",
                    help="a fleet: its robots' names, for their /cmd_vel and /goal_pose")
     p.set_defaults(func=ros2)
@@ -47,5 +50,7 @@ def ros2(args: argparse.Namespace) -> int:
     # The ROS 2 side's keys are not under --ns: a session of its own, with the timestamps
     # /map's advanced publisher (transient local) needs, as rmw_zenoh's sessions have.
     ros_opts = dataclasses.replace(opts, namespace="", timestamping=True)
+    if args.ros_connect:  # another network: only its endpoint, none of gridnav's credentials
+        ros_opts = SessionOptions(connect=tuple(args.ros_connect), timestamping=True)
     return run_role(lambda: Ros2Bridge(open_bus(opts), Keys(), args.domain, args.ros_namespace,
                                        args.robots, ros=open_bus(ros_opts)), "ros2")

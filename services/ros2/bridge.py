@@ -136,12 +136,16 @@ class Ros2Bridge:
             self.warn.warn("bad_gridnav", "%s: not published on ROS 2: %s", key, exc)
             return
         for sample in samples:
-            pub = self._publishers.get(sample.topic)
-            if pub is None:
-                pub = self._publishers[sample.topic] = _Publisher(self, sample)
-                logger.info("publishing %s (%s)", sample.topic, sample.typename)
-            pub.put(sample.msg)
-            self.published += 1
+            try:
+                pub = self._publishers.get(sample.topic)
+                if pub is None:
+                    pub = self._publishers[sample.topic] = _Publisher(self, sample)
+                    logger.info("publishing %s (%s)", sample.topic, sample.typename)
+                pub.put(sample.msg)
+                self.published += 1
+            except Exception as exc:  # one topic failing must not take the bridge down
+                self.warn.warn(f"publish_{sample.topic}", "could not publish %s: %s",
+                               sample.topic, exc)
 
     # --- ROS 2 -> gridnav ------------------------------------------------------------
 

@@ -2,7 +2,9 @@
 
 Every session must prove who it is, and an access-control policy on the
 router decides what it may do: only the ``navigation`` user may put or query
-``nav/cmd``; only ``teleop`` users may put ``nxt/cmd_vel``. Two ways to prove
+``nav/cmd`` and ``map/goal``; only ``teleop`` users (``gridnav teleop``) and
+the ROS 2 bridge's ``ros2`` user may put ``nxt/cmd_vel`` or set a goal
+(``nav/goal``). Two ways to prove
 it (``--auth``):
 
 - ``usrpwd``: zenoh's user/password authentication. DIR gets ``users.txt``,
@@ -34,7 +36,7 @@ from pathlib import Path
 
 from common.errors import ConfigError, GridnavError
 
-USERS = ("navigation", "robot", "mapping", "viewer", "teleop", "monitor")
+USERS = ("navigation", "robot", "mapping", "viewer", "teleop", "monitor", "ros2")
 SCHEMES = {"usrpwd": "tcp", "tls": "tls"}  # --auth -> the endpoints' scheme
 TEMPLATES = Path(__file__).resolve().parents[2] / "config" / "secure"
 CA_DAYS, CERT_DAYS = 3650, 825

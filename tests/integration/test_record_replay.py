@@ -19,7 +19,8 @@ from common.bus import SessionOptions, open_bus
 from common.keys import Keys
 from common.mapfile import load_map
 from common.procs import gridnav_command, spawn, stop, wait_for
-from services.recording.record import channels_of
+from common.messages import NavStatus
+from services.recording.record import channels_of, messages_of
 
 REPO = Path(__file__).resolve().parents[2]
 ROS_TOPICS = {"/map": "nav_msgs/msg/OccupancyGrid", "/odom": "nav_msgs/msg/Odometry",
@@ -147,6 +148,10 @@ def test_replay_into_a_fresh_viewer(recorded: dict[str, Any], module_router: str
         assert {"nxt/odom", "map/grid", "nav/status", "sim/truth"} <= set(channels)
         assert set(channels["map/grid"]["schemas"]) == {"gridnav.GridState", "gridnav.GridDelta"}
         assert channels["nxt/odom"]["schemas"] == ["gridnav.Odom"]
+    # The gridnav messages are in either file as they went over Zenoh.
+    outcomes = [st.outcome for st in map(NavStatus.decode, messages_of(mcap_file, "nav/status"))
+                if st.outcome is not None]
+    assert outcomes == ["reached"]
     replayed = Keys(ns + fmt)
     out = tmp / f"replayed-{fmt}"
     viewer = spawn(gridnav_command("viewer", "--out", str(out), "--connect", router,

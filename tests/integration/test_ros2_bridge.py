@@ -20,6 +20,7 @@ import pytest
 
 from common.mapfile import load_map
 from common.procs import gridnav_command, spawn, stop, wait_for
+from tests.conftest import running_router
 from tests.support.ros_peer import DOMAIN, RosPeer, data_key, store, twist
 
 REPO = Path(__file__).resolve().parents[2]
@@ -27,11 +28,21 @@ MAP = REPO / "config/maps/known.yaml"
 
 
 @pytest.fixture
-def roles(router: str, ns: str, tmp_path: Path) -> Iterator[dict[str, Any]]:
+def ros_router(tmp_path: Path) -> Iterator[str]:
+    """The ROS 2 side's own router (as rmw_zenohd would be)."""
+    (tmp_path / "ros").mkdir()
+    with running_router(tmp_path / "ros") as endpoint:
+        yield endpoint
+
+
+@pytest.fixture
+def roles(router: str, ros_router: str, ns: str, tmp_path: Path) -> Iterator[dict[str, Any]]:
     common = ["--connect", router, "--ns", ns]
     procs = {}
     try:
-        procs["bridge"] = spawn(gridnav_command("ros2", "--domain", str(DOMAIN), *common),
+        # The bridge joins both networks: gridnav's and the ROS 2 one.
+        procs["bridge"] = spawn(gridnav_command("ros2", "--domain", str(DOMAIN),
+                                                "--ros-connect", ros_router, *common),
                                 tmp_path / "ros2.log")
         procs["mapping"] = spawn(gridnav_command("mapping", "--map", str(MAP), *common),
                                  tmp_path / "mapping.log")
@@ -43,11 +54,11 @@ def roles(router: str, ns: str, tmp_path: Path) -> Iterator[dict[str, Any]]:
             stop(p)
 
 
-def test_ros2_peer_sees_the_graph_odom_map_and_drives_with_a_twist(router: str,
-                                                                   roles: dict[str, Any]) -> None:
+def test_ros2_peer_sees_the_graph_odom_map_and_drives_with_a_twist(
+        ros_router: str, roles: dict[str, Any]) -> None:
     spec = load_map(MAP)
     c = spec.cell_size_m
-    peer = RosPeer(router)
+    peer = RosPeer(ros_router)
     try:
         peer.subscribe("/odom", "nav_msgs/msg/Odometry")
         peer.subscribe("/path", "nav_msgs/msg/Path")

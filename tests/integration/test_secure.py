@@ -41,7 +41,7 @@ def _secrets(creds: Path, auth: str) -> list[str]:
         return list(users.values())
     keys = re.findall(r'_private_key_base64: "([^"]+)"', "".join(
         f.read_text() for f in creds.glob("*.json5")))
-    assert len(keys) == 7 and len(set(keys)) == 7  # the router's and one per user
+    assert len(keys) == 8 and len(set(keys)) == 8  # the router's and one per user
     assert "PRIVATE KEY" in (creds / "ca.key").read_text()
     return keys + [(creds / "ca.key").read_text().splitlines()[1]]
 
@@ -152,6 +152,24 @@ def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path, auth: 
         for _ in range(10):
             teleop.put(keys.cmd_vel, CmdVel(linear_mps=0.1, angular_radps=0.0).encode())
         wait_for(lambda: pose()[0] > before[0] + 0.01, 10, what="teleop to move the robot")
+        # 5. Goals: the operator (teleop) and the ROS 2 bridge may set one, a viewer may not;
+        # the mapping role's goal is the navigation role's alone. (A queryable stands in for
+        # the navigation and mapping roles: the router's policy is what is checked.)
+        served = watcher.queryable(keys.nav_goal, lambda req: (req.reply(b"ok"), req.finish()))
+        served_map = watcher.queryable(keys.map_goal, lambda req: (req.reply(b"ok"),
+                                                                   req.finish()))
+        ros2 = _session(creds / "ros2.json5")
+        sessions.append(ros2)
+        for who, may in ((teleop, True), (ros2, True), (viewer, False), (nav, False)):
+            assert (who.get(keys.nav_goal, payload=b"", timeout_s=3) == [b"ok"]) == may
+        for who, may in ((nav, True), (ros2, False), (teleop, False)):
+            assert (who.get(keys.map_goal, payload=b"", timeout_s=3) == [b"ok"]) == may
+        before = pose()
+        for _ in range(10):
+            ros2.put(keys.cmd_vel, CmdVel(linear_mps=0.1, angular_radps=0.0).encode())
+        wait_for(lambda: pose()[0] > before[0] + 0.01, 10, what="the bridge to move the robot")
+        served.undeclare()
+        served_map.undeclare()
     finally:
         for s in sessions:
             s.close()

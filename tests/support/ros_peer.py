@@ -41,6 +41,7 @@ class RosPeer:
         self.session = zenoh.open(conf)
         self.ts = store()
         self.samples: dict[str, list[tuple[Any, bytes]]] = {}
+        self.arrivals: dict[str, list[float]] = {}  # wall time of each sample's callback
         self.lock = threading.Lock()
         self.gid = bytes(range(16))
         self.seq = 0
@@ -54,6 +55,7 @@ class RosPeer:
             att = sample.attachment.to_bytes() if sample.attachment is not None else b""
             with self.lock:
                 self.samples.setdefault(topic, []).append((msg, att))
+                self.arrivals.setdefault(topic, []).append(time.time())
 
         key = data_key(topic, typename)
         if late:  # TRANSIENT_LOCAL, as rmw_zenoh subscribes: ask publishers for their cache
