@@ -8,7 +8,8 @@
 2. Through processes: a router, ``gridnav ros2``, a gridnav session putting
    ``nxt/odom`` at 50 Hz for 10 s and a ROS 2 peer (tests/support/ros_peer.py)
    subscribed to ``/odom``: the latency from the put to the peer's callback
-   (the sample's own send time rides in ``Odom.t_s``), and how many arrived.
+   (the sample's own send time rides in ``Odom.t_s``, so the stamp), and how
+   many of those sent arrived.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -58,9 +60,13 @@ def in_process() -> None:
         us, size = per_message_us(view, key, payloads)
         print(f"{name:<28} {us:>8.0f} {size:>10}")
     for rows, cols in ((5, 10), (200, 200)):
+        # Each a change (a fresh view): an unchanged grid sends neither /map nor /cones.
         m = GridModel(rows, cols, (0, 0), (cols - 1, rows - 1), random_grid(rows, cols, 0.2, 1))
-        states = [m.to_state().encode() for _ in range(20)]
-        us, size = per_message_us(RosView(), "map/grid", states)
+        state = m.to_state().encode()
+        n, size, t0 = 20, 0, time.perf_counter()
+        for _ in range(n):
+            size = sum(len(rt.serialize(s.msg, s.typename)) for s in RosView().feed("map/grid", state))
+        us = (time.perf_counter() - t0) / n * 1e6
         print(f"{f'map/grid {rows}x{cols} (/map, /cones)':<28} {us:>8.0f} {size:>10}")
 
 
@@ -70,6 +76,10 @@ def through_bridge(seconds: float = 10.0, rate_hz: float = 50.0) -> None:
         ns = "benchros2"
         procs = [spawn(gridnav_command("router", "--listen", endpoint), Path(tmp) / "router.log")]
         bus = peer = None
+        sent, t_first = 0, float("inf")
+
+        def timed() -> list[tuple[tuple[Any, bytes], float]]:
+            return []
         try:
             bus = open_bus(SessionOptions(connect=(endpoint,), connect_timeout_s=10, namespace=ns))
             procs.append(spawn(gridnav_command("ros2", "--domain", "7", "--connect", endpoint,
@@ -84,19 +94,21 @@ def through_bridge(seconds: float = 10.0, rate_hz: float = 50.0) -> None:
             # The bridge declares its /odom publisher at the first sample: warm it up.
             wait_for(lambda: (bus.put(keys.odom, odom(time.time())), bool(peer.got("/odom")))[1],
                      30, interval_s=0.1, what="the first /odom")
-            start = len(peer.got("/odom"))
+            t_first = time.time()
             sent = 0
             t_end = time.monotonic() + seconds
             while time.monotonic() < t_end:
                 bus.put(keys.odom, odom(time.time()))
                 sent += 1
                 time.sleep(1.0 / rate_hz)  # the robot's publishing rate
-            wait_for(lambda: len(peer.got("/odom")) - start >= sent, 5, what="the last samples")
+            def timed() -> list[tuple[tuple[Any, bytes], float]]:
+                return [(m, t) for m, t in zip(peer.got("/odom"), peer.arrivals.get("/odom", []))
+                        if m[0].header.stamp.sec + m[0].header.stamp.nanosec * 1e-9 >= t_first]
+            wait_for(lambda: len(timed()) >= sent, 5, what="the last samples")
         except TimeoutError:
             pass
         finally:
-            got = list(zip(peer.got("/odom"), peer.arrivals.get("/odom", [])))[start:] \
-                if peer is not None else []
+            got = timed() if peer is not None else []
             if peer is not None:
                 peer.close()
             if bus is not None:

@@ -7,6 +7,7 @@ its payload) and returns the ROS 2 samples they stand for:
 gridnav key                ROS 2 topic                            type
 =========================  =====================================  ==================
 ``map/grid``               ``/map`` (transient local), ``/cones`` OccupancyGrid, MarkerArray
+                           (each when it changed)
 ``map/observe``            ``/map`` (cells seen change)           OccupancyGrid
 ``nxt/odom``               ``/odom``, ``/tf``                     Odometry, TFMessage
 ``nxt/sonar``              ``/sonar``, ``/tf``                    Range, TFMessage
@@ -124,6 +125,8 @@ class RosView:
         self.seen: np.ndarray | None = None
         self.robots: dict[str, _Robot] = {}
         self.t_s = 0.0  # the latest robot time of any robot
+        self._last_map: np.ndarray | None = None   # the occupancy last sent on /map
+        self._last_cones: list[Cell] | None = None  # the cones last sent on /cones
 
     # --- input ----------------------------------------------------------------------
 
@@ -213,31 +216,43 @@ class RosView:
         return data
 
     def _map_samples(self, with_cones: bool = True) -> list[RosSample]:
+        """/map when the occupancy changed, /cones when the cones did (a forget tick that
+        frees nothing changes neither)."""
         m = self.model
         assert m is not None
         t = self.t_s
-        grid = rt.build(TOPIC_TYPES["map"], {
-            "header": rt.header(t, "map"),
-            "info": {"map_load_time": rt.stamp(t), "resolution": float(m.cell_size_m),
-                     "width": m.cols, "height": m.rows, "origin": rt.pose(0.0, 0.0)},
-            "data": self.occupancy().reshape(-1)})
-        out = [self._sample("map", "", grid, t)]
-        if with_cones:
-            out.append(self._sample("cones", "", self._cones(m, t), t))
+        out: list[RosSample] = []
+        data = self.occupancy()
+        if self._last_map is None or not np.array_equal(data, self._last_map):
+            self._last_map = data
+            grid = rt.build(TOPIC_TYPES["map"], {
+                "header": rt.header(t, "map"),
+                "info": {"map_load_time": rt.stamp(t), "resolution": float(m.cell_size_m),
+                         "width": m.cols, "height": m.rows, "origin": rt.pose(0.0, 0.0)},
+                "data": data.reshape(-1)})
+            out.append(self._sample("map", "", grid, t))
+        cones = m.blocked_cells()
+        if with_cones and cones != self._last_cones:
+            self._last_cones = cones
+            out.append(self._sample("cones", "", self._cones(m, cones, t), t))
         return out
 
-    def _cones(self, m: GridModel, t: float) -> Any:
+    def _cones(self, m: GridModel, cones: list[Cell], t: float) -> Any:
+        """A DELETEALL, then one CUBE_LIST marker of every blocked cell: one marker, not a
+        marker a cone (8,000 cones on 200 x 200 are one message rviz2 draws at once)."""
         c = m.cell_size_m
-        markers: list[dict[str, Any]] = [{"header": rt.header(t, "map"), "ns": "cones",
-                                          "action": 3}]  # DELETEALL, then the cones now
-        for i, (x, y) in enumerate(m.blocked_cells()):
-            markers.append({
-                "header": rt.header(t, "map"), "ns": "cones", "id": i + 1,
-                "type": 3, "action": 0,  # CYLINDER, ADD
-                "pose": {"position": {"x": (x + 0.5) * c, "y": (y + 0.5) * c,
-                                      "z": CONE_HEIGHT_M / 2}},
+        types = rt.store().types
+        point = types["geometry_msgs/msg/Point"]
+        z = CONE_HEIGHT_M / 2
+        points = [point(x=(x + 0.5) * c, y=(y + 0.5) * c, z=z) for x, y in cones]
+        markers: list[dict[str, Any] | Any] = [
+            {"header": rt.header(t, "map"), "ns": "cones", "action": 3}]  # DELETEALL
+        if points:
+            markers.append(rt.build("visualization_msgs/msg/Marker", {
+                "header": rt.header(t, "map"), "ns": "cones", "id": 1,
+                "type": 6, "action": 0,  # CUBE_LIST, ADD
                 "scale": {"x": 0.3 * c, "y": 0.3 * c, "z": CONE_HEIGHT_M},
-                "color": {"r": 1.0, "g": 0.45, "b": 0.0, "a": 1.0}})
+                "color": {"r": 1.0, "g": 0.45, "b": 0.0, "a": 1.0}, "points": points}))
         return rt.build(TOPIC_TYPES["cones"], {"markers": markers})
 
     # --- a robot ----------------------------------------------------------------------
@@ -282,10 +297,15 @@ class RosView:
 
     def _path(self, t_s: float, cells: list[Cell] | tuple[Cell, ...]) -> Any:
         c = self.model.cell_size_m if self.model is not None else 0.30
-        return rt.build(TOPIC_TYPES["path"], {
-            "header": rt.header(t_s, "map"),
-            "poses": [{"header": rt.header(t_s, "map"),
-                       "pose": rt.pose((x + 0.5) * c, (y + 0.5) * c)} for x, y in cells]})
+        types = rt.store().types
+        stamped, pose_t = types["geometry_msgs/msg/PoseStamped"], types["geometry_msgs/msg/Pose"]
+        point, quat = types["geometry_msgs/msg/Point"], types["geometry_msgs/msg/Quaternion"]
+        hdr = rt.build("std_msgs/msg/Header", rt.header(t_s, "map"))
+        ident = quat(x=0.0, y=0.0, z=0.0, w=1.0)
+        poses = [stamped(header=hdr, pose=pose_t(position=point(x=(x + 0.5) * c,
+                                                                y=(y + 0.5) * c, z=0.0),
+                                                 orientation=ident)) for x, y in cells]
+        return types[TOPIC_TYPES["path"]](header=hdr, poses=poses)
 
     def _status(self, robot: str, st: NavStatus) -> list[RosSample]:
         r = self._robot(robot, st.t_s)

@@ -111,8 +111,8 @@ def test_ros2_recording_opens_in_foxglove_reader_with_the_runs_values(
         assert data[y, x] == 0, f"visited cell {(x, y)} is {data[y, x]} on /map"
     assert (data == -1).any(), "an unknown map shows no unseen cell"
     markers = msgs["/cones"][-1].markers
-    assert {(round(m.pose.position.x / c - 0.5), round(m.pose.position.y / c - 0.5))
-            for m in markers if m.action == 0} == found
+    assert {(round(p.x / c - 0.5), round(p.y / c - 0.5))
+            for m in markers if m.action == 0 for p in m.points} == found
     # The robot's way: /path is the cells visited, odometry and truth end in the goal cell
     # (odometry goes out at a fixed rate: its last sample may be before the last stop).
     path = msgs["/path"][-1]
