@@ -41,13 +41,15 @@ SIM_CLOCK = "sim/clock"          # SimClock, simulator -> all
 SIM_TRUTH = "sim/truth"          # SimTruth, simulator -> tests and viewers
 FLEET_STEP = "fleet/step"        # queryable on the coordinator: FleetStep -> FleetGrant
 FLEET_STATUS = "fleet/status"    # FleetStatus, coordinator -> viewers (on every change)
+FLEET_GOAL = "fleet/goal"        # queryable on the coordinator: FleetGoal -> NavGoalReply
 ALIVE = "alive"                  # liveliness tokens: alive/<role>
 VIEWER_READY = "viewer/ready"    # a viewer's token once its first frame is drawn
 
 ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
-       MAP_TICK, MAP_GOAL, NAV_CMD, NAV_STATUS, NAV_GOAL, SIM_CLOCK, SIM_TRUTH, FLEET_STEP, FLEET_STATUS)
+       MAP_TICK, MAP_GOAL, NAV_CMD, NAV_STATUS, NAV_GOAL, SIM_CLOCK, SIM_TRUTH, FLEET_STEP,
+       FLEET_STATUS, FLEET_GOAL)
 # The arena's keys: one for every robot of a fleet.
-ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, MAP_GOAL, FLEET_STEP, FLEET_STATUS)
+ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, MAP_GOAL, FLEET_STEP, FLEET_STATUS, FLEET_GOAL)
 # Roles of the arena (their tokens are not under a robot's name).
 ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder", "ros2")
 
@@ -133,3 +135,4 @@ class Keys:
     sim_truth = property(lambda self: self.own(SIM_TRUTH))
     fleet_step = property(lambda self: self.key(FLEET_STEP))
     fleet_status = property(lambda self: self.key(FLEET_STATUS))
+    fleet_goal = property(lambda self: self.key(FLEET_GOAL))

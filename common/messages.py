@@ -561,6 +561,16 @@ class FleetGrant(Message):
     shut_in: bool = False
 
 
+@message("gridnav.FleetGoal")
+class FleetGoal(Message):
+    """A robot of a fleet has a new goal (its navigation role accepted it from ``nav/goal``):
+    the coordinator plans the fleet again. Answered with a NavGoalReply."""
+
+    robot: str
+    to: CellT
+    source: str = ""
+
+
 @message("gridnav.FleetStatus")
 class FleetStatus(Message):
     """The coordinator's hand-overs: the cells each robot holds now (where it is, and those it
@@ -573,4 +583,4 @@ class FleetStatus(Message):
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
                                       SimTruth, RobotStatus, Observation, ForgetTick, GridDelta,
                                       GridState, NavStatus, NavRequest, NavReply, NavGoal,
-                                      NavGoalReply, FleetStep, FleetGrant, FleetStatus)
+                                      NavGoalReply, FleetStep, FleetGrant, FleetGoal, FleetStatus)

@@ -17,15 +17,23 @@ drives to, holding the cells it drives over until it arrives), robots that
 have finished standing still where they are. Robots
 that cannot reach their goals then are told so (done, with the reason).
 
+A robot may be given a new goal while the fleet runs (goals as a service: its
+navigation role takes it on ``nav/goal`` and asks here, on ``fleet/goal``):
+it is planned again with every robot still on its way, one that had finished
+included; a goal no plan reaches is refused (``unreachable``) and the old one
+kept, as is a goal another robot has or stands on (``taken``).
+
 Inputs: queries on ``fleet/step`` (FleetStep: a robot, the cell it is in),
-answered with a FleetGrant (drive into this cell, wait, or done); the grid
-from the mapping role (``map/grid``); each robot's ``NAME/alive/navigation``.
+answered with a FleetGrant (drive into this cell, wait, or done); queries on
+``fleet/goal`` (FleetGoal), answered with a NavGoalReply; the grid from the
+mapping role (``map/grid``); each robot's ``NAME/alive/navigation``.
 Output: liveliness token ``alive/fleet``. Bad queries get a refusal with a
 reason and change nothing.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -38,7 +46,8 @@ from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import FleetGrant, FleetStatus, FleetStep, ForgetTick
+from common.messages import (FleetGoal, FleetGrant, FleetStatus, FleetStep, ForgetTick,
+                             NavGoalReply)
 from common.wavefront import distance_fields
 from services.fleet.handover import Handover
 from services.fleet.mapf import GridMapf, NoPlan
@@ -73,6 +82,7 @@ class FleetCoordinator:
         self._published: FleetStatus | None = None
         self._moves = 0  # robots' moves not yet counted as a tick of the map's forgetting
         bus.queryable(keys.fleet_step, lambda req: self.inbox.post("step", req))
+        bus.queryable(keys.fleet_goal, lambda req: self.inbox.post("goal", req))
         for name in self.robots:
             bus.watch_alive(keys.of(name).alive("navigation"),
                             lambda _k, up, n=name: self.inbox.post("alive", (n, up)))
@@ -228,6 +238,8 @@ class FleetCoordinator:
                 continue
             if item[0] == "alive":
                 self.on_alive(*item[1])
+            elif item[0] == "goal":
+                self.on_goal_query(item[1])
             else:
                 self.on_step(item[1])
             self.publish()
@@ -252,6 +264,57 @@ class FleetCoordinator:
             req.reply(self._grant_for(req.payload).encode())
         finally:
             req.finish()
+
+    def on_goal_query(self, req: Request) -> None:
+        try:
+            try:
+                reply = self.set_goal(FleetGoal.decode(req.payload or b""))
+            except MessageError as exc:
+                reply = NavGoalReply(accepted=False, reason="bad_request", detail=str(exc))
+            req.reply(reply.encode())
+        finally:
+            req.finish()
+
+    def set_goal(self, goal: FleetGoal) -> NavGoalReply:
+        """A new goal for one robot: the fleet planned again, or a refusal (the old goal kept)."""
+        name, cell = goal.robot, (int(goal.to[0]), int(goal.to[1]))
+
+        def refuse(reason: str, detail: str) -> NavGoalReply:
+            self.warn.warn(f"goal_{reason}", "refused goal %s for %s: %s", cell, name, detail)
+            return NavGoalReply(accepted=False, goal=cell, reason=reason, detail=detail)
+
+        if name not in self.robots:
+            return refuse("bad_request", f"no robot {name!r} in this fleet")
+        if name in self.dead:
+            return refuse("bad_request", f"{name} was given up for gone")
+        model = self._map()
+        if not (0 <= cell[0] < model.cols and 0 <= cell[1] < model.rows):
+            return refuse("outside", f"the map is {model.cols} x {model.rows}")
+        if model.wavefront.blocked[cell[1], cell[0]]:
+            return refuse("on_cone", "a cone is known there")
+        for other, robot in self.robots.items():
+            if other == name:
+                continue
+            stands = other in self.dead or other in self.finished or other in self.no_plan
+            if robot.goal == cell or (stands and cell in (self.dead.get(other) or
+                                                          (self.where[other],))):
+                return refuse("taken", f"{other} has that cell as its goal or stands there")
+        old = self.robots[name]
+        self.robots[name] = dataclasses.replace(old, goal=cell)
+        was_finished = name in self.finished
+        self.finished.discard(name)
+        self.no_plan.pop(name, None)
+        self.plan(model=model)
+        if name in self.no_plan or self.handover is None or name not in self.handover.routes:
+            why = self.no_plan.pop(name, "no plan reaches it")
+            self.robots[name] = old
+            if was_finished:
+                self.finished.add(name)
+            self.plan(model=model)
+            return refuse("unreachable", why)
+        logger.info("new goal %s for %s (from %s): the fleet planned again", cell, name,
+                    goal.source or "?")
+        return NavGoalReply(accepted=True, goal=cell)
 
     def _grant_for(self, payload: bytes | None) -> FleetGrant:
         try:

@@ -55,8 +55,6 @@ def run(args: argparse.Namespace) -> int:
     if args.backend != "sim" and args.speed not in (0.0, 1.0):
         raise ConfigError(f"--speed: a {args.backend} brick runs in real time; drop --speed")
     if len(spec.fleet) > 1:
-        if args.stay:
-            raise ConfigError("--stay: a fleet's goals are the coordinator's; not for fleets yet")
         fleet = FleetRun(args, spec)  # what a fleet cannot do yet fails here
         return run_role(lambda: fleet, "run")
     return run_role(lambda: MissionRun(args, spec), "run")

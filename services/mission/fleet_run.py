@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 import tempfile
@@ -42,7 +43,7 @@ from common.messages import NavStatus, SimTruth
 from common.simworld.world import cell_entered
 from common.procs import free_port, gridnav_command, memory_mb, reap, spawn, stop
 from common.wavefront import distance_fields
-from services.mission.mission_run import connect_to_router, router_endpoint
+from services.mission.mission_run import STAY_STOP_S, connect_to_router, router_endpoint
 
 ROLE_ORDER = ("navigation", "viewer", "robot", "virtual-brick", "fleet", "mapping", "router")
 CONTACT_PREFIX = "touched robot "  # the world's fault for a contact between two bodies
@@ -142,7 +143,8 @@ class FleetRun:
         for name in self.names:
             self._spawn(f"navigation-{name}", gridnav_command(
                 "navigation", "--map", str(args.map), "--name", name, "--strategy", args.strategy,
-                "--max-sim-time", str(args.max_sim_time), "--wait-for", wait_for, *common))
+                "--max-sim-time", str(args.max_sim_time), "--wait-for", wait_for,
+                *(["--stay"] if args.stay else []), *common))
 
     def _lost(self, name: str, code: int | None) -> NavStatus:
         """The outcome of a robot whose navigation role died: where it was last heard of."""
@@ -167,11 +169,21 @@ class FleetRun:
     def _watch(self, stop_event: threading.Event) -> dict[str, int]:
         """Follow the robots until every navigation role has exited; their exit codes."""
         codes: dict[str, int] = {}
+        stopping: float | None = None  # --stay: when the navigation roles were told to stop
         while len(codes) < len(self.names):
             self._take_statuses(0.05)
             if stop_event.is_set():
-                print("gridnav run: interrupted; stopping the roles", file=sys.stderr)
-                raise GridnavError("interrupted")
+                if not self.args.stay or (stopping is not None and
+                                          time.monotonic() - stopping > STAY_STOP_S):
+                    print("gridnav run: interrupted; stopping the roles", file=sys.stderr)
+                    raise GridnavError("interrupted")
+                if stopping is None:  # --stay runs until stopped: that is its end
+                    stopping = time.monotonic()
+                    print("gridnav run: stopping; the robots stay where they are", flush=True)
+                    for name in self.names:
+                        proc = self.procs[f"navigation-{name}"]
+                        if proc.poll() is None:
+                            proc.send_signal(signal.SIGINT)
             for name in self.names:
                 if name in codes:
                     continue
@@ -251,7 +263,8 @@ class FleetRun:
             faults = list(truth.faults) if truth is not None else []
             robots[robot.name] = {
                 "reached": st.outcome == "reached", "reason": st.outcome,
-                "start": list(robot.start), "goal": list(robot.goal), "moves": st.moves,
+                # The last goal set (nav/goal), else the file's.
+                "start": list(robot.start), "goal": list(st.goal), "moves": st.moves,
                 "path": [list(c) for c in st.visited], "timeline": self.timeline[robot.name],
                 "scans": st.scans, "collisions": sum(1 for f in faults if "cone" in f),
                 "sim_time_s": st.t_s,

@@ -12,10 +12,11 @@ Goals as a service: ``nav/goal`` (a queryable, NavGoal -> NavGoalReply)
 takes a new goal while the mission runs (it replaces the current one from the
 end of the move under way) or cancels the current one (the robot's command is
 stopped at once). A goal is refused, with a reason, when it is outside the
-map, on a known cone, unreachable on the map as known, within
-``GOAL_MIN_INTERVAL_S`` of the last accepted one (a flood), or for a robot of a
-fleet (the coordinator plans the fleet's goals). The mapping role computes the
-field towards an accepted goal (``map/goal``). With ``--stay`` the role waits
+map, on a known cone, unreachable on the map as known, or within ``GOAL_MIN_INTERVAL_S`` of the last accepted one (a
+flood). The mapping role computes the field towards an accepted goal
+(``map/goal``); for a robot of a fleet the coordinator plans the fleet again
+(``fleet/goal``), which may refuse it too (no plan, or another robot's goal),
+and a fleet's robot cannot cancel (it holds cells the others wait for). With ``--stay`` the role waits
 for the next goal after reaching one (state ``idle``) until it is stopped.
 
 Outputs: ``nav/status`` (NavStatus) on every change of state, and the final
@@ -44,8 +45,8 @@ from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import FleetGrant, FleetStep, ForgetTick, GridDelta, GridState, NavGoal, \
-    NavGoalReply, NavOp, NavReply, NavRequest, NavStatus, Observation
+from common.messages import FleetGoal, FleetGrant, FleetStep, ForgetTick, GridDelta, GridState, \
+    NavGoal, NavGoalReply, NavOp, NavReply, NavRequest, NavStatus, Observation
 from common.wavefront import Wavefront
 from services.navigation.navigator import NavigationError, Navigator, NavParams, NavResult
 
@@ -53,6 +54,7 @@ logger = logging.getLogger(__name__)
 
 EXIT_CODES = {"reached": 0, "stopped": 0, "unreachable": 3, "timeout": 3, "cancelled": 3}
 GOAL_MIN_INTERVAL_S = 0.25  # a goal sooner than this after the last accepted one is refused
+IDLE_WAIT_S = 0.5  # a fleet's idle robot waits this much robot time a command
 
 
 class ZenohRobotLink:
@@ -209,10 +211,11 @@ class NavigationRole:
         except MessageError as exc:
             self._refuse(req, "bad_request", str(exc))
             return
-        if self.fleet:
-            self._refuse(req, "fleet", "a fleet's goals are the coordinator's: not yet settable")
-            return
         nav = self.navigator
+        if goal.op == "cancel" and self.fleet:
+            self._refuse(req, "fleet", "a robot of a fleet holds cells the others wait for: "
+                                       "give it a goal where it is instead")
+            return
         if goal.op == "cancel":
             if self._idle.is_set():
                 self._refuse(req, "no_goal", "the robot is waiting for a goal")
@@ -247,6 +250,9 @@ class NavigationRole:
         if int(field[nav.cell[1], nav.cell[0]]) >= model.rows * model.cols:
             self._refuse(req, "unreachable", f"no way from {nav.cell} on the map as known", cell)
             return
+        if self.fleet:
+            self._fleet_goal(req, cell, goal.source)
+            return
         replies = self.bus.get(self.keys.map_goal, timeout_s=5.0,
                                payload=NavGoal(op="go", to=cell, source=goal.source).encode())
         try:
@@ -259,6 +265,26 @@ class NavigationRole:
         logger.info("new goal %s (from %s)", cell, goal.source or "?")
         self._wake.set()
         self._answer_goal(req, NavGoalReply(accepted=True, goal=cell))
+
+    def _fleet_goal(self, req: Request, cell: tuple[int, int], source: str) -> None:
+        """A fleet's robot: the coordinator plans the fleet again with the new goal, or says
+        why not."""
+        replies = self.bus.get(self.keys.fleet_goal, timeout_s=30.0, payload=FleetGoal(
+            robot=self.keys.robot, to=cell, source=source).encode())
+        try:
+            reply = NavGoalReply.decode(replies[0])
+        except (IndexError, MessageError) as exc:
+            self._refuse(req, "busy", f"the fleet's coordinator did not answer ({exc})", cell)
+            return
+        if reply.accepted:
+            self.navigator.set_goal(cell)
+            self._last_goal = time.monotonic()
+            logger.info("new goal %s (from %s), the fleet planned again", cell, source or "?")
+            self._wake.set()
+        else:
+            self.warn.warn(f"goal_{reply.reason}", "the coordinator refused goal %s: %s (%s)",
+                           cell, reply.reason, reply.detail)
+        self._answer_goal(req, reply)
 
     def _serve_goals(self) -> None:
         for _, req in self.goals.drain():
@@ -348,9 +374,16 @@ class NavigationRole:
         self._idle.set()
         self.bus.put(self.keys.nav_status, self._status(nav, reason).encode(), lossless=True)
         self.bus.put(self.keys.nav_status, self._status(nav, "idle").encode(), lossless=True)
-        while not self._wake.wait(0.1):
+        while not self._wake.wait(0.05 if self.fleet else 0.1):
             if stop.is_set():
                 break
+            if self.fleet:
+                # Robot time passes by the robot's commands: on a fleet's one clock, a robot
+                # waiting in wall time only would hold the others' time up (speed 0).
+                try:
+                    self.robot.command(NavRequest(op=NavOp.WAIT, settle_s=IDLE_WAIT_S))
+                except NavigationError:
+                    pass
         self._idle.clear()
 
     def close(self) -> None:

@@ -151,13 +151,20 @@ class Navigator:
         self._visits: dict[Cell, int] = {self.start: 1}
         self._shut_in_moves = 0
         self._cancel = False
+        self._goal_t0: float | None = None  # robot time when the current goal was set
 
     # --- goals as a service -----------------------------------------------------------
 
     def set_goal(self, goal: Cell) -> None:
-        """Head for ``goal`` from now on (the map's field already points to it)."""
+        """Head for ``goal`` from now on (the map's field already points to it); its
+        ``max_sim_time_s`` counts from now."""
         self.goal = goal
         self._cancel = False
+        self._goal_t0 = self.t
+
+    def _goal_time_s(self) -> float:
+        """Robot time spent on the current goal (the mission's, for the map's goal)."""
+        return self.sim_time_s if self._goal_t0 is None else self.t - self._goal_t0
 
     def cancel(self) -> None:
         """Give up the current goal; the caller stops the robot's running command."""
@@ -238,7 +245,7 @@ class Navigator:
                 return self._result("cancelled")
             if self.cell == self.goal:
                 return self._result("reached")
-            if self.sim_time_s > self.params.max_sim_time_s:
+            if self._goal_time_s() > self.params.max_sim_time_s:
                 return self._result("timeout")
             try:
                 if not self._step_once():
@@ -285,7 +292,7 @@ class Navigator:
         assert self.fleet is not None
         blocked: Cell | None = None
         while not stop():
-            if self.sim_time_s > self.params.max_sim_time_s:
+            if self._goal_time_s() > self.params.max_sim_time_s:
                 return self._result("timeout")
             grant = self.fleet.step(self.cell, blocked)
             blocked = None

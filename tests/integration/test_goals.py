@@ -134,3 +134,38 @@ def test_goals_while_it_runs_refusals_cancel_flood_and_a_ros2_goal_pose(
         bus.close()
         stop(run)
         stop(bridge)
+
+
+def test_a_fleet_robot_gets_a_new_goal_and_the_fleet_is_planned_again(
+        router: str, ns: str, tmp_path: Path) -> None:
+    # fleet_open: ada (0,0)->(5,3), bob (5,0)->(0,3), cy (0,3)->(5,0); a cone at (2, 2).
+    keys = Keys(ns)
+    bus = open_bus(SessionOptions(connect=(router,)))
+    watches = {n: Watch(bus, keys.of(n)) for n in ("ada", "bob", "cy")}
+    run = spawn(gridnav_command("run", "config/maps/fleet_open.yaml", "--stay", "--connect",
+                                router, "--ns", ns, "--no-draw", "--out", str(tmp_path / "run"),
+                                "--report", str(tmp_path / "report.json")), tmp_path / "run.log")
+    try:
+        for name, goal in (("ada", (5, 3)), ("bob", (0, 3)), ("cy", (5, 0))):
+            wait_for(lambda w=watches[name], g=goal: w.idle_at(g), 90,
+                     what=f"{name} at its goal {goal}, idle")
+        ada = keys.of("ada")
+        for to, reason in (((0, 3), "taken"), ((2, 2), "on_cone"), ((9, 9), "outside")):
+            r = _ask(bus, ada, to=to)
+            assert not r.accepted and r.reason == reason, (to, r)
+        r = _ask(bus, ada, op="cancel")
+        assert not r.accepted and r.reason == "fleet"
+        r = _ask(bus, ada, to=(2, 0))
+        assert r.accepted, r
+        wait_for(lambda: watches["ada"].idle_at((2, 0)), 90, what="ada at her new goal")
+        wait_for(lambda: watches["ada"].true_cell() == (2, 0), 10, what="ada's truth at (2, 0)")
+        assert watches["bob"].true_cell() == (0, 3) and watches["cy"].true_cell() == (5, 0)
+        run.send_signal(signal.SIGINT)
+        assert run.wait(60) == 0, (tmp_path / "run.log").read_text()[-2000:]
+        report = json.loads((tmp_path / "report.json").read_text())
+        assert report["robots"]["ada"]["goal"] == [2, 0] and report["robots"]["ada"]["reached"]
+        assert all(r["reached"] for r in report["robots"].values())
+        assert report["robot_collisions"] == 0
+    finally:
+        bus.close()
+        stop(run)

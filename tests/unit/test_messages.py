@@ -10,7 +10,7 @@ import pytest
 
 from common.cells import Heading
 from common.errors import MessageError
-from common.messages import (SCHEMAS, Angle, CmdVel, FleetGrant, FleetStatus, FleetStep,
+from common.messages import (SCHEMAS, Angle, CmdVel, FleetGoal, FleetGrant, FleetStatus, FleetStep,
                              ForgetTick, GridDelta, GridState, JointStates, Light, NavError,
                              NavGoal, NavGoalReply, NavOp, NavReply, NavRequest, NavStatus,
                              Observation, Odom,
@@ -44,6 +44,7 @@ SAMPLES = [
     NavGoalReply(accepted=False, goal=(9, 9), reason="outside", detail="the map is 5 x 5"),
     FleetStep(robot="ada", cell=(0, 1)),
     FleetGrant(cell=(1, 1)),
+    FleetGoal(robot="ada", to=(2, 0), source="page"),
     FleetStatus(held={"ada": ((0, 0), (1, 0)), "bob": ((3, 1),)}, gone=("cy",)),
 ]
 
