@@ -162,14 +162,18 @@ def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path, auth: 
         sessions.append(ros2)
         for who, may in ((teleop, True), (ros2, True), (viewer, False), (nav, False)):
             assert (who.get(keys.nav_goal, payload=b"", timeout_s=3) == [b"ok"]) == may
+        served_fleet = watcher.queryable(keys.fleet_goal, lambda req: (req.reply(b"ok"),
+                                                                       req.finish()))
         for who, may in ((nav, True), (ros2, False), (teleop, False)):
             assert (who.get(keys.map_goal, payload=b"", timeout_s=3) == [b"ok"]) == may
+            assert (who.get(keys.fleet_goal, payload=b"", timeout_s=3) == [b"ok"]) == may
         before = pose()
         for _ in range(10):
             ros2.put(keys.cmd_vel, CmdVel(linear_mps=0.1, angular_radps=0.0).encode())
         wait_for(lambda: pose()[0] > before[0] + 0.01, 10, what="the bridge to move the robot")
         served.undeclare()
         served_map.undeclare()
+        served_fleet.undeclare()
     finally:
         for s in sessions:
             s.close()
