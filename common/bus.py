@@ -173,6 +173,15 @@ class Bus(Protocol):
     def close(self) -> None: ...
 
 
+def answer(req: "Request", act: Callable[[bytes], bytes]) -> None:
+    """Reply to ``req`` with what ``act`` makes of its payload, and end the query whatever
+    happens (a query left open keeps its asker waiting until it times out)."""
+    try:
+        req.reply(act(req.payload or b""))
+    finally:
+        req.finish()
+
+
 class _ZenohRequest:
     def __init__(self, query: Any) -> None:
         self._query = query

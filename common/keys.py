@@ -39,17 +39,20 @@ NAV_STATUS = "nav/status"        # NavStatus, navigation -> all
 NAV_GOAL = "nav/goal"            # queryable on the navigation role: NavGoal -> NavGoalReply
 SIM_CLOCK = "sim/clock"          # SimClock, simulator -> all
 SIM_TRUTH = "sim/truth"          # SimTruth, simulator -> tests and viewers
+SIM_CONE = "sim/cone"            # queryable on a simulated robot: SimCone -> ControlReply
 FLEET_STEP = "fleet/step"        # queryable on the coordinator: FleetStep -> FleetGrant
 FLEET_STATUS = "fleet/status"    # FleetStatus, coordinator -> viewers (on every change)
 FLEET_GOAL = "fleet/goal"        # queryable on the coordinator: FleetGoal -> NavGoalReply
+FLEET_HOLD = "fleet/hold"        # queryable on the coordinator: FleetHold -> ControlReply
 ALIVE = "alive"                  # liveliness tokens: alive/<role>
 VIEWER_READY = "viewer/ready"    # a viewer's token once its first frame is drawn
 
 ALL = (ODOM, SONAR, LIGHT, JOINT_STATES, CMD_VEL, ANGLE, ROBOT_STATUS, MAP_GRID, MAP_OBSERVE,
-       MAP_TICK, MAP_GOAL, NAV_CMD, NAV_STATUS, NAV_GOAL, SIM_CLOCK, SIM_TRUTH, FLEET_STEP,
-       FLEET_STATUS, FLEET_GOAL)
+       MAP_TICK, MAP_GOAL, NAV_CMD, NAV_STATUS, NAV_GOAL, SIM_CLOCK, SIM_TRUTH, SIM_CONE,
+       FLEET_STEP, FLEET_STATUS, FLEET_GOAL, FLEET_HOLD)
 # The arena's keys: one for every robot of a fleet.
-ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, MAP_GOAL, FLEET_STEP, FLEET_STATUS, FLEET_GOAL)
+ARENA = (MAP_GRID, MAP_OBSERVE, MAP_TICK, MAP_GOAL, FLEET_STEP, FLEET_STATUS, FLEET_GOAL,
+         FLEET_HOLD)
 # Roles of the arena (their tokens are not under a robot's name).
 ARENA_ROLES = ("mapping", "fleet", "viewer", VIEWER_READY, "recorder", "ros2")
 
@@ -133,6 +136,8 @@ class Keys:
     # Each robot's simulator keeps its own time (until one arena simulates them all).
     sim_clock = property(lambda self: self.own(SIM_CLOCK))
     sim_truth = property(lambda self: self.own(SIM_TRUTH))
+    sim_cone = property(lambda self: self.own(SIM_CONE))
     fleet_step = property(lambda self: self.key(FLEET_STEP))
     fleet_status = property(lambda self: self.key(FLEET_STATUS))
     fleet_goal = property(lambda self: self.key(FLEET_GOAL))
+    fleet_hold = property(lambda self: self.key(FLEET_HOLD))

@@ -571,6 +571,43 @@ class FleetGoal(Message):
     source: str = ""
 
 
+@message("gridnav.FleetHold")
+class FleetHold(Message):
+    """Hold the fleet (every robot stops at the end of the cell it is driving to and waits) or
+    let it go on. Answered with a ControlReply."""
+
+    hold: bool
+    source: str = ""
+
+
+@message("gridnav.SimCone")
+class SimCone(Message):
+    """Put a cone in (``present``) or take one out of a simulated arena's cell: an operator's
+    event. Answered with a ControlReply; a real brick's role refuses it."""
+
+    cell: CellT
+    present: bool
+    source: str = ""
+
+
+@message("gridnav.ControlReply")
+class ControlReply(Message):
+    """Done (``accepted``), or refused with ``reason`` and ``detail``."""
+
+    accepted: bool
+    reason: str | None = None
+    detail: str | None = None
+
+
+def control_reply(payload: bytes, cls: type[M], act: typing.Callable[[M], ControlReply]) -> bytes:
+    """``act`` on the request decoded from ``payload``; a bad one refused (``bad_request``)."""
+    try:
+        msg = cls.decode(payload)
+    except MessageError as exc:
+        return ControlReply(accepted=False, reason="bad_request", detail=str(exc)).encode()
+    return act(msg).encode()
+
+
 @message("gridnav.FleetStatus")
 class FleetStatus(Message):
     """The coordinator's hand-overs: the cells each robot holds now (where it is, and those it
@@ -583,4 +620,5 @@ class FleetStatus(Message):
 SCHEMAS: tuple[type[Message], ...] = (Odom, Sonar, Light, JointStates, CmdVel, Angle, SimClock,
                                       SimTruth, RobotStatus, Observation, ForgetTick, GridDelta,
                                       GridState, NavStatus, NavRequest, NavReply, NavGoal,
-                                      NavGoalReply, FleetStep, FleetGrant, FleetGoal, FleetStatus)
+                                      NavGoalReply, FleetStep, FleetGrant, FleetGoal, FleetHold,
+                                      SimCone, ControlReply, FleetStatus)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import threading
 import time
+from typing import Any, Callable
 
 
 class Throttle:
@@ -42,3 +44,35 @@ class TruthPacer:
             self._faults, self._cell = faults, cell
             return True, news
         return False, False
+
+
+class Latest:
+    """The newest of a stream of payloads, decoded only when asked for (``value``).
+
+    A simulated arena's truth carries every cone: 8,000 on 200 x 200, ~30 ms to decode in
+    Python. A listener that decoded each one at 10 Hz spent its time on payloads the next
+    replaces (the viewer drew no frame at all); this keeps the bytes and decodes the newest
+    once, when it is used. A payload that does not decode is dropped (``value`` keeps the
+    last good one).
+    """
+
+    def __init__(self, decode: Callable[[bytes], Any]) -> None:
+        self._decode = decode
+        self._raw: bytes | None = None
+        self._value: Any = None
+        self._lock = threading.Lock()
+
+    def post(self, payload: bytes) -> None:
+        with self._lock:
+            self._raw = payload
+
+    @property
+    def value(self) -> Any:
+        with self._lock:
+            raw, self._raw = self._raw, None
+        if raw is not None:
+            try:
+                self._value = self._decode(raw)
+            except Exception:  # a bad payload: the last good value stands
+                pass
+        return self._value

@@ -25,7 +25,9 @@ kept, as is a goal another robot has or stands on (``taken``).
 
 Inputs: queries on ``fleet/step`` (FleetStep: a robot, the cell it is in),
 answered with a FleetGrant (drive into this cell, wait, or done); queries on
-``fleet/goal`` (FleetGoal), answered with a NavGoalReply; the grid from the
+``fleet/goal`` (FleetGoal), answered with a NavGoalReply; on ``fleet/hold``
+(FleetHold: an operator's stop, then go), while held no robot is handed a
+cell (each ends the one it drives to and waits); the grid from the
 mapping role (``map/grid``); each robot's ``NAME/alive/navigation``.
 Output: liveliness token ``alive/fleet``. Bad queries get a refusal with a
 reason and change nothing.
@@ -38,7 +40,7 @@ import logging
 import threading
 import time
 
-from common.bus import Bus, Inbox, Request
+from common.bus import Bus, Inbox, Request, answer
 from common.errors import MessageError
 from common.grid_model import GridModel
 from common.grid_replica import GridReplica
@@ -46,8 +48,8 @@ from common.keys import Keys
 from common.lifecycle import wait_for_roles
 from common.logs import RateLimitedWarning
 from common.mapfile import MapSpec
-from common.messages import (FleetGoal, FleetGrant, FleetStatus, FleetStep, ForgetTick,
-                             NavGoalReply)
+from common.messages import (ControlReply, FleetGoal, FleetGrant, FleetHold, FleetStatus,
+                             FleetStep, ForgetTick, NavGoalReply, control_reply)
 from common.wavefront import distance_fields
 from services.fleet.handover import Handover
 from services.fleet.mapf import GridMapf, NoPlan
@@ -83,6 +85,8 @@ class FleetCoordinator:
         self._moves = 0  # robots' moves not yet counted as a tick of the map's forgetting
         bus.queryable(keys.fleet_step, lambda req: self.inbox.post("step", req))
         bus.queryable(keys.fleet_goal, lambda req: self.inbox.post("goal", req))
+        bus.queryable(keys.fleet_hold, lambda req: self.inbox.post("hold", req))
+        self.hold = False  # an operator's stop: no robot is handed a cell until let go
         for name in self.robots:
             bus.watch_alive(keys.of(name).alive("navigation"),
                             lambda _k, up, n=name: self.inbox.post("alive", (n, up)))
@@ -240,6 +244,8 @@ class FleetCoordinator:
                 self.on_alive(*item[1])
             elif item[0] == "goal":
                 self.on_goal_query(item[1])
+            elif item[0] == "hold":
+                self.on_hold_query(item[1])
             else:
                 self.on_step(item[1])
             self.publish()
@@ -274,6 +280,16 @@ class FleetCoordinator:
             req.reply(reply.encode())
         finally:
             req.finish()
+
+    def on_hold_query(self, req: Request) -> None:
+        answer(req, lambda p: control_reply(p, FleetHold, self.set_hold))
+
+    def set_hold(self, msg: FleetHold) -> ControlReply:
+        """Hold the fleet (each robot ends the cell it drives to and waits) or let it go on."""
+        self.hold = msg.hold
+        logger.info("the fleet %s (by %s)", "is held" if msg.hold else "goes on",
+                    msg.source or "?")
+        return ControlReply(accepted=True)
 
     def set_goal(self, goal: FleetGoal) -> NavGoalReply:
         """A new goal for one robot: the fleet planned again, or a refusal (the old goal kept)."""
@@ -359,6 +375,8 @@ class FleetCoordinator:
         if run.next_cell(name) is None:
             self.finished.add(name)
             return FleetGrant(done=True)
+        if self.hold:
+            return FleetGrant()  # held by an operator: wait where it is
         if run.may_go(name):
             # On an unknown map a robot looks into each cell before it drives in: one at a time.
             runs = 1 if self.spec.unknown_map else MAX_RUN_CELLS

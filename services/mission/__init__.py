@@ -39,6 +39,8 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents,
     p.add_argument("--serve", type=int, metavar="PORT",
                    help="the viewer's live page on 127.0.0.1:PORT (starts the viewer)")
     p.add_argument("--snapshots", action="store_true", help="the viewer's PNG per map change")
+    p.add_argument("--control", action="store_true",
+                   help="with --serve: the operator's page (goals, cones, teleop, stop)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
                    help="use this router instead of starting one")
     p.set_defaults(func=run)

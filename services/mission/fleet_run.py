@@ -138,6 +138,7 @@ class FleetRun:
                       "--robots", ",".join(self.names)]
             viewer += ["--serve", str(args.serve)] if args.serve is not None else []
             viewer += ["--snapshots"] if args.snapshots else []
+            viewer += ["--control"] if args.control else []
             self._spawn("viewer", gridnav_command("viewer", *viewer, *common))
             wait_for += f",{VIEWER_READY}"
         for name in self.names:

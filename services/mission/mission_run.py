@@ -26,6 +26,7 @@ from common.errors import GridnavError, MessageError
 from common.grid_replica import GridReplica
 from common.keys import VIEWER_READY, Keys
 from common.mapfile import MapSpec
+from common.rates import Latest
 from common.messages import NavStatus, RobotStatus, SimTruth
 from common.procs import free_port, gridnav_command, memory_mb, reap, spawn, stop
 from services.mission.progress import Progress
@@ -69,7 +70,7 @@ class MissionRun:
         self.progress = Progress(sys.stdout)
         self.statuses = Inbox()
         self.robot_status: RobotStatus | None = None
-        self.truth: SimTruth | None = None
+        self._truth = Latest(SimTruth.decode)  # the world's newest truth, decoded when used
         self.final: NavStatus | None = None
         self.navigation_peak_mb: float | None = None
         self._stay_ended: float | None = None  # --stay: when the navigation role was told to stop
@@ -89,7 +90,7 @@ class MissionRun:
         if code not in (0, 3) or self.final is None:
             raise GridnavError(f"the navigation role ended with code {code}; "
                                f"see {self.logs / 'navigation.log'}")
-        report = mission_report(self.final, self.spec, self.robot_status, self.truth,
+        report = mission_report(self.final, self.spec, self.robot_status, self._truth.value,
                                 self._known_cones(), time.monotonic() - wall0)
         report["peak_rss_mb"] = {
             "navigation": _round(self.navigation_peak_mb),
@@ -108,7 +109,7 @@ class MissionRun:
         self.bus = self._connect(endpoint, stop_event)
         self.bus.subscribe(self.keys.nav_status, lambda _k, p: self.statuses.post("nav", p))
         self.bus.subscribe(self.keys.robot_status, lambda _k, p: self._keep_robot_status(p))
-        self.bus.subscribe(self.keys.sim_truth, lambda _k, p: self._keep_truth(p))
+        self.bus.subscribe(self.keys.sim_truth, lambda _k, p: self._truth.post(p))
         common = ["--connect", endpoint] + (["--ns", args.ns] if args.ns else [])
         state = logs / "mapping-state.bin"
         state.unlink(missing_ok=True)
@@ -122,6 +123,7 @@ class MissionRun:
             viewer = ["--out", str(self.out), "--cell-size-m", str(self.spec.cell_size_m)]
             viewer += ["--serve", str(args.serve)] if args.serve is not None else []
             viewer += ["--snapshots"] if args.snapshots else []
+            viewer += ["--control"] if args.control else []
             self.commands["viewer"] = gridnav_command("viewer", *viewer, *common)
             self._spawn("viewer")
         wait_for = "mapping,robot" + (f",{VIEWER_READY}" if self.draw else "")
@@ -165,14 +167,6 @@ class MissionRun:
             self.robot_status = RobotStatus.decode(payload)
         except MessageError:
             pass
-
-    def _keep_truth(self, payload: bytes) -> None:
-        try:
-            truth = SimTruth.decode(payload)
-        except MessageError:
-            return
-        if self.truth is None or truth.t_s >= self.truth.t_s:
-            self.truth = truth
 
     def _show_statuses(self, first_wait_s: float) -> None:
         """Show what navigation reported; keep its final status (the one with the outcome)."""

@@ -40,12 +40,14 @@ import time
 from collections import OrderedDict
 from typing import Any
 
-from common.bus import Bus, Inbox, Request
+from common.cells import in_bounds
+from common.bus import Bus, Inbox, Request, answer
 from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.rates import Throttle, TruthPacer
-from common.messages import (MAX_ANGULAR_RADPS, MAX_LINEAR_MPS, Angle, CmdVel, JointStates, Light, NavError, NavOp, NavReply,
+from common.messages import (MAX_ANGULAR_RADPS, MAX_LINEAR_MPS, Angle, CmdVel, ControlReply,
+                             SimCone, control_reply, JointStates, Light, NavError, NavOp, NavReply,
                              NavRequest, Odom, RobotStatus, SimClock, Sonar)
 from common.simworld import Simulator
 from services.robot.dispatch import primitive_for, refusal, reply_to
@@ -101,6 +103,7 @@ class RobotRole:
         bus.subscribe(keys.cmd_vel, lambda _k, p: self.inbox.post("cmd_vel", p))
         bus.subscribe(keys.angle, lambda _k, p: self.inbox.post("angle", p))
         bus.queryable(keys.nav_cmd, lambda req: self.inbox.post("cmd", req))
+        bus.queryable(keys.sim_cone, lambda req: self.inbox.post("cone", req))
         # A navigation role that dies mid-command must not leave the robot driving.
         bus.watch_alive(keys.alive("navigation"), lambda _k, up: self.inbox.post("navigation", up))
 
@@ -231,6 +234,8 @@ class RobotRole:
         try:
             if kind == "cmd":
                 self.on_command(item)
+            elif kind == "cone":
+                self.on_cone(item)
             elif kind == "cmd_vel":
                 self.on_cmd_vel(CmdVel.decode(item))
             elif kind == "angle":
@@ -238,6 +243,31 @@ class RobotRole:
         except MessageError as exc:
             self.bad_messages += 1
             self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
+
+    def on_cone(self, req: Request) -> None:
+        """An operator's cone put in or taken out of the simulated arena."""
+        answer(req, lambda p: control_reply(p, SimCone, self._cone))
+
+    def _cone(self, msg: SimCone) -> ControlReply:
+        """Refused on a brick, outside the arena, and on the cell the robot is in."""
+        sim = self.sim
+        if sim is None:
+            return ControlReply(accepted=False, reason="real_hardware",
+                                detail="a real arena's cones are placed by hand")
+        cell = (int(msg.cell[0]), int(msg.cell[1]))
+        if not in_bounds(cell, self.motion.rows, self.motion.cols):
+            return ControlReply(accepted=False, reason="outside",
+                                detail=f"the arena is {self.motion.cols} x {self.motion.rows}")
+        c = self.motion.cell_m
+        if msg.present and (int(sim.state.x_m // c), int(sim.state.y_m // c)) == cell:
+            return ControlReply(accepted=False, reason="robot_there", detail="the robot is there")
+        if msg.present:
+            sim.cones.add(cell)
+        else:
+            sim.cones.discard(cell)
+        logger.info("a cone %s %s (by %s)", "put in" if msg.present else "taken out of", cell,
+                    msg.source or "?")
+        return ControlReply(accepted=True)
 
     def on_command(self, req: Request) -> None:
         try:

@@ -20,6 +20,9 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
                    help="video frames per simulated second (default 2)")
     p.add_argument("--video-fps", type=int, default=20, help="video playback rate (default 20)")
     p.add_argument("--cell-size-m", type=flags.positive, default=0.30)
+    p.add_argument("--control", action="store_true",
+                   help="the live page's controls: goals, cones in a simulated arena, teleop, "
+                        "stop (the secured mode's ACL still decides what this identity may do)")
     p.add_argument("--robots", type=flags.names, default=(), metavar="NAMES",
                    help="a fleet: its robots' names (their keys are under them), comma separated")
     p.set_defaults(func=viewer)
@@ -40,5 +43,6 @@ def viewer(args: argparse.Namespace) -> int:
     return run_role(lambda: ViewerRole(open_bus(SessionOptions.from_args(args)), Keys(),
                                        out, args.serve, args.serve_host, args.video_rate,
                                        args.video_fps, args.snapshots,
-                                       cell_size_m=args.cell_size_m, robots=args.robots),
+                                       cell_size_m=args.cell_size_m, robots=args.robots,
+                                       control=args.control),
                        "viewer")

@@ -37,9 +37,11 @@ from common.errors import MessageError
 from common.grid_replica import GridReplica
 from common.keys import VIEWER_READY, Keys
 from common.logs import RateLimitedWarning
-from common.messages import FleetStatus, NavStatus, Odom, SimTruth
+from common.rates import Latest
+from common.messages import FleetStatus, NavStatus, Odom, RobotStatus, SimTruth
+from services.viewer.controls import Controls
 from services.viewer.live_page import serve_live_page
-from services.viewer.render import ROBOT_COLOURS, RobotView, Scene, render
+from services.viewer.render import ROBOT_COLOURS, RobotView, Scene, cell_px, render
 
 logger = logging.getLogger(__name__)
 
@@ -49,8 +51,10 @@ class ViewerRole:
     def __init__(self, bus: Bus, keys: Keys, out: Path | None = None, serve_port: int | None = None,
                  serve_host: str = "127.0.0.1", video_rate: float = 2.0, video_fps: int = 20,
                  snapshots: bool = False, max_fps: float = 15.0,
-                 cell_size_m: float = 0.30, robots: tuple[str, ...] = ()) -> None:
+                 cell_size_m: float = 0.30, robots: tuple[str, ...] = (),
+                 control: bool = False, teleop: tuple[float, float] = (0.15, 1.5)) -> None:
         self.bus, self.keys = bus, keys
+        self.teleop = teleop  # the page's drive speeds: m/s, rad/s
         self.out = out
         self.video_rate, self.video_fps = video_rate, video_fps
         self.snapshots = snapshots
@@ -62,6 +66,7 @@ class ViewerRole:
         self.status: NavStatus | None = None
         self.odom: Odom | None = None
         self.truth: SimTruth | None = None
+        self._truths: dict[str, Latest] = {}  # each robot's newest truth, decoded when drawn
         # The robot's clock: sim/clock with the simulator, and the stamps of
         # odometry and truth (a real robot publishes no sim/clock).
         self.clock = FollowingClock()
@@ -85,9 +90,11 @@ class ViewerRole:
         self.fleet_truth: dict[str, SimTruth] = {}
         self.fleet_trail: dict[str, list[tuple[int, int]]] = {name: [] for name in robots}
         self.held: FleetStatus | None = None
+        self.robot_status: dict[str, RobotStatus] = {}  # each robot's nxt/status (link health)
         own = [keys.of(name) for name in robots] if robots else [keys]
         bus.subscribe(keys.map_grid, lambda _k, p: self.inbox.post("grid", p))
         for k, name in zip(own, robots or ("",)):
+            bus.subscribe(k.robot_status, lambda _k, p, n=name: self._keep_robot_status(n, p))
             for key, kind in ((k.nav_status, "status"), (k.odom, "odom"), (k.sim_truth, "truth")):
                 bus.subscribe(key, lambda _k, p, kind=f"{kind}:{name}": self.inbox.post(kind, p))
             follow_sim_clock(bus, k.sim_clock, self.clock,
@@ -100,6 +107,8 @@ class ViewerRole:
         # this, so the video and the live page start with the mission.
         self._ready: object | None = None
         self._last_fetch = -float("inf")
+        self.controls = Controls(bus, keys, robots, lambda: self.grid.model, self._truth_cells,
+                                 self._true_cones) if control else None
 
     # --- state ----------------------------------------------------------------------
 
@@ -128,8 +137,7 @@ class ViewerRole:
                 self.odom = Odom.decode(payload)
                 self.clock.advance(self.odom.t_s)
             elif kind == "truth":
-                self.truth = SimTruth.decode(payload)
-                self.clock.advance(self.truth.t_s)
+                self._truths.setdefault("", Latest(SimTruth.decode)).post(payload)
             self._dirty = True
         except (MessageError, ValueError) as exc:
             self.warn.warn(kind, "dropped a bad %s message: %s", kind, exc)
@@ -146,8 +154,7 @@ class ViewerRole:
             self.fleet_odom[name] = odom = Odom.decode(payload)
             self.clock.advance(odom.t_s)
         else:
-            self.fleet_truth[name] = truth = SimTruth.decode(payload)
-            self.clock.advance(truth.t_s)
+            self._truths.setdefault(name, Latest(SimTruth.decode)).post(payload)
 
     @property
     def finished(self) -> bool:
@@ -200,7 +207,20 @@ class ViewerRole:
 
     # --- frames ---------------------------------------------------------------------------
 
+    def _take_truths(self) -> None:
+        """The newest truths, decoded once a frame (not each one as it came)."""
+        for name, latest in list(self._truths.items()):
+            truth = latest.value
+            if truth is None:
+                continue
+            if name:
+                self.fleet_truth[name] = truth
+            else:
+                self.truth = truth
+            self.clock.advance(truth.t_s)
+
     def _render(self) -> np.ndarray:
+        self._take_truths()
         frame = render(self.scene())
         self.frames_rendered += 1
         ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 80])
@@ -236,7 +256,7 @@ class ViewerRole:
             if self.snapshots:
                 (self.out / "snapshots").mkdir(exist_ok=True)
         if self._serve is not None:
-            self.http = serve_live_page(self, *self._serve)
+            self.http = serve_live_page(self, *self._serve, controls=self.controls)
             logger.info("live page on http://%s:%d/", self._serve[0], self.http.server_address[1])
         self._token = self.bus.liveliness_token(self.keys.alive("viewer"))
         last_frame = 0.0
@@ -282,17 +302,52 @@ class ViewerRole:
                 self.http.server_close()
             self.bus.close()
 
-    def status_json(self) -> dict[str, Any]:
-        if self.robots:
-            return {"robots": {v.name: {"state": v.state, "moves": v.moves,
-                                        "held": [list(c) for c in v.held]}
-                               for v in self._fleet_views()}}
-        st = self.status
+    def _keep_robot_status(self, name: str, payload: bytes) -> None:
+        try:
+            self.robot_status[name] = RobotStatus.decode(payload)
+        except MessageError as exc:
+            self.warn.warn("rstatus", "dropped a bad nxt/status: %s", exc)
+
+    def _truth_cells(self) -> dict[str, tuple[int, int]]:
+        """Where each robot's body is, by the simulated world's truth."""
+        m = self.grid.model
+        c = m.cell_size_m if m is not None else self.cell_size_m
+        truths = self.fleet_truth if self.robots else ({"": self.truth} if self.truth else {})
+        return {n: (int(t.x_m // c), int(t.y_m // c)) for n, t in truths.items()}
+
+    def _true_cones(self) -> set[tuple[int, int]] | None:
+        """The simulated arena's cones; None without a simulator (a real arena)."""
+        truths = list(self.fleet_truth.values()) if self.robots else \
+            ([self.truth] if self.truth else [])
+        return {tuple(c) for c in truths[0].cones} if truths else None
+
+    def _robot_json(self, name: str, st: NavStatus | None) -> dict[str, Any]:
+        rs = self.robot_status.get(name)
+        link = rs.link if rs is not None else "-"
         if st is None:
             return {"t_s": 0.0, "cell": [], "moves": 0, "scans": 0, "replans": 0,
-                    "state": "waiting", "outcome": None}
+                    "state": "waiting", "outcome": None, "heading": "", "goal": [],
+                    "distance": -1, "link": link}
         return {"t_s": st.t_s, "cell": list(st.cell), "moves": st.moves, "scans": st.scans,
-                "replans": st.replans, "state": st.state, "outcome": st.outcome}
+                "replans": st.replans, "state": st.state, "outcome": st.outcome,
+                "heading": st.heading, "goal": list(st.goal), "distance": st.distance,
+                "link": link, "path": [list(c) for c in st.path]}
+
+    def status_json(self) -> dict[str, Any]:
+        if self.robots:
+            views = {v.name: v for v in self._fleet_views()}
+            return {"robots": {n: {**self._robot_json(n, self.fleet_status.get(n)),
+                                   "held": [list(c) for c in views[n].held]}
+                               for n in self.robots}}
+        return self._robot_json("", self.status)
+
+    def layout_json(self) -> dict[str, Any]:
+        """The grid's geometry in the frame, for the page's clicks."""
+        m = self.grid.model
+        rows, cols = (m.rows, m.cols) if m is not None else (1, 1)
+        return {"rows": rows, "cols": cols, "px": cell_px(rows, cols),
+                "robots": list(self.robots) or [""], "linear": self.teleop[0],
+                "angular": self.teleop[1]}
 
     def jpeg(self) -> bytes:
         with self._frame_lock:

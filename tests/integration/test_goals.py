@@ -12,9 +12,10 @@ from typing import Any
 
 from common.bus import SessionOptions, open_bus
 from common.keys import Keys
-from common.messages import NavGoal, NavGoalReply, NavStatus, SimTruth
+from common.messages import NavGoal, NavGoalReply
 from common.procs import gridnav_command, spawn, stop, wait_for
 from tests.support.ros_peer import RosPeer, goal_pose
+from tests.support.watch import Watch
 
 REPO = Path(__file__).resolve().parents[2]
 # 6 x 4, start (0, 0), goal (2, 0); (5, 3) is walled in by the cones at (4, 3) and (5, 2).
@@ -35,24 +36,6 @@ Ostacoli:
 DrawMap: 0
 TerzoPunto: 0
 """
-
-
-class Watch:
-    """The run's nav/status and truth, as a client of the bus sees them."""
-
-    def __init__(self, bus: Any, keys: Keys) -> None:
-        self.statuses: list[NavStatus] = []
-        self.truth: SimTruth | None = None
-        bus.subscribe(keys.nav_status, lambda _k, p: self.statuses.append(NavStatus.decode(p)))
-        bus.subscribe(keys.sim_truth, lambda _k, p: setattr(self, "truth", SimTruth.decode(p)))
-
-    def idle_at(self, cell: tuple[int, int]) -> bool:
-        return bool(self.statuses) and self.statuses[-1].state == "idle" and \
-            tuple(self.statuses[-1].cell) == cell
-
-    def true_cell(self, c: float = 0.30) -> tuple[int, int] | None:
-        t = self.truth
-        return None if t is None else (int(t.x_m // c), int(t.y_m // c))
 
 
 def _ask(bus: Any, keys: Keys, op: str = "go", to: tuple[int, int] | None = None) -> NavGoalReply:

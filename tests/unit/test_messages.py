@@ -10,7 +10,8 @@ import pytest
 
 from common.cells import Heading
 from common.errors import MessageError
-from common.messages import (SCHEMAS, Angle, CmdVel, FleetGoal, FleetGrant, FleetStatus, FleetStep,
+from common.messages import (SCHEMAS, Angle, CmdVel, ControlReply, FleetGoal, FleetGrant,
+                             FleetHold, SimCone, FleetStatus, FleetStep,
                              ForgetTick, GridDelta, GridState, JointStates, Light, NavError,
                              NavGoal, NavGoalReply, NavOp, NavReply, NavRequest, NavStatus,
                              Observation, Odom,
@@ -45,6 +46,9 @@ SAMPLES = [
     FleetStep(robot="ada", cell=(0, 1)),
     FleetGrant(cell=(1, 1)),
     FleetGoal(robot="ada", to=(2, 0), source="page"),
+    FleetHold(hold=True, source="page"),
+    SimCone(cell=(3, 1), present=True, source="page"),
+    ControlReply(accepted=False, reason="robot_there", detail="the robot is there"),
     FleetStatus(held={"ada": ((0, 0), (1, 0)), "bob": ((3, 1),)}, gone=("cy",)),
 ]
 
