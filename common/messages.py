@@ -518,9 +518,10 @@ class NavReply(Message):
 @message("gridnav.NavGoal")
 class NavGoal(Message):
     """A request to the navigation role: ``go`` to cell ``to`` (a new goal, replacing the
-    current one), or ``cancel`` the current goal (the robot stops where it is and waits)."""
+    current one), ``cancel`` the current goal (the robot stops where it is and waits), or
+    ``check`` (nothing changes; the answer says the asker may set goals)."""
 
-    op: str = "go"                   # go, cancel
+    op: str = "go"                   # go, cancel, check
     to: CellT | None = None
     source: str = ""                 # who asked (bridge, teleop, page): for the log
 

@@ -212,6 +212,9 @@ class NavigationRole:
             self._refuse(req, "bad_request", str(exc))
             return
         nav = self.navigator
+        if goal.op == "check":  # may this asker set goals? (the router's ACL let it ask)
+            self._answer_goal(req, NavGoalReply(accepted=True, goal=nav.goal, reason="check"))
+            return
         if goal.op == "cancel" and self.fleet:
             self._refuse(req, "fleet", "a robot of a fleet holds cells the others wait for: "
                                        "give it a goal where it is instead")

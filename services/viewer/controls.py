@@ -14,8 +14,9 @@ checked here, on the server, before anything moves.
 Refused with a reason, nothing sent: a robot that is not in the run, a cell outside the map,
 a twist beyond the teleop limits or not finite, a body that is not JSON of the right shape,
 and more requests than ``RATE_PER_S`` (a flood of clicks; teleop has its own, higher, rate).
-In the secured mode the router's ACL decides the rest: with a viewer's credentials the
-requests get no answer, and the page says so.
+In the secured mode the router's ACL decides the rest: the page asks the navigation role
+(``nav/goal`` ``check``) whether it answers this page's identity, and is read-only while it
+does not (a viewer's credentials; no navigation role up).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from common.messages import (MAX_ANGULAR_RADPS, MAX_LINEAR_MPS, CmdVel, ControlR
 logger = logging.getLogger(__name__)
 
 RATE_PER_S = 10.0        # goals, cones, stops: a click every 0.1 s on average
+CHECK_EVERY_S = 2.0      # how often the page asks again whether it may command
 TELEOP_RATE_PER_S = 60.0  # a held key repeats ~30 times a second
 QUERY_S = 5.0
 
@@ -75,6 +77,22 @@ class Controls:
         self.grid, self.truth_cells, self.true_cones = grid, truth_cells, true_cones
         self.warn = RateLimitedWarning(logger)
         self._buckets = {"teleop": _Bucket(TELEOP_RATE_PER_S), "other": _Bucket(RATE_PER_S)}
+        self._may: tuple[float, bool] = (-float("inf"), False)
+        self._may_lock = threading.Lock()
+
+    def may_command(self) -> bool:
+        """Does the navigation role answer this page (asked at most every ``CHECK_EVERY_S``)?
+        In the secured mode a viewer identity's queries never reach it (the ACL), and then
+        the page is read-only; so it is while no navigation role is up."""
+        with self._may_lock:
+            t, may = self._may
+            if time.monotonic() - t < CHECK_EVERY_S:
+                return may
+            target = self.keys.of(self.robots[0]) if self.robots else self.keys
+            may = bool(self.bus.get(target.nav_goal, timeout_s=1.0,
+                                    payload=NavGoal(op="check", source="page").encode()))
+            self._may = (time.monotonic(), may)
+            return may
 
     # --- the door -------------------------------------------------------------------
 

@@ -33,6 +33,8 @@ class FrameSource(Protocol):
 class ControlDoor(Protocol):
     def handle(self, action: str, body: Any) -> dict[str, Any]: ...
 
+    def may_command(self) -> bool: ...
+
 
 MAX_BODY = 4096  # bytes of a control request: a click is ~40
 
@@ -105,9 +107,11 @@ const KEYS = {ArrowUp: [1, 0], w: [1, 0], ArrowDown: [-1, 0], s: [-1, 0], ArrowL
               a: [0, 1], ArrowRight: [0, -1], d: [0, -1], ' ': [0, 0]};
 function drive(f, t) { return post('teleop', {robot: selected, v: f * layout.linear,
                                               w: t * layout.angular}); }
-fetch('/layout').then(r => r.json()).then(l => {
-  layout = l; selected = l.robots[0];
-  if (!l.control) return;
+// Read-only until the server may command (--control, an identity the navigation role
+// answers): asked again every 2 s.
+function setup() { fetch('/layout').then(r => r.json()).then(l => {
+  layout = l; if (selected === '') selected = l.robots[0];
+  if (!l.control) { setTimeout(setup, 2000); return; }
   $('controls').hidden = false; $('go').hidden = l.robots[0] === '';
   $('map').addEventListener('click', ev => {
     const c = cell(ev); if (!c) return;
@@ -139,8 +143,8 @@ fetch('/layout').then(r => r.json()).then(l => {
   }
   $('stop').addEventListener('click', () => post('stop'));
   $('go').addEventListener('click', () => post('go'));
-});
-frame(); status(); setInterval(status, 250);
+}).catch(() => setTimeout(setup, 2000)); }
+setup(); frame(); status(); setInterval(status, 250);
 </script></body></html>
 """
 
@@ -171,8 +175,9 @@ def serve_live_page(viewer: FrameSource, host: str, port: int,
             elif path == "/status":
                 self._send(json.dumps(viewer.status_json()).encode(), "application/json")
             elif path == "/layout":
-                self._send(json.dumps({**viewer.layout_json(), "control": controls is not None})
-                           .encode(), "application/json")
+                may = controls is not None and controls.may_command()
+                self._send(json.dumps({**viewer.layout_json(), "control": may}).encode(),
+                           "application/json")
             elif path == "/stream":
                 self.send_response(200)
                 self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
@@ -194,10 +199,11 @@ def serve_live_page(viewer: FrameSource, host: str, port: int,
             if not path.startswith("/api/"):
                 self.send_error(404)
                 return
-            if controls is None:
+            if controls is None or not controls.may_command():
                 self._json(403, {"accepted": False, "reason": "read_only",
                                  "detail": "this page is read-only: start the viewer with "
-                                           "--control (and credentials allowed to command)"})
+                                           "--control and credentials allowed to command "
+                                           "(and a navigation role up)"})
                 return
             try:
                 length = int(self.headers.get("Content-Length", "0"))

@@ -9,11 +9,14 @@ teleop user can steer it.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import shutil
 import stat
 import subprocess
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 import msgpack
@@ -31,6 +34,23 @@ REPO = Path(__file__).resolve().parents[2]
 
 def _session(conf: Path):
     return open_bus(SessionOptions(mode="client", config_file=str(conf), connect_timeout_s=5))
+
+
+def _layout(url: str) -> dict | None:
+    try:
+        with urllib.request.urlopen(url + "/layout", timeout=5) as r:
+            return json.loads(r.read())
+    except OSError:
+        return None
+
+
+def _post_code(url: str, body: dict) -> int:
+    req = urllib.request.Request(url, data=json.dumps(body).encode(), method="POST")
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
 
 
 def _secrets(creds: Path, auth: str) -> list[str]:
@@ -171,6 +191,20 @@ def test_only_authorised_sessions_move_the_robot(ns: str, tmp_path: Path, auth: 
         for _ in range(10):
             ros2.put(keys.cmd_vel, CmdVel(linear_mps=0.1, angular_radps=0.0).encode())
         wait_for(lambda: pose()[0] > before[0] + 0.01, 10, what="the bridge to move the robot")
+        # 6. The operator's page commands only with an identity allowed to: a viewer's is
+        # read-only even with --control, a teleop user's is not.
+        for user, may in (("viewer", False), ("teleop", True)):
+            port = free_port()
+            page = spawn(gridnav_command("viewer", "--serve", str(port), "--control", "--ns", ns,
+                                         "--zenoh-config", str(creds / f"{user}.json5")),
+                         tmp_path / f"page-{user}.log")
+            procs.append(page)
+            url = f"http://127.0.0.1:{port}"
+            wait_for(lambda: _layout(url) is not None, 30, 0.2, what=f"the {user}'s page")
+            assert _layout(url)["control"] is may, user
+            code = _post_code(url + "/api/goal", {"robot": "", "x": 0, "y": 0})
+            assert (code != 403) is may, (user, code)
+            stop(page)
         served.undeclare()
         served_map.undeclare()
         served_fleet.undeclare()
