@@ -5,6 +5,9 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
+# The suite runs in two workers, a test file each at a time (a file's tests share their
+# fixtures and, for the network namespaces, their addresses): about half the time of one.
+TEST_WORKERS ?= 2
 
 .PHONY: demo test bench check clean .sysdeps
 
@@ -41,7 +44,7 @@ demo: $(VENV)/.runtime
 	@echo "outputs: out/demo/map.png (the map drawn), out/demo/run.mp4 (the video), out/demo/report.json (the run), out/demo/logs/ (each role's log)"
 
 test: $(VENV)/.test .sysdeps
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(VENV)/.runtime
 	$(PY) bench/planner.py
