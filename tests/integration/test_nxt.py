@@ -323,6 +323,9 @@ def test_robot_role_over_nxt_reconnects(router: str, ns: str, tmp_path: Path) ->
         moving.join(20)
         assert replies and not replies[0].ok and replies[0].error is NavError.FAULT
         assert "brick" in (replies[0].detail or "")
+        # The link reported down first: a status from before the loss, still the newest one
+        # here, must not pass for the reconnect below.
+        wait_for(lambda: _latest(status, "link") != "connected", 20, what="the link down")
         vb2 = spawn(vb_cmd, tmp_path / "vb2.log")
         wait_for(lambda: _latest(status, "link") == "connected", 30, what="the reconnect")
         again = cmd(op="scan", directions=["N"], settle_s=0.5, window_s=0.3)
