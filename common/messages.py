@@ -600,12 +600,14 @@ class ControlReply(Message):
     detail: str | None = None
 
 
-def control_reply(payload: bytes, cls: type[M], act: typing.Callable[[M], ControlReply]) -> bytes:
-    """``act`` on the request decoded from ``payload``; a bad one refused (``bad_request``)."""
+def control_reply(payload: bytes, cls: type[M], act: typing.Callable[[M], Message],
+                  refusal: type[ControlReply] | type[NavGoalReply] = ControlReply) -> bytes:
+    """``act`` on the request decoded from ``payload``; a bad one refused (a ``refusal``
+    with reason ``bad_request``)."""
     try:
         msg = cls.decode(payload)
     except MessageError as exc:
-        return ControlReply(accepted=False, reason="bad_request", detail=str(exc)).encode()
+        return refusal(accepted=False, reason="bad_request", detail=str(exc)).encode()
     return act(msg).encode()
 
 

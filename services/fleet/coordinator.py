@@ -272,14 +272,7 @@ class FleetCoordinator:
             req.finish()
 
     def on_goal_query(self, req: Request) -> None:
-        try:
-            try:
-                reply = self.set_goal(FleetGoal.decode(req.payload or b""))
-            except MessageError as exc:
-                reply = NavGoalReply(accepted=False, reason="bad_request", detail=str(exc))
-            req.reply(reply.encode())
-        finally:
-            req.finish()
+        answer(req, lambda p: control_reply(p, FleetGoal, self.set_goal, NavGoalReply))
 
     def on_hold_query(self, req: Request) -> None:
         answer(req, lambda p: control_reply(p, FleetHold, self.set_hold))

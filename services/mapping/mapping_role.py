@@ -145,7 +145,6 @@ class MappingRole:
             self.model.set_goal((int(goal.to[0]), int(goal.to[1])))
             logger.info("new goal %s (from %s)", self.model.goal, goal.source or "?")
             state = self.model.to_state().encode()
-            self._last_delta = b""
             self._save()
             self.bus.put(self.keys.map_grid, state, lossless=True)
             req.reply(state)

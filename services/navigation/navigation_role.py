@@ -263,11 +263,15 @@ class NavigationRole:
         except (IndexError, MessageError) as exc:
             self._refuse(req, "busy", f"the mapping role did not take the goal ({exc})", cell)
             return
-        nav.set_goal(cell)
-        self._last_goal = time.monotonic()
-        logger.info("new goal %s (from %s)", cell, goal.source or "?")
-        self._wake.set()
+        self._take_goal(cell, goal.source)
         self._answer_goal(req, NavGoalReply(accepted=True, goal=cell))
+
+    def _take_goal(self, cell: tuple[int, int], source: str) -> None:
+        """The goal accepted (the map's field, or the fleet's plan, points to it now)."""
+        self.navigator.set_goal(cell)
+        self._last_goal = time.monotonic()
+        logger.info("new goal %s (from %s)", cell, source or "?")
+        self._wake.set()
 
     def _fleet_goal(self, req: Request, cell: tuple[int, int], source: str) -> None:
         """A fleet's robot: the coordinator plans the fleet again with the new goal, or says
@@ -280,10 +284,7 @@ class NavigationRole:
             self._refuse(req, "busy", f"the fleet's coordinator did not answer ({exc})", cell)
             return
         if reply.accepted:
-            self.navigator.set_goal(cell)
-            self._last_goal = time.monotonic()
-            logger.info("new goal %s (from %s), the fleet planned again", cell, source or "?")
-            self._wake.set()
+            self._take_goal(cell, source)
         else:
             self.warn.warn(f"goal_{reply.reason}", "the coordinator refused goal %s: %s (%s)",
                            cell, reply.reason, reply.detail)

@@ -170,10 +170,6 @@ class Navigator:
         """Give up the current goal; the caller stops the robot's running command."""
         self._cancel = True
 
-    @property
-    def cancelled(self) -> bool:
-        return self._cancel
-
     # --- helpers -----------------------------------------------------------------
 
     @property

@@ -40,15 +40,15 @@ import time
 from collections import OrderedDict
 from typing import Any
 
-from common.cells import in_bounds
 from common.bus import Bus, Inbox, Request, answer
+from common.cells import in_bounds
 from common.errors import MessageError
 from common.keys import Keys
 from common.logs import RateLimitedWarning
 from common.rates import Throttle, TruthPacer
 from common.messages import (MAX_ANGULAR_RADPS, MAX_LINEAR_MPS, Angle, CmdVel, ControlReply,
-                             SimCone, control_reply, JointStates, Light, NavError, NavOp, NavReply,
-                             NavRequest, Odom, RobotStatus, SimClock, Sonar)
+                             JointStates, Light, NavError, NavOp, NavReply, NavRequest, Odom,
+                             RobotStatus, SimCone, SimClock, Sonar, control_reply)
 from common.simworld import Simulator
 from services.robot.dispatch import primitive_for, refusal, reply_to
 from services.robot.drive import DriveLoop

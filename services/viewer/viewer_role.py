@@ -335,9 +335,9 @@ class ViewerRole:
 
     def status_json(self) -> dict[str, Any]:
         if self.robots:
-            views = {v.name: v for v in self._fleet_views()}
+            held = self.held.held if self.held is not None else {}
             return {"robots": {n: {**self._robot_json(n, self.fleet_status.get(n)),
-                                   "held": [list(c) for c in views[n].held]}
+                                   "held": [list(c) for c in held.get(n, ())]}
                                for n in self.robots}}
         return self._robot_json("", self.status)
 
