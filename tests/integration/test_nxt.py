@@ -23,7 +23,7 @@ from common.bus import Inbox, SessionOptions, open_bus
 from common.cells import Heading
 from common.keys import Keys
 from common.mapfile import MapSpec, load_map, parse_map
-from common.messages import NavError, NavReply, RobotStatus
+from common.messages import NavError, NavReply, Odom, RobotStatus
 from common.procs import free_port, gridnav_command, spawn, stop, wait_for
 from common.robot_config import RobotConfig, load_robot_config
 from common.simworld import SimParams, Simulator
@@ -316,9 +316,16 @@ def test_robot_role_over_nxt_reconnects(router: str, ns: str, tmp_path: Path) ->
         scan = cmd(op="scan", directions=["N"], settle_s=0.5, window_s=0.3)
         assert scan.ok and letters(scan.blocked) == {"N": True}
         replies: list[NavReply] = []
+        yaws: list[float] = []
+        bus.subscribe(keys.odom, lambda _k, p: yaws.append(Odom.decode(p).yaw_rad))
+        wait_for(lambda: bool(yaws), 20, what="odometry")
+        yaw0 = yaws[-1]
         moving = threading.Thread(target=lambda: replies.append(cmd(op="rotate", heading="S")))
         moving.start()
-        wait_for(lambda: _latest(status) == "busy", 20, what="the rotation to start")
+        # Killed as soon as the body turns (odometry, 20 Hz; the status comes at 2 Hz): the
+        # restarted brick's world faces north again, and the robot's belief is off by what
+        # it turned, so the later scan north must find the cone within its beam.
+        wait_for(lambda: abs(yaws[-1] - yaw0) > 0.02, 20, what="the rotation to start")
         os.kill(vb.pid, 9)  # the brick dies mid-move
         moving.join(20)
         assert replies and not replies[0].ok and replies[0].error is NavError.FAULT
