@@ -73,8 +73,12 @@ class _Node:
     parent: "_Node | None"
     priorities: np.ndarray
     order: "list[int] | np.ndarray"  # an array for the compiled step kernel
+    focus: list[int] = field(default_factory=list)  # the agents constraints fix, in order
     tree: deque = field(default_factory=lambda: deque([_Constraint()]))
     arr: np.ndarray | None = None     # the configuration as an array, for the compiled kernel
+    row: "list[int] | np.ndarray | None" = None  # each agent's distance field (see _rows)
+    g: int = 0                        # the cost of the cheapest way known from the start
+    nexts: list = field(default_factory=list)  # the configurations reached from this one
 
 
 @dataclass(frozen=True)
@@ -257,7 +261,10 @@ class GridMapf:
 
     def plan(self, starts: list[Cell], goals: list[Cell], time_limit_s: float = 10.0,
              max_nodes: int = 200_000) -> Plan:
-        """A plan from ``starts`` to ``goals`` (distinct free cells); :class:`NoPlan` if none."""
+        """A plan from ``starts`` to ``goals`` (distinct free cells); :class:`NoPlan` if none.
+
+        The first plan found, along the cheapest way the search knows to it (LaCAM*'s
+        rewiring: a configuration reached again more cheaply takes the cheaper way)."""
         t0 = time.perf_counter()
         n = len(starts)
         if len(goals) != n or len(set(starts)) != n or len(set(goals)) != n:
@@ -270,8 +277,8 @@ class GridMapf:
         for i, s in enumerate(starts):
             if self._dist[i][self.index(s)] >= size:
                 raise NoPlanExists(f"agent {i}'s goal {goals[i]} cannot be reached from {s}")
-        self._kernel_args(n)
         self._goal = [self.index(g) for g in goals]
+        self._kernel_args(n)
         start = tuple(self.index(s) for s in starts)
         goal = tuple(self._goal)
         # Ties in the first priorities: the agent with further to go first.
@@ -293,7 +300,7 @@ class GridMapf:
             low = node.tree.popleft()
             depth = len(low.who)
             if depth < n:
-                agent = node.order[depth]
+                agent = node.focus[depth]
                 here = node.config[agent]
                 options = [here] + self.neighbours[here]
                 self._rng.shuffle(options)
@@ -303,9 +310,13 @@ class GridMapf:
                 continue
             seen = explored.get(nxt)
             if seen is not None:
+                node.nexts.append(seen)
+                self._rewire(node, seen)
                 stack.append(seen)  # round again: search on from there, with its constraints
                 continue
             child = self._node(nxt, node)
+            child.g = node.g + self._cost(node, child)
+            node.nexts.append(child)
             explored[nxt] = child
             stack.append(child)
         raise NoPlanExists("no plan exists: every configuration reachable was tried")
@@ -324,8 +335,96 @@ class GridMapf:
             p = parent.priorities
             priorities = np.where(arr != self._goal_arr, p + 1.0, p - np.floor(p))
         order = np.argsort(-priorities, kind="stable")
+        # The constraints fix agents near the first in order first (the one longest off its
+        # goal): a knot of agents holds it up, and PIBT's own order reaches those agents (at
+        # their goals, so last) only after every combination of the others' moves.
+        top = int(order[0])
+        xs, ys = arr % self.cols, arr // self.cols
+        near = np.abs(xs - xs[top]) + np.abs(ys - ys[top])
+        focus = np.lexsort((-priorities, near)).tolist()
+        row = self._rows(config)
         return _Node(config, parent, priorities, order if self._jit else order.tolist(),
-                     arr=arr if self._jit else None)
+                     focus=focus, arr=arr if self._jit else None,
+                     row=np.asarray(row, dtype=np.int64) if self._jit else row)
+
+    def _rows(self, config: tuple[int, ...]) -> list[int]:
+        """Each agent's distance field in ``config``: its goal's, but one that keeps it out
+        of its dead end while an agent whose goal lies deeper in is not yet there."""
+        row = list(range(len(config)))
+        for agent, deeper, field_row in self._holds:
+            if any(config[a] != self._goal[a] for a in deeper):
+                row[agent] = field_row
+        return row
+
+    def _dead_end_holds(self, n: int) -> tuple[list[tuple[int, tuple[int, ...], int]],
+                                               list[list[int]]]:
+        """Goals one behind another in a dead end: the agent whose goal is deeper in must get
+        there first (once an agent stands at the mouth, nothing passes it; PIBT would shuttle
+        the two in and out for ever). Per such agent: the agents that go first, and the row of
+        the field it heads by meanwhile (to the cells just outside the dead end); the fields."""
+        goal_of = {v: i for i, v in enumerate(self._goal)}
+        holds: list[tuple[int, tuple[int, ...], int]] = []
+        fields: list[list[int]] = []
+        for end, around in enumerate(self.neighbours):
+            if len(around) != 1:
+                continue
+            # The dead end's cells, deepest first, up to the first fork.
+            chain, came, v = [end], end, around[0]
+            while len(self.neighbours[v]) == 2 and v != end:
+                chain.append(v)
+                came, v = v, next(u for u in self.neighbours[v] if u != came)
+            if len(self.neighbours[v]) < 3:
+                continue  # a corridor with two dead ends: the whole part of the grid
+            waiting = [goal_of[c] for c in chain if c in goal_of]
+            if len(waiting) < 2:
+                continue
+            outside = [u for u in self.neighbours[v] if u != came]
+            field_row = n + len(fields)
+            fields.append(self._field_to(outside))
+            for k in range(1, len(waiting)):
+                holds.append((waiting[k], tuple(waiting[:k]), field_row))
+        return holds, fields
+
+    def _field_to(self, targets: list[int]) -> list[int]:
+        """Steps from every free cell to the nearest of ``targets`` (unreachable: the size)."""
+        size = self.rows * self.cols
+        out = [size] * size
+        queue = deque(targets)
+        for t in targets:
+            out[t] = 0
+        while queue:
+            v = queue.popleft()
+            for u in self.neighbours[v]:
+                if out[u] == size:
+                    out[u] = out[v] + 1
+                    queue.append(u)
+        return out
+
+    def _cost(self, a: _Node, b: _Node) -> int:
+        """A step's cost: the agents not at their goals before and after it (what the sum
+        of costs counts)."""
+        if self._jit:
+            return int(np.count_nonzero((a.arr != self._goal_arr) | (b.arr != self._goal_arr)))
+        goal = self._goal
+        return sum(1 for i, (u, v) in enumerate(zip(a.config, b.config))
+                   if u != goal[i] or v != goal[i])
+
+    def _rewire(self, node: _Node, seen: _Node) -> None:
+        """LaCAM*'s rewiring: reached again more cheaply through ``node``, ``seen`` and what
+        was reached from it take the cheaper way (so the plan backtracked is the cheapest
+        the search knows)."""
+        cost = node.g + self._cost(node, seen)
+        if cost >= seen.g:
+            return
+        seen.g, seen.parent = cost, node
+        queue = [seen]
+        while queue:
+            at = queue.pop()
+            for nxt in at.nexts:
+                cost = at.g + self._cost(at, nxt)
+                if cost < nxt.g:
+                    nxt.g, nxt.parent = cost, at
+                    queue.append(nxt)
 
     def _backtrack(self, node: _Node) -> list[list[Cell]]:
         configs = []
@@ -343,6 +442,9 @@ class GridMapf:
         size = self.rows * self.cols
         jit = self.backend == "jit" or (self.backend == "auto" and n >= JIT_MIN_AGENTS)
         flat = self._fields_of[2]  # the goals' fields, as _fields computed them for this plan
+        self._holds, extra = self._dead_end_holds(n)
+        if extra:
+            flat = np.concatenate([flat, np.asarray(extra, dtype=np.int64).ravel()])
         self._np_rng = np.random.default_rng(self._rng.getrandbits(64))
         if jit:
             self._kernel = jit_step()
@@ -373,7 +475,7 @@ class GridMapf:
         else:
             config, order, who, where, tie = node.config, node.order, low.who, low.where, \
                 tie.tolist()
-        ok = self._kernel(config, order, who, where, len(low.who), nbr, ncount, dist, tie,
+        ok = self._kernel(config, order, who, where, len(low.who), nbr, ncount, dist, node.row, tie,
                           occ_from, occ_to, to, state, opts, keys, size)
         if not ok:
             return None

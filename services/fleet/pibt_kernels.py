@@ -7,8 +7,9 @@ plain Python costs milliseconds. The same code either way, so a plan is the
 same on both.
 
 The arrays: cells are flat indices ``y * cols + x``; ``nbr[4 v + k]`` for
-``k < ncount[v]`` are the free neighbours of ``v``; ``dist[i * size + v]``
-is agent ``i``'s distance from ``v`` to its goal; ``tie[v]`` is this step's
+``k < ncount[v]`` are the free neighbours of ``v``; ``dist[row[i] * size + v]``
+is agent ``i``'s distance from ``v`` to where it heads (``row[i]``: its goal's field, or a
+field that keeps it out of a dead end until the agents whose goals lie deeper are in); ``tie[v]`` is this step's
 draw for cell ``v`` (the tie-break between cells equally near);
 ``occ_from[v]`` / ``occ_to[v]`` are the agent in ``v`` before / after the
 step (-1: none), all -1 between steps; ``to[i]`` is where agent ``i`` goes;
@@ -23,36 +24,84 @@ from typing import Callable
 NONE = -1
 
 
-def _k_branches(v, came_from, nbr, ncount, size):
-    """Does the way on from ``v`` (away from ``came_from``) reach a fork before a dead end?"""
+def _k_way_on(v, came_from, nbr, ncount, dist, row, occ_from, size):
+    """The one cell to go on to from ``v``, coming from ``came_from``, in a corridor: -2
+    where ``v`` forks (two ways or more), -1 at a dead end. A dead-end neighbour whose agent
+    sits at its goal there is no way (it never has to move)."""
+    ways = 0
+    ahead = NONE
+    for k in range(ncount[v]):
+        u = nbr[4 * v + k]
+        if u == came_from:
+            continue
+        j = occ_from[u]
+        if ncount[u] == 1 and j != NONE and dist[row[j] * size + u] == 0:
+            continue
+        ways += 1
+        ahead = u
+    if ways >= 2:
+        return -2
+    return ahead
+
+
+def _k_swap_needed(pusher, puller, v_pusher, v_puller, nbr, ncount, dist, row, occ_from, size):
+    """Must ``pusher`` (in ``v_pusher``) and ``puller`` (in ``v_puller``, the cell the
+    pusher heads for) pass each other? Walk the corridor on from ``v_puller`` the way the
+    pusher goes, as long as it comes nearer its goal: where it forks, pushing works (the
+    puller steps aside there). Where the walk ends, the two must pass if the puller wants
+    to be further back than where the pusher stands and the pusher further on."""
     for _ in range(size):
-        count = 0
-        ahead = NONE
-        for k in range(ncount[v]):
-            u = nbr[4 * v + k]
-            if u != came_from:
-                count += 1
-                ahead = u
-        if count != 1:
-            return count > 1
-        came_from = v
-        v = ahead
-    return False  # round a loop of corridor: as good as no fork
+        if dist[row[pusher] * size + v_puller] >= dist[row[pusher] * size + v_pusher]:
+            break
+        ahead = _k_way_on(v_puller, v_pusher, nbr, ncount, dist, row, occ_from, size)
+        if ahead == -2:
+            return False
+        if ahead == NONE:
+            break
+        v_pusher = v_puller
+        v_puller = ahead
+    return dist[row[puller] * size + v_pusher] < dist[row[puller] * size + v_puller] and \
+        (dist[row[pusher] * size + v_pusher] == 0 or
+         dist[row[pusher] * size + v_puller] < dist[row[pusher] * size + v_pusher])
 
 
-def _k_swap_partner(i, best, config, nbr, ncount, dist, occ_from, to, size):
-    """The agent on ``i``'s best cell if the two must pass each other in a corridor (it wants
-    ``i``'s cell, and behind it the corridor ends) and can (behind ``i`` it branches)."""
-    j = occ_from[best]
-    if j == NONE or j == i or to[j] != NONE:
-        return NONE
+def _k_swap_room(v_pusher, v_puller, nbr, ncount, dist, row, occ_from, size):
+    """Is there a fork behind ``v_puller`` (going away from ``v_pusher``) where two agents
+    can pass?"""
+    start = v_pusher
+    for _ in range(size):
+        if v_puller == start:
+            return False  # round a loop
+        ahead = _k_way_on(v_puller, v_pusher, nbr, ncount, dist, row, occ_from, size)
+        if ahead == -2:
+            return True
+        if ahead == NONE:
+            return False
+        v_pusher = v_puller
+        v_puller = ahead
+    return False
+
+
+def _k_swap_partner(i, best, config, nbr, ncount, dist, row, occ_from, to, size):
+    """The agent ``i`` should pull along instead of pushing (LaCAM3's swap): the one on its
+    best cell when the two must pass each other in a corridor and, behind ``i``, the
+    corridor forks; or a neighbour that would have to pass ``i`` further on (clearing the
+    way first). NONE if there is none."""
     here = config[i]
-    if dist[j * size + here] >= dist[j * size + best]:
-        return NONE  # j does not need i's cell
-    if _k_branches(best, here, nbr, ncount, size) or \
-            not _k_branches(here, best, nbr, ncount, size):
-        return NONE
-    return j
+    j = occ_from[best]
+    if j != NONE and j != i and to[j] == NONE and \
+            _k_swap_needed(i, j, here, best, nbr, ncount, dist, row, occ_from, size) and \
+            _k_swap_room(best, here, nbr, ncount, dist, row, occ_from, size):
+        return j
+    if best != here:
+        for k in range(ncount[here]):
+            u = nbr[4 * here + k]
+            j = occ_from[u]
+            if j != NONE and u != best and to[j] == NONE and \
+                    _k_swap_needed(j, i, here, best, nbr, ncount, dist, row, occ_from, size) and \
+                    _k_swap_room(best, here, nbr, ncount, dist, row, occ_from, size):
+                return j
+    return NONE
 
 
 def _k_closes_cycle(i, j, config, to, occ_from):
@@ -90,7 +139,7 @@ def _k_rotates(config, to, occ_from, state):
     return False
 
 
-def _k_pibt(i, pusher, config, nbr, ncount, dist, tie, occ_from, occ_to, to, size, opts, keys,
+def _k_pibt(i, pusher, config, nbr, ncount, dist, row, tie, occ_from, occ_to, to, size, opts, keys,
             depth):
     """PIBT's call for agent ``i`` (``pusher`` wants its cell); False if it must stay.
     ``opts`` and ``keys`` hold five places per ``depth`` of the calls (no allocation)."""
@@ -101,7 +150,7 @@ def _k_pibt(i, pusher, config, nbr, ncount, dist, tie, occ_from, occ_to, to, siz
         v = here if k == m - 1 else nbr[4 * here + k]
         # Nearer the goal first; among equals a cell nobody stands on (no one to push), then
         # this step's draw.
-        key = 4.0 * dist[i * size + v] + (2.0 if occ_from[v] != NONE else 0.0) + tie[v]
+        key = 4.0 * dist[row[i] * size + v] + (2.0 if occ_from[v] != NONE else 0.0) + tie[v]
         b = at + k - 1
         while b >= at and keys[b] > key:  # insertion sort: five at most
             keys[b + 1] = keys[b]
@@ -112,7 +161,7 @@ def _k_pibt(i, pusher, config, nbr, ncount, dist, tie, occ_from, occ_to, to, siz
     # Head to head in a corridor with an agent that must get past: pushing it back only
     # shuttles the two; going back first, and pulling it along to where the corridor
     # branches, lets them pass (LaCAM2's swap).
-    puller = _k_swap_partner(i, opts[at], config, nbr, ncount, dist, occ_from, to, size)
+    puller = _k_swap_partner(i, opts[at], config, nbr, ncount, dist, row, occ_from, to, size)
     for r in range(m):
         v = opts[at + m - 1 - r] if puller != NONE else opts[at + r]
         if occ_to[v] != NONE:
@@ -125,7 +174,7 @@ def _k_pibt(i, pusher, config, nbr, ncount, dist, tie, occ_from, occ_to, to, siz
         to[i] = v
         occ_to[v] = i
         if j != NONE and j != i and to[j] == NONE and \
-                not _k_pibt(j, i, config, nbr, ncount, dist, tie, occ_from, occ_to, to, size,
+                not _k_pibt(j, i, config, nbr, ncount, dist, row, tie, occ_from, occ_to, to, size,
                             opts, keys, depth + 1):
             continue  # j stays where it is, in v (it took v over): try the next cell
         if puller != NONE and v != here and to[puller] == NONE and occ_to[here] == NONE:
@@ -140,7 +189,7 @@ def _k_pibt(i, pusher, config, nbr, ncount, dist, tie, occ_from, occ_to, to, siz
     return False
 
 
-def _k_step(config, order, who, where, constraints, nbr, ncount, dist, tie, occ_from, occ_to,
+def _k_step(config, order, who, where, constraints, nbr, ncount, dist, row, tie, occ_from, occ_to,
             to, state, opts, keys, size):
     """One PIBT step from ``config`` with the first ``constraints`` of (``who``, ``where``)
     fixed; 1 with ``to`` filled, 0 if no step fits them (nothing else changed)."""
@@ -166,7 +215,7 @@ def _k_step(config, order, who, where, constraints, nbr, ncount, dist, tie, occ_
         for k in range(n):
             i = order[k]
             if to[i] == NONE:
-                _k_pibt(i, NONE, config, nbr, ncount, dist, tie, occ_from, occ_to, to, size,
+                _k_pibt(i, NONE, config, nbr, ncount, dist, row, tie, occ_from, occ_to, to, size,
                         opts, keys, 0)
         for i in range(n):
             if occ_to[to[i]] != i:
@@ -183,7 +232,8 @@ def _k_step(config, order, who, where, constraints, nbr, ncount, dist, tie, occ_
 
 
 _PY_KERNELS: dict[str, Callable] = {
-    "branches": _k_branches, "swap_partner": _k_swap_partner, "closes_cycle": _k_closes_cycle,
+    "way_on": _k_way_on, "swap_needed": _k_swap_needed, "swap_room": _k_swap_room,
+    "swap_partner": _k_swap_partner, "closes_cycle": _k_closes_cycle,
     "rotates": _k_rotates, "pibt": _k_pibt, "step": _k_step,
 }
 _jit_step: Callable | None = None

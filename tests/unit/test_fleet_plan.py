@@ -112,6 +112,36 @@ def test_robots_never_rotate() -> None:
     _check(plan, square, square[1:] + square[:1])
 
 
+def test_goals_in_a_dead_end_fill_from_the_deepest() -> None:
+    """Two goals one behind the other in a dead end, the agent of the outer one starting
+    on the inner one: it must leave and let the other in first (once at the mouth, nothing
+    passes it), so its goal field keeps it outside until the other is in."""
+    blocked = _grid("""
+        .......
+        .......
+        ###.###
+        ###.###
+    """)
+    inner, outer = (3, 0), (3, 1)
+    starts, goals = [(0, 3), inner, (6, 3), (6, 2)], [inner, outer, (0, 2), (5, 3)]
+    mapf = GridMapf(blocked)
+    plan = mapf.plan(starts, goals)
+    _check(plan, starts, goals)
+    # Outside while the inner goal's agent is not there; its own goal once it is.
+    assert mapf._rows(tuple(mapf.index(c) for c in starts))[1] != 1
+    assert mapf._rows(tuple(mapf.index(c) for c in goals))[1] == 1
+
+
+@pytest.mark.parametrize("agents, seed", [(100, 4), (100, 6), (200, 1), (200, 2), (200, 9)])
+def test_crowds_at_dead_ends_get_plans_quickly(agents: int, seed: int) -> None:
+    """Random 32 x 32 grids (20 % blocked) where agents shuttled in and out of dead ends and
+    corridors for ever (no plan within 3000 configurations before the dead-end holds and
+    the corridor swap of LaCAM3; now a few hundred at most)."""
+    blocked, starts, goals = _random_instance(seed, 32, agents)
+    plan = GridMapf(blocked, seed=seed).plan(starts, goals, max_nodes=3000)
+    _check(plan, starts, goals)
+
+
 def test_an_unreachable_goal_is_no_plan() -> None:
     blocked = _grid("...#.")
     with pytest.raises(NoPlan, match="cannot be reached"):
