@@ -180,7 +180,11 @@ class GridMapf:
             self._rng.seed(f"{seed}-{k}")
             found = []
             try:
-                found.append(self.plan(starts, goals, time_limit_s=time_limit_s))
+                # Every other try without the dead-end holds: a few robots' LaCAM gets out of
+                # a dead end by itself, and a robot held outside until the deeper one is past
+                # can cost moves.
+                found.append(self.plan(starts, goals, time_limit_s=time_limit_s,
+                                       holds=k % 2 == 0))
             except NoPlanExists:
                 raise
             except NoPlan as exc:
@@ -260,8 +264,9 @@ class GridMapf:
         return None
 
     def plan(self, starts: list[Cell], goals: list[Cell], time_limit_s: float = 10.0,
-             max_nodes: int = 200_000) -> Plan:
+             max_nodes: int = 200_000, holds: bool = True) -> Plan:
         """A plan from ``starts`` to ``goals`` (distinct free cells); :class:`NoPlan` if none.
+        ``holds``: goals in a dead end fill from the deepest (see :meth:`_dead_end_holds`).
 
         The first plan found, along the cheapest way the search knows to it (LaCAM*'s
         rewiring: a configuration reached again more cheaply takes the cheaper way)."""
@@ -278,7 +283,7 @@ class GridMapf:
             if self._dist[i][self.index(s)] >= size:
                 raise NoPlanExists(f"agent {i}'s goal {goals[i]} cannot be reached from {s}")
         self._goal = [self.index(g) for g in goals]
-        self._kernel_args(n)
+        self._kernel_args(n, holds)
         start = tuple(self.index(s) for s in starts)
         goal = tuple(self._goal)
         # Ties in the first priorities: the agent with further to go first.
@@ -349,21 +354,22 @@ class GridMapf:
 
     def _rows(self, config: tuple[int, ...]) -> list[int]:
         """Each agent's distance field in ``config``: its goal's, but one that keeps it out
-        of its dead end while an agent whose goal lies deeper in is not yet there."""
+        of its dead end while an agent whose goal lies deeper in is not yet past its goal."""
         row = list(range(len(config)))
-        for agent, deeper, field_row in self._holds:
-            if any(config[a] != self._goal[a] for a in deeper):
+        for agent, deeper, inside, field_row in self._holds:
+            if any(config[a] not in inside for a in deeper):
                 row[agent] = field_row
         return row
 
-    def _dead_end_holds(self, n: int) -> tuple[list[tuple[int, tuple[int, ...], int]],
-                                               list[list[int]]]:
+    def _dead_end_holds(self, n: int) -> tuple[
+            list[tuple[int, tuple[int, ...], frozenset[int], int]], list[list[int]]]:
         """Goals one behind another in a dead end: the agent whose goal is deeper in must get
         there first (once an agent stands at the mouth, nothing passes it; PIBT would shuttle
-        the two in and out for ever). Per such agent: the agents that go first, and the row of
-        the field it heads by meanwhile (to the cells just outside the dead end); the fields."""
+        the two in and out for ever). Per such agent: the agents that go first, the cells
+        deeper in than its goal (once they are all there, it may go in), and the row of the
+        field it heads by meanwhile (to the cells just outside the dead end); the fields."""
         goal_of = {v: i for i, v in enumerate(self._goal)}
-        holds: list[tuple[int, tuple[int, ...], int]] = []
+        holds: list[tuple[int, tuple[int, ...], frozenset[int], int]] = []
         fields: list[list[int]] = []
         for end, around in enumerate(self.neighbours):
             if len(around) != 1:
@@ -375,14 +381,18 @@ class GridMapf:
                 came, v = v, next(u for u in self.neighbours[v] if u != came)
             if len(self.neighbours[v]) < 3:
                 continue  # a corridor with two dead ends: the whole part of the grid
-            waiting = [goal_of[c] for c in chain if c in goal_of]
-            if len(waiting) < 2:
+            depths = [k for k, c in enumerate(chain) if c in goal_of]
+            if len(depths) < 2:
                 continue
+            # Where to wait: a bay beside the fork if there is one (off everybody's way).
             outside = [u for u in self.neighbours[v] if u != came]
+            outside = [u for u in outside if len(self.neighbours[u]) == 1] or outside
             field_row = n + len(fields)
             fields.append(self._field_to(outside))
-            for k in range(1, len(waiting)):
-                holds.append((waiting[k], tuple(waiting[:k]), field_row))
+            waiting = [goal_of[chain[k]] for k in depths]
+            for k in range(1, len(depths)):
+                holds.append((waiting[k], tuple(waiting[:k]), frozenset(chain[:depths[k]]),
+                              field_row))
         return holds, fields
 
     def _field_to(self, targets: list[int]) -> list[int]:
@@ -436,13 +446,13 @@ class GridMapf:
         xs, ys = (steps % self.cols).T.tolist(), (steps // self.cols).T.tolist()
         return [list(zip(x, y)) for x, y in zip(xs, ys)]
 
-    def _kernel_args(self, n: int) -> None:
+    def _kernel_args(self, n: int, holds: bool = True) -> None:
         """The step kernel, and what it takes, for ``n`` agents: lists for the plain one,
         arrays for the compiled one."""
         size = self.rows * self.cols
         jit = self.backend == "jit" or (self.backend == "auto" and n >= JIT_MIN_AGENTS)
         flat = self._fields_of[2]  # the goals' fields, as _fields computed them for this plan
-        self._holds, extra = self._dead_end_holds(n)
+        self._holds, extra = self._dead_end_holds(n) if holds else ([], [])
         if extra:
             flat = np.concatenate([flat, np.asarray(extra, dtype=np.int64).ravel()])
         self._np_rng = np.random.default_rng(self._rng.getrandbits(64))

@@ -8,9 +8,10 @@ same on both.
 
 The arrays: cells are flat indices ``y * cols + x``; ``nbr[4 v + k]`` for
 ``k < ncount[v]`` are the free neighbours of ``v``; ``dist[row[i] * size + v]``
-is agent ``i``'s distance from ``v`` to where it heads (``row[i]``: its goal's field, or a
-field that keeps it out of a dead end until the agents whose goals lie deeper are in); ``tie[v]`` is this step's
-draw for cell ``v`` (the tie-break between cells equally near);
+is agent ``i``'s distance from ``v`` to where it heads (``row[i]``: its goal's field,
+or one that keeps it out of a dead end until the agents whose goals lie deeper are
+in); ``tie[v]`` is this step's draw for cell ``v`` (the tie-break between cells
+equally near);
 ``occ_from[v]`` / ``occ_to[v]`` are the agent in ``v`` before / after the
 step (-1: none), all -1 between steps; ``to[i]`` is where agent ``i`` goes;
 ``state``, ``opts`` and ``keys`` are scratch (``n``, and 5 per agent).
