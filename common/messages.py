@@ -457,6 +457,12 @@ class NavRequest(Message):
     straight ahead) drives there in one run, counting the lines, without
     stopping in the cells between; it names the cell, not a count, so a
     command sent again after a run cut short goes only the rest of the way.
+    ``advance`` with ``look_at`` (cells of the run, in order) and as many
+    ``directions`` (each to the side) looks that way with the sonar mount as it
+    drives into each of those cells (``settle_deg``, ``window_s`` as for a
+    scan): a free cell aside ends the run there, a cone lets it drive on
+    without stopping; the reply's ``blocked`` and ``range_cm`` say what the
+    last look saw.
     ``id`` makes a retry safe: the
     robot answers a repeated id from memory, or attaches it to the running
     command, and never runs it twice.
@@ -471,8 +477,13 @@ class NavRequest(Message):
     guard: bool = False
     to: CellT | None = None
     settle_deg: float | None = None
+    look_at: tuple[CellT, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.look_at is not None and (self.op is not NavOp.ADVANCE or
+                                         self.directions is None or
+                                         len(self.directions) != len(self.look_at)):
+            raise ValueError("look_at: an advance, and as many directions, one to look each")
         if self.op is NavOp.ROTATE and self.heading is None:
             raise ValueError("rotate needs a heading (N, E, S or W)")
         if self.op is NavOp.WAIT and self.settle_s is None:

@@ -21,6 +21,11 @@ Two scan strategies:
   learnt per look. It drives the plan's straight stretches in one run, as far
   as the cells are known free (on an unknown map: seen free by that look),
   and advances with the guard on, so a cone that appears mid-run stops it.
+  Where the plan turns into a cell not yet seen, the robot looks aside with
+  the mount as it drives into the turn's cell, without turning; if the plan
+  would drive on straight were that cell blocked, the run goes on past the
+  turn: a free cell ends it there, a cone lets it drive on, so a guess that
+  turns out wrong costs no stop, no turn and no turn back.
 
 The robot never drives into a cell it has not seen free since it last moved,
 on an unknown map.
@@ -42,7 +47,7 @@ from typing import Callable, Protocol
 from common.cells import SEED_SCAN_ORDER, STEP_ORDER, Cell, Heading, in_bounds
 from common.grid_model import GridModel
 from common.messages import FleetGrant, NavError, NavOp, NavReply, NavRequest
-from common.wavefront import follow, next_step
+from common.wavefront import distance_field, follow, next_step
 
 FLEET_WAIT_S = 0.2  # robot time between two asks while a robot ahead clears its cell
 SHUT_IN_WAIT_S = 2.0  # ... and while shut in: about a move's time (each ask ages the map by one)
@@ -263,7 +268,8 @@ class Navigator:
         self._shut_in_moves = 0
         if self.unknown_map and not self._looked_free(step):
             return True  # it was blocked: the map knows now, replan
-        self._move(step, self._run_end(step))
+        end, looks = self._look_on_the_way(step, self._run_end(step))
+        self._move(step, end, looks)
         return True
 
     def _after_teleop(self) -> None:
@@ -356,21 +362,68 @@ class Navigator:
             end = b
         return end
 
+    def _look_on_the_way(self, step: Heading,
+                         end: Cell) -> tuple[Cell, list[tuple[Cell, Heading]]]:
+        """Where a ``fast`` run on an unknown map looks aside, and the end it drives on to.
+
+        When the plan turns at the run's ``end`` into a cell not seen yet, the
+        robot looks that way with the mount as it drives into ``end`` (so it
+        neither turns to look nor turns back when a cone is there); and if,
+        with that cell blocked, the plan would go on straight over cells seen
+        free, the run goes on to there unless the look finds the cell free,
+        and so on. Returns the run's end and its looks (cell, side), in order."""
+        looks: list[tuple[Cell, Heading]] = []
+        if not (self.unknown_map and self.params.strategy is Strategy.FAST):
+            return end, looks
+        size = self.model.rows * self.model.cols
+        field = self.model.field
+        blocked = self.model.wavefront.blocked
+        while True:
+            path = follow(field, self.cell if not looks else end, max_len=size, prefer=step)
+            if end not in path[:-1]:
+                return end, looks
+            aside = path[path.index(end) + 1]
+            side = next(h for h in Heading if h.step(end) == aside)
+            if side.dx * step.dx + side.dy * step.dy != 0 or aside in self._seen_free:
+                return end, looks
+            looks.append((end, side))
+            # Were that cell blocked: how far the plan goes on straight over cells seen free.
+            blocked[aside[1], aside[0]] = True
+            field = distance_field(blocked, self.goal)
+            run = abs(end[0] - self.cell[0]) + abs(end[1] - self.cell[1])
+            further = end
+            other = follow(field, end, max_len=self.params.max_run_cells - run + 1, prefer=step)
+            for a, b in zip(other, other[1:]):
+                if step.step(a) != b or b not in self._seen_free:
+                    break
+                further = b
+            if further == end:
+                return end, looks
+            end = further
+
     def _rotate(self, heading: Heading) -> None:
         if heading is not self.heading:
             self.heading = self._cmd(NavRequest(op=NavOp.ROTATE, heading=heading)).heading
 
-    def _move(self, heading: Heading, to: Cell | None = None) -> None:
-        """Drive along ``heading`` to ``to`` (default: the next cell); the cells passed are moves."""
+    def _move(self, heading: Heading, to: Cell | None = None,
+              looks: list[tuple[Cell, Heading]] | None = None) -> None:
+        """Drive along ``heading`` to ``to`` (default: the next cell); the cells passed are
+        moves. With ``looks``: looks aside on the way (see :meth:`_look_on_the_way`)."""
         self._rotate(heading)
         self._status("moving")
         guard = self.unknown_map and self.params.strategy is Strategy.FAST
         start = self.cell
         target = heading.step(start)
         cancelled: CommandInterrupted | None = None
+        looking = {}
+        if looks:
+            looking = dict(look_at=tuple(c for c, _ in looks),
+                           directions=tuple(d for _, d in looks),
+                           settle_deg=self.params.fast_settle_deg,
+                           window_s=self.params.fast_window_s)
         try:
             reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard,
-                                         to=None if to in (None, target) else to))
+                                         to=None if to in (None, target) else to, **looking))
         except CommandInterrupted as c:  # stopped on its way: the cells it did pass count
             cancelled, reply = c, c.reply
         passed: list[Cell] = []
@@ -389,6 +442,7 @@ class Navigator:
             self._seen_free.clear()
             if self.fleet is None:  # a fleet's coordinator ages the map for all its robots
                 self.grid.tick(len(passed))
+        self._saw_aside(looks or [], passed, reply)
         if cancelled is not None:
             raise cancelled
         if not reply.ok:  # blocked: the guard saw a cone appear ahead
@@ -396,6 +450,25 @@ class Navigator:
             ahead = heading.step(self.cell)
             self._seen_free.discard(ahead)
             self.grid.observe([(ahead[0], ahead[1], True)])
+
+    def _saw_aside(self, looks: list[tuple[Cell, Heading]], passed: list[Cell],
+                   reply: NavReply) -> None:
+        """What the looks aside of a run saw: a cone beside each cell the robot drove on
+        from, and the reply's reading where it stopped."""
+        cells: list[tuple[int, int, bool]] = []
+        for cell, side in looks:
+            if cell in passed[:-1]:  # it drove on: a cone there
+                cells.extend(self._ray(side, True, 0, origin=cell))
+            elif cell == self.cell and reply.blocked and reply.range_cm and \
+                    side in reply.blocked and side in reply.range_cm:
+                seen = self._ray(side, reply.blocked[side], reply.range_cm[side], origin=cell)
+                self._seen_free.update((x, y) for x, y, blocked in seen if not blocked)
+                cells.extend(seen)
+            else:
+                continue
+            self.scans += 1
+        if cells:
+            self.grid.observe(cells)
 
     def _scan(self, directions: list[Heading]) -> None:
         """Look in ``directions`` (absolute); report free and blocked cells to the map."""
@@ -424,9 +497,11 @@ class Navigator:
         self._seen_free.update((x, y) for x, y, blocked in cells if not blocked)
         self.grid.observe(cells)
 
-    def _ray(self, d: Heading, blocked: bool, range_cm: int) -> list[tuple[int, int, bool]]:
-        """Cells a reading along ``d`` tells about: the next one always; more with ``fast``."""
-        first = d.step(self.cell)
+    def _ray(self, d: Heading, blocked: bool, range_cm: int,
+             origin: Cell | None = None) -> list[tuple[int, int, bool]]:
+        """Cells a reading along ``d`` from ``origin`` (default: here) tells about: the next
+        one always; more with ``fast``."""
+        first = d.step(self.cell if origin is None else origin)
         if blocked:
             return [(first[0], first[1], True)]
         if self.params.strategy is Strategy.SEED:

@@ -49,3 +49,26 @@ class AdvanceGuard:
             return self.hits >= 2  # two readings in a row: not noise
         self.hits = 0
         return False
+
+
+@dataclass
+class AsideWatch:
+    """A look aside while the robot drives into a cell: readings taken with the sonar pointed
+    to the side (the mount settled) while the robot is within ``reach_m`` of the cell's
+    middle along the axis are the side cell's; one closer than ``cone_cm`` is a cone there."""
+
+    centre_m: float           # the cell's middle along the motion axis [m]
+    axis: int                 # 0: x, 1: y
+    reach_m: float            # readings this close to the middle see the side cell
+    cone_cm: int              # closer than this: a cone in the side cell
+    settle_rad: float         # readings count once the head rings within this
+    readings: list[int] = field(default_factory=list)
+    asked_s: float = -math.inf  # the last reading was asked for then
+
+    def take(self, along_m: float, reading_cm: int) -> bool | None:
+        """One reading, taken with the robot at ``along_m``: True for a cone aside, None if
+        it was taken too far from the middle to count."""
+        if abs(along_m - self.centre_m) > self.reach_m:
+            return None
+        self.readings.append(reading_cm)
+        return reading_cm < self.cone_cm

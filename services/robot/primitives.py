@@ -44,7 +44,7 @@ from typing import Callable, Generator, Iterable
 
 from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
 from common.messages import NavError
-from services.robot.guard import AdvanceGuard
+from services.robot.guard import AdvanceGuard, AsideWatch
 from services.robot.hardware import Hardware, Reading
 from services.robot.line_squaring import Edge, Sample, crossing, heading_error
 from services.robot.motion_params import MotionParams
@@ -68,6 +68,8 @@ MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it 
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
 SYNC_TACHOS_S = 0.1        # tachos slower than this: straight drives synced by the firmware
 SYNC_TURN_PER_RAD = 57.0   # a synced drive's turn ratio per rad of heading error (1 per degree)
+ASIDE_REACH_CELLS = 0.25   # a look aside while driving counts readings this near the middle
+ASIDE_MAX_MPS = 0.25       # and passes the middle no faster
 SYNC_TURN_MAX = 5          # at most: one wheel at 90 % of the other
 STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
 CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
@@ -107,6 +109,10 @@ class Pace:
             self._last = t_s
         elif self._last is None:
             self._last = t_s
+
+
+class ConeAside(Exception):
+    """A look aside while driving saw a cone there (the range [cm] in ``args[0]``)."""
 
 
 class MotionError(Exception):
@@ -163,6 +169,7 @@ class Motion:
         self._turned_since_fix = True  # a turn since the last fix (the start counts as one)
         self._guard: AdvanceGuard | None = None  # set while a guarded advance drives
         self._guard_asked = -math.inf  # the guard's last sonar reading was asked for then
+        self._aside: AsideWatch | None = None  # set while the robot looks aside driving in
         self.history = PoseHistory(keep_s=30.0)  # where the estimate was (a slow sweep, whole)
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
@@ -211,8 +218,18 @@ class Motion:
             fault, self.fault = self.fault, None
             self.hw.set_wheel_power(0, 0)
             raise MotionError(NavError.FAULT, fault)
+        aside = self._aside
+        if aside is not None and self._mount_settled(aside.settle_rad):
+            reading = self.hw.sonar_since(aside.asked_s + 1e-9)
+            if reading is not None:
+                aside.asked_s = reading.asked_s
+                if aside.take(along(self.history.at(reading.t_s), aside.axis), reading.value):
+                    raise ConeAside(reading.value)
         guard = self._guard
-        if guard is not None and guard.due(self.hw.now()):
+        tol = self.params.mount_tol_rad
+        if guard is not None and guard.due(self.hw.now()) and \
+                abs(self.mount_target_rad) <= tol and abs(self.mount_rad) <= tol:
+            # (while the mount turns back from a look aside, its readings are not ahead)
             # Guarded advance: stop if the sonar, looking ahead, sees a cone in the next cell.
             reading = self.hw.sonar_since(max(self._guard_asked, guard.watching_since_s) + 1e-9)
             if reading is not None:
@@ -221,6 +238,11 @@ class Motion:
                 if guard.blocked(self.hw.now(), where, reading.value):
                     self.hw.set_wheel_power(0, 0)
                     raise MotionError(NavError.BLOCKED, "a cone stands in the next cell")
+
+    def _mount_settled(self, tol_rad: float) -> bool:
+        """The mount at its target and its head ringing within ``tol_rad``."""
+        return abs(self.mount_target_rad - self.mount_rad) <= self.params.mount_tol_rad and \
+            self.ring.amplitude_rad(self.hw.now()) <= tol_rad
 
     def _fresh(self, read: Callable[[float], Reading | None],
                since_s: float) -> Generator[None, None, Reading]:
@@ -682,7 +704,9 @@ class Motion:
         return cells
 
     def advance(self, to: Cell | None = None, square: bool | None = None,
-                guard: bool = False) -> Step:
+                guard: bool = False, looks: dict[Cell, Heading] | None = None,
+                look_settle_deg: float | None = None,
+                look_window_s: float | None = None) -> Step:
         """Drive along the heading into the next cell (or on to ``to``) and stop at its middle.
 
         A run over several cells crosses the lines between them at speed,
@@ -691,11 +715,24 @@ class Motion:
         With ``guard`` the sonar looks ahead while the robot drives: a cone
         that appears in the next cell stops the move, the robot drives to the
         middle of the cell before it, and the outcome is ``blocked``.
+
+        With ``looks`` (cells of the run, each with a direction to the side)
+        the robot looks aside in each without turning (:meth:`_look_aside`,
+        with ``look_settle_deg`` and ``look_window_s`` as :meth:`scan` takes
+        them): a free cell aside ends the run there, a cone lets it drive on.
+        The outcome's ``blocked`` and ``range_cm`` hold what the last look saw.
         """
         p = self.params
         cells = self._run_cells(to)
         if isinstance(cells, Outcome):
             return cells
+        looks = looks or {}
+        for cell, look in looks.items():
+            if cell not in cells or look.dx * self.heading.dx + look.dy * self.heading.dy:
+                return Outcome(ok=False, error=NavError.BAD_REQUEST,
+                               detail=f"look_at {cell}: a cell of the run, with a direction "
+                                      f"to the side")
+        seen: tuple[Heading, bool, int] | None = None
         axis, sign = self._axis(self.heading)
         squared = False
         watched = 0  # the guard watches cells[watched]
@@ -708,13 +745,13 @@ class Motion:
                                            p.guard_sample_s, p.guard_margin_cm)
                 self._guard.resume(self.hw.now())
             try:
+                decided: bool | None = None  # squaring on the next line, decided at the last
                 for i, target in enumerate(cells):
                     border = self.cell_center(self.cell)[axis] + sign * self.cell_m / 2.0
                     near_edge = border - sign * p.line_width_m / 2.0
-                    # The next line, or the last cell's middle: how far until another chance.
-                    ahead = self.cell_m if i + 1 < len(cells) else self.cell_m / 2 + p.light_offset_m
-                    square_here = square is not False and (
-                        (square is True and i == 0) or self._square_due(ahead))
+                    square_here = self._square_next(square, i, len(cells)) if decided is None \
+                        else decided
+                    decided = None
                     yield from self._cross_line(self.heading, p.line_search_cells * self.cell_m,
                                                 near_edge, precise=square_here)
                     if square_here:
@@ -727,6 +764,19 @@ class Motion:
                             self._guard.resume(self.hw.now())
                     if not square_here:
                         self._straight_since_fix += 1
+                    if target in looks:
+                        last = i + 1 == len(cells)
+                        look = looks[target]
+                        if not last:
+                            # Decided as on a run that does not stop here: by the line just
+                            # crossed, not by the middle of the cell after it.
+                            decided = self._square_next(square, i + 1, len(cells))
+                        low = yield from self._look_aside(target, look, look_settle_deg,
+                                                          look_window_s, stop=last)
+                        seen = (look, low < p.cone_distance_cm, low)
+                        if not seen[1] or last:
+                            self.cell = target
+                            return Outcome(squared=squared, **self._seen_aside(seen))
                     if i + 1 < len(cells):
                         # The sensor is on the line; the axle crosses it a little later.
                         # Ahead now is the cell after this one.
@@ -743,12 +793,103 @@ class Motion:
                 yield from self._brake()
                 self.cell = cells[watched - 1] if watched > 0 else self.cell
                 yield from self._to_middle(self.cell, self.heading)
-                return Outcome(ok=False, error=NavError.BLOCKED, detail=exc.detail)
+                return Outcome(ok=False, error=NavError.BLOCKED, detail=exc.detail,
+                               **self._seen_aside(seen))
         finally:
             self._guard = None
             self.hw.set_wheel_power(0, 0)
         self.cell = cells[-1]
-        return Outcome(squared=squared)
+        return Outcome(squared=squared, **self._seen_aside(seen))
+
+    @staticmethod
+    def _seen_aside(seen: tuple[Heading, bool, int] | None) -> dict:
+        """An outcome's ``blocked`` and ``range_cm`` for the last look aside (if any)."""
+        if seen is None:
+            return {}
+        return {"blocked": {seen[0]: seen[1]}, "range_cm": {seen[0]: seen[2]}}
+
+    def _look_aside(self, cell: Cell, look: Heading, settle_deg: float | None,
+                    window_s: float | None, stop: bool) -> Generator[None, None, int]:
+        """In ``cell`` (its line just crossed), a look along ``look``: the minimum range [cm].
+
+        The mount turns aside while the robot drives on towards the middle,
+        and the sonar's readings count once its head has rung down and while
+        the robot is near enough the middle to see the side cell (the beam's
+        15 degrees): a cone there lets the robot drive on at once, without
+        stopping (unless it is to ``stop`` there anyway); enough readings and
+        none a cone stop it at the middle. On a slow link, or with too few
+        readings on the way, it stops at the middle and looks standing. The
+        mount turns back ahead as the robot goes on (the guard reads again
+        once it is)."""
+        p = self.params
+        if self._guard is not None:
+            self._guard.paused = True  # the sonar looks aside
+        low: int | None = None
+        if not self._slow_tachos():  # the mount's own loop turns it while the robot drives
+            self.mount_target_rad = self._mount_angle_to(look)
+            self.mount_active = True
+            try:
+                low = yield from self._pass_aside(cell, look, settle_deg)
+            except ConeAside as seen:
+                low = int(seen.args[0])
+            finally:
+                self._aside = None
+        if low is None:
+            yield from self._to_middle(cell, self.heading)
+            self.hw.set_wheel_power(0, 0)
+            yield from self._brake()
+            low = yield from self._look(look, p.scan_settle_s,
+                                        p.scan_window_s if window_s is None else window_s,
+                                        settle_deg)
+        # The mount back ahead as the robot turns (free aside) or drives on (a cone).
+        self.mount_target_rad = 0.0
+        self.mount_active = not self._slow_tachos()
+        if low >= p.cone_distance_cm or stop:
+            yield from self._to_middle(cell, self.heading)
+            self.hw.set_wheel_power(0, 0)
+            yield from self._brake()
+            return low
+        if self._slow_tachos():
+            yield from self.point_mount(0.0)
+        if self._guard is not None:
+            self._guard.resume(self.hw.now())  # it reads once the mount is back
+        return low
+
+    def _pass_aside(self, cell: Cell, look: Heading,
+                    settle_deg: float | None) -> Generator[None, None, int | None]:
+        """Drive through ``cell``'s middle while the sonar, aside, reads (see
+        :meth:`_look_aside`): the lowest of enough readings and none a cone (the robot then
+        stops), or None if it passed the middle without them. A cone raises ConeAside."""
+        p = self.params
+        axis, sign = self._axis(self.heading)
+        centre = self.cell_center(cell)[axis]
+        reach = ASIDE_REACH_CELLS * self.cell_m
+        self._aside = AsideWatch(centre, axis, reach_m=reach, cone_cm=p.cone_distance_cm,
+                                 settle_rad=math.radians(6.0 if settle_deg is None
+                                                         else settle_deg))
+        # Slow enough through the middle for the readings it needs before the middle, and
+        # to stop soon after.
+        interval = max(p.scan_sample_s, p.control_period_s)
+        v = min(ASIDE_MAX_MPS, reach / (p.scan_min_readings * interval + self._stopping_s()))
+        power = int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
+        yaw = self.heading.yaw_rad
+        while True:
+            left = (centre - (self.est.x_m, self.est.y_m)[axis]) * sign
+            readings = self._aside.readings
+            if len(readings) >= p.scan_min_readings:
+                return min(readings)
+            if left < -reach:
+                return None
+            self._drive_along(yaw, 1, power if left < reach + 0.05 else p.drive_power)
+            yield from self._period()
+
+    def _square_next(self, square: bool | None, i: int, count: int) -> bool:
+        """Square on the ``i``-th line of a run over ``count`` cells?"""
+        if square is False:
+            return False
+        # The next line, or the last cell's middle: how far until another chance.
+        ahead = self.cell_m if i + 1 < count else self.cell_m / 2 + self.params.light_offset_m
+        return (square is True and i == 0) or self._square_due(ahead)
 
     def _square_due(self, ahead_m: float) -> bool:
         """Square on this line? When the heading may have drifted too far
@@ -870,27 +1011,37 @@ class Motion:
         ranges: dict[Heading, int] = {}
         self.settled_s = {}
         for d in directions:
-            rel = wrap_rad(d.yaw_rad - self.est.yaw_rad)
-            if rel >= math.pi - 1e-6:
-                rel = -math.pi
-            yield from self.point_mount(rel)
-            pointed = self.hw.now()
-            if settle_deg is None:
-                yield from self._wait(settle)
-            else:
-                yield from self._rung_down(math.radians(settle_deg))
-            self.settled_s[d] = self.hw.now() - pointed
-            low = 255
-            end = self.hw.now() + window - 1e-9
-            readings = 0
-            while True:
-                # Readings asked for after the mount settled (a slow link takes a while).
-                reading = yield from self._fresh(self.hw.sonar_since, self.hw.now())
-                low = min(low, reading.value)
-                readings += 1
-                if self.hw.now() >= end and readings >= p.scan_min_readings:
-                    break
-                yield from self._wait(p.scan_sample_s)
+            low = yield from self._look(d, settle, window, settle_deg)
             blocked[d] = low < p.cone_distance_cm
             ranges[d] = low
         return Outcome(blocked=blocked, range_cm=ranges)
+
+    def _mount_angle_to(self, d: Heading) -> float:
+        """The mount's angle (robot frame) that points the sonar along ``d``."""
+        rel = wrap_rad(d.yaw_rad - self.est.yaw_rad)
+        return -math.pi if rel >= math.pi - 1e-6 else rel
+
+    def _look(self, d: Heading, settle_s: float, window_s: float,
+              settle_deg: float | None) -> Generator[None, None, int]:
+        """Point the sonar along ``d``, let it settle (``settle_s``, or until the head rings
+        within ``settle_deg``), and sample for ``window_s``: the minimum range [cm]."""
+        p = self.params
+        yield from self.point_mount(self._mount_angle_to(d))
+        pointed = self.hw.now()
+        if settle_deg is None:
+            yield from self._wait(settle_s)
+        else:
+            yield from self._rung_down(math.radians(settle_deg))
+        self.settled_s[d] = self.hw.now() - pointed
+        low = 255
+        end = self.hw.now() + window_s - 1e-9
+        readings = 0
+        while True:
+            # Readings asked for after the mount settled (a slow link takes a while).
+            reading = yield from self._fresh(self.hw.sonar_since, self.hw.now())
+            low = min(low, reading.value)
+            readings += 1
+            if self.hw.now() >= end and readings >= p.scan_min_readings:
+                break
+            yield from self._wait(p.scan_sample_s)
+        return low

@@ -34,6 +34,8 @@ class RecordingRobot(LocalRobot):
         self.seen_free: set[tuple[int, int]] = set()
         self.unseen_advances: list[tuple[int, int]] = []
         self.runs: list[int] = []  # cells per advance asked for
+        self.rotations = 0
+        self.looks_aside = 0  # advances that stopped where they looked aside
 
     def command(self, request: NavRequest) -> NavReply:
         if request.op is NavOp.ADVANCE:
@@ -45,19 +47,30 @@ class RecordingRobot(LocalRobot):
             self.unseen_advances.extend(c for c in cells if c not in self.seen_free)
         reply = super().command(request)
         if request.op is NavOp.SCAN and reply.blocked is not None and reply.range_cm is not None:
-            cell_cm = 100 * self.motion.cell_m
             for d, blocked in reply.blocked.items():
-                cell = d.step(self.motion.cell)
-                if not blocked:
-                    self.seen_free.add(cell)
-                k = 2
-                while not blocked and reply.range_cm[d] >= k * cell_cm and k <= 4:
-                    cell = d.step(cell)
-                    self.seen_free.add(cell)
-                    k += 1
+                self._saw(d, blocked, reply.range_cm[d])
         if request.op is NavOp.ADVANCE:
             self.seen_free.clear()
+            if request.look_at and reply.blocked and reply.range_cm and \
+                    tuple(reply.cell) in request.look_at:
+                # It stopped where it looked aside: that look is what it saw there.
+                d = request.directions[request.look_at.index(tuple(reply.cell))]
+                self.looks_aside += 1
+                self._saw(d, reply.blocked[d], reply.range_cm[d])
+        if request.op is NavOp.ROTATE and reply.heading is not None:
+            self.rotations += 1
         return reply
+
+    def _saw(self, d: Heading, blocked: bool, range_cm: int) -> None:
+        cell_cm = 100 * self.motion.cell_m
+        cell = d.step(self.motion.cell)
+        if not blocked:
+            self.seen_free.add(cell)
+        k = 2
+        while not blocked and range_cm >= k * cell_cm and k <= 4:
+            cell = d.step(cell)
+            self.seen_free.add(cell)
+            k += 1
 
 
 def mission(spec: MapSpec, strategy: str, seed: int = 1, max_sim_time_s: float = 3600.0
@@ -112,6 +125,23 @@ def test_unknown_maps_scan_and_reach_the_goal(name: str, strategy: str) -> None:
         assert result.scans >= result.moves and max(robot.runs) == 1  # cell by cell
     else:
         assert result.scans >= len(robot.runs) and max(robot.runs) > 1  # straight runs
+
+
+def test_fast_looks_aside_on_its_way_and_turns_only_where_it_goes() -> None:
+    """On the seed's map the plan turns twice into a cell with a cone: ``fast`` looks there
+    with the mount as it drives in and drives on, so it turns only where the robot that
+    knows the cones turns (it used to turn to look, and back: 9 turns against 5), and it
+    never drives into a cell it has not seen free."""
+    unknown = load_map(REPO / "config/mappa.yaml")
+    known = load_map(MAPS / "known.yaml")
+    result, sim, robot = mission(unknown, "fast")
+    twin, _, twin_robot = mission(known, "fast")
+    assert result.reached and twin.reached
+    check_path(result, unknown, sim)
+    assert robot.unseen_advances == []
+    assert result.path == twin.path
+    assert robot.rotations == twin_robot.rotations == 5
+    assert robot.looks_aside >= 1
 
 
 def test_seed_strategy_scans_four_ways_and_fast_is_quicker() -> None:

@@ -145,6 +145,66 @@ def test_a_guarded_run_stops_before_a_cone_that_appears_ahead() -> None:
     assert max(map(abs, sim.offset_in_cell_m())) < 0.03
 
 
+def _advance_watching_speed(sim, m, **kwargs):
+    """An advance, and the robot's lowest true wheel speed [rad/s] in each cell it was in."""
+    slowest: dict[tuple[int, int], float] = {}
+    sense = m.sense
+
+    def watched() -> None:
+        sense()
+        cell = sim.true_cell()
+        speed = min(abs(w) for w in sim.state.wheel_radps)
+        slowest[cell] = min(slowest.get(cell, math.inf), speed)
+
+    m.sense = watched
+    try:
+        return run(m, m.advance(**kwargs)), slowest
+    finally:
+        m.sense = sense
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_look_aside_with_a_cone_there_drives_on_without_stopping(seed: int) -> None:
+    spec = parse_map("size: {rows: 5, cols: 4}\nstart: [1, 0]\ngoal: [1, 4]\n"
+                     "obstacles: [[2, 1]]\n")
+    sim, m = setup(spec, noise=True, seed=seed)
+    outcome, slowest = _advance_watching_speed(sim, m, to=(1, 3), guard=True, square=False,
+                                               looks={(1, 1): Heading.E}, look_settle_deg=6.0,
+                                               look_window_s=0.15)
+    assert outcome.ok and outcome.blocked == {Heading.E: True}, outcome
+    assert m.cell == (1, 3) == sim.true_cell() and sim.faults() == ()
+    assert slowest[(1, 1)] > 1.0  # it drove through the cell it looked aside in
+    assert max(map(abs, sim.offset_in_cell_m())) < 0.03
+    assert abs(m.mount_rad) <= m.params.mount_tol_rad  # back ahead for the guard
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_look_aside_with_nothing_there_ends_the_run_in_that_cell(seed: int) -> None:
+    spec = parse_map("size: {rows: 5, cols: 4}\nstart: [1, 0]\ngoal: [1, 4]\n"
+                     "obstacles: [[0, 1], [3, 2]]\n")
+    sim, m = setup(spec, noise=True, seed=seed)
+    outcome = run(m, m.advance(to=(1, 3), guard=True, looks={(1, 1): Heading.E, (1, 2): Heading.W},
+                               look_settle_deg=6.0, look_window_s=0.15))
+    assert outcome.ok and outcome.blocked == {Heading.E: False}, outcome
+    assert outcome.range_cm[Heading.E] > m.params.cone_distance_cm
+    assert m.cell == (1, 1) == sim.true_cell() and sim.faults() == ()
+    assert max(map(abs, sim.offset_in_cell_m())) < 0.03
+    # Looking west, then east: a cone aside at the first, nothing at the run's end.
+    sim, m = setup(spec, noise=True, seed=seed)
+    outcome = run(m, m.advance(to=(1, 2), looks={(1, 1): Heading.W, (1, 2): Heading.E},
+                               look_settle_deg=6.0))
+    assert outcome.ok and outcome.blocked == {Heading.E: False}, outcome
+    assert m.cell == (1, 2) == sim.true_cell()
+
+
+def test_a_look_aside_must_be_on_the_run_and_to_the_side() -> None:
+    sim, m = setup(OPEN, noise=False)
+    for looks in ({(2, 4): Heading.E}, {(2, 3): Heading.N}):
+        outcome = run(m, m.advance(to=(2, 3), looks=looks))
+        assert not outcome.ok and outcome.error is NavError.BAD_REQUEST, outcome
+    assert sim.true_cell() == (2, 2)
+
+
 def test_advance_refuses_to_leave_the_arena() -> None:
     spec = parse_map("size: {rows: 2, cols: 2}\nstart: [0, 1]\ngoal: [1, 0]\n")
     sim, m = setup(spec, noise=False)
