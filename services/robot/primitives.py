@@ -764,6 +764,13 @@ class Motion:
                             self._guard.resume(self.hw.now())
                     if not square_here:
                         self._straight_since_fix += 1
+                    if target in looks and self._slow_tachos():
+                        # The mount by firmware moves, a sonar reading a third of a second:
+                        # a look aside would cost more than a turn to look. The run ends here,
+                        # with nothing seen, and the navigator turns to look as it would.
+                        yield from self._to_middle(target, self.heading)
+                        self.cell = target
+                        return Outcome(squared=squared)
                     if target in looks:
                         last = i + 1 == len(cells)
                         look = looks[target]
@@ -817,23 +824,22 @@ class Motion:
         the robot is near enough the middle to see the side cell (the beam's
         15 degrees): a cone there lets the robot drive on at once, without
         stopping (unless it is to ``stop`` there anyway); enough readings and
-        none a cone stop it at the middle. On a slow link, or with too few
-        readings on the way, it stops at the middle and looks standing. The
-        mount turns back ahead as the robot goes on (the guard reads again
-        once it is)."""
+        none a cone stop it at the middle. With too few readings on the way,
+        it stops at the middle and looks standing. The mount (its own loop:
+        not on a slow link, see :meth:`advance`) turns back ahead as the robot
+        goes on (the guard reads again once it is)."""
         p = self.params
         if self._guard is not None:
             self._guard.paused = True  # the sonar looks aside
         low: int | None = None
-        if not self._slow_tachos():  # the mount's own loop turns it while the robot drives
-            self.mount_target_rad = self._mount_angle_to(look)
-            self.mount_active = True
-            try:
-                low = yield from self._pass_aside(cell, look, settle_deg)
-            except ConeAside as seen:
-                low = int(seen.args[0])
-            finally:
-                self._aside = None
+        self.mount_target_rad = self._mount_angle_to(look)
+        self.mount_active = True  # it turns while the robot drives
+        try:
+            low = yield from self._pass_aside(cell, look, settle_deg)
+        except ConeAside as seen:
+            low = int(seen.args[0])
+        finally:
+            self._aside = None
         if low is None:
             yield from self._to_middle(cell, self.heading)
             self.hw.set_wheel_power(0, 0)
@@ -843,14 +849,11 @@ class Motion:
                                         settle_deg)
         # The mount back ahead as the robot turns (free aside) or drives on (a cone).
         self.mount_target_rad = 0.0
-        self.mount_active = not self._slow_tachos()
         if low >= p.cone_distance_cm or stop:
             yield from self._to_middle(cell, self.heading)
             self.hw.set_wheel_power(0, 0)
             yield from self._brake()
             return low
-        if self._slow_tachos():
-            yield from self.point_mount(0.0)
         if self._guard is not None:
             self._guard.resume(self.hw.now())  # it reads once the mount is back
         return low

@@ -351,3 +351,16 @@ def test_with_slow_tachos_the_firmware_turns_and_drives(seed: int) -> None:
     assert run(m, m.go_straight(0.20)).ok
     assert sim.state.y_m - y0 == pytest.approx(0.20, abs=0.01)
     assert sim.faults() == ()
+
+
+def test_with_slow_tachos_a_look_aside_ends_the_run_where_it_would_look() -> None:
+    """On a slow link the mount moves by firmware moves and a sonar reading takes a third of
+    a second: the run stops at the look's cell with nothing seen (the navigator turns to
+    look, as it does without looks aside), and never drives on past it."""
+    spec = parse_map("size: {rows: 5, cols: 4}\nstart: [1, 0]\ngoal: [1, 4]\n"
+                     "obstacles: [[2, 1]]\n")
+    sim = SlowTachos(spec, SimParams(), seed=1)
+    m = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N, MotionParams())
+    outcome = run(m, m.advance(to=(1, 3), looks={(1, 1): Heading.E}, look_settle_deg=6.0))
+    assert outcome.ok and outcome.blocked is None, outcome
+    assert m.cell == (1, 1) == sim.true_cell() and sim.faults() == ()
