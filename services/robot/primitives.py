@@ -68,8 +68,10 @@ MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it 
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
 SYNC_TACHOS_S = 0.1        # tachos slower than this: straight drives synced by the firmware
 SYNC_TURN_PER_RAD = 57.0   # a synced drive's turn ratio per rad of heading error (1 per degree)
-ASIDE_REACH_CELLS = 0.25   # a look aside while driving counts readings this near the middle
+ASIDE_REACH_CELLS = 0.2    # a look aside while driving counts readings this near the middle
 ASIDE_MAX_MPS = 0.25       # and passes the middle no faster
+ASIDE_WAIT_M = 0.02        # it waits this far before that for a mount far behind (over a link)
+ASIDE_MOUNT_BEHIND_RAD = math.radians(20)
 SYNC_TURN_MAX = 5          # at most: one wheel at 90 % of the other
 STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
 CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
@@ -867,15 +869,16 @@ class Motion:
         axis, sign = self._axis(self.heading)
         centre = self.cell_center(cell)[axis]
         reach = ASIDE_REACH_CELLS * self.cell_m
-        self._aside = AsideWatch(centre, axis, reach_m=reach, cone_cm=p.cone_distance_cm,
+        # A cone in the side cell shows at about a cell less its radius; one in the cell
+        # diagonally before or after, from within ``reach`` of the middle, further than a
+        # cell: a moving look counts only the first.
+        cone_cm = min(p.cone_distance_cm, int(100.0 * self.cell_m))
+        self._aside = AsideWatch(centre, axis, reach_m=reach, cone_cm=cone_cm,
                                  settle_rad=math.radians(6.0 if settle_deg is None
                                                          else settle_deg))
-        # Slow enough through the middle for the readings it needs before the middle, and
-        # to stop soon after.
-        interval = max(p.scan_sample_s, p.control_period_s)
-        v = min(ASIDE_MAX_MPS, reach / (p.scan_min_readings * interval + self._stopping_s()))
-        power = int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
         yaw = self.heading.yaw_rad
+        last_t: float | None = None
+        interval = max(p.scan_sample_s, p.control_period_s)  # between sonar readings, measured
         while True:
             left = (centre - (self.est.x_m, self.est.y_m)[axis]) * sign
             readings = self._aside.readings
@@ -883,7 +886,23 @@ class Motion:
                 return min(readings)
             if left < -reach:
                 return None
-            self._drive_along(yaw, 1, power if left < reach + 0.05 else p.drive_power)
+            if self._aside.asked_s != last_t and self._aside.asked_s > -math.inf:
+                if last_t is not None:
+                    interval = max(interval, 0.5 * interval + 0.5 * (self._aside.asked_s - last_t))
+                last_t = self._aside.asked_s
+            # Slow enough through the middle for the readings it needs before the middle, and
+            # to stop soon after; not into it while the mount is still far from aside, or,
+            # where tachos lag (a link: the mount's loop is slow to settle), not yet there,
+            # so the readings it gets there count.
+            v = min(ASIDE_MAX_MPS, reach / (p.scan_min_readings * interval + self._stopping_s()))
+            power = int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
+            behind = p.mount_tol_rad if self._lagging_tachos() else ASIDE_MOUNT_BEHIND_RAD
+            if left < reach + ASIDE_WAIT_M and \
+                    abs(self.mount_target_rad - self.mount_rad) > behind:
+                power = 0
+            elif left >= reach + 0.05:
+                power = p.drive_power
+            self._drive_along(yaw, 1, power)
             yield from self._period()
 
     def _square_next(self, square: bool | None, i: int, count: int) -> bool:
