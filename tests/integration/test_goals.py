@@ -102,8 +102,17 @@ def test_goals_while_it_runs_refusals_cancel_flood_and_a_ros2_goal_pose(
         stopped = tuple(watch.statuses[-1].cell)
         assert stopped != (5, 0)
         # rviz2's "2D Goal Pose" through the bridge: a PoseStamped in the middle of (3, 1).
-        peer.publish("/goal_pose", "geometry_msgs/msg/PoseStamped",
-                     goal_pose(peer.ts, 3.5 * 0.30, 1.5 * 0.30))
+        # A goal pose is a message, not a request: within 0.25 s of the cancel it is refused
+        # as too often, and, as a user clicks again, it is sent again until it is taken.
+        def ros_goal_taken() -> bool:
+            goal = watch.statuses[-1].goal
+            if goal is not None and tuple(goal) == (3, 1):
+                return True
+            peer.publish("/goal_pose", "geometry_msgs/msg/PoseStamped",
+                         goal_pose(peer.ts, 3.5 * 0.30, 1.5 * 0.30))
+            return False
+
+        wait_for(ros_goal_taken, 20, interval_s=0.5, what="the ROS 2 goal (3, 1) taken")
         wait_for(lambda: watch.idle_at((3, 1)), 60, what="the robot at the ROS 2 goal (3, 1)")
         wait_for(lambda: watch.true_cell() == (3, 1), 10, what="the truth at (3, 1)")
         # Stopping a --stay run ends it with the last goal's outcome.
