@@ -72,6 +72,7 @@ ASIDE_REACH_CELLS = 0.2    # a look aside while driving counts readings this nea
 ASIDE_MAX_MPS = 0.25       # and passes the middle no faster
 ASIDE_WAIT_M = 0.02        # it waits this far before that for a mount far behind (over a link)
 ASIDE_MOUNT_BEHIND_RAD = math.radians(20)
+ASIDE_SETTLE_DEG = 6.0     # its readings count once the head rings within this, unless told
 SYNC_TURN_MAX = 5          # at most: one wheel at 90 % of the other
 STEER_DELAY_S = 0.04       # the heading gain holds for a loop delay up to this; beyond, it shrinks
 CROSS_GAIN_RAD_PER_M = 3.5  # driving straight: steer this much per metre off the row's middle
@@ -837,7 +838,7 @@ class Motion:
         self.mount_target_rad = self._mount_angle_to(look)
         self.mount_active = True  # it turns while the robot drives
         try:
-            low = yield from self._pass_aside(cell, look, settle_deg)
+            low = yield from self._pass_aside(cell, settle_deg)
         except ConeAside as seen:
             low = int(seen.args[0])
         finally:
@@ -860,7 +861,7 @@ class Motion:
             self._guard.resume(self.hw.now())  # it reads once the mount is back
         return low
 
-    def _pass_aside(self, cell: Cell, look: Heading,
+    def _pass_aside(self, cell: Cell,
                     settle_deg: float | None) -> Generator[None, None, int | None]:
         """Drive through ``cell``'s middle while the sonar, aside, reads (see
         :meth:`_look_aside`): the lowest of enough readings and none a cone (the robot then
@@ -874,7 +875,7 @@ class Motion:
         # cell: a moving look counts only the first.
         cone_cm = min(p.cone_distance_cm, int(100.0 * self.cell_m))
         self._aside = AsideWatch(centre, axis, reach_m=reach, cone_cm=cone_cm,
-                                 settle_rad=math.radians(6.0 if settle_deg is None
+                                 settle_rad=math.radians(ASIDE_SETTLE_DEG if settle_deg is None
                                                          else settle_deg))
         yaw = self.heading.yaw_rad
         last_t: float | None = None
