@@ -274,6 +274,7 @@ class RobotStatus(Message):
     commands: int = 0                # nav/cmd commands finished
     faults: tuple[str, ...] = ()
     heading_fixes: int = 0           # line squarings that fixed the heading
+    lines_missed: int = 0            # lines crossed between two light readings, found again
     backend: str = "sim"
     link: str = "up"                 # the brick: connected, connecting, lost (sim: up)
 

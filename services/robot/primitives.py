@@ -166,6 +166,7 @@ class Motion:
         self._faults = len(self.hw.faults())
         self.fault: str | None = None
         self.squares = 0
+        self.lines_missed = 0  # lines crossed between two readings, found again backing up
         self.calibration = OdometryCalibration(p.axle_track_m)
         self._missed_fix = False
         self._straight_since_fix = 0   # advances since the last heading fix
@@ -503,6 +504,9 @@ class Motion:
         two, and a stop on the line to square there); otherwise only as slow as
         the link needs for a reading to fall on the line, so a run crosses it
         at speed. ``expected_along_m`` is the line's near edge on the axis.
+        A line crossed between two readings (a host too busy to ask in time, a
+        reply late over the link) is found again backing up slowly
+        (:meth:`_back_to_line`); the robot stops on it.
         """
         p = self.params
         axis, sign = self._axis(heading)
@@ -510,7 +514,9 @@ class Motion:
         start = (self.est.x_m, self.est.y_m)[axis]
         asked = self.hw.now()  # readings from now on: not the white of a line behind
         self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
+        accept_m = LINE_ACCEPT_CELLS * self.cell_m
         green: Reading | None = None  # the last reading off the line
+        edge, toward = expected_along_m, sign  # the edge the sensor meets, and its way
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
@@ -520,10 +526,17 @@ class Motion:
             if reading is not None:
                 self._light_pace.came(reading)
                 asked = reading.asked_s + 1e-9
+                past = (self._sensor_at(reading, axis, sign) - expected_along_m) * sign
                 if reading.value < p.line_threshold:
                     green = reading
-                elif abs(expected_along_m - along(self.history.at(reading.t_s), axis)
-                         - sign * p.light_offset_m) < LINE_ACCEPT_CELLS * self.cell_m:
+                    if past > accept_m + p.line_width_m:
+                        # Green where no white would count as this line any more: it was
+                        # crossed between two readings.
+                        reading, green = yield from self._back_to_line(heading,
+                                                                       expected_along_m)
+                        edge, toward = expected_along_m + sign * p.line_width_m, -sign
+                        break
+                elif abs(past) < accept_m:
                     break  # the line expected, not the one just crossed (its edge flickers)
             interval = self._light_pace.interval_s
             slow = self._approach_power(interval) if precise else self._detect_power(interval)
@@ -549,17 +562,53 @@ class Motion:
             self._guard.resume(self.hw.now())
         # The sensor left the green somewhere between the last green reading and
         # this white one, and is on the line now: on average half of that step
-        # past the line's near edge (or half the line, were the step longer).
+        # past the edge it met (or half the line, were the step longer).
         then = along(self.history.at(reading.t_s), axis)
         step = p.line_width_m if green is None else \
             abs(then - along(self.history.at(green.t_s), axis))
-        sensor_then = expected_along_m + sign * 0.5 * min(step, p.line_width_m)
+        sensor_then = edge + toward * 0.5 * min(step, p.line_width_m)
         axle = sensor_then - sign * p.light_offset_m
         axle += along(self.history.at(self.hw.tacho_time_s()), axis) - then
         if axis == 0:
             self._correct(x_m=axle)
         else:
             self._correct(y_m=axle)
+
+    def _sensor_at(self, reading: Reading, axis: int, sign: float) -> float:
+        """Where the light sensor was on ``axis`` when ``reading`` was taken."""
+        return along(self.history.at(reading.t_s), axis) + sign * self.params.light_offset_m
+
+    def _back_to_line(self, heading: Heading, expected_along_m: float
+                      ) -> Generator[None, None, tuple[Reading, Reading | None]]:
+        """The line before ``expected_along_m`` was crossed unseen: stop, and back up at the
+        approach power until a reading falls on it; stop there. The white reading, and the
+        last green one before it (None if the first was white)."""
+        p = self.params
+        axis, sign = self._axis(heading)
+        self.lines_missed += 1
+        yield from self._brake()
+        asked = self.hw.now()
+        self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
+        accept_m = LINE_ACCEPT_CELLS * self.cell_m
+        green: Reading | None = None
+        while True:
+            sensor = along(self.history.at(self.hw.tacho_time_s()), axis) + \
+                sign * p.light_offset_m
+            if (expected_along_m - sensor) * sign > accept_m:
+                raise MotionError(NavError.NO_LINE, "a line crossed unseen, and not found "
+                                                    "again backing up")
+            reading = self.hw.light_since(asked)
+            if reading is not None:
+                self._light_pace.came(reading)
+                asked = reading.asked_s + 1e-9
+                if reading.value < p.line_threshold:
+                    green = reading
+                elif abs(self._sensor_at(reading, axis, sign) - expected_along_m) < accept_m:
+                    break
+            self._drive_along(heading.yaw_rad, -1, self._approach_power(self._light_pace.interval_s))
+            yield from self._period()
+        yield from self._brake()
+        return reading, green
 
     def _drive_to_line(self, heading: Heading, max_m: float,
                        expected_along_m: float) -> Generator[None, None, None]:

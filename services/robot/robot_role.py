@@ -84,6 +84,7 @@ class RobotRole:
         self._teleop_held: list[Request] = []  # commands that came while teleop drove
         self._relocalise = False  # teleop drove: re-localise before the next command
         self.commands_done = 0
+        self._lines_missed = 0  # motion.lines_missed, as last logged
         self.bad_messages = 0
         self._joints_last: tuple[float, tuple[float, float, float]] | None = None
         self._token: object | None = None  # alive/robot, once the hardware is open
@@ -350,6 +351,11 @@ class RobotRole:
         self._running = None
         self.hw.set_wheel_power(0, 0)
         self.commands_done += 1
+        if self.motion.lines_missed > self._lines_missed:
+            logger.warning("%s: a line crossed between two light readings, found again backing "
+                           "up (%d so far): the host or the link was late", cmd.op.value,
+                           self.motion.lines_missed)
+            self._lines_missed = self.motion.lines_missed
         self.publish(force=True)
         body = self._reply(req, outcome, cmd, send=False)
         for waiter in [req] + self._waiting:
@@ -429,7 +435,8 @@ class RobotRole:
             put(k.robot_status, RobotStatus(
                 t_s=t, state=state, cell=self.motion.cell, heading=self.motion.heading.value,
                 command=running, commands=self.commands_done, faults=self.hw.faults(),
-                heading_fixes=self.motion.squares, backend=self.backend,
+                heading_fixes=self.motion.squares, lines_missed=self.motion.lines_missed,
+                backend=self.backend,
                 link=self.hw.link).encode(), force)
 
     def close(self) -> None:

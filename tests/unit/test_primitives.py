@@ -335,6 +335,50 @@ class SlowTachos(SimBackend):
         return self.EVERY_S
 
 
+class MissesLines(SimBackend):
+    """The simulator whose light readings skip the next ``misses`` lines: none comes while
+    the sensor is over one of them (a host too busy to ask in time, a late reply)."""
+
+    def __init__(self, *args, misses: int = 1, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.misses = misses
+        self._over = False
+        self._white = MotionParams().line_threshold
+
+    def light_since(self, t_s: float):
+        reading = super().light_since(t_s)
+        white = reading.value >= self._white
+        if self.misses and white:
+            self._over = True
+            return None
+        if self._over and not white:
+            self._over = False
+            self.misses -= 1
+        return reading
+
+
+@pytest.mark.parametrize("square", [True, False])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_line_crossed_between_two_readings_is_found_again(square: bool, seed: int) -> None:
+    """A run's first line goes by unseen: the robot backs up to it, and the run ends in the
+    middle of its last cell, the world agreeing; were it not found again, the robot stops
+    near it with no_line."""
+    sim = MissesLines(LONG, SimParams(), seed=seed)
+    m = Motion(sim, LONG.rows, LONG.cols, LONG.cell_size_m, LONG.start, Heading.N, MotionParams())
+    outcome = run(m, m.advance(to=(4, 3), square=square))
+    assert outcome.ok and m.cell == (4, 3) == sim.true_cell(), outcome
+    across, ahead = sim.offset_in_cell_m()
+    assert abs(ahead) < 0.015 and m.lines_missed == 1  # each line fixes the run's axis
+    assert abs(across) < 0.03 or not square  # (the start's heading is fixed only by squaring)
+    assert sim.faults() == ()
+
+    sim = MissesLines(LONG, SimParams(), seed=seed, misses=99)
+    m = Motion(sim, LONG.rows, LONG.cols, LONG.cell_size_m, LONG.start, Heading.N, MotionParams())
+    outcome = run(m, m.advance(to=(4, 3), square=square))
+    assert not outcome.ok and outcome.error is NavError.NO_LINE and "backing up" in outcome.detail
+    assert sim.true_cell() == LONG.start and sim.faults() == ()  # back where it came from
+
+
 @pytest.mark.parametrize("seed", [1, 4])
 def test_with_slow_tachos_the_firmware_turns_and_drives(seed: int) -> None:
     """Steering by tachos 0.25 s old overshoots; tacho-limited moves stop where asked."""
