@@ -517,13 +517,17 @@ class Motion:
         accept_m = LINE_ACCEPT_CELLS * self.cell_m
         green: Reading | None = None  # the last reading off the line
         edge, toward = expected_along_m, sign  # the edge the sensor meets, and its way
+        readings, gap, last_t = 0, 0.0, self.hw.now()  # for the error's detail
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
-                raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m")
+                raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m "
+                                  f"({readings} light readings, at most {gap:.2f} s apart)")
             sensor = pos + sign * p.light_offset_m
             reading = self.hw.light_since(asked)
             if reading is not None:
+                readings, gap = readings + 1, max(gap, reading.asked_s - last_t)
+                last_t = reading.asked_s
                 self._light_pace.came(reading)
                 asked = reading.asked_s + 1e-9
                 past = (self._sensor_at(reading, axis, sign) - expected_along_m) * sign
