@@ -54,18 +54,31 @@ class NoPlanExists(NoPlan):
     """None exists: a goal cut off from its start, or every configuration was tried."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Constraint:
-    """LaCAM's low-level node: agents ``who`` must go to cells ``where`` (in order)."""
+    """LaCAM's low-level node: agents must go to cells, in order; held as a chain (this
+    one's agent and cell after its parent's), as most are made and never tried."""
 
-    who: tuple[int, ...] = ()
-    where: tuple[int, ...] = ()
+    parent: "_Constraint | None" = None
+    agent: int = NONE
+    cell: int = NONE
+    depth: int = 0
 
     def child(self, agent: int, cell: int) -> "_Constraint":
-        return _Constraint(self.who + (agent,), self.where + (cell,))
+        return _Constraint(self, agent, cell, self.depth + 1)
+
+    def pairs(self) -> tuple[list[int], list[int]]:
+        """The agents, and the cells each must go to, in the order they were fixed."""
+        who, where = [], []
+        at: _Constraint | None = self
+        while at is not None and at.parent is not None:
+            who.append(at.agent)
+            where.append(at.cell)
+            at = at.parent
+        return who[::-1], where[::-1]
 
 
-@dataclass
+@dataclass(eq=False)
 class _Node:
     """LaCAM's high-level node: a configuration, its parent, its agents' order."""
 
@@ -78,7 +91,9 @@ class _Node:
     arr: np.ndarray | None = None     # the configuration as an array, for the compiled kernel
     row: "list[int] | np.ndarray | None" = None  # each agent's distance field (see _rows)
     g: int = 0                        # the cost of the cheapest way known from the start
-    nexts: list = field(default_factory=list)  # the configurations reached from this one
+    # The configurations reached from this one, each with the step's cost (_cost).
+    nexts: dict = field(default_factory=dict)
+    off: np.ndarray | None = None     # the agents not at their goals (the compiled kernel's case)
 
 
 @dataclass(frozen=True)
@@ -303,7 +318,7 @@ class GridMapf:
                 stack.pop()
                 continue
             low = node.tree.popleft()
-            depth = len(low.who)
+            depth = low.depth
             if depth < n:
                 agent = node.focus[depth]
                 here = node.config[agent]
@@ -315,13 +330,14 @@ class GridMapf:
                 continue
             seen = explored.get(nxt)
             if seen is not None:
-                node.nexts.append(seen)
+                if seen not in node.nexts:
+                    node.nexts[seen] = self._cost(node, seen)
                 self._rewire(node, seen)
                 stack.append(seen)  # round again: search on from there, with its constraints
                 continue
             child = self._node(nxt, node)
-            child.g = node.g + self._cost(node, child)
-            node.nexts.append(child)
+            node.nexts[child] = cost = self._cost(node, child)
+            child.g = node.g + cost
             explored[nxt] = child
             stack.append(child)
         raise NoPlanExists("no plan exists: every configuration reachable was tried")
@@ -350,6 +366,7 @@ class GridMapf:
         row = self._rows(config)
         return _Node(config, parent, priorities, order if self._jit else order.tolist(),
                      focus=focus, arr=arr if self._jit else None,
+                     off=arr != self._goal_arr if self._jit else None,
                      row=np.asarray(row, dtype=np.int64) if self._jit else row)
 
     def _rows(self, config: tuple[int, ...]) -> list[int]:
@@ -414,7 +431,7 @@ class GridMapf:
         """A step's cost: the agents not at their goals before and after it (what the sum
         of costs counts)."""
         if self._jit:
-            return int(np.count_nonzero((a.arr != self._goal_arr) | (b.arr != self._goal_arr)))
+            return int(np.count_nonzero(a.off | b.off))
         goal = self._goal
         return sum(1 for i, (u, v) in enumerate(zip(a.config, b.config))
                    if u != goal[i] or v != goal[i])
@@ -423,15 +440,15 @@ class GridMapf:
         """LaCAM*'s rewiring: reached again more cheaply through ``node``, ``seen`` and what
         was reached from it take the cheaper way (so the plan backtracked is the cheapest
         the search knows)."""
-        cost = node.g + self._cost(node, seen)
+        cost = node.g + node.nexts[seen]
         if cost >= seen.g:
             return
         seen.g, seen.parent = cost, node
         queue = [seen]
         while queue:
             at = queue.pop()
-            for nxt in at.nexts:
-                cost = at.g + self._cost(at, nxt)
+            for nxt, step in at.nexts.items():
+                cost = at.g + step
                 if cost < nxt.g:
                     nxt.g, nxt.parent = cost, at
                     queue.append(nxt)
@@ -479,13 +496,13 @@ class GridMapf:
         tie = self._np_rng.random(size)
         nbr, ncount, dist = self._args
         occ_from, occ_to, to, state, opts, keys = self._scratch
+        who, where = low.pairs()
         if self._jit:
             config, order = node.arr, node.order
-            who, where = np.asarray(low.who, dtype=np.int64), np.asarray(low.where, dtype=np.int64)
+            who, where = np.asarray(who, dtype=np.int64), np.asarray(where, dtype=np.int64)
         else:
-            config, order, who, where, tie = node.config, node.order, low.who, low.where, \
-                tie.tolist()
-        ok = self._kernel(config, order, who, where, len(low.who), nbr, ncount, dist, node.row, tie,
+            config, order, tie = node.config, node.order, tie.tolist()
+        ok = self._kernel(config, order, who, where, low.depth, nbr, ncount, dist, node.row, tie,
                           occ_from, occ_to, to, state, opts, keys, size)
         if not ok:
             return None
