@@ -83,6 +83,7 @@ MIN_POWER = 4              # below this an NXT motor barely turns
 LAGGING_TACHOS_S = 0.03    # tachos slower than this: fine turns by the firmware too
 FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
 FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
+STILL_TACHO_DEG = 1.1      # a wheel this far between two reads is still (a degree, and a margin)
 FIRMWARE_SETTLE_S = 1.0    # the longest wait for the wheels to come to rest after a move
 MAX_OVERSHOOT_DEG = 40.0   # a braked NXT motor at full power stops within this past its limit
 OVERSHOOT_PRIOR_DEG_PER_POWER = 0.2  # until learnt: a braked motor stops some 15 deg past at speed
@@ -448,11 +449,20 @@ class Motion:
 
     def _settled(self, since_s: float) -> Generator[None, None, None]:
         """Until odometry has taken in tachos read after ``since_s`` and they show the wheels
-        still (at most FIRMWARE_SETTLE_S)."""
+        still (at most FIRMWARE_SETTLE_S): neither moved more than a tacho degree since the
+        read before (a braked motor holds its place within a degree, and at a link's pace a
+        degree between two reads looked like motion: every stop waited ~0.25 s over USB)."""
         deadline = since_s + FIRMWARE_SETTLE_S
-        while (self.est.t_s is None or self.est.t_s <= since_s or abs(self.est.v_mps) > 0.005
-               or abs(self.est.w_radps) > 0.02) and self.hw.now() < deadline:
+        while (self.est.t_s is None or self.est.t_s <= since_s or not self._wheels_still()) \
+                and self.hw.now() < deadline:
             yield from self._period()
+
+    def _wheels_still(self) -> bool:
+        """Neither wheel moved more than one tacho degree between the last two reads."""
+        e = self.est
+        half = 0.5 * e.last_turn_rad * e.axle_track_m
+        degree = math.radians(STILL_TACHO_DEG) * self.params.wheel_radius_m
+        return abs(e.last_step_m - half) <= degree and abs(e.last_step_m + half) <= degree
 
     def _firmware_turn(self, target: float, power: int, tol: float) -> Generator[None, None, None]:
         """Turn by a tacho-limited move, and one gentle move for what it left.
