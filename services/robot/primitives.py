@@ -655,14 +655,22 @@ class Motion:
         return int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
 
     def _sweep_power(self, interval_s: float) -> int:
-        """Power for a squaring sweep: a light reading every SWEEP_STEP_RAD of heading, at most
-        (SLOW_SWEEP_STEP_RAD where readings come SLOW_SWEEP_S apart or more: the edges are placed
-        between tachos afterwards, and each is crossed both ways)."""
+        """Power for a squaring sweep: a light reading every :meth:`_sweep_step_rad` of heading."""
         p = self.params
-        step = SWEEP_STEP_RAD if interval_s < SLOW_SWEEP_S else SLOW_SWEEP_STEP_RAD
-        w = step / max(interval_s, p.control_period_s)  # [rad/s]
+        w = self._sweep_step_rad(interval_s) / max(interval_s, p.control_period_s)  # [rad/s]
         wheel_mps = w * self.est.axle_track_m / 2.0
         return int(max(MIN_POWER, min(p.square_power, 100.0 * wheel_mps / self._top_mps)))
+
+    def _sweep_step_rad(self, interval_s: float) -> float:
+        """How far a sweep turns between two light readings: SWEEP_STEP_RAD at the control
+        period's pace; where readings come slower (over a link), coarser, up to
+        SLOW_SWEEP_STEP_RAD, so the sweep turns as fast as on the fastest pace (the edges are
+        placed between tachos afterwards, and each is crossed both ways); SLOW_SWEEP_STEP_RAD
+        where readings come SLOW_SWEEP_S apart or more."""
+        if interval_s >= SLOW_SWEEP_S:
+            return SLOW_SWEEP_STEP_RAD
+        pace = SWEEP_STEP_RAD * interval_s / self.params.control_period_s
+        return max(SWEEP_STEP_RAD, min(SLOW_SWEEP_STEP_RAD, pace))
 
     def _square_on_line(self, heading: Heading) -> Generator[None, None, bool]:
         """Sweep the sensor across the line both ways; fix the heading from the two edges.
