@@ -83,6 +83,7 @@ MIN_POWER = 4              # below this an NXT motor barely turns
 LAGGING_TACHOS_S = 0.03    # tachos slower than this: fine turns by the firmware too
 FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
 FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
+REAIM_RAD = math.radians(1.5)  # off its way this far, a firmware straight turns first
 STILL_TACHO_DEG = 1.1      # a wheel this far between two reads is still (a degree, and a margin)
 FIRMWARE_SETTLE_S = 1.0    # the longest wait for the wheels to come to rest after a move
 MAX_OVERSHOOT_DEG = 40.0   # a braked NXT motor at full power stops within this past its limit
@@ -389,7 +390,13 @@ class Motion:
             x0, y0 = self.est.x_m, self.est.y_m
             yield from self._at_rest()
             gone = (self.est.x_m - x0) * math.cos(yaw) + (self.est.y_m - y0) * math.sin(yaw)
+            # Off its way this far (as the estimate sees) the robot turns back onto it first:
+            # the run here was steered by tachos a link's delay old, and it stopped, and a
+            # firmware move cannot steer; and after it, as the wheels' own stops at their
+            # limits turn it.
+            yield from self._reaim(yaw)
             yield from self._firmware_straight(length_m - gone)
+            yield from self._reaim(yaw)
             return
         yaw = self.heading.yaw_rad
         ux, uy = math.cos(yaw), math.sin(yaw)
@@ -409,6 +416,12 @@ class Motion:
         yield from self._brake()
 
     # --- firmware moves, where the tachos come too slowly to steer by ----------------------------
+
+    def _reaim(self, yaw: float) -> Generator[None, None, None]:
+        """At rest: a firmware turn back to ``yaw`` if the estimate is more than REAIM_RAD off."""
+        if abs(wrap_rad(yaw - self.est.yaw_rad)) > REAIM_RAD:
+            p = self.params
+            yield from self._firmware_turn(yaw, p.rotate_fine_power, p.rotate_final_tol_rad)
 
     def _lagging_tachos(self) -> bool:
         """The tachos come late enough that a stop they steer misses: fine turns and stops
