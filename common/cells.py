@@ -52,6 +52,15 @@ class Heading(enum.Enum):
         """The cell one move from ``cell`` in this direction."""
         return (cell[0] + self.dx, cell[1] + self.dy)
 
+    @classmethod
+    def toward(cls, origin: Cell, cell: Cell) -> "Heading | None":
+        """The heading from ``origin`` straight to ``cell`` (in its row or column, any
+        distance on); None for ``origin`` itself or a cell off its row and column."""
+        dx, dy = cell[0] - origin[0], cell[1] - origin[1]
+        if (dx == 0) == (dy == 0):
+            return None
+        return next(h for h in cls if h.dx * dx > 0 or h.dy * dy > 0)
+
 
 _DELTA = {Heading.N: (0, 1), Heading.E: (1, 0), Heading.S: (0, -1), Heading.W: (-1, 0)}
 _YAW = {Heading.E: 0.0, Heading.N: 1.5707963267948966, Heading.W: 3.141592653589793,

@@ -315,9 +315,7 @@ class Navigator:
                 self._cmd(NavRequest(op=NavOp.WAIT,
                                      settle_s=SHUT_IN_WAIT_S if grant.shut_in else FLEET_WAIT_S))
                 continue
-            dx, dy = grant.cell[0] - self.cell[0], grant.cell[1] - self.cell[1]
-            heading = next((h for h in Heading if (dx and not dy and h.dx * dx > 0) or
-                            (dy and not dx and h.dy * dy > 0)), None)
+            heading = Heading.toward(self.cell, grant.cell)
             if heading is None:
                 raise NavigationError(f"the coordinator sent {grant.cell}, not straight ahead "
                                       f"of {self.cell}")
@@ -383,7 +381,7 @@ class Navigator:
             if end not in path[:-1]:
                 return end, looks
             aside = path[path.index(end) + 1]
-            side = next(h for h in Heading if h.step(end) == aside)
+            side = Heading.toward(end, aside)
             if side.dx * step.dx + side.dy * step.dy != 0 or aside in self._seen_free:
                 return end, looks
             looks.append((end, side))

@@ -632,7 +632,8 @@ class Motion:
                     green = reading
                 elif abs(self._sensor_at(reading, axis, sign) - expected_along_m) < accept_m:
                     break
-            self._drive_along(heading.yaw_rad, -1, self._approach_power(self._light_pace.interval_s))
+            self._drive_along(heading.yaw_rad, -1,
+                              self._approach_power(self._light_pace.interval_s))
             yield from self._period()
         yield from self._brake()
         return reading, green

@@ -159,3 +159,12 @@ def test_nav_cmd_replies_carry_codes_not_prose() -> None:
     assert list(NavReply.decode(reply.encode()).blocked) == [Heading.S, Heading.N]  # in order
     with pytest.raises(MessageError, match="expected one of bad_request"):
         NavReply.decode(msgpack.packb(body | {"error": "the navigation role is gone"}))
+
+
+def test_the_heading_toward_a_cell_in_its_row_or_column() -> None:
+    assert Heading.toward((2, 2), (2, 5)) is Heading.N
+    assert Heading.toward((2, 2), (0, 2)) is Heading.W
+    assert Heading.toward((2, 2), (3, 2)) is Heading.E
+    assert Heading.toward((2, 2), (2, 1)) is Heading.S
+    assert Heading.toward((2, 2), (2, 2)) is None and Heading.toward((2, 2), (3, 3)) is None
+    assert all(Heading.toward((4, 4), h.step((4, 4))) is h for h in Heading)
