@@ -727,7 +727,10 @@ class Motion:
                             passed = crossing(last, now, p.line_threshold)[0] \
                                 if (now[0] >= p.line_threshold) == back else None
                         last = now
-                    rel = wrap_rad(self.est.yaw_rad - nominal)
+                    # Where the robot is by now: it went on turning while the tachos aged
+                    # (nothing on the simulator; over USB ~10 deg at a sweep's speed).
+                    rel = wrap_rad(self.est.yaw_rad - nominal) + \
+                        self.est.w_radps * 1.5 * self.hw.tacho_interval_s()
                     if passed is not None and (rel - passed) * turn > SWEEP_CLEAR_RAD and \
                             (rel * turn > 0 or target == nominal):
                         break  # well past this pass's last edge (off the line, or back on it)
