@@ -547,13 +547,11 @@ class Motion:
                 raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m "
                                   f"({readings} light readings, at most {gap:.2f} s apart)")
             sensor = pos + sign * p.light_offset_m
-            reading = self.hw.light_since(asked)
+            reading, asked = self._next_light(asked)
             if reading is not None:
                 readings, gap = readings + 1, max(gap, reading.asked_s - last_t)
                 last_t = reading.asked_s
-                self._light_pace.came(reading)
-                asked = reading.asked_s + 1e-9
-                past = (self._sensor_at(reading, axis, sign) - expected_along_m) * sign
+                past = (self._sensor_at(reading.t_s, axis, sign) - expected_along_m) * sign
                 if reading.value < p.line_threshold:
                     green = reading
                     if past > accept_m + p.line_width_m:
@@ -601,9 +599,18 @@ class Motion:
         else:
             self._correct(y_m=axle)
 
-    def _sensor_at(self, reading: Reading, axis: int, sign: float) -> float:
-        """Where the light sensor was on ``axis`` when ``reading`` was taken."""
-        return along(self.history.at(reading.t_s), axis) + sign * self.params.light_offset_m
+    def _next_light(self, asked_s: float) -> tuple[Reading | None, float]:
+        """A light reading asked for at ``asked_s`` or later (None while none is in), counted
+        into the light's pace; and when the next one must have been asked for."""
+        reading = self.hw.light_since(asked_s)
+        if reading is None:
+            return None, asked_s
+        self._light_pace.came(reading)
+        return reading, reading.asked_s + 1e-9
+
+    def _sensor_at(self, t_s: float, axis: int, sign: float) -> float:
+        """Where the light sensor was on ``axis`` at ``t_s`` (by the pose history)."""
+        return along(self.history.at(t_s), axis) + sign * self.params.light_offset_m
 
     def _back_to_line(self, heading: Heading, expected_along_m: float
                       ) -> Generator[None, None, tuple[Reading, Reading | None]]:
@@ -619,18 +626,15 @@ class Motion:
         accept_m = LINE_ACCEPT_CELLS * self.cell_m
         green: Reading | None = None
         while True:
-            sensor = along(self.history.at(self.hw.tacho_time_s()), axis) + \
-                sign * p.light_offset_m
+            sensor = self._sensor_at(self.hw.tacho_time_s(), axis, sign)
             if (expected_along_m - sensor) * sign > accept_m:
                 raise MotionError(NavError.NO_LINE, "a line crossed unseen, and not found "
                                                     "again backing up")
-            reading = self.hw.light_since(asked)
+            reading, asked = self._next_light(asked)
             if reading is not None:
-                self._light_pace.came(reading)
-                asked = reading.asked_s + 1e-9
                 if reading.value < p.line_threshold:
                     green = reading
-                elif abs(self._sensor_at(reading, axis, sign) - expected_along_m) < accept_m:
+                elif abs(self._sensor_at(reading.t_s, axis, sign) - expected_along_m) < accept_m:
                     break
             self._drive_along(heading.yaw_rad, -1,
                               self._approach_power(self._light_pace.interval_s))
@@ -711,12 +715,10 @@ class Motion:
                 self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
                 passes.append([])
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
-                    reading = self.hw.light_since(asked)
+                    reading, asked = self._next_light(asked)
                     if reading is not None:
-                        self._light_pace.came(reading)
                         passes[-1].append(reading)
                         # Where the robot pointed, and its axle was, when the light was read.
-                        asked = reading.asked_s + 1e-9
                         then = self.history.at(reading.t_s)
                         now: Sample = (reading.value, wrap_rad(then.yaw_rad - nominal),
                                        along(then, axis) * sign, (then.turned_rad, then.driven_m))
