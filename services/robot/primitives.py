@@ -329,7 +329,10 @@ class Motion:
         while True:
             err = wrap_rad(target - self.est.yaw_rad)
             coast = abs(self.est.w_radps) * self._stopping_s()
-            if abs(err) - coast <= tol or (err > 0) != (sign > 0):
+            # Past the target: the error's sign flipped near it. Half a turn away it flips
+            # when the estimate first moves the other way (a stop's tail, tachos that come
+            # late): that is still the whole turn to go.
+            if abs(err) - coast <= tol or ((err > 0) != (sign > 0) and abs(err) < 0.5 * math.pi):
                 break
             self.hw.set_wheel_power(-sign * power, sign * power)
             yield from self._period()

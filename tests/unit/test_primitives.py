@@ -62,6 +62,22 @@ def test_rotate_the_short_way_across_the_wrap(start: Heading, end: Heading) -> N
     assert math.hypot(sim.state.x_m - 0.75, sim.state.y_m - 0.75) < 0.005
 
 
+def test_a_half_turn_whose_estimate_first_moves_the_other_way_turns_at_coarse_power() -> None:
+    # A half turn's error is near +-180 deg: a stop's tail (or tachos that come late) moving
+    # the estimate the other way first flips its sign. That is not the target passed: the
+    # coarse phase goes on (it ended there, and the fine power did the half turn: 3.3 s).
+    sim, m = setup(OPEN, noise=False)
+    sim.set_wheel_power(60, -60)  # the tail of a clockwise turn
+    for _ in range(3):
+        sim.tick(m.params.control_period_s)
+        m.sense()
+    m.est.yaw_rad = Heading.N.yaw_rad + math.radians(0.5)  # ahead of it: S is +179.5 deg away
+    t0 = sim.now()
+    assert run(m, m.rotate(Heading.S)).ok
+    assert sim.now() - t0 < 1.5
+    assert abs(wrap_rad(Heading.S.yaw_rad - m.est.yaw_rad)) <= m.params.rotate_final_tol_rad
+
+
 def test_go_straight_by_odometry() -> None:
     sim, m = setup(OPEN, noise=False)
     assert run(m, m.go_straight(0.20)).ok
