@@ -11,6 +11,9 @@ to share between threads. So one owner thread talks to it:
   for nothing), so every reading a primitive gets was asked for after it
   asked: never a value left over from before a pause or from where the sonar
   pointed a moment ago;
+- on a slow link (Bluetooth) the tachos and the light are asked for in
+  batches, the next on its way while the last one's replies come in: the
+  link carries a telegram every ~30 ms but a round trip takes four;
 - on any error the owner tries to stop the motors, drops the brick, reports
   the link as lost and reconnects with backoff; after a reconnect it stops
   every motor first and keeps the tachos continuous, so odometry goes on.
@@ -31,6 +34,8 @@ import logging
 import math
 import threading
 import time
+from collections import deque
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from common.errors import ConfigError, GridnavError
@@ -49,7 +54,21 @@ MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor 
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
 IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state, 4 values
 BATCH_SLACK_S = 0.04      # a batched reply later than its place in the batch: it came late
+BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
 OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
+
+
+@dataclass
+class _Batch:
+    """Requests asked for together (:meth:`NxtHardware._batch`), and the motor states read."""
+
+    asks: list[tuple[Any, int, int]]  # opcode, port, the reply's size
+    ports: tuple[int, ...]            # the motors asked for: 0 left, 1 right, 2 mount
+    seqs: tuple[int, int]             # the wheels' and the mount's last moves sent before it
+    sent_s: float
+    queued: int                       # requests still on their way when it went out
+    states: list[tuple[int, int, float]] = field(default_factory=list)  # run state, tacho, read
+    answered_s: float = 0.0           # when its last reply came
 
 
 class BrickLost(GridnavError):
@@ -77,6 +96,8 @@ class NxtHardware:
         self._sync_sent: tuple[int, int] | None = None
         self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
         self._rt_min = math.inf             # the quickest batch's first round trip [s]
+        self._inflight: deque[_Batch] = deque()  # batches asked for, not yet answered
+        self._rx = b""                      # replies received, not yet parsed
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
         # the move the brick has started, and the last one it reported done.
         self._move: tuple[float, float, int, int] | None = None
@@ -275,6 +296,8 @@ class NxtHardware:
         self._offset = tuple(t - n for t, n in zip(self._tachos, now))  # type: ignore[assignment]
         self._forget_wishes()  # asked of a brick that was gone: not to be resumed now
         self._sent = [0, 0, 0]  # what the brakes above just did
+        self._inflight.clear()  # asked of the link before: gone with it
+        self._rx = b""
         if not self._tacho_interval:
             # The link's pace, before a primitive steers by it: a first guess of a fast
             # link would drive a Bluetooth robot over its first line between two readings.
@@ -309,19 +332,28 @@ class NxtHardware:
             light = self._is_wanted("light")
             batch = self._tacho_interval > SLOW_LINK_S and _batchable(parts["brick"])
             batched = light and batch
-            # A line search or a sweep over a link whose tacho pair costs two round trips:
-            # a light reading every round trip and a half, not every three (the primitives
-            # place each reading between the tachos read around it, or carry the last two
-            # on).
-            light_only = light and not batch and self._tacho_interval > LIGHT_FIRST_S and \
-                not light_only
-            if not light_only:
+            # A line search or a sweep over a link whose tacho pair costs two round trips
+            # (USB), or two telegrams beside the light's one (Bluetooth): the tachos every
+            # other reading (the primitives place each reading between the tachos read
+            # around it, or carry the last two on).
+            light_only = light and self._tacho_interval > LIGHT_FIRST_S and not light_only
+            if batched:
+                # A search over a slow link keeps its next batch on the way while it reads
+                # the last (not while the sonar, asked the plain way, wants the link too).
+                self._read_tachos(parts, pace=False, batch=True, light=True,
+                                  ahead=not self._is_wanted("sonar"), wheels=not light_only)
+            elif not light_only:
                 # The pace the primitives steer by is the ordinary cycle's, not a search's.
-                self._read_tachos(parts, pace=not light, batch=batch, light=batched)
+                self._read_tachos(parts, pace=not light, batch=batch,
+                                  ahead=batch and not self._is_wanted("sonar"))
             for sensor, read in sensors.items():
                 if sensor == "light" and batched:
                     continue
                 if self._is_wanted(sensor):  # a primitive waits for a reading newer than the last
+                    self._drain(parts["brick"])
+                    # A sonar reading holds the link for three round trips: a stop asked for
+                    # meanwhile goes out first.
+                    self._send_motors(parts)
                     asked = self.now()
                     value = read()
                     with self._lock:
@@ -341,39 +373,51 @@ class NxtHardware:
                 self.now() - self._asked_at[sensor] < SEARCH_KEEP_S
 
     def _read_tachos(self, parts: dict[str, Any], pace: bool = True, batch: bool = False,
-                     light: bool = False) -> None:
+                     light: bool = False, ahead: bool = False, wheels: bool = True) -> None:
         """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
         the interval since the last read into :meth:`tacho_interval_s`; ``batch``: asked for
-        together (:meth:`_batch`, a slow link), ``light`` too."""
+        together (:meth:`_batch`, a slow link), ``light`` too; ``ahead``: the batch is left on
+        its way, and the one before it is read; not ``wheels``: the light alone."""
         with self._lock:
             if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
         ports = (0, 1, 2) if time.monotonic() < self._mount_busy_until else (0, 1)
+        if not wheels:  # a batch of the light alone
+            ports = ()
+        seqs = (self._move_sent_seq, self._mount_sent_seq)
+        brick = parts["brick"]
+        if batch:
+            answered = self._batch(brick, parts, ports, seqs, light, ahead)
+        else:
+            self._drain(brick)
+            answered = [_Batch([], ports, seqs, 0.0, 0)]
+            for i in ports:
+                sent = self.now()
+                state = brick.get_output_state(parts["ports"][i])
+                answered[0].states.append((state[5].value, state[7], 0.5 * (sent + self.now())))
+        for done in answered:
+            self._take_states(done, pace)
+
+    def _take_states(self, done: _Batch, pace: bool) -> None:
+        """The motors' states one batch read: tachos, and moves the brick has finished."""
+        if not done.ports:
+            return
         raw = list(self._raw)
         idle = mount_idle = True
-        sent_seq, mount_sent_seq = self._move_sent_seq, self._mount_sent_seq
         read_at = [0.0, 0.0, 0.0]
-        brick = parts["brick"]
-        motors = [parts["ports"][i] for i in ports]
-        if batch:
-            states = self._batch(brick, motors, light)
-        else:
-            states = []
-            for port in motors:
-                sent = self.now()
-                state = brick.get_output_state(port)
-                states.append((state[5].value, state[7], 0.5 * (sent + self.now())))
-        for i, (run_state, tacho, at) in zip(ports, states):
+        for i, (run_state, tacho, at) in zip(done.ports, done.states):
             raw[i], read_at[i] = tacho, at
             if run_state != 0:  # RunState.IDLE is 0x00
                 if i < 2:
                     idle = False
                 else:
                     mount_idle = False
+        # Asked after the move's telegrams (the link keeps their order): idle means done.
+        sent_seq, mount_sent_seq = done.seqs
         if idle and sent_seq:
             with self._lock:
                 self._move_done_seq = max(self._move_done_seq, sent_seq)
-        if 2 in ports and mount_idle and mount_sent_seq:
+        if 2 in done.ports and mount_idle and mount_sent_seq:
             with self._lock:
                 self._mount_done_seq = max(self._mount_done_seq, mount_sent_seq)
         self._raw = (raw[0], raw[1], raw[2])
@@ -384,72 +428,102 @@ class NxtHardware:
         # while they move (synced drives, tacho-limited moves), and odometry is right
         # again once they stand still.
         t = 0.5 * (read_at[0] + read_at[1])
-        gap = t - self._tacho_t
+        # The pace is a batch's round trip where batches overlap: the primitives judge by it
+        # how old tachos are when they come, and how late a stop is.
+        gap = done.answered_s - done.sent_s if done.asks else t - self._tacho_t
         if pace and 0.0 < gap < 2.0:
             self._tacho_interval = gap if not self._tacho_interval else \
                 0.8 * self._tacho_interval + 0.2 * gap
         self._tacho_t = t
 
-    def _batch(self, brick: Any, motors: list[Any], light: bool) -> list[tuple[int, int, float]]:
-        """GET_OUTPUT_STATE of each motor (its run state, tacho count and when it was read),
-        after the light's GET_INPUT_VALUES if ``light``, as one batch; the light's reading is
-        kept as the owner keeps any.
+    def _batch(self, brick: Any, parts: dict[str, Any], ports: tuple[int, ...],
+               seqs: tuple[int, int], light: bool, ahead: bool) -> list[_Batch]:
+        """GET_OUTPUT_STATE of each motor of ``ports`` (its run state, tacho count and when it
+        was read), after the light's GET_INPUT_VALUES if ``light``, as one batch; the light's
+        reading is kept as the owner keeps any. The batches answered, oldest first: with
+        ``ahead`` this one stays on its way (its replies are read with the next), otherwise
+        every batch is read.
 
         The requests go out together and the replies are read after: the brick
         answers each as it arrives, so they are read one telegram apart, not a
         round trip apart (nxt-python's calls wait for each reply before they ask
         again): over Bluetooth the two wheels ~30 ms apart, not ~0.12 s, which at
-        speed showed ~8 deg turns that were not there. Each reply is placed at
-        its arrival less half the quickest round trip, but never later than its
-        place in the batch allows: a reply that comes late (Bluetooth, now and
-        then, by a quarter of a second) was read when the others were. Only on
-        a slow link. The telegram layout is nxt-python's; its socket and lock are
-        private, so a Brick without them is asked the plain way (``_batchable``).
+        speed showed ~8 deg turns that were not there. And a search asks again
+        before the last batch's replies are in: a link whose telegrams take ~30 ms
+        each but whose round trip is four of them carries a batch every three
+        telegrams, not every six. Each reply is placed at its arrival less half
+        the quickest round trip, but never later than its place on the link
+        allows: a reply that comes late (Bluetooth, now and then, by a quarter of
+        a second) was read when the others were. Only on a slow link. The telegram
+        layout is nxt-python's; its socket and lock are private, so a Brick
+        without them is asked the plain way (``_batchable``).
         """
         from nxt.telegram import Opcode, Telegram
 
         sock, lock = brick._sock, brick._lock
         asks = ([(Opcode.DIRECT_GET_IN_VALS, self.cfg.light - 1, IN_VALUES_REPLY)] if light else []) \
-            + [(Opcode.DIRECT_GET_OUT_STATE, m.value, OUT_STATE_REPLY) for m in motors]
-        out: list[tuple[int, int, float]] = []
+            + [(Opcode.DIRECT_GET_OUT_STATE, parts["ports"][i].value, OUT_STATE_REPLY)
+               for i in ports]
+        answered: list[_Batch] = []
         with lock:
-            sent = self.now()
+            queued = sum(len(b.asks) for b in self._inflight)
+            batch = _Batch(asks, ports, seqs, self.now(), queued)
             for opcode, port, _ in asks:
                 request = Telegram(opcode)
                 request.add_u8(port)
                 sock.send(request.to_bytes())
+            self._inflight.append(batch)
+            while len(self._inflight) > (BATCHES_AHEAD if ahead else 0):
+                self._answer(sock, self._inflight[0])
+                answered.append(self._inflight.popleft())
+        return answered
+
+    def _drain(self, brick: Any) -> None:
+        """Read what is still on its way, before a request whose reply nxt-python waits for."""
+        if self._inflight:
+            with brick._lock:
+                while self._inflight:
+                    self._answer(brick._sock, self._inflight[0])
+                    self._take_states(self._inflight.popleft(), pace=False)
+
+    def _answer(self, sock: Any, batch: _Batch) -> None:
+        """Read the replies to ``batch`` (the oldest on its way): the light's is kept, the
+        motors' states go into ``batch.states``."""
+        from nxt.telegram import Opcode, Telegram
+
+        for k, (opcode, _, size) in enumerate(batch.asks):
             # nxt-server's socket has no framing: one recv may hold several replies, or part
             # of one; each has its opcode's length.
-            received, at = b"", 0
-            for k, (opcode, _, size) in enumerate(asks):
-                while len(received) < at + size:
-                    more = sock.recv()
-                    if not more:  # the brick, or the server in front of it, went away
-                        raise ConnectionError("the link closed mid-reply")
-                    received += more
-                came = self.now()
-                if k == 0:
-                    self._rt_min = min(self._rt_min, came - sent)
-                half = 0.5 * self._rt_min
-                read = max(sent, min(came - half, sent + half + (k + 1) * BATCH_SLACK_S))
-                reply = Telegram(opcode=opcode, pkt=received[at:at + size])
-                at += size
-                reply.check_status()
-                reply.parse_u8()  # port
-                if opcode is Opcode.DIRECT_GET_IN_VALS:
-                    valid = reply.parse_bool()
-                    reply.parse_bool(), reply.parse_u8(), reply.parse_u8()  # calibrated, type, mode
-                    reply.parse_u16(), reply.parse_u16()  # raw, normalized
-                    scaled = reply.parse_s16()
-                    if valid:  # right after its mode was set the brick says not yet
-                        with self._lock:
-                            self._readings["light"] = Reading(_light_percent(scaled), sent, read)
-                    continue
-                reply.parse_s8(), reply.parse_u8(), reply.parse_u8(), reply.parse_s8()
-                run_state = reply.parse_u8()
-                reply.parse_u32()  # tacho limit
-                out.append((run_state, reply.parse_s32(), read))
-        return out
+            while len(self._rx) < size:
+                more = sock.recv()
+                if not more:  # the brick, or the server in front of it, went away
+                    raise ConnectionError("the link closed mid-reply")
+                self._rx += more
+            came = self.now()
+            if k == 0 and not batch.queued:
+                self._rt_min = min(self._rt_min, came - batch.sent_s)
+            half = 0.5 * self._rt_min
+            read = max(batch.sent_s, min(came - half, batch.sent_s + half +
+                                         (batch.queued + k + 1) * BATCH_SLACK_S))
+            batch.answered_s = came
+            reply = Telegram(opcode=opcode, pkt=self._rx[:size])
+            self._rx = self._rx[size:]
+            reply.check_status()
+            reply.parse_u8()  # port
+            if opcode is Opcode.DIRECT_GET_IN_VALS:
+                valid = reply.parse_bool()
+                reply.parse_bool(), reply.parse_u8(), reply.parse_u8()  # calibrated, type, mode
+                reply.parse_u16(), reply.parse_u16()  # raw, normalized
+                scaled = reply.parse_s16()
+                if valid:  # right after its mode was set the brick says not yet
+                    with self._lock:
+                        self._readings["light"] = Reading(_light_percent(scaled),
+                                                          batch.sent_s, read)
+                continue
+            reply.parse_s8(), reply.parse_u8(), reply.parse_u8(), reply.parse_s8()
+            run_state = reply.parse_u8()
+            reply.parse_u32()  # tacho limit
+            batch.states.append((run_state, reply.parse_s32(), read))
 
     def _forget_wishes(self) -> None:
         with self._lock:

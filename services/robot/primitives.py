@@ -664,8 +664,10 @@ class Motion:
         p = self.params
         interval = max(interval_s, p.control_period_s)
         # From the edge to rest: up to a reading's gap, then its way back and the stop's way
-        # out (together about another gap), then the motors' coasting.
-        v = LINE_STEP_SHARE * p.line_width_m / (2.0 * interval + p.coast_s)
+        # out (together about another gap, or the tachos' round trip where a link carries
+        # the next reading before the last one's reply is in), then the motors' coasting.
+        back = max(interval, self.hw.tacho_interval_s())
+        v = LINE_STEP_SHARE * p.line_width_m / (interval + back + p.coast_s)
         return int(max(MIN_POWER, min(p.approach_power, 100.0 * v / self._top_mps)))
 
     def _detect_power(self, interval_s: float) -> int:

@@ -237,6 +237,118 @@ def test_over_bluetooth_the_two_wheels_are_read_together() -> None:
         brick.close()
 
 
+def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() -> None:
+    """A Bluetooth telegram holds the link ~30 ms, a round trip is ~4 of them: a search that
+    asked only once the last replies were in got a reading every round trip (a light and two
+    tachos, at least 0.16 s; a light alone every other time, 0.13 s on average). With the
+    next batch on its way meanwhile they come faster, each still asked for after the one
+    before and read after it was asked for."""
+    spec = parse_map("size: {rows: 3, cols: 3}\nstart: [1, 1]\ngoal: [2, 2]\n")
+    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1), link="bluetooth")
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    hw.open()
+    ahead: list[int] = []
+    batch = hw._batch
+
+    def watched(*args, **kwargs):
+        answered = batch(*args, **kwargs)
+        ahead.append(len(hw._inflight))
+        return answered
+
+    hw._batch = watched  # type: ignore[method-assign]
+    try:
+        readings: list[Reading] = []
+        start = asked = hw.now()
+
+        def three_seconds_of_readings() -> bool:
+            nonlocal asked
+            reading = hw.light_since(asked)
+            if reading is not None:
+                readings.append(reading)
+                asked = reading.asked_s + 1e-9
+            return hw.now() > start + 3.0
+
+        wait_for(three_seconds_of_readings, 10, 0.02, what="a search's readings")
+        assert max(ahead) >= 1  # a batch was left on its way while the last was read
+        assert all(b.asked_s > a.asked_s for a, b in zip(readings, readings[1:]))
+        assert all(r.asked_s <= r.t_s <= hw.now() for r in readings)
+        assert len(readings) > 3.0 / 0.13, len(readings)
+    finally:
+        hw.close()
+        brick.close()
+
+
+def test_over_bluetooth_a_move_is_done_when_a_state_asked_after_it_says_so() -> None:
+    """Motor states asked for before a move's telegrams and read after them (a batch on its
+    way) show the wheels idle: that is not the move done."""
+    spec = parse_map("size: {rows: 2, cols: 8}\nstart: [0, 0]\ngoal: [7, 0]\n")
+    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0),
+                       link="bluetooth")
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    hw.open()
+    sim = brick.world.sim
+    try:
+        for _ in range(2):  # after the first, the brick says idle (its limit reached)
+            wait_for(lambda: hw._inflight, 5, 0.005, what="a batch on its way")
+            with brick.world.lock:
+                x0 = sim.state.x_m
+            hw.move_wheels(360, 360, 40)
+            wait_for(lambda: not hw.wheels_moving(), 10, 0.005, what="the move done")
+            with brick.world.lock:
+                driven = sim.state.x_m - x0
+            # One wheel turn (2 pi r) less what the firmware's stop may leave, not a start.
+            assert driven > 0.8 * 2 * math.pi * MotionParams().wheel_radius_m, driven
+    finally:
+        hw.close()
+        brick.close()
+
+
+def test_over_bluetooth_a_stop_goes_out_before_a_sonar_reading() -> None:
+    """A sonar reading holds a Bluetooth link for three round trips (~0.35 s): a stop asked
+    for while a cycle reads the tachos went out only after it, and a robot stopping on a
+    line to square on it drove off the line meanwhile."""
+    spec = parse_map("size: {rows: 2, cols: 8}\nstart: [0, 0]\ngoal: [7, 0]\n")
+    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0),
+                       link="bluetooth")
+    order: list[tuple[int, int, int]] = []  # opcode, port, power, from the stop on
+    armed = threading.Event()
+    execute = brick.world.execute
+
+    def recorded(telegram: bytes) -> bytes:
+        if len(telegram) >= 4 and armed.is_set():
+            order.append((telegram[1], telegram[2], struct.unpack("b", telegram[3:4])[0]))
+        return execute(telegram)
+
+    brick.world.execute = recorded  # type: ignore[method-assign]
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    hw.open()
+    batch = hw._batch
+    asked: list[float] = []
+
+    def mid_cycle(*args, **kwargs):
+        answered = batch(*args, **kwargs)
+        if armed.is_set() and not asked:  # as a primitive would: stop, and ask the sonar
+            hw.set_wheel_power(0, 0)
+            asked.append(hw.now())
+            hw.sonar_since(asked[0])
+        return answered
+
+    hw._batch = mid_cycle  # type: ignore[method-assign]
+    try:
+        hw.set_wheel_power(30, 30)
+        wait_for(lambda: max(map(abs, hw.wheel_tachos_deg())) > 90, 10, 0.005, what="driving")
+        armed.set()
+        wait_for(lambda: asked, 10, 0.005, what="the stop and the sonar asked for mid-cycle")
+        _fresh(hw, hw.sonar_since, asked[0])
+        wheels = {"ABC".index(RobotConfig().left_wheel), "ABC".index(RobotConfig().right_wheel)}
+        sonar = next(i for i, (op, _, _) in enumerate(order) if op == 0x0F)  # its LS_WRITE
+        stopped = {port for op, port, power in order[:sonar] if op == 0x04 and power == 0}
+        assert stopped >= wheels, order
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_a_reading_is_taken_after_it_is_asked_for() -> None:
     """After a pause, the light reads the floor under it now, not the line it last saw.
 
