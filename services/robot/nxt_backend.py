@@ -464,7 +464,6 @@ class NxtHardware:
         asks = ([(Opcode.DIRECT_GET_IN_VALS, self.cfg.light - 1, IN_VALUES_REPLY)] if light else []) \
             + [(Opcode.DIRECT_GET_OUT_STATE, parts["ports"][i].value, OUT_STATE_REPLY)
                for i in ports]
-        answered: list[_Batch] = []
         with lock:
             queued = sum(len(b.asks) for b in self._inflight)
             batch = _Batch(asks, ports, seqs, self.now(), queued)
@@ -473,18 +472,23 @@ class NxtHardware:
                 request.add_u8(port)
                 sock.send(request.to_bytes())
             self._inflight.append(batch)
-            while len(self._inflight) > (BATCHES_AHEAD if ahead else 0):
-                self._answer(sock, self._inflight[0])
-                answered.append(self._inflight.popleft())
-        return answered
+            return self._answered(sock, BATCHES_AHEAD if ahead else 0)
 
     def _drain(self, brick: Any) -> None:
         """Read what is still on its way, before a request whose reply nxt-python waits for."""
         if self._inflight:
             with brick._lock:
-                while self._inflight:
-                    self._answer(brick._sock, self._inflight[0])
-                    self._take_states(self._inflight.popleft(), pace=False)
+                for done in self._answered(brick._sock, 0):
+                    self._take_states(done, pace=False)
+
+    def _answered(self, sock: Any, keep: int) -> list[_Batch]:
+        """Read the oldest batches' replies until ``keep`` are left on their way; those read,
+        oldest first (under the brick's lock)."""
+        answered: list[_Batch] = []
+        while len(self._inflight) > keep:
+            self._answer(sock, self._inflight[0])
+            answered.append(self._inflight.popleft())
+        return answered
 
     def _answer(self, sock: Any, batch: _Batch) -> None:
         """Read the replies to ``batch`` (the oldest on its way): the light's is kept, the

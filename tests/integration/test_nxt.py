@@ -38,6 +38,7 @@ from tests.support.nav import letters, nav_payload
 
 REPO = Path(__file__).resolve().parents[2]
 SEED_MAP = load_map(REPO / "config/mappa.yaml")
+CORRIDOR = parse_map("size: {rows: 2, cols: 8}\nstart: [0, 0]\ngoal: [7, 0]\n")
 
 
 def _brick(port: int = 0, seed: int = 1, left_running: int = 0, spec: MapSpec = SEED_MAP,
@@ -189,6 +190,15 @@ def _motion_on_a_brick(spec: MapSpec) -> tuple[LocalBrick, NxtHardware, Motion]:
     return brick, hw, motion
 
 
+def _over_bluetooth(spec: MapSpec, **world: float) -> tuple[LocalBrick, NxtHardware]:
+    """NxtHardware connected over the emulated Bluetooth link to an in-process virtual brick
+    of ``spec`` (noise off; ``world``: the Simulator's start pose)."""
+    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, **world), link="bluetooth")
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    hw.open()
+    return brick, hw
+
+
 def test_a_scan_reads_each_direction_afresh() -> None:
     """The mount passes north, where the only cone is, on its way from W to S: S is free.
 
@@ -214,11 +224,7 @@ def test_over_bluetooth_the_two_wheels_are_read_together() -> None:
     Read one after the other's reply (a Bluetooth round trip, ~0.12 s), the
     pair differed by ~35 degrees at 0.15 m/s: turns that were not there.
     """
-    spec = parse_map("size: {rows: 2, cols: 8}\nstart: [0, 0]\ngoal: [7, 0]\n")
-    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0),
-                       link="bluetooth")
-    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    hw.open()
+    brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
     try:
         hw.drive_synced(30)
         start = hw.now()
@@ -243,10 +249,8 @@ def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() ->
     tachos, at least 0.16 s; a light alone every other time, 0.13 s on average). With the
     next batch on its way meanwhile they come faster, each still asked for after the one
     before and read after it was asked for."""
-    spec = parse_map("size: {rows: 3, cols: 3}\nstart: [1, 1]\ngoal: [2, 2]\n")
-    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1), link="bluetooth")
-    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    hw.open()
+    brick, hw = _over_bluetooth(parse_map("size: {rows: 3, cols: 3}\nstart: [1, 1]\n"
+                                          "goal: [2, 2]\n"))
     ahead: list[int] = []
     batch = hw._batch
 
@@ -281,11 +285,7 @@ def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() ->
 def test_over_bluetooth_a_move_is_done_when_a_state_asked_after_it_says_so() -> None:
     """Motor states asked for before a move's telegrams and read after them (a batch on its
     way) show the wheels idle: that is not the move done."""
-    spec = parse_map("size: {rows: 2, cols: 8}\nstart: [0, 0]\ngoal: [7, 0]\n")
-    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0),
-                       link="bluetooth")
-    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    hw.open()
+    brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
     sim = brick.world.sim
     try:
         for _ in range(2):  # after the first, the brick says idle (its limit reached)
@@ -307,9 +307,7 @@ def test_over_bluetooth_a_stop_goes_out_before_a_sonar_reading() -> None:
     """A sonar reading holds a Bluetooth link for three round trips (~0.35 s): a stop asked
     for while a cycle reads the tachos went out only after it, and a robot stopping on a
     line to square on it drove off the line meanwhile."""
-    spec = parse_map("size: {rows: 2, cols: 8}\nstart: [0, 0]\ngoal: [7, 0]\n")
-    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0),
-                       link="bluetooth")
+    brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
     order: list[tuple[int, int, int]] = []  # opcode, port, power, from the stop on
     armed = threading.Event()
     execute = brick.world.execute
@@ -320,8 +318,6 @@ def test_over_bluetooth_a_stop_goes_out_before_a_sonar_reading() -> None:
         return execute(telegram)
 
     brick.world.execute = recorded  # type: ignore[method-assign]
-    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    hw.open()
     batch = hw._batch
     asked: list[float] = []
 
