@@ -36,7 +36,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from common.errors import ConfigError, GridnavError
 from common.robot_config import RobotConfig
@@ -56,6 +56,8 @@ IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state
 BATCH_SLACK_S = 0.04      # a batched reply later than its place in the batch: it came late
 BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
 OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
+STEADY_DPS = 20.0         # both wheels turning one way at least this fast [deg/s]: driving
+STEADY_SHARE = 0.5        # slower than this share of the pair's smoothed rate: stopping
 
 
 @dataclass
@@ -91,6 +93,8 @@ class NxtHardware:
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
         self._tacho_t = 0.0                 # when they were read [s, this backend's time]
         self._raw = (0, 0, 0)               # the motors' own counts, as last read
+        self._wheel_last: list[tuple[int, float] | None] = [None, None]  # count, when read
+        self._pair_rate: float | None = None  # both wheels' rate, driving straight [deg/s]
         # Both wheels synced by the firmware at (power, turn); what the brick was last told.
         self._sync: tuple[int, int] | None = None
         self._sync_sent: tuple[int, int] | None = None
@@ -297,6 +301,8 @@ class NxtHardware:
         self._forget_wishes()  # asked of a brick that was gone: not to be resumed now
         self._sent = [0, 0, 0]  # what the brakes above just did
         self._inflight.clear()  # asked of the link before: gone with it
+        self._wheel_last = [None, None]
+        self._pair_rate = None
         self._rx = b""
         if not self._tacho_interval:
             # The link's pace, before a primitive steers by it: a first guess of a fast
@@ -421,13 +427,15 @@ class NxtHardware:
             with self._lock:
                 self._mount_done_seq = max(self._mount_done_seq, mount_sent_seq)
         self._raw = (raw[0], raw[1], raw[2])
-        self._tachos = tuple(n + o for n, o in zip(self._convert(self._raw), self._offset))  # type: ignore
-        # The two wheels are read one telegram apart (over Bluetooth ~30 ms; one after the
-        # other's reply, a round trip, was ~0.12 s): while they turn fast the pair shows a
-        # turn that is not there, so on such a link the wheels are left to the firmware
-        # while they move (synced drives, tacho-limited moves), and odometry is right
-        # again once they stand still.
+        # The two wheels are read one telegram apart (over Bluetooth ~30 ms, over USB a
+        # round trip, ~15 ms): at speed the pair shows a turn that is not there (over
+        # Bluetooth ~2-4 deg while a run drove on, steered by it, and the robot ended a
+        # few cm aside). Where both turn steadily, each is carried to the pair's mean time.
         t = 0.5 * (read_at[0] + read_at[1])
+        counts: list[float] = [float(n) for n in raw]
+        if 0 in done.ports and 1 in done.ports:
+            counts[0], counts[1] = self._at_one_time(raw, read_at, t)
+        self._tachos = tuple(n + o for n, o in zip(self._convert(counts), self._offset))  # type: ignore
         # The pace is a batch's round trip where batches overlap: the primitives judge by it
         # how old tachos are when they come, and how late a stop is.
         gap = done.answered_s - done.sent_s if done.asks else t - self._tacho_t
@@ -435,6 +443,33 @@ class NxtHardware:
             self._tacho_interval = gap if not self._tacho_interval else \
                 0.8 * self._tacho_interval + 0.2 * gap
         self._tacho_t = t
+
+    def _at_one_time(self, raw: list[int], read_at: list[float], t: float) -> tuple[float, float]:
+        """The wheels' counts at ``t`` (between their reads). Driving straight (both wheels
+        one way, each at STEADY_DPS or more since its last read), each is carried on (or
+        back) to ``t`` at the pair's rate, smoothed (the mean with the last: a read's time is
+        known to ~10 ms of the ~100 between two over Bluetooth, so one interval's rate is
+        off by up to half); otherwise as read: turning on the spot (the pair's mean time has
+        the heading right), starting, stopping (slower than STEADY_SHARE of that rate), at
+        rest."""
+        signs = (self.cfg.left_sign, self.cfg.right_sign)
+        rates: list[float | None] = [None, None]  # forward, in the robot's terms [deg/s]
+        for i in (0, 1):
+            last = self._wheel_last[i]
+            if last is not None and 0.0 < read_at[i] - last[1] < 1.0:
+                rates[i] = signs[i] * (raw[i] - last[0]) / (read_at[i] - last[1])
+            self._wheel_last[i] = (raw[i], read_at[i])
+        r0, r1 = rates
+        if r0 is None or r1 is None or r0 * r1 <= 0 or min(abs(r0), abs(r1)) < STEADY_DPS:
+            self._pair_rate = None
+            return float(raw[0]), float(raw[1])
+        now = 0.5 * (r0 + r1)
+        pace = now if self._pair_rate is None else 0.5 * (self._pair_rate + now)
+        self._pair_rate = pace
+        if abs(now) < STEADY_SHARE * abs(pace):
+            return float(raw[0]), float(raw[1])
+        return (raw[0] + signs[0] * pace * (t - read_at[0]),
+                raw[1] + signs[1] * pace * (t - read_at[1]))
 
     def _batch(self, brick: Any, parts: dict[str, Any], ports: tuple[int, ...],
                seqs: tuple[int, int], light: bool, ahead: bool) -> list[_Batch]:
@@ -600,7 +635,7 @@ class NxtHardware:
     def _read_raw(self, parts: dict[str, Any]) -> tuple[int, int, int]:
         return tuple(m.get_tacho().tacho_count for m in parts["motors"])  # type: ignore[return-value]
 
-    def _convert(self, raw: tuple[int, int, int]) -> tuple[float, float, float]:
+    def _convert(self, raw: Sequence[float]) -> tuple[float, float, float]:
         c = self.cfg
         return (raw[0] * c.left_sign / c.wheel_ratio, raw[1] * c.right_sign / c.wheel_ratio,
                 raw[2] * c.mount_sign / c.mount_ratio)

@@ -243,6 +243,34 @@ def test_over_bluetooth_the_two_wheels_are_read_together() -> None:
         brick.close()
 
 
+def test_over_bluetooth_a_straight_run_shows_no_turn_that_is_not_there() -> None:
+    """The two wheels' replies come one telegram apart (~30 ms): taken as read at one
+    time, a synced pair at power 60 looked ~15 wheel degrees apart, a ~3.5 deg turn the
+    robot's steering then made good (the Bluetooth walk ended runs up to 6 cm aside). Each
+    is now carried to the pair's mean time; the gap the backend shows is the world's."""
+    brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
+    world, cfg = brick.world, hw.cfg
+    try:
+        hw.drive_synced(60)
+        start = hw.now()
+        errors: list[float] = []
+        seen = hw.tacho_time_s()
+        while hw.now() < start + 2.5:
+            hw.tick(0.02)
+            if hw.tacho_time_s() > seen and hw.now() > start + 0.5:  # at speed
+                seen = hw.tacho_time_s()
+                left, right = hw.wheel_tachos_deg()
+                with world.lock:  # synced: the true gap hardly changes within a read's age
+                    true = (world.raw_tacho(world.right) * cfg.right_sign -
+                            world.raw_tacho(world.left) * cfg.left_sign) / cfg.wheel_ratio
+                errors.append((right - left) - true)
+        assert len(errors) >= 5 and hw.wheel_tachos_deg()[0] > 400, errors  # it drove
+        assert abs(sum(errors) / len(errors)) < 4.0, errors
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() -> None:
     """A Bluetooth telegram holds the link ~30 ms, a round trip is ~4 of them: a search that
     asked only once the last replies were in got a reading every round trip (a light and two
