@@ -584,13 +584,23 @@ class NxtHardware:
         signs = (c.left_sign, c.right_sign, c.mount_sign)
         wheels = (c.left_wheel, c.right_wheel)
         if sync is not None and sync != self._sync_sent:
-            # One telegram a wheel; the firmware then keeps the two in step by itself. Its
-            # turn ratio slows the port after the lower one when positive (NXT convention).
             power, turn = sync
-            left_first = m.Port[wheels[0]].value < m.Port[wheels[1]].value
+            if c.left_sign == c.right_sign:
+                # One telegram a wheel; the firmware then keeps the two in step by itself. Its
+                # turn ratio slows the port after the lower one when positive (NXT convention).
+                left_first = m.Port[wheels[0]].value < m.Port[wheels[1]].value
+                for i in (0, 1):
+                    _run_regulated(parts["brick"], wheels[i], power * signs[i],
+                                   m.RegulationMode.SYNC, turn_ratio=-turn if left_first else turn)
+            else:
+                # One motor mounted the other way round: the firmware would keep their counts,
+                # which run opposite, together (the robot barely moved). Each wheel's speed is
+                # regulated instead, the turn as the two speeds' ratio.
+                share = (1.0 - max(0, turn) / 50.0, 1.0 + min(0, turn) / 50.0)  # left, right
+                for i in (0, 1):
+                    _run_regulated(parts["brick"], wheels[i], int(round(power * share[i])) * signs[i],
+                                   m.RegulationMode.SPEED)
             for i in (0, 1):
-                _run_regulated(parts["brick"], wheels[i], power * signs[i], m.RegulationMode.SYNC,
-                               turn_ratio=-turn if left_first else turn)
                 self._sent[i] = MOVING
             self._sync_sent = sync
         elif sync is None:

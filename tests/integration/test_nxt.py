@@ -14,6 +14,7 @@ import socket
 import struct
 import subprocess
 import threading
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -266,6 +267,30 @@ def test_over_bluetooth_a_straight_run_shows_no_turn_that_is_not_there() -> None
                 errors.append((right - left) - true)
         assert len(errors) >= 5 and hw.wheel_tachos_deg()[0] > 400, errors  # it drove
         assert abs(sum(errors) / len(errors)) < 4.0, errors
+    finally:
+        hw.close()
+        brick.close()
+
+
+def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_drives() -> None:
+    """With ``right_sign: -1`` the firmware's SYNC would keep two counts that run opposite
+    together: the robot crept ~30 wheel degrees in 2.5 s at power 60. Each wheel's speed is
+    regulated instead, and it drives straight."""
+    config = replace(RobotConfig(), right_sign=-1)
+    spec = CORRIDOR
+    world = Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0)
+    brick = LocalBrick(world, link="bluetooth", config=config)
+    hw = NxtHardware(socket_connector(brick.address), config, connect_timeout_s=10)
+    try:
+        hw.open()
+        hw.drive_synced(60)
+        start = hw.now()
+        while hw.now() < start + 2.0:
+            hw.tick(0.02)
+        left, right = hw.wheel_tachos_deg()
+        assert left > 400 and right > 400, (left, right)
+        with brick.world.lock:
+            assert abs(math.degrees(world.state.yaw_rad)) < 5.0, world.state.yaw_rad
     finally:
         hw.close()
         brick.close()
