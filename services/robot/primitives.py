@@ -1165,5 +1165,7 @@ class Motion:
             readings += 1
             if self.hw.now() >= end and readings >= p.scan_min_readings:
                 break
-            yield from self._wait(p.scan_sample_s)
+            # Asked for scan_sample_s apart: where the link took that long to bring this
+            # one, the next is asked for at once (over USB a reading is three round trips).
+            yield from self._wait(p.scan_sample_s - (self.hw.now() - reading.asked_s))
         return low

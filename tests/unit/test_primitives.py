@@ -14,6 +14,7 @@ from common.messages import NavError
 from common.simworld import SimParams, Simulator
 from services.robot.sim_backend import SimBackend
 from services.robot.drive import run
+from services.robot.hardware import Reading
 from services.robot.motion_params import MotionParams
 from services.robot.odometry import wrap_rad
 from services.robot.primitives import Motion
@@ -256,6 +257,40 @@ def test_scan_timings_are_parameters() -> None:
     t0 = sim.t_s
     quick = run(m, m.scan([Heading.N], settle_s=0.3, window_s=0.2))
     assert quick.blocked == {Heading.N: True} and sim.t_s - t0 < 1.5
+
+
+class SlowSonar(SimBackend):
+    """The simulator whose sonar readings come DELAY_S after they are asked for (over a link a
+    reading is three telegrams)."""
+
+    DELAY_S = 0.1
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._asked: float | None = None
+        self._done: Reading | None = None
+
+    def sonar_since(self, t_s: float) -> Reading | None:
+        if self._done is not None and self._done.asked_s >= t_s:
+            return self._done
+        if self._asked is None:
+            self._asked = self.t_s
+        if self.t_s >= self._asked + self.DELAY_S - 1e-9:
+            self._done = Reading(self.sonar_cm(), self._asked, self._asked + self.DELAY_S / 2)
+            self._asked = None
+            return self._done if self._done.asked_s >= t_s else None
+        return None
+
+
+def test_a_look_over_a_slow_link_asks_again_as_soon_as_a_reading_is_in() -> None:
+    """Readings are asked for scan_sample_s apart; one that took longer to come is followed
+    by the next ask at once, not by scan_sample_s more (three readings at 0.1 s each took
+    0.4 s; the sim's pace is unchanged: it asks every scan_sample_s as before)."""
+    sim = SlowSonar(OPEN, SimParams().quiet(), seed=1, start_heading_rad=Heading.N.yaw_rad)
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
+    t0 = sim.t_s
+    assert run(m, m.scan([Heading.N], settle_s=0.0, window_s=0.0)).ok
+    assert sim.t_s - t0 < 0.37, sim.t_s - t0  # three readings, 0.1 s each
 
 
 def test_center_recovers_an_offset() -> None:
