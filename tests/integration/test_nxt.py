@@ -191,13 +191,36 @@ def _motion_on_a_brick(spec: MapSpec) -> tuple[LocalBrick, NxtHardware, Motion]:
     return brick, hw, motion
 
 
-def _over_bluetooth(spec: MapSpec, **world: float) -> tuple[LocalBrick, NxtHardware]:
+def _over_bluetooth(spec: MapSpec, config: RobotConfig | None = None,
+                    **world: float) -> tuple[LocalBrick, NxtHardware]:
     """NxtHardware connected over the emulated Bluetooth link to an in-process virtual brick
-    of ``spec`` (noise off; ``world``: the Simulator's start pose)."""
-    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, **world), link="bluetooth")
-    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    hw.open()
+    of ``spec`` (noise off; ``config``: the robot's, default the stock one; ``world``: the
+    Simulator's start pose)."""
+    config = config or RobotConfig()
+    brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, **world), link="bluetooth",
+                       config=config)
+    hw = NxtHardware(socket_connector(brick.address), config, connect_timeout_s=10)
+    try:
+        hw.open()
+    except BaseException:
+        brick.close()
+        raise
     return brick, hw
+
+
+def _at_speed(hw: NxtHardware, power: int, sample: Callable[[], float]) -> list[float]:
+    """A synced drive at ``power`` for 2.5 s: ``sample()`` each time new tachos come in after
+    the first 0.5 s (at speed)."""
+    hw.drive_synced(power)
+    start = hw.now()
+    samples: list[float] = []
+    seen = hw.tacho_time_s()
+    while hw.now() < start + 2.5:
+        hw.tick(0.02)
+        if hw.tacho_time_s() > seen and hw.now() > start + 0.5:
+            seen = hw.tacho_time_s()
+            samples.append(sample())
+    return samples
 
 
 def test_a_scan_reads_each_direction_afresh() -> None:
@@ -227,16 +250,11 @@ def test_over_bluetooth_the_two_wheels_are_read_together() -> None:
     """
     brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
     try:
-        hw.drive_synced(30)
-        start = hw.now()
-        gaps: list[int] = []
-        seen = hw.tacho_time_s()
-        while hw.now() < start + 2.5:
-            hw.tick(0.02)
-            if hw.tacho_time_s() > seen and hw.now() > start + 0.5:  # at speed
-                seen = hw.tacho_time_s()
-                left, right = hw.wheel_tachos_deg()
-                gaps.append(right - left)
+        def gap() -> float:
+            left, right = hw.wheel_tachos_deg()
+            return right - left
+
+        gaps = _at_speed(hw, 30, gap)
         assert len(gaps) >= 5 and hw.wheel_tachos_deg()[0] > 200, gaps  # it drove
         assert max(abs(g) for g in gaps) < 15, gaps
     finally:
@@ -251,20 +269,16 @@ def test_over_bluetooth_a_straight_run_shows_no_turn_that_is_not_there() -> None
     is now carried to the pair's mean time; the gap the backend shows is the world's."""
     brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
     world, cfg = brick.world, hw.cfg
+
+    def error() -> float:
+        left, right = hw.wheel_tachos_deg()
+        with world.lock:  # synced: the true gap hardly changes within a read's age
+            true = (world.raw_tacho(world.right) * cfg.right_sign -
+                    world.raw_tacho(world.left) * cfg.left_sign) / cfg.wheel_ratio
+        return (right - left) - true
+
     try:
-        hw.drive_synced(60)
-        start = hw.now()
-        errors: list[float] = []
-        seen = hw.tacho_time_s()
-        while hw.now() < start + 2.5:
-            hw.tick(0.02)
-            if hw.tacho_time_s() > seen and hw.now() > start + 0.5:  # at speed
-                seen = hw.tacho_time_s()
-                left, right = hw.wheel_tachos_deg()
-                with world.lock:  # synced: the true gap hardly changes within a read's age
-                    true = (world.raw_tacho(world.right) * cfg.right_sign -
-                            world.raw_tacho(world.left) * cfg.left_sign) / cfg.wheel_ratio
-                errors.append((right - left) - true)
+        errors = _at_speed(hw, 60, error)
         assert len(errors) >= 5 and hw.wheel_tachos_deg()[0] > 400, errors  # it drove
         assert abs(sum(errors) / len(errors)) < 4.0, errors
     finally:
@@ -276,13 +290,10 @@ def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_driv
     """With ``right_sign: -1`` the firmware's SYNC would keep two counts that run opposite
     together: the robot crept ~30 wheel degrees in 2.5 s at power 60. Each wheel's speed is
     regulated instead, and it drives straight."""
-    config = replace(RobotConfig(), right_sign=-1)
-    spec = CORRIDOR
-    world = Simulator(spec, SimParams().quiet(), seed=1, start_heading_rad=0.0)
-    brick = LocalBrick(world, link="bluetooth", config=config)
-    hw = NxtHardware(socket_connector(brick.address), config, connect_timeout_s=10)
+    brick, hw = _over_bluetooth(CORRIDOR, replace(RobotConfig(), right_sign=-1),
+                                start_heading_rad=0.0)
+    world = brick.world.sim
     try:
-        hw.open()
         hw.drive_synced(60)
         start = hw.now()
         while hw.now() < start + 2.0:
