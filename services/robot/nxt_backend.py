@@ -110,6 +110,7 @@ class NxtHardware:
         self._mount_move: tuple[float, int, int] | None = None
         self._mount_seq = self._mount_sent_seq = self._mount_done_seq = 0
         self._mount_busy_until = -math.inf  # read the mount's tacho until then
+        self._mount_other = False           # the mount was read last cycle (see _read_tachos)
         self._offset = (0.0, 0.0, 0.0)
         self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
         self._wanted = {"light": -math.inf, "sonar": -math.inf}  # a reading asked for since
@@ -387,7 +388,14 @@ class NxtHardware:
         with self._lock:
             if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
-        ports = (0, 1, 2) if time.monotonic() < self._mount_busy_until else (0, 1)
+            driven = self._mount_move is None  # by the primitives' loop, not the firmware
+        mount = time.monotonic() < self._mount_busy_until
+        # The mount's tacho is a third request (over USB a third round trip): where the
+        # primitives' loop drives it, it is read every other cycle, so the wheels' tachos
+        # keep their pace (a turn or a run while the mount turns to its next look was judged
+        # by tachos half as quick again). A firmware move's end is read at once.
+        self._mount_other = mount and not self._mount_other
+        ports = (0, 1, 2) if mount and (self._mount_other or not driven) else (0, 1)
         if not wheels:  # a batch of the light alone
             ports = ()
         seqs = (self._move_sent_seq, self._mount_sent_seq)

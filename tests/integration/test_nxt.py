@@ -409,6 +409,45 @@ def test_over_bluetooth_a_stop_goes_out_before_a_sonar_reading() -> None:
         brick.close()
 
 
+def test_over_usb_a_mount_the_primitives_turn_is_read_every_other_cycle() -> None:
+    """The mount's tacho is a third request of a cycle, over USB a third round trip: while the
+    primitives' loop turned the mount to its next look, the wheels' tachos came half as often
+    again, and a turn or a run then was judged by that pace. The wheels are read every
+    cycle, the mount every other one; a firmware move of the mount every cycle (its end)."""
+    brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1), link="usb")
+    reads: list[int] = []  # the port of each GET_OUTPUT_STATE
+    execute = brick.world.execute
+
+    def recorded(telegram: bytes) -> bytes:
+        if len(telegram) >= 3 and telegram[1] == 0x06:
+            reads.append(telegram[2])
+        return execute(telegram)
+
+    brick.world.execute = recorded  # type: ignore[method-assign]
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    cfg = RobotConfig()
+    left, mount = "ABC".index(cfg.left_wheel), "ABC".index(cfg.sonar_mount)
+    try:
+        hw.open()
+
+        def counted(move: Callable[[], None]) -> tuple[int, int]:
+            move()
+            start = len(reads)
+            wait_for(lambda: reads[start:].count(left) >= 40, 20, 0.005, what="40 wheel reads")
+            taken = reads[start:]
+            return taken.count(left), taken.count(mount)
+
+        wheel, turning = counted(lambda: hw.set_mount_power(15))
+        assert 0.35 * wheel <= turning <= 0.65 * wheel, (wheel, turning)
+        assert hw.mount_tacho_deg() != 0  # and it follows the mount
+        hw.set_mount_power(0)
+        wheel, moving = counted(lambda: hw.move_mount(-720.0, 10))
+        assert moving >= 0.9 * wheel, (wheel, moving)
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_a_reading_is_taken_after_it_is_asked_for() -> None:
     """After a pause, the light reads the floor under it now, not the line it last saw.
 
