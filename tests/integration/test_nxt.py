@@ -310,7 +310,7 @@ def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_driv
 def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() -> None:
     """A Bluetooth telegram holds the link ~30 ms, a round trip is ~4 of them: a search that
     asked only once the last replies were in got a reading every round trip (a light and two
-    tachos, at least 0.16 s; a light alone every other time, 0.13 s on average). With the
+    tachos, at least 0.16 s; a light alone every other time, 0.15 s on average). With the
     next batch on its way meanwhile they come faster, each still asked for after the one
     before and read after it was asked for."""
     brick, hw = _over_bluetooth(parse_map("size: {rows: 3, cols: 3}\nstart: [1, 1]\n"
@@ -340,7 +340,12 @@ def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() ->
         assert max(ahead) >= 1  # a batch was left on its way while the last was read
         assert all(b.asked_s > a.asked_s for a, b in zip(readings, readings[1:]))
         assert all(r.asked_s <= r.t_s <= hw.now() for r in readings)
-        assert len(readings) > 3.0 / 0.13, len(readings)
+        # Now and then a Bluetooth reply comes a quarter of a second late, and three of them
+        # in three seconds cost as many readings as the overlap gains: the gaps that waited
+        # for none (without the overlap 0.15 s on average, with it 0.09).
+        gaps = [b.asked_s - a.asked_s for a, b in zip(readings, readings[1:])]
+        prompt = [g for g in gaps if g <= 0.2]
+        assert len(prompt) >= 15 and sum(prompt) / len(prompt) < 0.12, gaps
     finally:
         hw.close()
         brick.close()
