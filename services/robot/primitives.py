@@ -19,7 +19,8 @@ on a real brick. ``services.robot.drive`` drives them.
   one run without stopping, counting the lines. Each line fixes the position
   along the motion axis (a run crosses at the speed the link allows a reading
   on the line), so odometry errors do not pile up. With ``square_on_lines``
-  the robot also stops on a line and sweeps the light sensor across it both
+  the robot also stops on a line (over a slow link: crosses it, and comes
+  back onto it by a firmware move) and sweeps the light sensor across it both
   ways: the middle of the white stretch is the line's normal, which fixes the
   heading, the one thing a single light sensor crossing a line head-on cannot
   see. It squares where the heading may have drifted too far by the next
@@ -652,6 +653,21 @@ class Motion:
         self.hw.set_wheel_power(0, 0)
         yield from self._brake()
 
+    def _onto_line(self, heading: Heading, near_edge_m: float) -> Generator[None, None, None]:
+        """Back (or on) to the line just crossed, by one firmware move: the light sensor onto
+        its middle (the crossing fixed the position along ``heading``; ``near_edge_m`` is the
+        line's near edge). Over a slow link a stop on a line by the light takes an approach
+        slow enough to stop within the line a round trip after the reading (over Bluetooth
+        ~3.5 cm/s, ~3 s a line); a crossing at the speed a run crosses lines stops a few
+        centimetres past it instead, and the brick stops the way back where it is told."""
+        p = self.params
+        axis, sign = self._axis(heading)
+        yield from self._at_rest()
+        sensor = (self.est.x_m, self.est.y_m)[axis] + sign * p.light_offset_m
+        gap = (near_edge_m + sign * 0.5 * p.line_width_m - sensor) * sign
+        if abs(gap) > p.straight_tol_m:
+            yield from self._firmware_straight(gap)
+
     @property
     def _top_mps(self) -> float:
         """A wheel's speed at full power [m/s] (an NXT motor: ~170 rpm unloaded)."""
@@ -854,13 +870,18 @@ class Motion:
                     square_here = self._square_next(square, i, len(cells)) if decided is None \
                         else decided
                     decided = None
+                    # Where the firmware stops the motors (a slow link), the line to square on
+                    # is crossed as a run crosses it, and the robot comes back onto it.
+                    back = square_here and self._slow_tachos()
                     yield from self._cross_line(self.heading, p.line_search_cells * self.cell_m,
-                                                near_edge, precise=square_here)
+                                                near_edge, precise=square_here and not back)
                     if square_here:
                         self.hw.set_wheel_power(0, 0)
                         yield from self._brake()
                         if self._guard is not None:
                             self._guard.paused = True  # sweeping: the sonar looks sideways
+                        if back:
+                            yield from self._onto_line(self.heading, near_edge)
                         squared = (yield from self._square_on_line(self.heading)) or squared
                         if self._guard is not None:
                             self._guard.resume(self.hw.now())

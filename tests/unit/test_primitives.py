@@ -448,6 +448,45 @@ def test_with_slow_tachos_the_firmware_turns_and_drives(seed: int) -> None:
     assert sim.faults() == ()
 
 
+@pytest.mark.parametrize("seed", [1, 4])
+def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: int) -> None:
+    """A stop on a line by the light is a round trip late: over a slow link the approach had
+    to crawl (over Bluetooth ~3.5 cm/s, ~3 s a line). The line is crossed as a run crosses it
+    and the robot comes back onto it by a firmware move: at speed on the way, the sensor on
+    its middle when the sweep begins, and the sweep finds its fix."""
+    sim = SlowTachos(OPEN, SimParams(), seed=seed)
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
+    params = SimParams()
+    line = (OPEN.start[1] + 1) * OPEN.cell_size_m  # the line's middle, ahead (north)
+
+    def sensor_y() -> float:
+        return sim.state.y_m + params.light_offset_m * math.sin(sim.state.yaw_rad)
+
+    edge_mps: list[float] = []  # the sensor's speed as it met the line's near edge
+    tick = sim.tick
+    at_sweep: list[float] = []
+
+    def ticked(dt_s: float) -> None:
+        before = sensor_y()
+        tick(dt_s)
+        if not edge_mps and before < line - params.line_width_m / 2 <= sensor_y():
+            edge_mps.append((sensor_y() - before) / dt_s)
+
+    sim.tick = ticked  # type: ignore[method-assign]
+    square = m._square_on_line
+
+    def sweep(heading: Heading):
+        at_sweep.append(sensor_y())
+        return (yield from square(heading))
+
+    m._square_on_line = sweep  # type: ignore[method-assign]
+    outcome = run(m, m.advance(square=True))
+    assert outcome.ok and outcome.squared, outcome
+    assert edge_mps[0] > 0.1, edge_mps  # a run's speed, not a crawl
+    assert len(at_sweep) == 1 and abs(at_sweep[0] - line) < params.line_width_m / 4, at_sweep
+    assert sim.true_cell() == (2, 3) and sim.faults() == ()
+
+
 def test_with_slow_tachos_a_look_aside_ends_the_run_where_it_would_look() -> None:
     """On a slow link the mount moves by firmware moves and a sonar reading takes a third of
     a second: the run stops at the look's cell with nothing seen (the navigator turns to
