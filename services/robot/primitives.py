@@ -653,10 +653,10 @@ class Motion:
         self.hw.set_wheel_power(0, 0)
         yield from self._brake()
 
-    def _onto_line(self, heading: Heading, near_edge_m: float) -> Generator[None, None, None]:
+    def _onto_line(self, heading: Heading, middle_m: float) -> Generator[None, None, None]:
         """Back (or on) to the line just crossed, by one firmware move: the light sensor onto
-        its middle (the crossing fixed the position along ``heading``; ``near_edge_m`` is the
-        line's near edge). Over a slow link a stop on a line by the light takes an approach
+        its middle, ``middle_m`` on the axis of ``heading`` (the crossing fixed the position
+        along it). Over a slow link a stop on a line by the light takes an approach
         slow enough to stop within the line a round trip after the reading (over Bluetooth
         ~3.5 cm/s, ~3 s a line); a crossing at the speed a run crosses lines stops a few
         centimetres past it instead, and the brick stops the way back where it is told."""
@@ -664,7 +664,7 @@ class Motion:
         axis, sign = self._axis(heading)
         yield from self._at_rest()
         sensor = (self.est.x_m, self.est.y_m)[axis] + sign * p.light_offset_m
-        gap = (near_edge_m + sign * 0.5 * p.line_width_m - sensor) * sign
+        gap = (middle_m - sensor) * sign
         if abs(gap) > p.straight_tol_m:
             yield from self._firmware_straight(gap)
 
@@ -881,7 +881,7 @@ class Motion:
                         if self._guard is not None:
                             self._guard.paused = True  # sweeping: the sonar looks sideways
                         if back:
-                            yield from self._onto_line(self.heading, near_edge)
+                            yield from self._onto_line(self.heading, border)
                         squared = (yield from self._square_on_line(self.heading)) or squared
                         if self._guard is not None:
                             self._guard.resume(self.hw.now())

@@ -430,8 +430,7 @@ def test_over_usb_a_mount_the_primitives_turn_is_read_every_other_cycle() -> Non
 
     brick.world.execute = recorded  # type: ignore[method-assign]
     hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    cfg = RobotConfig()
-    left, mount = "ABC".index(cfg.left_wheel), "ABC".index(cfg.sonar_mount)
+    left, mount = "ABC".index(hw.cfg.left_wheel), "ABC".index(hw.cfg.sonar_mount)
     try:
         hw.open()
 

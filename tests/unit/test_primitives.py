@@ -456,7 +456,7 @@ def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: 
     its middle when the sweep begins, and the sweep finds its fix."""
     sim = SlowTachos(OPEN, SimParams(), seed=seed)
     m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
-    params = SimParams()
+    params = sim.p
     line = (OPEN.start[1] + 1) * OPEN.cell_size_m  # the line's middle, ahead (north)
 
     def sensor_y() -> float:
