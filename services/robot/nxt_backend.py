@@ -308,13 +308,10 @@ class NxtHardware:
         if not self._tacho_interval:
             # The link's pace, before a primitive steers by it: a first guess of a fast
             # link would drive a Bluetooth robot over its first line between two readings.
-            # As the owner's cycle reads them: the two wheels, at most as often as tacho_hz
-            # (three motors read had put USB at 0.05 s, and its first turn was judged by that).
             t0 = time.monotonic()
             for _ in range(PACE_PROBES):
-                for motor in parts["motors"][:2]:
-                    motor.get_tacho()
-            self._tacho_interval = max(1.0 / c.tacho_hz, (time.monotonic() - t0) / PACE_PROBES)
+                self._read_raw(parts)
+            self._tacho_interval = (time.monotonic() - t0) / PACE_PROBES
         self.connects += 1
         self.link = "connected"
         self.last_error = None
