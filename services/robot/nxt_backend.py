@@ -13,7 +13,9 @@ to share between threads. So one owner thread talks to it:
   pointed a moment ago;
 - on a slow link (Bluetooth) the tachos and the light are asked for in
   batches, the next on its way while the last one's replies come in: the
-  link carries a telegram every ~30 ms but a round trip takes four;
+  link carries a telegram every ~30 ms but a round trip takes four; the
+  sonar's I2C transaction rides in a batch too (its LS_WRITE first, its
+  LS_READ last): one round trip a reading, not nxt-python's three;
 - on any error the owner tries to stop the motors, drops the brick, reports
   the link as lost and reconnects with backoff; after a reconnect it stops
   every motor first and keeps the tachos continuous, so odometry goes on.
@@ -56,6 +58,11 @@ IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state
 BATCH_SLACK_S = 0.04      # a batched reply later than its place in the batch: it came late
 BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
 OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
+LS_READ_REPLY = 20        # LS_READ's reply: 3 header bytes, the count, 16 data bytes
+US_ADDRESS, US_DISTANCE = 0x02, 0x42  # the ultrasonic's I2C address, its first distance register
+I2C_PENDING = 0x20        # a reply's status: the I2C transaction is not over
+I2C_POLLS = 30            # LS_GET_STATUS asks for a transaction not over yet (nxt-python's)
+REST_READ_S = 0.5         # wheels at rest: read this often while the sonar's batches go on
 STEADY_DPS = 20.0         # both wheels turning one way at least this fast [deg/s]: driving
 STEADY_SHARE = 0.5        # slower than this share of the pair's smoothed rate: stopping
 
@@ -71,6 +78,8 @@ class _Batch:
     queued: int                       # requests still on their way when it went out
     states: list[tuple[int, int, float]] = field(default_factory=list)  # run state, tacho, read
     answered_s: float = 0.0           # when its last reply came
+    first_read_s: float | None = None  # where its first reply was placed
+    sonar_pending: bool = False       # its LS_READ found the I2C transaction not over
 
 
 class BrickLost(GridnavError):
@@ -93,6 +102,8 @@ class NxtHardware:
         self._tachos = (0.0, 0.0, 0.0)      # wheel and mount degrees, continuous
         self._tacho_t = 0.0                 # when they were read [s, this backend's time]
         self._raw = (0, 0, 0)               # the motors' own counts, as last read
+        self._wheels_still = False          # the wheels' counts the same two reads running
+        self._wheels_read_s = -math.inf     # when they were last read [monotonic s]
         self._wheel_last: list[tuple[int, float] | None] = [None, None]  # count, when read
         self._pair_rate: float | None = None  # both wheels' rate, driving straight [deg/s]
         # Both wheels synced by the firmware at (power, turn); what the brick was last told.
@@ -336,26 +347,27 @@ class NxtHardware:
         while not self._stop.is_set():
             start = time.monotonic()
             self._send_motors(parts)
-            light = self._is_wanted("light")
+            light, sonar = self._is_wanted("light"), self._is_wanted("sonar")
             batch = self._tacho_interval > SLOW_LINK_S and _batchable(parts["brick"])
-            batched = light and batch
             # A line search or a sweep over a link whose tacho pair costs two round trips
             # (USB), or two telegrams beside the light's one (Bluetooth): the tachos every
             # other reading (the primitives place each reading between the tachos read
             # around it, or carry the last two on).
             light_only = light and self._tacho_interval > LIGHT_FIRST_S and not light_only
-            if batched:
+            if batch and (light or sonar):
                 # A search over a slow link keeps its next batch on the way while it reads
-                # the last (not while the sonar, asked the plain way, wants the link too).
-                self._read_tachos(parts, pace=False, batch=True, light=True,
-                                  ahead=not self._is_wanted("sonar"), wheels=not light_only)
+                # the last; a sonar reading's batch is read to its end (its LS_READ last),
+                # and with the wheels at rest (a scan) it leaves them out, two telegrams
+                # each way less, but for one read every REST_READ_S.
+                self._read_tachos(parts, pace=False, batch=True, light=light, sonar=sonar,
+                                  ahead=not sonar,
+                                  wheels=not light_only and not (sonar and self._resting()))
             elif not light_only:
                 # The pace the primitives steer by is the ordinary cycle's, not a search's.
-                self._read_tachos(parts, pace=not light, batch=batch,
-                                  ahead=batch and not self._is_wanted("sonar"))
+                self._read_tachos(parts, pace=not light, batch=batch, ahead=batch)
             for sensor, read in sensors.items():
-                if sensor == "light" and batched:
-                    continue
+                if batch:
+                    continue  # both in the batches
                 if self._is_wanted(sensor):  # a primitive waits for a reading newer than the last
                     self._drain(parts["brick"])
                     # A sonar reading holds the link for three round trips: a stop asked for
@@ -380,11 +392,13 @@ class NxtHardware:
                 self.now() - self._asked_at[sensor] < SEARCH_KEEP_S
 
     def _read_tachos(self, parts: dict[str, Any], pace: bool = True, batch: bool = False,
-                     light: bool = False, ahead: bool = False, wheels: bool = True) -> None:
+                     light: bool = False, sonar: bool = False, ahead: bool = False,
+                     wheels: bool = True) -> None:
         """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
         the interval since the last read into :meth:`tacho_interval_s`; ``batch``: asked for
-        together (:meth:`_batch`, a slow link), ``light`` too; ``ahead``: the batch is left on
-        its way, and the one before it is read; not ``wheels``: the light alone."""
+        together (:meth:`_batch`, a slow link), ``light`` and ``sonar`` too; ``ahead``: the
+        batch is left on its way, and the one before it is read; not ``wheels``: the
+        sensors alone."""
         with self._lock:
             if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
@@ -401,7 +415,7 @@ class NxtHardware:
         seqs = (self._move_sent_seq, self._mount_sent_seq)
         brick = parts["brick"]
         if batch:
-            answered = self._batch(brick, parts, ports, seqs, light, ahead)
+            answered = self._batch(brick, parts, ports, seqs, light, ahead, sonar)
         else:
             self._drain(brick)
             answered = [_Batch([], ports, seqs, 0.0, 0)]
@@ -411,6 +425,16 @@ class NxtHardware:
                 answered[0].states.append((state[5].value, state[7], 0.5 * (sent + self.now())))
         for done in answered:
             self._take_states(done, pace)
+            if done.sonar_pending:
+                self._sonar_when_over(parts, done)
+
+    def _resting(self) -> bool:
+        """The wheels told to stay, still over their last two reads, and read lately."""
+        with self._lock:
+            told = self._want[0] == self._want[1] == 0 and self._move is None and \
+                self._sync is None
+        return told and self._wheels_still and \
+            time.monotonic() - self._wheels_read_s < REST_READ_S
 
     def _take_states(self, done: _Batch, pace: bool) -> None:
         """The motors' states one batch read: tachos, and moves the brick has finished."""
@@ -434,6 +458,9 @@ class NxtHardware:
         if 2 in done.ports and mount_idle and mount_sent_seq:
             with self._lock:
                 self._mount_done_seq = max(self._mount_done_seq, mount_sent_seq)
+        if 0 in done.ports and 1 in done.ports:
+            self._wheels_still = raw[:2] == list(self._raw[:2])
+            self._wheels_read_s = time.monotonic()
         self._raw = (raw[0], raw[1], raw[2])
         # The two wheels are read one telegram apart (over Bluetooth ~30 ms, over USB a
         # round trip, ~15 ms): at speed the pair shows a turn that is not there (over
@@ -480,12 +507,15 @@ class NxtHardware:
                 raw[1] + signs[1] * pace * (t - read_at[1]))
 
     def _batch(self, brick: Any, parts: dict[str, Any], ports: tuple[int, ...],
-               seqs: tuple[int, int], light: bool, ahead: bool) -> list[_Batch]:
+               seqs: tuple[int, int], light: bool, ahead: bool,
+               sonar: bool = False) -> list[_Batch]:
         """GET_OUTPUT_STATE of each motor of ``ports`` (its run state, tacho count and when it
-        was read), after the light's GET_INPUT_VALUES if ``light``, as one batch; the light's
-        reading is kept as the owner keeps any. The batches answered, oldest first: with
-        ``ahead`` this one stays on its way (its replies are read with the next), otherwise
-        every batch is read.
+        was read), after the light's GET_INPUT_VALUES if ``light``, as one batch; with
+        ``sonar``, the ultrasonic's distance too, its I2C transaction's LS_WRITE before them
+        all and its LS_READ after them (by then the bus is done: on a slow link each
+        telegram is ~30 ms behind the last, the transaction ~7 ms). The readings are kept as
+        the owner keeps any. The batches answered, oldest first: with ``ahead`` this one
+        stays on its way (its replies are read with the next), otherwise every batch is read.
 
         The requests go out together and the replies are read after: the brick
         answers each as it arrives, so they are read one telegram apart, not a
@@ -504,12 +534,20 @@ class NxtHardware:
         from nxt.telegram import Opcode, Telegram
 
         sock, lock = brick._sock, brick._lock
+        us = self.cfg.ultrasonic - 1
         asks = ([(Opcode.DIRECT_GET_IN_VALS, self.cfg.light - 1, IN_VALUES_REPLY)] if light else []) \
             + [(Opcode.DIRECT_GET_OUT_STATE, parts["ports"][i].value, OUT_STATE_REPLY)
-               for i in ports]
+               for i in ports] + ([(Opcode.DIRECT_LS_READ, us, LS_READ_REPLY)] if sonar else [])
         with lock:
             queued = sum(len(b.asks) for b in self._inflight)
             batch = _Batch(asks, ports, seqs, self.now(), queued)
+            if sonar:  # the distance register, one byte; no reply: its LS_READ answers
+                write = Telegram(Opcode.DIRECT_LS_WRITE, reply_req=False)
+                write.add_u8(us)
+                write.add_u8(2)
+                write.add_u8(1)
+                write.add_bytes(bytes((US_ADDRESS, US_DISTANCE)))
+                sock.send(write.to_bytes())
             for opcode, port, _ in asks:
                 request = Telegram(opcode)
                 request.add_u8(port)
@@ -541,11 +579,22 @@ class NxtHardware:
         for k, (opcode, _, size) in enumerate(batch.asks):
             # nxt-server's socket has no framing: one recv may hold several replies, or part
             # of one; each has its opcode's length.
+            if opcode is Opcode.DIRECT_LS_READ:
+                # A batch's last reply, nothing on its way behind it. Its status first: one
+                # that says the I2C transaction is not over carries no data (and whatever the
+                # brick padded it with came in the same recv, as nxt-python's calls assume).
+                while len(self._rx) < 3:
+                    self._more(sock)
+                if self._rx[2] != 0:
+                    # Not over: asked again once it is. A bus error (a real sensor has them
+                    # now and then): no reading, and the next cycle asks again.
+                    batch.sonar_pending = self._rx[2] == I2C_PENDING
+                    if not batch.sonar_pending:
+                        logger.debug("sonar: I2C status 0x%02x", self._rx[2])
+                    self._rx = b""
+                    continue
             while len(self._rx) < size:
-                more = sock.recv()
-                if not more:  # the brick, or the server in front of it, went away
-                    raise ConnectionError("the link closed mid-reply")
-                self._rx += more
+                self._more(sock)
             came = self.now()
             if k == 0 and not batch.queued:
                 self._rt_min = min(self._rt_min, came - batch.sent_s)
@@ -553,9 +602,16 @@ class NxtHardware:
             read = max(batch.sent_s, min(came - half, batch.sent_s + half +
                                          (batch.queued + k + 1) * BATCH_SLACK_S))
             batch.answered_s = came
+            if batch.first_read_s is None:
+                batch.first_read_s = read
             reply = Telegram(opcode=opcode, pkt=self._rx[:size])
             self._rx = self._rx[size:]
             reply.check_status()
+            if opcode is Opcode.DIRECT_LS_READ:
+                count = reply.parse_u8()
+                if count >= 1:
+                    self._take_sonar(reply.parse_bytes(count)[0], batch)
+                continue
             reply.parse_u8()  # port
             if opcode is Opcode.DIRECT_GET_IN_VALS:
                 valid = reply.parse_bool()
@@ -571,6 +627,37 @@ class NxtHardware:
             run_state = reply.parse_u8()
             reply.parse_u32()  # tacho limit
             batch.states.append((run_state, reply.parse_s32(), read))
+
+    def _more(self, sock: Any) -> None:
+        more = sock.recv()
+        if not more:  # the brick, or the server in front of it, went away
+            raise ConnectionError("the link closed mid-reply")
+        self._rx += more
+
+    def _take_sonar(self, cm: int, batch: _Batch) -> None:
+        """A batch's sonar reading: asked for when its LS_WRITE went out, first in the batch,
+        and read when that arrived, one telegram before the batch's first reply (placed
+        there: a telegram late, ~30 ms, ~3 mm at a guarded run's speed)."""
+        taken = batch.first_read_s if batch.first_read_s is not None else self.now()
+        with self._lock:
+            self._readings["sonar"] = Reading(int(cm), batch.sent_s, taken)
+
+    def _sonar_when_over(self, parts: dict[str, Any], batch: _Batch) -> None:
+        """A batch's LS_READ came before its I2C transaction was over: asked again, the
+        plain way, once the brick says it is (the distance is the one the bus read then)."""
+        import nxt.sensor
+        from nxt.error import I2CPendingError
+
+        brick, port = parts["brick"], nxt.sensor.Port(self.cfg.ultrasonic - 1)
+        for _ in range(I2C_POLLS):
+            try:
+                if brick.ls_get_status(port) >= 1:
+                    break
+            except I2CPendingError:
+                pass
+        data = brick.ls_read(port)
+        if data:
+            self._take_sonar(data[0], batch)
 
     def _forget_wishes(self) -> None:
         with self._lock:

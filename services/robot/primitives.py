@@ -1179,9 +1179,12 @@ class Motion:
         low = 255
         end = self.hw.now() + window_s - 1e-9
         readings = 0
+        since = self.hw.now()
         while True:
-            # Readings asked for after the mount settled (a slow link takes a while).
-            reading = yield from self._fresh(self.hw.sonar_since, self.hw.now())
+            # Readings asked for after the mount settled (a slow link takes a while), each
+            # after the last one's ask: one already on its way when that came counts.
+            reading = yield from self._fresh(self.hw.sonar_since, since)
+            since = reading.asked_s + 1e-9
             low = min(low, reading.value)
             readings += 1
             if self.hw.now() >= end and readings >= p.scan_min_readings:

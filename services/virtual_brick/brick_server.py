@@ -31,6 +31,11 @@ from services.virtual_brick.telegrams import STATUS_UNKNOWN, Frame, next_frame, 
 
 logger = logging.getLogger(__name__)
 
+# The firmware's main loop runs its modules every millisecond and takes a remote command in
+# one pass: a brick answers at most one telegram a tick, however quick the link (a
+# client polling an I2C transaction asks once a tick, not once a loopback round trip).
+FIRMWARE_TICK_S = 0.001
+
 
 class VirtualBrick:
     """The TCP server: one connection at a time, telegrams in, replies out."""
@@ -93,7 +98,13 @@ class VirtualBrick:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(0.2)
         if self.link.name == "ideal":
+            last = [-FIRMWARE_TICK_S]
+
             def at_once(frame: bytes) -> None:
+                wait = last[0] + FIRMWARE_TICK_S - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)  # the brick's own pace, not a test's wait
+                last[0] = time.monotonic()
                 reply = self._reply_to(frame)
                 if reply is not None:
                     conn.sendall(reply)

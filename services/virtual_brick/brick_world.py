@@ -13,7 +13,9 @@ Implemented: SET/GET_OUTPUT_STATE, RESET_MOTOR_POSITION, SET_INPUT_MODE,
 GET_INPUT_VALUES (light: normalised 0..1023, brighter higher; data invalid
 for 50 ms after SET_INPUT_MODE, as the firmware does, so clients' retry path
 runs), LS_WRITE / LS_GET_STATUS / LS_READ against the ultrasonic sensor's
-I2C registers, KEEP_ALIVE, GET_BATTERY_LEVEL, PLAY_TONE, STOP_SOUND,
+I2C registers (a transaction takes the bus's time, :func:`i2c_transaction_s`:
+asked for before it is over, the brick answers "pending", status 0x20, as
+the firmware does, so a client that asks too soon finds out), KEEP_ALIVE, GET_BATTERY_LEVEL, PLAY_TONE, STOP_SOUND,
 GET_FIRMWARE_VERSION and GET_DEVICE_INFO. Anything else: status 0xBE.
 """
 
@@ -32,6 +34,19 @@ from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
 
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
+STATUS_PENDING = 0x20  # a low-speed (I2C) transaction still in progress
+# The firmware's I2C runs at ~9.6 kbit/s (an estimate: the public figure for LEGO's
+# firmware, where third-party firmwares run ~5 times faster): a byte and its
+# acknowledge ~1 ms, and the transaction is scheduled on the firmware's 1 ms ticks.
+I2C_BYTE_S = 0.001
+I2C_SETUP_S = 0.003
+
+
+def i2c_transaction_s(tx: int, rx: int) -> float:
+    """How long one LS_WRITE's transaction holds the bus: ``tx`` bytes out (the address
+    first), and for a read the address again and ``rx`` bytes in; the ultrasonic's distance
+    (2 out, 1 in) ~7 ms."""
+    return I2C_SETUP_S + I2C_BYTE_S * (tx + (1 + rx if rx else 0))
 
 # The ultrasonic sensor's I2C registers, keyed by start address: the type
 # (0x10, 8 bytes) and the units (0x14) overlap as addresses, so each field
@@ -54,7 +69,8 @@ class BrickWorld:
         self.lock = threading.Lock()
         self.offsets = {p: [0.0, 0.0] for p in range(3)}  # block, rotation reset points
         self.inputs = {p: [0, 0, -1.0] for p in range(4)}  # type, mode, set time
-        self.i2c_pending: dict[int, bytes] = {}
+        self.i2c_pending: dict[int, bytes] = {}  # a port's transaction's reply bytes
+        self.i2c_done_at: dict[int, float] = {}  # when that transaction is over [monotonic s]
         self.us_command = 0x02
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="world", daemon=True)
@@ -143,6 +159,9 @@ class BrickWorld:
         scaled = norm
         return struct.pack("<B??BBHHhh", port, valid, False, typ, mode, raw, norm, scaled, scaled)
 
+    def _i2c_busy(self, port: int) -> bool:
+        return time.monotonic() < self.i2c_done_at.get(port, -math.inf)
+
     def us_register(self, start: int, n: int) -> bytes:
         if start in US_FIELDS:
             data = US_FIELDS[start]
@@ -209,18 +228,28 @@ class BrickWorld:
             elif opcode == LS_WRITE:
                 port, tx, rx = body[0], body[1], body[2]
                 data = body[3:3 + tx]
-                if port != w.config.ultrasonic - 1 or tx < 2 or data[0] != 0x02:
+                if w._i2c_busy(port):
+                    status = STATUS_PENDING  # the last one is not over: this one is refused
+                elif port != w.config.ultrasonic - 1 or tx < 2 or data[0] != 0x02:
                     status = 0xE0  # no such device on that bus
                 else:
                     register = data[1]
                     if tx > 2 and register == 0x41:
                         w.us_command = data[2]
+                    # Read now (when the bus reads it), ready when the transaction is over.
                     w.i2c_pending[port] = w.us_register(register, rx) if rx else b""
+                    w.i2c_done_at[port] = time.monotonic() + i2c_transaction_s(tx, rx)
             elif opcode == 0x0E:  # LS_GET_STATUS
-                payload = bytes([len(w.i2c_pending.get(body[0], b""))])
+                if w._i2c_busy(body[0]):
+                    status = STATUS_PENDING
+                else:
+                    payload = bytes([len(w.i2c_pending.get(body[0], b""))])
             elif opcode == 0x10:  # LS_READ
-                data = w.i2c_pending.pop(body[0], b"")
-                payload = bytes([len(data)]) + (data + b"\0" * 16)[:16]
+                if w._i2c_busy(body[0]):
+                    status = STATUS_PENDING
+                else:
+                    data = w.i2c_pending.pop(body[0], b"")
+                    payload = bytes([len(data)]) + (data + b"\0" * 16)[:16]
             elif opcode == 0x0D:  # KEEP_ALIVE
                 payload = struct.pack("<I", 600_000)
             elif opcode == 0x0B:  # GET_BATTERY_LEVEL

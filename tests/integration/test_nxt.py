@@ -373,9 +373,9 @@ def test_over_bluetooth_a_move_is_done_when_a_state_asked_after_it_says_so() -> 
 
 
 def test_over_bluetooth_a_stop_goes_out_before_a_sonar_reading() -> None:
-    """A sonar reading holds a Bluetooth link for three round trips (~0.35 s): a stop asked
-    for while a cycle reads the tachos went out only after it, and a robot stopping on a
-    line to square on it drove off the line meanwhile."""
+    """A sonar reading holds a Bluetooth link for a round trip (nxt-python's way, three,
+    ~0.35 s): a stop asked for while a cycle reads the tachos went out only after it, and a
+    robot stopping on a line to square on it drove off the line meanwhile."""
     brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
     order: list[tuple[int, int, int]] = []  # opcode, port, power, from the stop on
     armed = threading.Event()
@@ -412,6 +412,60 @@ def test_over_bluetooth_a_stop_goes_out_before_a_sonar_reading() -> None:
     finally:
         hw.close()
         brick.close()
+
+
+CONE_AHEAD = parse_map("size: {rows: 1, cols: 4}\nstart: [0, 0]\ngoal: [3, 0]\n"
+                       "obstacles: [[2, 0]]\n")
+
+
+def _sonar_over_bluetooth(n: int) -> tuple[list[Reading], list[int], list[int]]:
+    """``n`` sonar readings over Bluetooth, facing a cone, each asked for after the last one's
+    ask (as a look takes them); the world's own distance at the end; every telegram's opcode."""
+    brick, hw = _over_bluetooth(CONE_AHEAD, start_heading_rad=0.0)
+    opcodes: list[int] = []
+    execute = brick.world.execute
+
+    def recorded(telegram: bytes) -> bytes:
+        opcodes.append(telegram[1])
+        return execute(telegram)
+
+    brick.world.execute = recorded  # type: ignore[method-assign]
+    readings: list[Reading] = []
+    try:
+        since = hw.now()
+        for _ in range(n):
+            readings.append(_fresh(hw, hw.sonar_since, since))
+            since = readings[-1].asked_s + 1e-9
+        with brick.world.lock:
+            truth = [brick.world.sim.sonar_cm() for _ in range(3)]
+    finally:
+        hw.close()
+        brick.close()
+    return readings, truth, opcodes
+
+
+def test_over_bluetooth_a_sonar_reading_is_one_round_trip() -> None:
+    """nxt-python reads the sonar in three round trips (LS_WRITE, LS_GET_STATUS, LS_READ), over
+    Bluetooth ~0.4 s, while the tachos wait: a scan's three readings a direction took ~1.3 s.
+    The LS_WRITE and the LS_READ ride in one batch instead, the bus done between them; each
+    reading is the world's distance, and each was asked for before it was taken."""
+    readings, truth, opcodes = _sonar_over_bluetooth(6)
+    assert all(r.value in truth for r in readings), (readings, truth)
+    assert all(r.asked_s <= r.t_s for r in readings)
+    assert 0x0E not in opcodes  # no LS_GET_STATUS: the LS_READ came after the bus was done
+    writes, reads = opcodes.count(0x0F), opcodes.count(0x10)
+    assert 6 <= writes == reads <= 12, (writes, reads)  # one each a reading (a few on their way)
+
+
+def test_over_bluetooth_a_sonar_read_that_comes_before_the_bus_is_done_waits_for_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bus slower than the link (here 0.3 s a transaction): the batch's LS_READ is told
+    "pending", and the backend asks the brick until the transaction is over, then reads it."""
+    monkeypatch.setattr("services.virtual_brick.brick_world.I2C_SETUP_S", 0.3)
+    readings, truth, opcodes = _sonar_over_bluetooth(3)
+    assert all(r.value in truth for r in readings), (readings, truth)
+    assert opcodes.count(0x0E) >= 3  # it waited for each,
+    assert opcodes.count(0x10) == 2 * opcodes.count(0x0F)  # and read each again once over
 
 
 def test_over_usb_a_mount_the_primitives_turn_is_read_every_other_cycle() -> None:

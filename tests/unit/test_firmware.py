@@ -1,16 +1,19 @@
-"""The virtual brick's firmware model: tacho limits, braking and coasting, regulation, sync, ramps."""
+"""The virtual brick's firmware model: tacho limits, braking and coasting, regulation, sync, ramps,
+the I2C bus's time."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 
 from common.mapfile import load_map
+from common.procs import wait_for
 from common.robot_config import RobotConfig
 from common.simworld import SimParams, Simulator
 from common.simworld.firmware import MODE_BRAKE, MODE_ON, MODE_REGULATED, Regulation, RunState
-from services.virtual_brick.brick_world import BrickWorld
+from services.virtual_brick.brick_world import STATUS_PENDING, BrickWorld, i2c_transaction_s
 
 REPO = Path(__file__).resolve().parents[2]
 LEFT, RIGHT = 1, 2        # ports B and C, the robot config's wheels
@@ -116,3 +119,26 @@ def test_the_sim_backend_drives_synced_straight_where_plain_power_curves() -> No
     for _ in range(100):
         sim.tick(0.005)
     assert max(map(abs, sim.state.wheel_radps)) < 0.05
+
+
+def test_an_i2c_read_asked_for_before_its_transaction_is_over_is_pending() -> None:
+    """The firmware's I2C bus takes its time (the ultrasonic's distance ~7 ms): an LS_READ or
+    LS_GET_STATUS that comes sooner gets "pending" (0x20), as on a real brick, so a client
+    that sends its LS_READ right behind its LS_WRITE finds out; once it is over, the data."""
+    w = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams().quiet(), seed=2),
+                   RobotConfig())
+    us = RobotConfig().ultrasonic - 1
+    status = lambda reply: reply[2]  # noqa: E731
+    w.execute(bytes((0x00, 0x05, us, 0x0B, 0x00)))  # SET_INPUT_MODE: low-speed 9V, raw
+    asked = time.monotonic()
+    assert status(w.execute(bytes((0x00, 0x0F, us, 2, 1, 0x02, 0x42)))) == 0  # LS_WRITE
+    early = [w.execute(bytes((0x00, op, us))) for op in (0x0E, 0x10)]  # LS_GET_STATUS, LS_READ
+    if time.monotonic() - asked < i2c_transaction_s(2, 1):  # the test itself was not held up
+        assert [status(r) for r in early] == [STATUS_PENDING, STATUS_PENDING]
+        # A second transaction while the first is on the bus is refused.
+        assert status(w.execute(bytes((0x00, 0x0F, us, 2, 1, 0x02, 0x42)))) == STATUS_PENDING
+    wait_for(lambda: status(w.execute(bytes((0x00, 0x0E, us)))) == 0, 2, 0.001,
+             what="the transaction over")
+    reply = w.execute(bytes((0x00, 0x10, us)))
+    assert status(reply) == 0 and reply[3] == 1 and reply[4] == w.sim.sonar_cm()
+    assert i2c_transaction_s(2, 1) == pytest.approx(0.007)

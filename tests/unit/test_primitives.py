@@ -293,6 +293,40 @@ def test_a_look_over_a_slow_link_asks_again_as_soon_as_a_reading_is_in() -> None
     assert sim.t_s - t0 < 0.37, sim.t_s - t0  # three readings, 0.1 s each
 
 
+class PipelinedSonar(SimBackend):
+    """The simulator behind a slow link that keeps a sonar reading on its way (as the
+    backend's owner does while a search goes on): the k-th asked for at k * DELAY_S, in by
+    (k + 1) * DELAY_S, from the first ask on; the one on its way was asked for before the
+    last one came (and before the primitive saw it)."""
+
+    DELAY_S = 0.13  # not a multiple of the control period: a reading comes between two
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._start: float | None = None
+
+    def sonar_since(self, t_s: float) -> Reading | None:
+        if self._start is None:
+            self._start = self.t_s
+        k = math.floor((self.t_s - self._start) / self.DELAY_S + 1e-9) - 1  # the last one in
+        if k < 0:
+            return None
+        asked = self._start + k * self.DELAY_S
+        return Reading(self.sonar_cm(), asked, asked + self.DELAY_S / 2) if asked >= t_s else None
+
+
+def test_a_look_counts_the_reading_already_on_its_way() -> None:
+    """Each reading of a look is asked for after the last one's ask, not after it came: over
+    a link that keeps one on its way, the one asked for before the last came is a reading of
+    its own (taken after the mount settled). Asking for one after now skipped it: three
+    readings took five round trips, not three."""
+    sim = PipelinedSonar(OPEN, SimParams().quiet(), seed=1, start_heading_rad=Heading.N.yaw_rad)
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
+    t0 = sim.t_s
+    assert run(m, m.scan([Heading.N], settle_s=0.0, window_s=0.0)).ok
+    assert sim.t_s - t0 < 4 * PipelinedSonar.DELAY_S, sim.t_s - t0  # three, one a round trip
+
+
 def test_center_recovers_an_offset() -> None:
     sim, m = setup(OPEN, noise=False)
     sim.state.x_m += 0.05
