@@ -398,7 +398,7 @@ class NxtHardware:
         the interval since the last read into :meth:`tacho_interval_s`; ``batch``: asked for
         together (:meth:`_batch`, a slow link), ``light`` and ``sonar`` too; ``ahead``: the
         batch is left on its way, and the one before it is read; not ``wheels``: the
-        sensors alone."""
+        sensors alone (the sonar's with the mount's tacho while it moves)."""
         with self._lock:
             if self._want[2] or self._mount_move is not None:
                 self._mount_busy_until = time.monotonic() + MOUNT_SETTLE_S
@@ -410,8 +410,8 @@ class NxtHardware:
         # by tachos half as quick again). A firmware move's end is read at once.
         self._mount_other = mount and not self._mount_other
         ports = (0, 1, 2) if mount and (self._mount_other or not driven) else (0, 1)
-        if not wheels:  # a batch of the light alone
-            ports = ()
+        if not wheels:  # a batch of the light alone, or the sonar's at rest (and a moving mount)
+            ports = (2,) if sonar and 2 in ports else ()
         seqs = (self._move_sent_seq, self._mount_sent_seq)
         brick = parts["brick"]
         if batch:

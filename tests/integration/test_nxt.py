@@ -468,6 +468,38 @@ def test_over_bluetooth_a_sonar_read_that_comes_before_the_bus_is_done_waits_for
     assert opcodes.count(0x10) == 2 * opcodes.count(0x0F)  # and read each again once over
 
 
+def test_over_bluetooth_the_sonar_read_at_rest_keeps_reading_a_turning_mount() -> None:
+    """At rest the sonar's batches leave the wheels' tachos out (two telegrams each way),
+    but not a mount that turns (its firmware move's end, and where the sonar points)."""
+    brick, hw = _over_bluetooth(CONE_AHEAD, start_heading_rad=0.0)
+    mount = "ABC".index(hw.cfg.sonar_mount)
+    sent: list[tuple[int, int]] = []  # opcode, port
+    execute = brick.world.execute
+
+    def recorded(telegram: bytes) -> bytes:
+        sent.append((telegram[1], telegram[2] if len(telegram) > 2 else -1))
+        return execute(telegram)
+
+    brick.world.execute = recorded  # type: ignore[method-assign]
+    try:
+        since = hw.now()
+        for _ in range(3):  # at rest: the wheels read, still, and then left out
+            since = _fresh(hw, hw.sonar_since, since).asked_s + 1e-9
+        start = len(sent)
+        hw.move_mount(-360.0, 20)
+        wait_for(lambda: hw.mount_moving(), 5, 0.005, what="the mount's move under way")
+        while hw.mount_moving():
+            since = _fresh(hw, hw.sonar_since, since).asked_s + 1e-9
+        during = sent[start:]
+        writes = sum(1 for op, _ in during if op == 0x0F)
+        mount_reads = sum(1 for op, port in during if op == 0x06 and port == mount)
+        # Every batch but one already on its way when the move was asked for.
+        assert writes >= 3 and mount_reads >= writes - 1, (writes, mount_reads)
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_over_usb_a_mount_the_primitives_turn_is_read_every_other_cycle() -> None:
     """The mount's tacho is a third request of a cycle, over USB a third round trip: while the
     primitives' loop turned the mount to its next look, the wheels' tachos came half as often
