@@ -1,7 +1,7 @@
 """The emulated links' round trips, through nxt-python and through the robot's backend.
 
-    python bench/links.py                      # ideal, usb and bluetooth
-    python bench/links.py --links bluetooth --reads 40
+    python bench/roundtrips.py                      # ideal, usb and bluetooth
+    python bench/roundtrips.py --links bluetooth --reads 40
 
 Per link, against an in-process virtual brick of the seed's map (the robot
 at its start, facing north, a cone in the next cell): nxt-python's own
