@@ -15,8 +15,9 @@ for 50 ms after SET_INPUT_MODE, as the firmware does, so clients' retry path
 runs), LS_WRITE / LS_GET_STATUS / LS_READ against the ultrasonic sensor's
 I2C registers (a transaction takes the bus's time, :func:`i2c_transaction_s`:
 asked for before it is over, the brick answers "pending", status 0x20, as
-the firmware does, so a client that asks too soon finds out), KEEP_ALIVE, GET_BATTERY_LEVEL, PLAY_TONE, STOP_SOUND,
-GET_FIRMWARE_VERSION and GET_DEVICE_INFO. Anything else: status 0xBE.
+the firmware does, so a client that asks too soon finds out), KEEP_ALIVE,
+GET_BATTERY_LEVEL, PLAY_TONE, STOP_SOUND, GET_FIRMWARE_VERSION and
+GET_DEVICE_INFO. Anything else: status 0xBE.
 """
 
 from __future__ import annotations
@@ -35,9 +36,9 @@ from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
 STATUS_PENDING = 0x20  # a low-speed (I2C) transaction still in progress
-# The firmware's I2C runs at ~9.6 kbit/s (an estimate: the public figure for LEGO's
-# firmware, where third-party firmwares run ~5 times faster): a byte and its
-# acknowledge ~1 ms, and the transaction is scheduled on the firmware's 1 ms ticks.
+# LEGO's firmware runs I2C at ~9.6 kbit/s (the public figure; third-party firmwares run
+# it ~5 times faster): a byte and its acknowledge ~1 ms, and ~3 ms to start and end a
+# transaction on the firmware's 1 ms ticks (an estimate, not measured on a brick).
 I2C_BYTE_S = 0.001
 I2C_SETUP_S = 0.003
 
