@@ -62,6 +62,7 @@ LS_READ_REPLY = 20        # LS_READ's reply: 3 header bytes, the count, 16 data 
 US_ADDRESS, US_DISTANCE = 0x02, 0x42  # the ultrasonic's I2C address, its first distance register
 I2C_PENDING = 0x20        # a reply's status: the I2C transaction is not over
 I2C_POLLS = 30            # LS_GET_STATUS asks for a transaction not over yet (nxt-python's)
+STALL_SHARE = 2.0         # a round trip longer than this many quickest ones was held up
 REST_READ_S = 0.5         # wheels at rest: read this often while the sonar's batches go on
 STEADY_DPS = 20.0         # both wheels turning one way at least this fast [deg/s]: driving
 STEADY_SHARE = 0.5        # slower than this share of the pair's smoothed rate: stopping
@@ -111,6 +112,7 @@ class NxtHardware:
         self._sync_sent: tuple[int, int] | None = None
         self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
         self._rt_min = math.inf             # the quickest batch's first round trip [s]
+        self._plain_rt_min = math.inf       # the quickest request asked the plain way [s]
         self._inflight: deque[_Batch] = deque()  # batches asked for, not yet answered
         self._rx = b""                      # replies received, not yet parsed
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
@@ -422,11 +424,21 @@ class NxtHardware:
             for i in ports:
                 sent = self.now()
                 state = brick.get_output_state(parts["ports"][i])
-                answered[0].states.append((state[5].value, state[7], 0.5 * (sent + self.now())))
+                answered[0].states.append((state[5].value, state[7], self._read_at(sent)))
         for done in answered:
             self._take_states(done, pace)
             if done.sonar_pending:
                 self._sonar_when_over(parts, done)
+
+    def _read_at(self, sent_s: float) -> float:
+        """When the brick read a request sent at ``sent_s`` whose reply is in now: half its
+        round trip on, but no later than the quickest round trip's share allows. A process
+        held up after the reply came (a loaded machine) made the read look later than it was,
+        and a wheel carried on to its pair's time by ~60 ms at speed (15-25 deg: a turn that
+        was not there, or odometry that went back after a reconnect)."""
+        rt = self.now() - sent_s
+        self._plain_rt_min = min(self._plain_rt_min, rt)
+        return sent_s + 0.5 * min(rt, STALL_SHARE * self._plain_rt_min)
 
     def _resting(self) -> bool:
         """The wheels told to stay, still over their last two reads, and read lately."""

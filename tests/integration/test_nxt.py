@@ -286,6 +286,50 @@ def test_over_bluetooth_a_straight_run_shows_no_turn_that_is_not_there() -> None
         brick.close()
 
 
+def test_a_tacho_read_held_up_after_its_reply_came_shows_no_turn(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The owner thread held up after a reply came in (a loaded machine: the suite's CI saw a
+    wheel's odometry 27 deg back after a reconnect): the read was placed half the stall later
+    than the brick made it, and the wheel, carried on to its pair's time, showed a turn that
+    was not there (~15 deg with every third left read held 60 ms). A read is placed no later
+    than the quickest round trip's share allows."""
+    import nxt.brick
+    import nxt.motor
+
+    brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1, start_heading_rad=0.0))
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    world, cfg = brick.world, hw.cfg
+    left = nxt.motor.Port[cfg.left_wheel]
+    reads = [0]
+    plain = nxt.brick.Brick.get_output_state
+
+    def held_up(self, port):
+        state = plain(self, port)
+        if port == left:
+            reads[0] += 1
+            if reads[0] % 3 == 0:
+                threading.Event().wait(0.06)  # the owner descheduled: the fault, not a wait
+        return state
+
+    monkeypatch.setattr(nxt.brick.Brick, "get_output_state", held_up)
+
+    def error() -> float:
+        l, r = hw.wheel_tachos_deg()
+        with world.lock:  # both at one speed: the true gap hardly changes within a read's age
+            true = (world.raw_tacho(world.right) * cfg.right_sign -
+                    world.raw_tacho(world.left) * cfg.left_sign) / cfg.wheel_ratio
+        return (r - l) - true
+
+    try:
+        hw.open()
+        errors = _at_speed(hw, 40, error)
+        assert len(errors) >= 10 and reads[0] >= 30, (len(errors), reads)
+        assert max(map(abs, errors)) < 8.0, errors
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_drives() -> None:
     """With ``right_sign: -1`` the firmware's SYNC would keep two counts that run opposite
     together: the robot crept ~30 wheel degrees in 2.5 s at power 60. Each wheel's speed is
