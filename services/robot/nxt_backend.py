@@ -61,7 +61,6 @@ OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state
 LS_READ_REPLY = 20        # LS_READ's reply: 3 header bytes, the count, 16 data bytes
 US_ADDRESS, US_DISTANCE = 0x02, 0x42  # the ultrasonic's I2C address, its first distance register
 I2C_PENDING = 0x20        # a reply's status: the I2C transaction is not over
-I2C_POLLS = 30            # LS_GET_STATUS asks for a transaction not over yet (nxt-python's)
 STALL_SHARE = 2.0         # a round trip longer than this many quickest ones was held up
 REST_READ_S = 0.5         # wheels at rest: read this often while the sonar's batches go on
 STEADY_DPS = 20.0         # both wheels turning one way at least this fast [deg/s]: driving
@@ -104,7 +103,6 @@ class NxtHardware:
         self._tacho_t = 0.0                 # when they were read [s, this backend's time]
         self._raw = (0, 0, 0)               # the motors' own counts, as last read
         self._wheels_still = False          # the wheels' counts the same two reads running
-        self._wheels_read_s = -math.inf     # when they were last read [monotonic s]
         self._wheel_last: list[tuple[int, float] | None] = [None, None]  # count, when read
         self._pair_rate: float | None = None  # both wheels' rate, driving straight [deg/s]
         # Both wheels synced by the firmware at (power, turn); what the brick was last told.
@@ -445,8 +443,9 @@ class NxtHardware:
         with self._lock:
             told = self._want[0] == self._want[1] == 0 and self._move is None and \
                 self._sync is None
-        return told and self._wheels_still and \
-            time.monotonic() - self._wheels_read_s < REST_READ_S
+        last = self._wheel_last[0]  # the wheels' last read (None: none since connecting)
+        return told and self._wheels_still and last is not None and \
+            self.now() - last[1] < REST_READ_S
 
     def _take_states(self, done: _Batch, pace: bool) -> None:
         """The motors' states one batch read: tachos, and moves the brick has finished."""
@@ -472,7 +471,6 @@ class NxtHardware:
                 self._mount_done_seq = max(self._mount_done_seq, mount_sent_seq)
         if 0 in done.ports and 1 in done.ports:
             self._wheels_still = raw[:2] == list(self._raw[:2])
-            self._wheels_read_s = time.monotonic()
         self._raw = (raw[0], raw[1], raw[2])
         # The two wheels are read one telegram apart (over Bluetooth ~30 ms, over USB a
         # round trip, ~15 ms): at speed the pair shows a turn that is not there (over
@@ -658,16 +656,9 @@ class NxtHardware:
         """A batch's LS_READ came before its I2C transaction was over: asked again, the
         plain way, once the brick says it is (the distance is the one the bus read then)."""
         import nxt.sensor
-        from nxt.error import I2CPendingError
 
-        brick, port = parts["brick"], nxt.sensor.Port(self.cfg.ultrasonic - 1)
-        for _ in range(I2C_POLLS):
-            try:
-                if brick.ls_get_status(port) >= 1:
-                    break
-            except I2CPendingError:
-                pass
-        data = brick.ls_read(port)
+        parts["sonar"]._ls_get_status(1)  # nxt-python's own polls (private: the pinned version's)
+        data = parts["brick"].ls_read(nxt.sensor.Port(self.cfg.ultrasonic - 1))
         if data:
             self._take_sonar(data[0], batch)
 

@@ -88,6 +88,19 @@ def _still(world: BrickWorld) -> bool:
         abs(s.mount_motor_radps) < 0.05
 
 
+def _telegrams(world: BrickWorld) -> list[bytes]:
+    """Every telegram ``world`` runs from now on, in order (a list that grows)."""
+    seen: list[bytes] = []
+    execute = world.execute
+
+    def recorded(telegram: bytes) -> bytes:
+        seen.append(telegram)
+        return execute(telegram)
+
+    world.execute = recorded  # type: ignore[method-assign]
+    return seen
+
+
 def _fresh(hw: NxtHardware, read: Callable, since_s: float) -> Reading:
     """A reading asked for at ``since_s`` or later, as a primitive waits for one."""
     box: list[Reading] = []
@@ -466,14 +479,7 @@ def _sonar_over_bluetooth(n: int) -> tuple[list[Reading], list[int], list[int]]:
     """``n`` sonar readings over Bluetooth, facing a cone, each asked for after the last one's
     ask (as a look takes them); the world's own distance at the end; every telegram's opcode."""
     brick, hw = _over_bluetooth(CONE_AHEAD, start_heading_rad=0.0)
-    opcodes: list[int] = []
-    execute = brick.world.execute
-
-    def recorded(telegram: bytes) -> bytes:
-        opcodes.append(telegram[1])
-        return execute(telegram)
-
-    brick.world.execute = recorded  # type: ignore[method-assign]
+    sent = _telegrams(brick.world)
     readings: list[Reading] = []
     try:
         since = hw.now()
@@ -485,7 +491,7 @@ def _sonar_over_bluetooth(n: int) -> tuple[list[Reading], list[int], list[int]]:
     finally:
         hw.close()
         brick.close()
-    return readings, truth, opcodes
+    return readings, truth, [t[1] for t in sent]
 
 
 def test_over_bluetooth_a_sonar_reading_is_one_round_trip() -> None:
@@ -517,14 +523,7 @@ def test_over_bluetooth_the_sonar_read_at_rest_keeps_reading_a_turning_mount() -
     but not a mount that turns (its firmware move's end, and where the sonar points)."""
     brick, hw = _over_bluetooth(CONE_AHEAD, start_heading_rad=0.0)
     mount = "ABC".index(hw.cfg.sonar_mount)
-    sent: list[tuple[int, int]] = []  # opcode, port
-    execute = brick.world.execute
-
-    def recorded(telegram: bytes) -> bytes:
-        sent.append((telegram[1], telegram[2] if len(telegram) > 2 else -1))
-        return execute(telegram)
-
-    brick.world.execute = recorded  # type: ignore[method-assign]
+    sent = _telegrams(brick.world)
     try:
         since = hw.now()
         for _ in range(3):  # at rest: the wheels read, still, and then left out
@@ -535,8 +534,8 @@ def test_over_bluetooth_the_sonar_read_at_rest_keeps_reading_a_turning_mount() -
         while hw.mount_moving():
             since = _fresh(hw, hw.sonar_since, since).asked_s + 1e-9
         during = sent[start:]
-        writes = sum(1 for op, _ in during if op == 0x0F)
-        mount_reads = sum(1 for op, port in during if op == 0x06 and port == mount)
+        writes = sum(1 for t in during if t[1] == 0x0F)
+        mount_reads = sum(1 for t in during if t[1] == 0x06 and t[2] == mount)
         # Every batch but one already on its way when the move was asked for.
         assert writes >= 3 and mount_reads >= writes - 1, (writes, mount_reads)
     finally:
@@ -550,15 +549,11 @@ def test_over_usb_a_mount_the_primitives_turn_is_read_every_other_cycle() -> Non
     again, and a turn or a run then was judged by that pace. The wheels are read every
     cycle, the mount every other one; a firmware move of the mount every cycle (its end)."""
     brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1), link="usb")
-    reads: list[int] = []  # the port of each GET_OUTPUT_STATE
-    execute = brick.world.execute
+    sent = _telegrams(brick.world)
 
-    def recorded(telegram: bytes) -> bytes:
-        if len(telegram) >= 3 and telegram[1] == 0x06:
-            reads.append(telegram[2])
-        return execute(telegram)
+    def reads() -> list[int]:  # the port of each GET_OUTPUT_STATE
+        return [t[2] for t in sent if t[1] == 0x06]
 
-    brick.world.execute = recorded  # type: ignore[method-assign]
     hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
     left, mount = "ABC".index(hw.cfg.left_wheel), "ABC".index(hw.cfg.sonar_mount)
     try:
@@ -566,9 +561,9 @@ def test_over_usb_a_mount_the_primitives_turn_is_read_every_other_cycle() -> Non
 
         def counted(move: Callable[[], None]) -> tuple[int, int]:
             move()
-            start = len(reads)
-            wait_for(lambda: reads[start:].count(left) >= 40, 20, 0.005, what="40 wheel reads")
-            taken = reads[start:]
+            start = len(reads())
+            wait_for(lambda: reads()[start:].count(left) >= 40, 20, 0.005, what="40 wheel reads")
+            taken = reads()[start:]
             return taken.count(left), taken.count(mount)
 
         wheel, turning = counted(lambda: hw.set_mount_power(15))
