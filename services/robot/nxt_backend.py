@@ -60,6 +60,10 @@ BATCH_SLACK_S = 0.04      # a batched reply this much past its place on the link
 SPACINGS_KEPT = 25        # the link's spacing of two replies is the median of this many
 BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
 OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
+# The tacho counter odometry reads, in nxt-python's get_output_state tuple: the rotation count.
+# The firmware resets its internal tacho count (the first) whenever a command sets a new
+# goal, a tacho limit: every firmware move; the block count, with RESET_MOTOR_POSITION.
+ROTATION = 9
 LS_READ_REPLY = 20        # LS_READ's reply: 3 header bytes, the count, 16 data bytes
 US_ADDRESS, US_DISTANCE = 0x02, 0x42  # the ultrasonic's I2C address, its first distance register
 I2C_PENDING = 0x20        # a reply's status: the I2C transaction is not over
@@ -427,7 +431,7 @@ class NxtHardware:
             for i in ports:
                 sent = self.now()
                 state = brick.get_output_state(parts["ports"][i])
-                answered[0].states.append((state[5].value, state[7], self._read_at(sent)))
+                answered[0].states.append((state[5].value, state[ROTATION], self._read_at(sent)))
         for done in answered:
             self._take_states(done, pace)
             if done.sonar_pending:
@@ -644,6 +648,7 @@ class NxtHardware:
             reply.parse_s8(), reply.parse_u8(), reply.parse_u8(), reply.parse_s8()
             run_state = reply.parse_u8()
             reply.parse_u32()  # tacho limit
+            reply.parse_s32(), reply.parse_s32()  # the tacho and block counts (see ROTATION)
             batch.states.append((run_state, reply.parse_s32(), read))
 
     def _placed(self, batch: _Batch, came: float) -> float:
@@ -769,7 +774,7 @@ class NxtHardware:
                 self._sent[i] = power
 
     def _read_raw(self, parts: dict[str, Any]) -> tuple[int, int, int]:
-        return tuple(m.get_tacho().tacho_count for m in parts["motors"])  # type: ignore[return-value]
+        return tuple(m.get_tacho().rotation_count for m in parts["motors"])  # type: ignore[return-value]
 
     def _convert(self, raw: Sequence[float]) -> tuple[float, float, float]:
         c = self.cfg

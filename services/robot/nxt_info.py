@@ -100,7 +100,7 @@ def probe(brick: Any, config: RobotConfig) -> BrickInfo:
     roles = {config.left_wheel: "left wheel", config.right_wheel: "right wheel",
              config.sonar_mount: "sonar mount"}
     for port in ("A", "B", "C"):
-        tacho = brick.get_motor(nxt.motor.Port[port]).get_tacho().tacho_count
+        tacho = brick.get_motor(nxt.motor.Port[port]).get_tacho().rotation_count
         info.ports[f"motor {port}"] = f"tacho {tacho} deg (the config's {roles[port]})"
     for number in (1, 2, 3, 4):
         port = nxt.sensor.Port(number - 1)

@@ -69,7 +69,10 @@ class BrickWorld:
         self.telegrams = 0
         self.on_step: Callable[[Simulator], None] | None = None  # after each step, under the lock
         self.lock = threading.Lock()
-        self.offsets = {p: [0.0, 0.0] for p in range(3)}  # block, rotation reset points
+        # Where each port's three counters were last reset: the internal tacho count (by a
+        # new goal, a SET_OUTPUT_STATE with a tacho limit), the block count (a relative
+        # RESET_MOTOR_POSITION) and the rotation count (an absolute one).
+        self.offsets = {p: [0.0, 0.0, 0.0] for p in range(3)}
         self.inputs = {p: [0, 0, -1.0] for p in range(4)}  # type, mode, set time
         self.i2c_pending: dict[int, bytes] = {}  # a port's transaction's reply bytes
         self.i2c_done_at: dict[int, float] = {}  # when that transaction is over [monotonic s]
@@ -244,6 +247,11 @@ class BrickWorld:
                     for p in ports:
                         w.firmware.set_output_state(p, power, mode, reg, turn, run, limit,
                                                     w.raw_tacho(p))
+                        if limit:
+                            # A new goal: the firmware counts its internal tacho from here
+                            # (LEGO's output module; NXC's TachoCountField). Only the rotation
+                            # count runs on until it is reset.
+                            w.offsets[p][0] = w.raw_tacho(p)
             elif opcode == 0x06:  # GET_OUTPUT_STATE
                 port = body[0]
                 if port > 2:
@@ -254,15 +262,15 @@ class BrickWorld:
                                                           o.turn_ratio, int(o.run_state),
                                                           o.tacho_limit)
                     raw = w.raw_tacho(port)
-                    block, rotation = w.offsets[port]
+                    counts = [int(raw - reset) for reset in w.offsets[port]]
                     payload = struct.pack("<BbBBbBIiii", port, power, mode, reg, turn, run, limit,
-                                          int(raw), int(raw - block), int(raw - rotation))
+                                          *counts)
             elif opcode == 0x0A:  # RESET_MOTOR_POSITION
                 port, relative = body[0], bool(body[1])
                 if port > 2:
                     status = STATUS_RANGE
                 else:
-                    w.offsets[port][0 if relative else 1] = w.raw_tacho(port)
+                    w.offsets[port][1 if relative else 2] = w.raw_tacho(port)
             elif opcode == 0x05:  # SET_INPUT_MODE
                 port, typ, mode = body
                 if port > 3:

@@ -147,6 +147,20 @@ def test_plain_nxt_python_reads_the_virtual_world(brick: LocalBrick) -> None:
         assert brick.world.sim.state.tacho_deg[0] > 90  # it was the world's left wheel
         left.reset_position(relative=True)
         assert abs(left.get_tacho().block_tacho_count) < 5
+        # A new goal (a tacho limit) restarts the internal count, as the firmware does; the
+        # rotation count runs on from the start.
+        wait_for(lambda: _still(brick.world), 5, what="the wheel at rest")
+        before = left.get_tacho()
+        b.set_output_state(nxt.motor.Port.B, 40, nxt.motor.Mode.ON | nxt.motor.Mode.BRAKE |
+                           nxt.motor.Mode.REGULATED, nxt.motor.RegulationMode.SPEED, 0,
+                           nxt.motor.RunState.RUNNING, 90)
+        wait_for(lambda: _still(brick.world) and
+                 left.get_tacho().rotation_count >= before.rotation_count + 90, 10,
+                 what="the tacho-limited move done")
+        after = left.get_tacho()
+        turned = after.rotation_count - before.rotation_count
+        assert 90 <= turned < 130 and abs(after.tacho_count - turned) <= 1
+        assert abs(after.rotation_count - brick.world.sim.state.tacho_deg[0]) <= 1
     finally:
         b.close()
 
@@ -409,6 +423,28 @@ def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() ->
         gaps = [b.asked_s - a.asked_s for a, b in zip(readings, readings[1:])]
         prompt = [g for g in gaps if g <= 0.2]
         assert len(prompt) >= 15 and sum(prompt) / len(prompt) < 0.12, gaps
+    finally:
+        hw.close()
+        brick.close()
+
+
+@pytest.mark.parametrize("link", ["usb", "bluetooth"])
+def test_the_wheels_odometry_runs_on_across_firmware_moves(link: str) -> None:
+    """The firmware restarts a motor's internal tacho count at each new goal (a tacho limit):
+    odometry counts on across firmware moves, as the world's wheels turned (read by the
+    internal count, it lost each move before the last)."""
+    brick, hw = _over_bluetooth(CORRIDOR, link=LINKS[link], start_heading_rad=0.0)
+    sim = brick.world.sim
+    try:
+        for left, right in ((360, 360), (-90, 90), (180, 180)):
+            hw.move_wheels(left, right, 40)
+            wait_for(lambda: not hw.wheels_moving(), 10, 0.005, what="the move done")
+        wait_for(lambda: _still(brick.world), 5, what="the wheels at rest")
+        with brick.world.lock:
+            true = list(sim.state.tacho_deg)
+        wait_for(lambda: all(abs(a - b) <= 2 for a, b in zip(hw.wheel_tachos_deg(), true)), 5,
+                 0.005, what=f"the odometry's tachos {hw.wheel_tachos_deg()} at the world's {true}")
+        assert true[0] > 360 + 180 - 90
     finally:
         hw.close()
         brick.close()
