@@ -51,7 +51,7 @@ class RobotConfig:
     mount_sign: int = 1
     line_level: int = 48
     cone_distance_cm: int = 40
-    tacho_hz: float = 30.0
+    tacho_hz: float = 50.0
     mount_spring_hz: float = 3.0
     mount_damping: float = 0.12
     mount_arm_m: float = 0.1

@@ -21,7 +21,7 @@ thresholds:
   line_level: 48       # light [%]: white above, green below
   cone_distance_cm: 40 # sonar: a cone in the next cell reads below this
 polling:
-  tacho_hz: 30         # wheel and mount tachos (USB: up to ~50, Bluetooth: ~5-8)
+  tacho_hz: 50         # wheel and mount tachos (USB: up to ~50, Bluetooth: ~5-8)
 mount:                 # the sonar head on its flexible coupling: how it rings (the scans'
                        # settle times follow from these; see docs/simulator-and-motion.md)
   mount_spring_hz: 3.0 # its ringing frequency

@@ -11,11 +11,15 @@ to share between threads. So one owner thread talks to it:
   for nothing), so every reading a primitive gets was asked for after it
   asked: never a value left over from before a pause or from where the sonar
   pointed a moment ago;
-- on a slow link (Bluetooth) the tachos and the light are asked for in
-  batches, the next on its way while the last one's replies come in: the
-  link carries a telegram every ~30 ms but a round trip takes four; the
-  sonar's I2C transaction rides in a batch too (its LS_WRITE first, its
-  LS_READ last): one round trip a reading, not nxt-python's three;
+- where the brick answers requests sent back to back, in order (checked as
+  it connects: :meth:`NxtHardware._probe_pipeline`), the tachos and the
+  light are asked for in batches, the next on its way while the last one's
+  replies come in: a Bluetooth link carries a telegram every ~30 ms but a
+  round trip takes four, a USB one a telegram every few milliseconds but a
+  round trip takes ~15; the sonar's I2C transaction rides in a batch too
+  (its LS_WRITE first, its LS_READ last): over Bluetooth one round trip a
+  reading, not nxt-python's three. A brick that does not is asked one
+  request at a time;
 - on any error the owner tries to stop the motors, drops the brick, reports
   the link as lost and reconnects with backoff; after a reconnect it stops
   every motor first and keeps the tachos continuous, so odometry goes on.
@@ -97,7 +101,7 @@ class NxtHardware:
     """:class:`services.robot.hardware.Hardware` over an nxt-python Brick."""
 
     def __init__(self, connect: Callable[[], Any], config: RobotConfig,
-                 connect_timeout_s: float = 30.0) -> None:
+                 connect_timeout_s: float = 30.0, pipelined: bool | None = None) -> None:
         # nxt-python logs a traceback for every refused connection; while the
         # brick is away that is every retry. The loss is reported here instead.
         logging.getLogger("nxt.backend.socket").setLevel(logging.CRITICAL)
@@ -119,6 +123,9 @@ class NxtHardware:
         self._rt_min = math.inf             # the quickest batch's first round trip [s]
         self._plain_rt_min = math.inf       # the quickest request asked the plain way [s]
         self._inflight: deque[_Batch] = deque()  # batches asked for, not yet answered
+        # Requests sent back to back, answered in order (None: not known yet, checked as the
+        # brick connects; False after a failed check).
+        self._pipelined = pipelined
         self._rx = b""                      # replies received, not yet parsed
         # Between two replies of one batch as they came, lately (see _placed) [s].
         self._spacings: deque[float] = deque(maxlen=SPACINGS_KEPT)
@@ -313,6 +320,7 @@ class NxtHardware:
             parts["sonar"] = nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port(c.ultrasonic - 1))
             raw = self._read_raw(parts)
             self._raw = raw
+            probed = self._probe_pipeline(parts) if self._pipelined is None else None
         except Exception:
             self._close(parts)
             raise
@@ -325,6 +333,8 @@ class NxtHardware:
         self._wheel_last = [None, None]
         self._pair_rate = None
         self._rx = b""
+        if probed is not None:
+            self._tacho_interval = self._tacho_interval or probed
         if not self._tacho_interval:
             # The link's pace, before a primitive steers by it: a first guess of a fast
             # link would drive a Bluetooth robot over its first line between two readings.
@@ -339,15 +349,51 @@ class NxtHardware:
         logger.info("brick connected (%d)", self.connects)
         return parts
 
+    def _probe_pipeline(self, parts: dict[str, Any]) -> float | None:
+        """Does the brick answer requests sent back to back, each in turn? Every motor's
+        GET_OUTPUT_STATE goes out at once and the replies are read after, checked for their
+        port and order; the time they took is the link's first pace (a batch's round trip).
+        None: nxt-python's Brick has no socket a batch can use. A brick that answers out of
+        turn, or not at all (a read's timeout), raises after marking the link so: the
+        reconnect that follows starts clean, and asks one request at a time from then on."""
+        from nxt.telegram import Opcode, Telegram
+
+        brick = parts["brick"]
+        self._pipelined = False  # until shown otherwise, also if this raises
+        if not _batchable(brick):
+            return None
+        ports = [p.value for p in parts["ports"]]
+        with brick._lock:
+            sent = self.now()
+            for port in ports:
+                request = Telegram(Opcode.DIRECT_GET_OUT_STATE)
+                request.add_u8(port)
+                brick._sock.send(request.to_bytes())
+            self._rx = b""
+            for k, port in enumerate(ports):
+                while len(self._rx) < OUT_STATE_REPLY:
+                    self._more(brick._sock)
+                if k == 0:
+                    self._rt_min = min(self._rt_min, self.now() - sent)
+                reply = Telegram(opcode=Opcode.DIRECT_GET_OUT_STATE, pkt=self._rx[:OUT_STATE_REPLY])
+                self._rx = self._rx[OUT_STATE_REPLY:]
+                reply.check_status()
+                if reply.parse_u8() != port:
+                    raise ConnectionError("the brick answers requests sent together out of "
+                                          "turn: asked one at a time from now on")
+        self._pipelined = True
+        logger.info("the brick answers requests sent together: reads are batched")
+        return self.now() - sent
+
     def _serve(self, parts: dict[str, Any]) -> None:
         """The owner's cycle: motors, tachos, the sensors a primitive waits for.
 
         Every telegram costs a round trip (10-20 ms over USB, 100-150 ms over
         Bluetooth), so a cycle asks only for what is needed: the mount's tacho
         while the mount moves, the light and the sonar while a primitive waits
-        for them. On a slow link the light and the tachos are asked for in one
-        batch (:meth:`_batch`): the pose a light reading is placed at comes from
-        tachos read with it, not interpolated over half a second.
+        for them. Where the brick answers requests sent together, the light and the
+        tachos are asked for in one batch (:meth:`_batch`): the pose a light reading is
+        placed at comes from tachos read with it, not interpolated over half a second.
         """
         period = 1.0 / self.cfg.tacho_hz
         sensors = {"light": lambda: _light_percent(parts["light"].get_lightness()),
@@ -357,7 +403,7 @@ class NxtHardware:
             start = time.monotonic()
             self._send_motors(parts)
             light, sonar = self._is_wanted("light"), self._is_wanted("sonar")
-            batch = self._tacho_interval > SLOW_LINK_S and _batchable(parts["brick"])
+            batch = bool(self._pipelined)
             # A line search or a sweep over a link whose tacho pair costs two round trips
             # (USB), or two telegrams beside the light's one (Bluetooth): the tachos every
             # other reading (the primitives place each reading between the tachos read
@@ -389,6 +435,9 @@ class NxtHardware:
             self._wake.wait(max(0.0, period - (time.monotonic() - start)))
             self._wake.clear()
         self._safe_stop(parts)
+        # The replies still on their way are read before the link closes: a socket closed
+        # with replies unread is reset, and the stops just sent behind them were lost.
+        self._drain(parts["brick"])
 
     def _is_wanted(self, sensor: str) -> bool:
         """A reading newer than the last is waited for; or one was, a moment ago: a search

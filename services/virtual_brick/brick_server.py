@@ -35,6 +35,7 @@ logger = logging.getLogger(__name__)
 # one pass: a brick answers at most one telegram a tick, however quick the link (a
 # client polling an I2C transaction asks once a tick, not once a loopback round trip).
 FIRMWARE_TICK_S = 0.001
+DRAIN_S = 1.0  # a closed session's telegrams still on the link are run within this
 
 
 class VirtualBrick:
@@ -130,6 +131,9 @@ class VirtualBrick:
         worker.start()
         try:
             self._serve(conn, stop, on_telegram)
+            # The client closed: what it sent before is still on the link, and the brick runs
+            # it (a stop sent last, behind a batch of reads, stops the motors).
+            schedule.drain(DRAIN_S)
         finally:
             schedule.close()
             worker.join(5)
@@ -186,6 +190,7 @@ class _Schedule:
         self._seq = itertools.count()
         self._cond = threading.Condition()
         self._closed = False
+        self._running = False  # an action taken off the heap is running
 
     def add(self, at_s: float, action: Callable[[], None]) -> None:
         with self._cond:
@@ -196,6 +201,13 @@ class _Schedule:
         with self._cond:
             self._closed = True
             self._cond.notify()
+
+    def drain(self, timeout_s: float) -> None:
+        """Until every action added has run (at most ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while (self._heap or self._running) and time.monotonic() < deadline:
+                self._cond.wait(0.01)
 
     def run(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -210,10 +222,15 @@ class _Schedule:
                     self._cond.wait(min(wait_s, 0.2))  # an earlier action may come meanwhile
                     continue
                 heapq.heappop(self._heap)
+                self._running = True
             try:
                 action()
-            except OSError:  # the client went away: what is left is for nobody
-                return
+            except OSError:  # the client went away: this reply is for nobody
+                pass
+            finally:
+                with self._cond:
+                    self._running = False
+                    self._cond.notify_all()
 
 
 class BrickArena:

@@ -319,22 +319,25 @@ def test_over_bluetooth_a_straight_run_shows_no_turn_that_is_not_there() -> None
         brick.close()
 
 
+@pytest.mark.parametrize("pipelined", [False, True], ids=["one at a time", "batched"])
 def test_a_tacho_read_held_up_after_its_reply_came_shows_no_turn(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, pipelined: bool) -> None:
     """The owner thread held up after a reply came in (a loaded machine: the suite's CI saw a
     wheel's odometry 27 deg back after a reconnect): the read was placed half the stall later
     than the brick made it, and the wheel, carried on to its pair's time, showed a turn that
     was not there (~15 deg with every third left read held 60 ms). A read is placed no later
-    than the quickest round trip's share allows."""
+    than the quickest round trip's share allows; over USB asked one request at a time, and
+    in batches (a reply held up as it is taken off the link)."""
     import nxt.brick
     import nxt.motor
 
     brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1, start_heading_rad=0.0))
-    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10,
+                     pipelined=pipelined)
     world, cfg = brick.world, hw.cfg
     left = nxt.motor.Port[cfg.left_wheel]
     reads = [0]
-    plain = nxt.brick.Brick.get_output_state
+    plain, more = nxt.brick.Brick.get_output_state, NxtHardware._more
 
     def held_up(self, port):
         state = plain(self, port)
@@ -344,7 +347,16 @@ def test_a_tacho_read_held_up_after_its_reply_came_shows_no_turn(
                 threading.Event().wait(0.06)  # the owner descheduled: the fault, not a wait
         return state
 
-    monkeypatch.setattr(nxt.brick.Brick, "get_output_state", held_up)
+    def taken_late(self, sock):
+        more(self, sock)
+        reads[0] += 1
+        if reads[0] % 3 == 0:
+            threading.Event().wait(0.06)
+
+    if pipelined:
+        monkeypatch.setattr(NxtHardware, "_more", taken_late)
+    else:
+        monkeypatch.setattr(nxt.brick.Brick, "get_output_state", held_up)
 
     def error() -> float:
         l, r = hw.wheel_tachos_deg()
@@ -355,6 +367,7 @@ def test_a_tacho_read_held_up_after_its_reply_came_shows_no_turn(
 
     try:
         hw.open()
+        assert hw._pipelined is pipelined
         errors = _at_speed(hw, 40, error)
         assert len(errors) >= 10 and reads[0] >= 30, (len(errors), reads)
         assert max(map(abs, errors)) < 8.0, errors
@@ -425,6 +438,54 @@ def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() ->
         assert len(prompt) >= 15 and sum(prompt) / len(prompt) < 0.12, gaps
     finally:
         hw.close()
+        brick.close()
+
+
+def test_a_brick_that_answers_requests_sent_together_out_of_turn_is_asked_one_at_a_time() -> None:
+    """As the brick connects the backend sends every motor's state request at once: a brick
+    that answers them out of turn (here: its first two replies swapped) is reconnected and
+    asked one request at a time from then on, and its tachos still come; one that answers
+    in turn (the virtual brick over USB) has its reads batched."""
+    brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1, start_heading_rad=0.0),
+                       link="usb")
+    plain = socket_connector(brick.address)
+    calls = [0]
+
+    def swapping() -> object:
+        b = plain()
+        calls[0] += 1
+        if calls[0] == 1:
+            send, recv, burst = b._sock.send, b._sock.recv, [0]
+
+            def counted(data: bytes) -> None:
+                burst[0] += data[:2] == bytes((0x00, 0x06))  # GET_OUTPUT_STATE
+                send(data)
+
+            def swapped() -> bytes:  # the first two replies to requests sent together
+                if burst[0] < 2:
+                    burst[0] = 0
+                    return recv()
+                held = b""
+                while len(held) < 50:  # two GET_OUTPUT_STATE replies
+                    held += recv()
+                b._sock.send, b._sock.recv = send, recv
+                return held[25:50] + held[:25] + held[50:]
+            b._sock.send, b._sock.recv = counted, swapped
+        return b
+
+    hw = NxtHardware(swapping, RobotConfig(), connect_timeout_s=10)
+    batched = NxtHardware(plain, RobotConfig(), connect_timeout_s=10)
+    try:
+        hw.open()
+        assert calls[0] == 2 and hw._pipelined is False and hw.connects == 1
+        hw.set_wheel_power(40, 40)
+        wait_for(lambda: min(hw.wheel_tachos_deg()) > 90, 10, what="the wheels' tachos")
+        hw.close()
+        batched.open()
+        assert batched._pipelined is True
+    finally:
+        hw.close()
+        batched.close()
         brick.close()
 
 
