@@ -98,7 +98,11 @@ class BrickLost(GridnavError):
 
 
 class NxtHardware:
-    """:class:`services.robot.hardware.Hardware` over an nxt-python Brick."""
+    """:class:`services.robot.hardware.Hardware` over an nxt-python Brick.
+
+    ``pipelined``: the brick answers requests sent back to back, each in turn, and reads
+    are batched (True), or it is asked one request at a time (False); None: checked as it
+    connects (:meth:`_probe_pipeline`)."""
 
     def __init__(self, connect: Callable[[], Any], config: RobotConfig,
                  connect_timeout_s: float = 30.0, pipelined: bool | None = None) -> None:
@@ -254,6 +258,11 @@ class NxtHardware:
         self._wake.set()  # the owner takes one now
         return None
 
+    @property
+    def pipelined(self) -> bool | None:
+        """Are reads batched (None: the brick not connected yet)?"""
+        return self._pipelined
+
     def tacho_time_s(self) -> float:
         return self._tacho_t
 
@@ -350,40 +359,21 @@ class NxtHardware:
         return parts
 
     def _probe_pipeline(self, parts: dict[str, Any]) -> float | None:
-        """Does the brick answer requests sent back to back, each in turn? Every motor's
-        GET_OUTPUT_STATE goes out at once and the replies are read after, checked for their
-        port and order; the time they took is the link's first pace (a batch's round trip).
-        None: nxt-python's Brick has no socket a batch can use. A brick that answers out of
-        turn, or not at all (a read's timeout), raises after marking the link so: the
-        reconnect that follows starts clean, and asks one request at a time from then on."""
-        from nxt.telegram import Opcode, Telegram
-
+        """Does the brick answer requests sent back to back, each in turn
+        (:func:`answers_in_turn`, every motor asked)? The time the replies took is the
+        link's first pace (a batch's round trip). None: nxt-python's Brick has no socket a
+        batch can use. A brick that answers out of turn, or not at all (a read's timeout),
+        raises after marking the link so: the reconnect that follows starts clean, and asks
+        one request at a time from then on."""
         brick = parts["brick"]
         self._pipelined = False  # until shown otherwise, also if this raises
-        if not _batchable(brick):
+        if not batchable(brick):
             return None
-        ports = [p.value for p in parts["ports"]]
-        with brick._lock:
-            sent = self.now()
-            for port in ports:
-                request = Telegram(Opcode.DIRECT_GET_OUT_STATE)
-                request.add_u8(port)
-                brick._sock.send(request.to_bytes())
-            self._rx = b""
-            for k, port in enumerate(ports):
-                while len(self._rx) < OUT_STATE_REPLY:
-                    self._more(brick._sock)
-                if k == 0:
-                    self._rt_min = min(self._rt_min, self.now() - sent)
-                reply = Telegram(opcode=Opcode.DIRECT_GET_OUT_STATE, pkt=self._rx[:OUT_STATE_REPLY])
-                self._rx = self._rx[OUT_STATE_REPLY:]
-                reply.check_status()
-                if reply.parse_u8() != port:
-                    raise ConnectionError("the brick answers requests sent together out of "
-                                          "turn: asked one at a time from now on")
+        first, took = answers_in_turn(brick, [p.value for p in parts["ports"]])
+        self._rt_min = min(self._rt_min, first)
         self._pipelined = True
         logger.info("the brick answers requests sent together: reads are batched")
-        return self.now() - sent
+        return took
 
     def _serve(self, parts: dict[str, Any]) -> None:
         """The owner's cycle: motors, tachos, the sensors a primitive waits for.
@@ -601,7 +591,7 @@ class NxtHardware:
         then, by a quarter of a second) was read when the others were. Only on
         a slow link. The telegram layout is nxt-python's; its socket and lock
         are private, so a Brick without them is asked the plain way
-        (``_batchable``).
+        (``batchable``).
         """
         from nxt.telegram import Opcode, Telegram
 
@@ -859,7 +849,40 @@ def _run_regulated(brick: Any, port: str, power: int, regulation: Any, limit_deg
 MOVING = object()  # a wheel's last telegram was a move: any plain power differs from it
 
 
-def _batchable(brick: Any) -> bool:
+def answers_in_turn(brick: Any, ports: Sequence[int]) -> tuple[float, float]:
+    """Send every port's GET_OUTPUT_STATE back to back, then read the replies: how long the
+    first and the last took [s]. ConnectionError if one answers another port (out of turn);
+    a reply that never comes ends with the backend's read timeout (pyusb's: a second). On
+    nxt-python's socket, under its lock (private members of the pinned version:
+    :func:`batchable`)."""
+    from nxt.telegram import Opcode, Telegram
+
+    rx = b""
+    with brick._lock:
+        sent = time.monotonic()
+        for port in ports:
+            request = Telegram(Opcode.DIRECT_GET_OUT_STATE)
+            request.add_u8(port)
+            brick._sock.send(request.to_bytes())
+        first = 0.0
+        for k, port in enumerate(ports):
+            while len(rx) < OUT_STATE_REPLY:
+                more = brick._sock.recv()
+                if not more:
+                    raise ConnectionError("the link closed mid-reply")
+                rx += more
+            if k == 0:
+                first = time.monotonic() - sent
+            reply = Telegram(opcode=Opcode.DIRECT_GET_OUT_STATE, pkt=rx[:OUT_STATE_REPLY])
+            rx = rx[OUT_STATE_REPLY:]
+            reply.check_status()
+            if reply.parse_u8() != port:
+                raise ConnectionError("the brick answers requests sent together out of turn: "
+                                      "asked one at a time from now on")
+    return first, time.monotonic() - sent
+
+
+def batchable(brick: Any) -> bool:
     """An nxt-python Brick whose socket and lock a batch can use (private: the pinned version's)."""
     return getattr(brick, "_sock", None) is not None and getattr(brick, "_lock", None) is not None
 

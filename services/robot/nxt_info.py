@@ -29,6 +29,7 @@ class BrickInfo:
     battery_mv: int
     round_trip_ms: tuple[float, float, float]   # min, median, max
     ports: dict[str, str] = field(default_factory=dict)
+    together: str = ""  # how it answers requests sent back to back
 
     def lines(self) -> list[str]:
         lo, med, hi = self.round_trip_ms
@@ -39,6 +40,8 @@ class BrickInfo:
                f"  round trip: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f}) over "
                f"{ROUND_TRIPS} requests" + _link_hint(med)]
         out += [f"  {port}: {what}" for port, what in self.ports.items()]
+        if self.together:
+            out.append(f"  requests sent together: {self.together}")
         return out
 
 
@@ -110,7 +113,24 @@ def probe(brick: Any, config: RobotConfig) -> BrickInfo:
         expected = ("the config's ultrasonic" if number == config.ultrasonic else
                     "the config's light sensor" if number == config.light else "unused")
         info.ports[f"sensor {number}"] = f"{what or 'nothing answers'} ({expected})"
+    info.together = _together(brick)
     return info
+
+
+def _together(brick: Any) -> str:
+    """Does the brick answer the three motors' requests sent back to back, in turn? The robot
+    batches its reads where it does (checked again as the robot role connects). Last of the
+    probe: a reply that never came would leave the link out of step."""
+    from services.robot.nxt_backend import batchable, answers_in_turn
+
+    if not batchable(brick):
+        return "not tried (this nxt-python Brick has no socket to send them on)"
+    try:
+        _first, took = answers_in_turn(brick, [0, 1, 2])
+    except Exception as exc:  # out of turn, or a reply that never came
+        return (f"not answered in turn ({type(exc).__name__}: {exc}): the robot asks one "
+                f"request at a time")
+    return f"answered in turn, all three in {took * 1e3:.1f} ms: the robot batches its reads"
 
 
 def _ultrasonic(cls: Callable, brick: Any, port: Any) -> str | None:

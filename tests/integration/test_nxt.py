@@ -367,7 +367,7 @@ def test_a_tacho_read_held_up_after_its_reply_came_shows_no_turn(
 
     try:
         hw.open()
-        assert hw._pipelined is pipelined
+        assert hw.pipelined is pipelined
         errors = _at_speed(hw, 40, error)
         assert len(errors) >= 10 and reads[0] >= 30, (len(errors), reads)
         assert max(map(abs, errors)) < 8.0, errors
@@ -477,12 +477,12 @@ def test_a_brick_that_answers_requests_sent_together_out_of_turn_is_asked_one_at
     batched = NxtHardware(plain, RobotConfig(), connect_timeout_s=10)
     try:
         hw.open()
-        assert calls[0] == 2 and hw._pipelined is False and hw.connects == 1
+        assert calls[0] == 2 and hw.pipelined is False and hw.connects == 1
         hw.set_wheel_power(40, 40)
         wait_for(lambda: min(hw.wheel_tachos_deg()) > 90, 10, what="the wheels' tachos")
         hw.close()
         batched.open()
-        assert batched._pipelined is True
+        assert batched.pipelined is True
     finally:
         hw.close()
         batched.close()
@@ -902,6 +902,7 @@ def test_nxt_info_describes_the_brick(tmp_path: Path) -> None:
     assert "light sensor, reads" in light and 30 <= int(light.split("reads ")[1].split()[0]) <= 40
     median_ms = float(out.split("round trip: median ")[1].split()[0])
     assert 8 <= median_ms <= 40 and "USB-like" in out  # the usb link: 10-20 ms and some jitter
+    assert "requests sent together: answered in turn" in out  # the robot batches its reads
     assert "Traceback" not in res.stderr
 
 
