@@ -305,6 +305,12 @@ class NxtHardware:
             except Exception as exc:  # the link broke mid-command
                 self.last_error = f"{type(exc).__name__}: {exc}"
                 logger.warning("brick lost: %s", self.last_error)
+                if self._pipelined and self._inflight and _timed_out(exc):
+                    # A reply to requests sent together never came, the link up (pyusb's
+                    # read timed out): this brick drops some, under load at least.
+                    self._pipelined = False
+                    logger.warning("a batched read timed out: the brick is asked one "
+                                   "request at a time from now on")
                 self.link = "lost"
                 self._connected.clear()
                 self._forget_wishes()
@@ -880,6 +886,11 @@ def answers_in_turn(brick: Any, ports: Sequence[int]) -> tuple[float, float]:
                 raise ConnectionError("the brick answers requests sent together out of turn: "
                                       "asked one at a time from now on")
     return first, time.monotonic() - sent
+
+
+def _timed_out(exc: BaseException) -> bool:
+    """A read that waited for a reply in vain (pyusb's USBTimeoutError, a socket's timeout)."""
+    return isinstance(exc, TimeoutError) or type(exc).__name__ == "USBTimeoutError"
 
 
 def batchable(brick: Any) -> bool:

@@ -489,6 +489,36 @@ def test_a_brick_that_answers_requests_sent_together_out_of_turn_is_asked_one_at
         brick.close()
 
 
+def test_a_batched_read_that_times_out_turns_batching_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A brick that passed the check but then leaves a reply to requests sent together
+    unanswered (over USB pyusb's read times out after a second): the link is lost once, and
+    from the reconnect on the brick is asked one request at a time, its tachos still coming."""
+    import usb.core
+
+    brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1, start_heading_rad=0.0),
+                       link="usb")
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    more, calls = NxtHardware._more, [0]
+
+    def dropped(self, sock) -> None:
+        calls[0] += 1
+        if calls[0] == 50:
+            raise usb.core.USBTimeoutError("Operation timed out")
+        more(self, sock)
+
+    monkeypatch.setattr(NxtHardware, "_more", dropped)
+    try:
+        hw.open()
+        assert hw.pipelined is True
+        wait_for(lambda: hw.connects == 2, 10, what="the reconnect after the timeout")
+        assert hw.pipelined is False
+        hw.set_wheel_power(40, 40)
+        wait_for(lambda: min(hw.wheel_tachos_deg()) > 90, 10, what="the wheels' tachos")
+    finally:
+        hw.close()
+        brick.close()
+
+
 @pytest.mark.parametrize("link", ["usb", "bluetooth"])
 def test_the_wheels_odometry_runs_on_across_firmware_moves(link: str) -> None:
     """The firmware restarts a motor's internal tacho count at each new goal (a tacho limit):
