@@ -717,10 +717,7 @@ class NxtHardware:
         return place if seen > place + BATCH_SLACK_S else max(last_read, seen)
 
     def _more(self, sock: Any) -> None:
-        more = sock.recv()
-        if not more:  # the brick, or the server in front of it, went away
-            raise ConnectionError("the link closed mid-reply")
-        self._rx += more
+        self._rx += _received(sock)
 
     def _take_sonar(self, cm: int, batch: _Batch) -> None:
         """A batch's sonar reading: asked for when its LS_WRITE went out, first in the batch,
@@ -873,10 +870,7 @@ def answers_in_turn(brick: Any, ports: Sequence[int]) -> tuple[float, float]:
         first = 0.0
         for k, port in enumerate(ports):
             while len(rx) < OUT_STATE_REPLY:
-                more = brick._sock.recv()
-                if not more:
-                    raise ConnectionError("the link closed mid-reply")
-                rx += more
+                rx += _received(brick._sock)
             if k == 0:
                 first = time.monotonic() - sent
             reply = Telegram(opcode=Opcode.DIRECT_GET_OUT_STATE, pkt=rx[:OUT_STATE_REPLY])
@@ -886,6 +880,14 @@ def answers_in_turn(brick: Any, ports: Sequence[int]) -> tuple[float, float]:
                 raise ConnectionError("the brick answers requests sent together out of turn: "
                                       "asked one at a time from now on")
     return first, time.monotonic() - sent
+
+
+def _received(sock: Any) -> bytes:
+    """What the link brought in (one recv of nxt-python's socket); ConnectionError if it closed."""
+    more = sock.recv()
+    if not more:  # the brick, or the server in front of it, went away
+        raise ConnectionError("the link closed mid-reply")
+    return more
 
 
 def _timed_out(exc: BaseException) -> bool:
