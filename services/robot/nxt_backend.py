@@ -63,6 +63,7 @@ IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state
 BATCH_SLACK_S = 0.04      # a batched reply this much past its place on the link came late
 SPACINGS_KEPT = 25        # the link's spacing of two replies is the median of this many
 BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
+WAITED_S = 0.0005         # a reply read within this of asking the link for it was there already
 OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
 # The tacho counter odometry reads, in nxt-python's get_output_state tuple: the rotation count.
 # The firmware resets its internal tacho count (the first) whenever a command sets a new
@@ -661,12 +662,13 @@ class NxtHardware:
                         logger.debug("sonar: I2C status 0x%02x", self._rx[2])
                     self._rx = b""
                     continue
+            wanted = self.now()
             while len(self._rx) < size:
                 self._more(sock)
             came = self.now()
             if k == 0 and not batch.queued:
                 self._rt_min = min(self._rt_min, came - batch.sent_s)
-            read = self._placed(batch, came)
+            read = self._placed(batch, came, waited=came - wanted > WAITED_S)
             batch.answered_s = came
             if batch.first_read_s is None:
                 batch.first_read_s = read
@@ -696,7 +698,7 @@ class NxtHardware:
             reply.parse_s32(), reply.parse_s32()  # the tacho and block counts (see ROTATION)
             batch.states.append((run_state, reply.parse_s32(), read))
 
-    def _placed(self, batch: _Batch, came: float) -> float:
+    def _placed(self, batch: _Batch, came: float, waited: bool = True) -> float:
         """When the brick read the request whose reply came in at ``came``: half the quickest
         round trip before, unless that is later than its place on the link. The first reply
         of a batch has its place behind the requests ahead of it; each later one is a
@@ -704,16 +706,30 @@ class NxtHardware:
         two replies, the median of the last ones seen). A reply that comes later than its
         place allows (Bluetooth, now and then, by a quarter of a second) is put there: the
         second wheel's read placed by its arrival had looked a quarter of a second late,
-        and at speed the pair ~30 deg apart."""
+        and at speed the pair ~30 deg apart.
+
+        Not ``waited``: the reply was in before it was read (a batch left on its way is read
+        a cycle after it went out; on a quick link its replies wait for that), so ``came``
+        says only that it came by then, and it is put at its place. Placed by ``came``,
+        over USB each batch looked read a cycle late, ~20 ms, but one read at once did not:
+        two reads 20 ms apart looked 1 ms apart, odometry's rate was 15 deg over that
+        millisecond, and a turn that took it for its coasting stopped 30-110 deg short."""
         half = 0.5 * self._rt_min
         seen = came - half
         if batch.last is None:
+            spacing = statistics.median(self._spacings) if self._spacings else 0.0
+            place = batch.sent_s + half + batch.queued * spacing
+            if not waited:
+                return max(batch.sent_s, min(seen, place))
             return max(batch.sent_s, min(seen, batch.sent_s + half +
                                          (batch.queued + 1) * BATCH_SLACK_S))
         last_came, last_read = batch.last
-        self._spacings.append(came - last_came)
-        spacing = statistics.median(self._spacings)
+        if waited:
+            self._spacings.append(came - last_came)
+        spacing = statistics.median(self._spacings) if self._spacings else 0.0
         place = last_read + spacing
+        if not waited:
+            return max(last_read, min(seen, place))
         return place if seen > place + BATCH_SLACK_S else max(last_read, seen)
 
     def _more(self, sock: Any) -> None:

@@ -16,6 +16,9 @@ SLIP_VAR_RAD2_PER_M = math.radians(0.6) ** 2  # random heading error per metre o
 FIX_SD_RAD = math.radians(0.5)  # a fix's spread as counted (0.32 deg rms: bench/walk.py)
 # Where a sweep's light readings come 8 deg apart (Bluetooth), a fix is coarser.
 SLOW_FIX_SD_RAD = math.radians(1.0)
+# Speeds are taken over this long at least: two reads a millisecond or two apart (one a
+# link's owner placed late) made one tacho degree look like 500 deg/s.
+RATE_MIN_S = 0.01
 
 
 def wrap_rad(angle: float) -> float:
@@ -39,6 +42,7 @@ class Odometry:
         self.w_radps = 0.0
         self._last: tuple[int, int] | None = None
         self._last_t: float | None = None
+        self._span = (0.0, 0.0, 0.0)  # since the speeds were last taken: seconds, metres, rad
 
     @property
     def t_s(self) -> float | None:
@@ -59,10 +63,13 @@ class Odometry:
         self.x_m += d * math.cos(mid)
         self.y_m += d * math.sin(mid)
         self.yaw_rad = wrap_rad(self.yaw_rad + d_yaw)
-        dt = t_s - self._last_t
-        if dt > 0:
-            self.v_mps = d / dt
-            self.w_radps = d_yaw / dt
+        dt, moved, turned = self._span
+        dt, moved, turned = dt + t_s - self._last_t, moved + d, turned + d_yaw
+        if dt >= RATE_MIN_S:
+            self.v_mps = moved / dt
+            self.w_radps = turned / dt
+            dt = moved = turned = 0.0
+        self._span = (dt, moved, turned)
         self._last, self._last_t = (left_deg, right_deg), t_s
 
     def correct(self, x_m: float | None = None, y_m: float | None = None,

@@ -81,7 +81,8 @@ CROSS_MAX_RAD = math.radians(3)
 TRIM_RATE = 4.0            # the wheels' power trim learns this much per rad of heading error per s
 TRIM_MAX = 0.15            # one wheel's power at most this share above the other's
 MIN_POWER = 4              # below this an NXT motor barely turns
-LAGGING_TACHOS_S = 0.03    # tachos slower than this: fine turns by the firmware too
+LAGGING_TACHOS_S = 0.03    # tachos slower than this: stops at a point by the firmware too
+FINE_TACHOS_S = 0.015      # tachos slower than this (any link's): fine turns by the firmware
 FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
 FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
 REAIM_RAD = math.radians(1.5)  # off its way this far, a firmware straight turns first
@@ -316,9 +317,11 @@ class Motion:
             yield from self._firmware_turn(target, p.rotate_coarse_power, p.rotate_final_tol_rad)
             return
         yield from self._turn_to(target, p.rotate_coarse_power, p.rotate_coarse_tol_rad)
-        if self._lagging_tachos():
+        if self.hw.tacho_interval_s() > FINE_TACHOS_S:
             # A fine turn starts from rest: by the time tachos show it moving, a link's
-            # delay has let it turn past a fine threshold. The brick stops it on time.
+            # delay has let it turn past a fine threshold (over USB, ~4 deg a try against
+            # 0.8: up to eight tries, ~0.2 s each, from side to side). The brick stops it
+            # on time.
             yield from self._firmware_turn(target, p.rotate_fine_power, p.rotate_final_tol_rad)
             return
         for _ in range(8):

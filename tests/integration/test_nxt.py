@@ -14,6 +14,7 @@ import socket
 import struct
 import subprocess
 import threading
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterator
@@ -32,7 +33,7 @@ from services.robot.drive import run
 from services.robot.hardware import Reading
 from services.robot.motion_params import MotionParams
 from services.robot.nxt_backend import BrickLost, NxtHardware, socket_connector
-from services.robot.primitives import Motion
+from services.robot.primitives import Motion, wrap_rad
 from services.virtual_brick.brick_world import BrickWorld
 from services.virtual_brick.links import LINKS, LinkProfile
 from services.virtual_brick.local import LocalBrick
@@ -371,6 +372,79 @@ def test_a_tacho_read_held_up_after_its_reply_came_shows_no_turn(
         errors = _at_speed(hw, 40, error)
         assert len(errors) >= 10 and reads[0] >= 30, (len(errors), reads)
         assert max(map(abs, errors)) < 8.0, errors
+    finally:
+        hw.close()
+        brick.close()
+
+
+def test_batched_tachos_are_placed_when_the_brick_read_them() -> None:
+    """A batch left on its way is read a cycle after it went out; over a quick link its
+    replies are long in by then. Placed by when they were taken off the link, a batch
+    looked read as late as the owner came back to it: ~18 ms after a cycle of its own,
+    ~1 ms after one woken early (every new wheel power wakes it). Two reads ~20 ms apart
+    looked 1-3 ms apart, odometry's rate was thousands of deg/s for a moment, and a turn
+    that took it for its coasting stopped 30-110 deg short. With cycles alternately long
+    and short, at speed, each read is placed within 5 ms of when the brick ran it."""
+    brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1, start_heading_rad=0.0))
+    world = brick.world
+    ran: list[tuple[float, int]] = []  # the left wheel's reads: when the brick ran each, its count
+    execute = world.execute
+
+    def recorded(telegram: bytes, at_s: float | None = None) -> bytes:
+        reply = execute(telegram, at_s)
+        if telegram[1] == 0x06 and telegram[2] == world.left:  # GET_OUTPUT_STATE
+            with world.lock:
+                ran.append((time.monotonic(), int(world.raw_tacho(world.left))))
+        return reply
+
+    world.execute = recorded  # type: ignore[method-assign]
+    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
+    placed: list[tuple[float, int]] = []  # where the backend put each, and the count it read
+    try:
+        hw.open()
+        assert hw.pipelined
+        start = hw.now()
+        while hw.now() < start + 2.0:
+            for wait_s in (0.018, 0.001):
+                hw.set_wheel_power(40, 40)  # wakes the owner
+                hw.tick(wait_s)
+                t = hw.tacho_time_s()
+                if hw.now() > start + 0.5 and (not placed or t > placed[-1][0]):
+                    placed.append((t, hw._raw[0]))
+        t0 = time.monotonic() - hw.now()
+    finally:
+        hw.close()
+        brick.close()
+    # Each placed read against the brick's read of the same count nearest it (at speed a
+    # count is read once, or by two reads a millisecond apart).
+    errors = [min((abs(t + t0 - when), round(1000 * (t + t0 - when), 1))
+                  for when, count in ran if count == raw)[1]
+              for t, raw in placed if any(count == raw for _, count in ran)]
+    assert len(errors) >= 50, (len(placed), len(errors))
+    assert max(map(abs, errors)) < 5.0, sorted(errors)[-10:]
+
+
+def test_over_a_link_a_turns_fine_phase_is_one_move_the_brick_stops() -> None:
+    """Tachos 20 ms apart (a batch's round trip at the owner's 50 Hz, on any link): a fine
+    turn steered by them moved ~4 deg a try against its 0.8 deg threshold, and went from
+    side to side, up to eight tries. The fine phase is a tacho-limited move instead: each
+    turn's left wheel changes direction at most twice, and ends where it was sent."""
+    brick, hw, motion = _motion_on_a_brick(CORRIDOR)
+    telegrams = _telegrams(brick.world)
+    left = brick.world.left
+    try:
+        wait_for(lambda: hw.tacho_interval_s() > 0.015, 5, 0.01, what="the link's pace")
+        for heading in (Heading.E, Heading.S, Heading.W, Heading.N, Heading.W, Heading.E) * 2:
+            first = len(telegrams)
+            assert run(motion, motion.rotate(heading)).ok
+            powers = [struct.unpack("<b", t[3:4])[0] for t in telegrams[first:]
+                      if t[1] == 0x04 and t[2] in (left, 0xFF)]  # SET_OUTPUT_STATE
+            signs = [p > 0 for p in powers if p]
+            changes = sum(a != b for a, b in zip(signs, signs[1:]))
+            assert changes <= 2, (heading, powers)
+            with brick.world.lock:
+                yaw = brick.world.sim.state.yaw_rad
+            assert abs(math.degrees(wrap_rad(heading.yaw_rad - yaw))) < 2.5, (heading, yaw)
     finally:
         hw.close()
         brick.close()

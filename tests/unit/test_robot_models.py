@@ -32,6 +32,22 @@ def test_odometry_straight_and_turn() -> None:
     assert wrap_rad(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
 
 
+def test_odometry_takes_speeds_over_ten_ms_at_least() -> None:
+    """Two reads a millisecond apart: one tacho degree is not a speed of 1000 deg/s (a turn
+    that took such a rate for its coasting stopped tens of degrees short); the speed waits
+    for the next read, and is taken over both."""
+    odo = Odometry(0.028, 0.12)
+    odo.update(0.0, 0, 0)
+    odo.update(0.02, -4, 4)  # turning at 200 wheel deg/s
+    turning = odo.w_radps
+    assert turning > 0
+    odo.update(0.021, -5, 5)
+    assert odo.w_radps == turning
+    odo.update(0.04, -8, 8)
+    assert odo.w_radps == pytest.approx(turning)
+    assert odo.yaw_rad == pytest.approx(2 * math.radians(8) * 0.028 / 0.12)
+
+
 def test_motor_response_and_top_speed() -> None:
     sim = quiet()
     sim.set_wheel_power(100, 100)
