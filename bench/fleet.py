@@ -200,7 +200,7 @@ def main() -> int:
     print(f"{'agents':>6} {'solved':>7} {'median ms':>10} {'max ms':>8} {'soc/lb':>7} "
           f"{'mks/lb':>7} {'configs':>8}")
     for n in args.agents:
-        times, soc, mks, nodes = [], [], [], []
+        times, soc, mks, nodes, slow = [], [], [], [], []
         for k in range(args.instances):
             blocked, starts, goals = instance(1000 * n + k, n)
             mapf = GridMapf(blocked, seed=k)
@@ -215,6 +215,7 @@ def main() -> int:
             fields = distance_fields(blocked, goals)
             own = [int(fields[i, s[1], s[0]]) for i, s in enumerate(starts)]
             times.append(1000 * plan.time_s)
+            slow.append((1000 * plan.time_s, k))
             soc.append(plan.sum_of_costs() / sum(own))
             mks.append(plan.makespan / max(own))
             nodes.append(plan.nodes)
@@ -223,6 +224,8 @@ def main() -> int:
             print(f"{n:>6} {solved:>7} {statistics.median(times):>10.0f} {max(times):>8.0f} "
                   f"{statistics.mean(soc):>7.2f} {statistics.mean(mks):>7.2f} "
                   f"{statistics.median(nodes):>8.0f}", flush=True)
+            print("        slowest: " + ", ".join(f"{k} {t:.0f} ms" for t, k in
+                                                sorted(slow, reverse=True)[:3]))
         else:
             print(f"{n:>6} {solved:>7} {'-':>10} {'-':>8} {'-':>7} {'-':>7} {'-':>8}", flush=True)
     print(f"(unsolved: no plan within {args.limit_s:g} s; goal: 400 agents within 1 s, "

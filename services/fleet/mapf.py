@@ -29,6 +29,7 @@ Pure code: numpy arrays in, lists of cells out.
 
 from __future__ import annotations
 
+import copy
 import heapq
 import random
 import time
@@ -44,6 +45,8 @@ from services.fleet.pibt_kernels import _k_step, jit_step
 NONE = -1
 PRIORITISED_MAX_AGENTS = 16  # prioritised planning is tried for fleets up to this size
 POCKET_MAX = 16  # cells: a part of the grid this small behind one cell is a pocket
+SOLO_STEPS = 2000  # PIBT steps one search takes alone before a second joins it (plan)
+SLICE_STEPS = 250  # then each takes this many in turn
 JIT_MIN_AGENTS = 65  # from this many agents (more than a fleet file has) PIBT steps are compiled
 
 
@@ -195,6 +198,78 @@ class Plan:
     def moves(self) -> int:
         """Moves, waits not counted: what robots spend driving."""
         return sum(sum(a != b for a, b in zip(p, p[1:])) for p in self.paths)
+
+
+class _Search:
+    """One LaCAM search of a plan (:meth:`GridMapf.plan`), run a number of PIBT steps at a time.
+
+    ``patient``: an agent held out of its pocket (see :meth:`GridMapf._pocket_holds`) gains
+    no priority while it waits, as if at its goal. Otherwise its priority grows as any
+    agent's away from its goal, and where several wait round one mouth, they come to
+    outrank the agents that must first come out of it, and stand in their way; but where
+    a held agent must get past others to reach its place outside, a patient one is pushed
+    about and never does."""
+
+    def __init__(self, mapf: "GridMapf", start: tuple[int, ...], priorities: np.ndarray,
+                 patient: bool) -> None:
+        self.mapf, self.patient = mapf, patient
+        # The first search draws from the plan's generators; a second from copies of them as
+        # they are when it starts, so the first goes on as it would alone.
+        self.rng, self.ties = mapf._rng, mapf._np_rng
+        if patient:
+            self.rng, self.ties = random.Random(), copy.deepcopy(mapf._np_rng)
+            self.rng.setstate(mapf._rng.getstate())
+        self.goal = tuple(mapf._goal)
+        root = mapf._node(start, None, priorities.copy(), patient)
+        self.explored: dict[tuple[int, ...], _Node] = {start: root}
+        self.stack = [root]
+        self.steps = 0          # PIBT steps taken
+        self.exhausted = False  # every configuration reachable tried: no plan exists
+
+    def run(self, steps: int, deadline: float) -> _Node | None:
+        """Search on for up to ``steps`` PIBT steps (and not past ``deadline``, the
+        perf_counter's); the goal configuration's node, if reached."""
+        m, stack, explored = self.mapf, self.stack, self.explored
+        n = len(self.goal)
+        until = self.steps + steps
+        while self.steps < until and time.perf_counter() <= deadline:
+            if not stack:
+                self.exhausted = True
+                return None
+            node = stack[-1]
+            if node.config == self.goal:
+                return node
+            if not node.tree:
+                stack.pop()
+                continue
+            low = node.tree.popleft()
+            depth = low.depth
+            if depth < n:
+                if depth >= len(node.focus):
+                    node.focus = m._focus(node)
+                agent = node.focus[depth]
+                here = node.config[agent]
+                options = [here] + m.neighbours[here]
+                self.rng.shuffle(options)
+                node.tree.extend(low.child(agent, v) for v in options)
+            self.steps += 1
+            nxt = m._step(node, low, self.ties)
+            if nxt is None:
+                continue
+            seen = explored.get(nxt)
+            if seen is not None:
+                if seen not in node.nexts:
+                    node.nexts[seen] = m._cost(node, seen)
+                m._rewire(node, seen)
+                stack.append(seen)  # round again: search on from there, with its constraints
+                continue
+            child = m._node(nxt, node, patient=self.patient)
+            node.nexts[child] = cost = m._cost(node, child)
+            child.g = node.g + cost
+            explored[nxt] = child
+            stack.append(child)
+        node = stack[-1] if stack else None
+        return node if node is not None and node.config == self.goal else None
 
 
 class GridMapf:
@@ -356,7 +431,14 @@ class GridMapf:
         ``holds``: goals in a pocket fill from the deepest (see :meth:`_pocket_holds`).
 
         The first plan found, along the cheapest way the search knows to it (LaCAM*'s
-        rewiring: a configuration reached again more cheaply takes the cheaper way)."""
+        rewiring: a configuration reached again more cheaply takes the cheaper way).
+
+        With holds, a search that has not found it within SOLO_STEPS PIBT steps is joined
+        by a second, whose held agents gain no priority while they wait (see
+        :class:`_Search`); the two take turns of SLICE_STEPS steps, and the first plan
+        either finds is the plan. Each unties knots the other does not: over 160
+        400-agent instances, one had no plan within 10 s with the held agents' priority
+        growing, another without; each took well under a second the other way."""
         n = len(starts)
         if self._jit_for(n):
             jit_step()  # compiled once a process, before the clock starts: not the search's time
@@ -374,65 +456,47 @@ class GridMapf:
         self._goal = [self.index(g) for g in goals]
         self._kernel_args(n, holds)
         start = tuple(self.index(s) for s in starts)
-        goal = tuple(self._goal)
-        # Ties in the first priorities: the agent with further to go first.
         self._goal_arr = np.asarray(self._goal, dtype=np.int64)
-        root = self._node(start, None, np.array([self._dist[i][start[i]] / size
-                                                 for i in range(n)]))
-        explored: dict[tuple[int, ...], _Node] = {start: root}
-        stack = [root]
-        while stack:
-            if time.perf_counter() - t0 > time_limit_s or len(explored) > max_nodes:
+        # Ties in the first priorities: the agent with further to go first.
+        first = np.array([self._dist[i][start[i]] / size for i in range(n)])
+        searches = [_Search(self, start, first, patient=False)]
+        deadline = t0 + time_limit_s
+        turn = 0
+        while True:
+            tried = sum(len(x.explored) for x in searches)
+            if time.perf_counter() > deadline or tried > max_nodes:
                 raise NoPlan(f"no plan within {time_limit_s:g} s and {max_nodes} "
-                             f"configurations ({len(explored)} tried)")
-            node = stack[-1]
-            if node.config == goal:
-                return Plan(self._backtrack(node), len(explored), time.perf_counter() - t0)
-            if not node.tree:
-                stack.pop()
-                continue
-            low = node.tree.popleft()
-            depth = low.depth
-            if depth < n:
-                if depth >= len(node.focus):
-                    node.focus = self._focus(node)
-                agent = node.focus[depth]
-                here = node.config[agent]
-                options = [here] + self.neighbours[here]
-                self._rng.shuffle(options)
-                node.tree.extend(low.child(agent, v) for v in options)
-            nxt = self._step(node, low)
-            if nxt is None:
-                continue
-            seen = explored.get(nxt)
-            if seen is not None:
-                if seen not in node.nexts:
-                    node.nexts[seen] = self._cost(node, seen)
-                self._rewire(node, seen)
-                stack.append(seen)  # round again: search on from there, with its constraints
-                continue
-            child = self._node(nxt, node)
-            node.nexts[child] = cost = self._cost(node, child)
-            child.g = node.g + cost
-            explored[nxt] = child
-            stack.append(child)
-        raise NoPlanExists("no plan exists: every configuration reachable was tried")
+                             f"configurations ({tried} tried)")
+            if len(searches) == 1 and self._holds and searches[0].steps >= SOLO_STEPS:
+                searches.append(_Search(self, start, first, patient=True))
+            search = searches[turn % len(searches)]
+            turn += 1
+            found = search.run(SLICE_STEPS, deadline)
+            if found is not None:
+                return Plan(self._backtrack(found), sum(len(x.explored) for x in searches),
+                            time.perf_counter() - t0)
+            if search.exhausted:
+                raise NoPlanExists("no plan exists: every configuration reachable was tried")
 
     # --- the search's parts ---------------------------------------------------------------
 
     def _node(self, config: tuple[int, ...], parent: _Node | None,
-              priorities: np.ndarray | None = None) -> _Node:
+              priorities: np.ndarray | None = None, patient: bool = False) -> _Node:
         """A configuration's node: its agents' priorities (from its parent's, or given) and
-        their order, highest first (ties: the lower index)."""
+        their order, highest first (ties: the lower index). ``patient``: an agent held out
+        of its pocket counts as at its goal."""
         arr = np.asarray(config, dtype=np.int64)
+        row = self._rows(config)
         if priorities is None:
             assert parent is not None
             # Away from its goal an agent's priority grows by one a step; at it, it drops back
             # to its fraction (the first tie-break), so agents still on their way go first.
             p = parent.priorities
-            priorities = np.where(arr != self._goal_arr, p + 1.0, p - np.floor(p))
+            going = arr != self._goal_arr
+            if patient:
+                going &= np.asarray(row) == np.arange(len(config))
+            priorities = np.where(going, p + 1.0, p - np.floor(p))
         order = np.argsort(-priorities, kind="stable")
-        row = self._rows(config)
         return _Node(config, parent, priorities, order if self._jit else order.tolist(),
                      focus=[int(order[0])], arr=arr if self._jit else None,
                      off=arr != self._goal_arr if self._jit else None,
@@ -578,11 +642,12 @@ class GridMapf:
         """PIBT's step compiled for ``n`` agents (or plain Python)?"""
         return self.backend == "jit" or (self.backend == "auto" and n >= JIT_MIN_AGENTS)
 
-    def _step(self, node: _Node, low: _Constraint) -> tuple[int, ...] | None:
+    def _step(self, node: _Node, low: _Constraint,
+              ties: np.random.Generator) -> tuple[int, ...] | None:
         """One PIBT step from ``node`` under ``low``'s constraints; None if none fits them."""
         size = self.rows * self.cols
-        # This step's tie-break between cells equally near: one draw per cell.
-        tie = self._np_rng.random(size)
+        # This step's tie-break between cells equally near: one draw per cell (from ``ties``).
+        tie = ties.random(size)
         nbr, ncount, dist = self._args
         occ_from, occ_to, to, state, opts, keys = self._scratch
         who, where = low.pairs()

@@ -221,6 +221,20 @@ def test_four_hundred_agents_near_their_goals_get_out_of_each_others_way(seed: i
     _check(plan, starts, goals)
 
 
+@pytest.mark.parametrize("k", [138, 179])
+def test_a_knot_one_priority_rule_ties_the_other_unties(k: int) -> None:
+    """Instances 138 and 179 of `bench/fleet.py`'s 400-agent ones (of 320) had no plan
+    within 10 s (13,018 and 12,809 configurations tried): robots held outside a dead end,
+    their priorities grown while they waited, stood in the way of those that had to come
+    out of it. A second search, whose held robots gain no priority while they wait, joins
+    the first after 2,000 PIBT steps, and finds one (1,707 and 776 configurations in all)."""
+    from bench.fleet import instance
+
+    blocked, starts, goals = instance(1000 * 400 + k, 400)
+    plan = GridMapf(blocked, seed=k).plan(starts, goals, max_nodes=4000)
+    _check(plan, starts, goals)
+
+
 def test_an_unreachable_goal_is_no_plan() -> None:
     blocked = _grid("...#.")
     with pytest.raises(NoPlan, match="cannot be reached"):
