@@ -88,7 +88,9 @@ def test_the_operator_page_drives_a_mission_with_real_input(router: str, ns: str
         n = len(watch.st)
         assert click((0, 1)) == "accepted"
         wait_for(lambda: any(s.state == "moving" for s in watch.st[n:]), 20, what="it drives")
-        ahead = tuple(watch.st[-1].path[3])
+        # Five cells on: at --speed 3 a loaded machine's click landed when the robot was one
+        # cell from the third, already on its way into it (it touched the cone).
+        ahead = tuple(watch.st[-1].path[5])
         replans = watch.st[-1].replans
         assert click(ahead, shift=True) == "accepted"
         wait_for(lambda: watch.idle_at((0, 1)), 90, what="the robot round the cone, at (0, 1)")

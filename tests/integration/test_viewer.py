@@ -60,12 +60,21 @@ def _get(url: str) -> bytes:
 
 def _screenshot(url: str, path: Path, profile: Path) -> np.ndarray:
     chromium = shutil.which("chromium")
-    res = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                    "--no-first-run", "--disable-background-networking",
-                    "--disable-component-update", "--disable-sync", f"--user-data-dir={profile}",
-                    "--window-size=700,480", "--virtual-time-budget=1500",
-                    f"--screenshot={path}", url],
-                   capture_output=True, timeout=60, check=False)
+    for attempt in range(2):
+        try:
+            res = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu",
+                                  "--disable-quic", "--no-first-run",
+                                  "--disable-background-networking", "--disable-component-update",
+                                  "--disable-sync", f"--user-data-dir={profile}-{attempt}",
+                                  "--window-size=700,480", "--virtual-time-budget=1500",
+                                  f"--screenshot={path}", url],
+                                 capture_output=True, timeout=60, check=False)
+            break
+        except subprocess.TimeoutExpired:
+            # Once in the suite's CI, on a loaded machine, a headless chromium never ended its
+            # virtual time budget (killed after 60 s); a second one, with a fresh profile.
+            if attempt:
+                raise
     img = cv2.imread(str(path))
     assert img is not None, f"chromium wrote no screenshot: {res.returncode} {res.stderr[-2000:]}"
     return img
