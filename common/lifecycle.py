@@ -15,7 +15,9 @@ project errors become one line on stderr and their exit code.
 
 from __future__ import annotations
 
+import ctypes
 import logging
+import os
 import signal
 import sys
 import threading
@@ -25,6 +27,7 @@ from typing import Callable, Protocol
 from common.bus import Bus
 from common.errors import BusError, GridnavError
 from common.keys import Keys
+from common.procs import PARENT_ENV
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +49,26 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    _stop_with_parent()
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _stop_with_parent() -> None:
+    """A process :func:`common.procs.spawn` started gets SIGTERM when the one that started it
+    dies (Linux's PR_SET_PDEATHSIG), and stops as it would on any SIGTERM: a ``gridnav run``
+    killed outright (SIGKILL, after it took over 5 s to stop on a loaded machine) had left
+    its roles running for good, a robot role among them."""
+    parent = os.environ.pop(PARENT_ENV, None)  # its own children get their own
+    if parent is None or not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(parent):  # it died before the request took hold
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def run_role(build: Callable[[], Role], name: str) -> int:

@@ -21,6 +21,9 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+PARENT_ENV = "GRIDNAV_PARENT_PID"  # set by spawn: the process that started this one
+
+
 def gridnav_command(*args: str) -> list[str]:
     """The command line that runs ``gridnav ARGS`` with this interpreter."""
     return [sys.executable, "-m", "services.cli", *args]
@@ -28,12 +31,14 @@ def gridnav_command(*args: str) -> list[str]:
 
 def spawn(cmd: Sequence[str], log_path: Path | None = None,
           env: dict[str, str] | None = None) -> subprocess.Popen:
-    """Start ``cmd`` in its own process group, output to ``log_path`` (or inherited)."""
+    """Start ``cmd`` in its own process group, output to ``log_path`` (or inherited). A
+    gridnav process so started stops when this one dies (common.lifecycle)."""
     full_env = dict(os.environ)
     full_env["PYTHONPATH"] = str(REPO_ROOT) + os.pathsep + full_env.get("PYTHONPATH", "")
     full_env.setdefault("PYTHONUNBUFFERED", "1")
     if env:
         full_env.update(env)
+    full_env[PARENT_ENV] = str(os.getpid())  # it stops when this process dies (lifecycle)
     out = open(log_path, "ab") if log_path is not None else None
     try:
         return subprocess.Popen(list(cmd), stdout=out, stderr=subprocess.STDOUT if out else None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 from pathlib import Path
@@ -88,3 +89,76 @@ def test_each_role_stops_cleanly(role: str, sig: signal.Signals, router: str, ns
         bus.close()
         for p in reversed(helpers):
             stop(p)
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie (an orphan's zombie may wait for a reaper that is slow)."""
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_run_killed_outright_takes_its_roles_with_it(ns: str, tmp_path: Path) -> None:
+    """``gridnav run`` killed by SIGKILL (as a test's stop does after 5 s, when a run writing its
+    video on a loaded machine takes longer): its roles, each in a session of its own, had run
+    on for good, a robot role among them. Each gets SIGTERM when the run dies, and stops."""
+    run = spawn(gridnav_command("run", "config/maps/short.yaml", "--stay", "--ns", ns,
+                                "--out", str(tmp_path / "out")), tmp_path / "run.log")
+    roles: list[int] = []
+    try:
+        wait_for(lambda: len(_children(run.pid)) >= 4, 60, what="the run's roles")
+        roles = _children(run.pid)
+        run.kill()
+        run.wait(10)
+        wait_for(lambda: not any(_running(p) for p in roles), 30,
+                 what="the roles to stop once the run is gone")
+    finally:
+        stop(run)
+        for pid in roles:
+            if _running(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def test_a_stopped_navigation_role_whose_robot_is_out_of_reach_ends(ns: str,
+                                                                    tmp_path: Path) -> None:
+    """Its router gone (a test's, once the test ended), a navigation role told to stop waited
+    for the robot's reply to its last stop as for any command, 15 minutes, and ran on after
+    its run was gone. The stop on the way out is waited for 5 s."""
+    port = free_port()
+    router = f"tcp/127.0.0.1:{port}"
+    common = ["--connect", router, "--ns", ns]
+    procs = [spawn(gridnav_command("router", "--listen", router), tmp_path / "router.log")]
+    try:
+        wait_for(lambda: _listening(port), 30, what="the router to listen")
+        procs.append(spawn(gridnav_command("mapping", "--map", "config/maps/short.yaml", *common),
+                           tmp_path / "mapping.log"))
+        procs.append(spawn(gridnav_command("robot", "--map", "config/maps/short.yaml", *common),
+                           tmp_path / "robot.log"))
+        nav = spawn(gridnav_command("navigation", "--map", "config/maps/short.yaml", "--stay",
+                                    *common), tmp_path / "navigation.log")
+        procs.append(nav)
+        log = tmp_path / "navigation.log"
+        wait_for(lambda: "waiting for the next goal" in log.read_text(), 60,
+                 what="the first goal reached")
+        for proc in procs[:3]:  # the router and the others gone: the robot out of reach
+            stop(proc)
+        nav.send_signal(signal.SIGINT)
+        wait_for(lambda: nav.poll() is not None, 30, what="the navigation role to end")
+    finally:
+        for proc in reversed(procs):
+            stop(proc)
