@@ -52,6 +52,9 @@ from services.navigation.navigator import NavigationError, Navigator, NavParams,
 
 logger = logging.getLogger(__name__)
 
+# On the way out, the robot's reply to a stop is waited for this long, not the link's 15
+# minutes: with its router gone (a test's, after the test) a stopped role had run on for good.
+EXIT_STOP_S = 5.0
 EXIT_CODES = {"reached": 0, "stopped": 0, "unreachable": 3, "timeout": 3, "cancelled": 3}
 GOAL_MIN_INTERVAL_S = 0.25  # a goal sooner than this after the last accepted one is refused
 IDLE_WAIT_S = 0.5  # a fleet's idle robot waits this much robot time a command
@@ -86,16 +89,19 @@ class ZenohRobotLink:
         self._ids = RequestIds()
         self.warn = RateLimitedWarning(logger)
 
-    def command(self, request: NavRequest) -> NavReply:
+    def command(self, request: NavRequest, timeout_s: float | None = None) -> NavReply:
+        """The robot's reply; NavigationError after ``timeout_s`` (default: the link's)."""
         op = request.op.value
         payload = dataclasses.replace(request, id=self._ids.next()).encode()
-        deadline = time.monotonic() + self.timeout_s
+        began = time.monotonic()
+        deadline = began + (self.timeout_s if timeout_s is None else timeout_s)
         while True:
             sent = time.monotonic()
-            replies = self.bus.get(self.keys.nav_cmd, payload=payload, timeout_s=self.retry_s)
+            replies = self.bus.get(self.keys.nav_cmd, payload=payload,
+                                   timeout_s=max(0.05, min(self.retry_s, deadline - sent)))
             if replies:
                 break
-            waited = time.monotonic() - (deadline - self.timeout_s)
+            waited = time.monotonic() - began
             if time.monotonic() > deadline:
                 raise NavigationError(f"no reply from the robot to {op}")
             if waited > 30.0:  # a long scan in real time takes ~13 s: that is no news
@@ -362,7 +368,7 @@ class NavigationRole:
                 # Cancel what the robot is doing now: the mission's pending
                 # command then returns with 'stopped'.
                 try:
-                    self.robot.command(NavRequest(op=NavOp.STOP))
+                    self.robot.command(NavRequest(op=NavOp.STOP), timeout_s=EXIT_STOP_S)
                 except NavigationError:
                     pass
                 worker.join(10)
