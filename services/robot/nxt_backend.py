@@ -716,13 +716,16 @@ class NxtHardware:
         millisecond, and a turn that took it for its coasting stopped 30-110 deg short."""
         half = 0.5 * self._rt_min
         seen = came - half
+        # Late past its place by more than this: held up (over a quick link, a loaded machine's
+        # owner thread descheduled as the reply came in placed it 16 ms late), not the link.
+        slack = min(BATCH_SLACK_S, STALL_SHARE * self._rt_min)
         if batch.last is None:
             spacing = statistics.median(self._spacings) if self._spacings else 0.0
             place = batch.sent_s + half + batch.queued * spacing
             if not waited:
                 return max(batch.sent_s, min(seen, place))
             return max(batch.sent_s, min(seen, batch.sent_s + half +
-                                         (batch.queued + 1) * BATCH_SLACK_S))
+                                         (batch.queued + 1) * slack))
         last_came, last_read = batch.last
         if waited:
             self._spacings.append(came - last_came)
@@ -730,7 +733,7 @@ class NxtHardware:
         place = last_read + spacing
         if not waited:
             return max(last_read, min(seen, place))
-        return place if seen > place + BATCH_SLACK_S else max(last_read, seen)
+        return place if seen > place + slack else max(last_read, seen)
 
     def _more(self, sock: Any) -> None:
         self._rx += _received(sock)
