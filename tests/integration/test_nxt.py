@@ -371,7 +371,9 @@ def test_a_tacho_read_held_up_after_its_reply_came_shows_no_turn(
         assert hw.pipelined is pipelined
         errors = _at_speed(hw, 40, error)
         assert len(errors) >= 10 and reads[0] >= 30, (len(errors), reads)
-        assert max(map(abs, errors)) < 8.0, errors
+        # 4-5 deg with the holds; 12-15 before reads were placed no later than their share of
+        # the quickest round trip. A loaded CI machine's own hold-ups added one of 8.0 once.
+        assert max(map(abs, errors)) < 10.0, errors
     finally:
         hw.close()
         brick.close()
