@@ -64,7 +64,9 @@ def turns(backend: str, link: str, n: int) -> tuple[list[float], list[float]]:
 
 
 def placement(link: str) -> list[float]:
-    """How late each placed tacho read was against the brick's read of it [ms]."""
+    """How late each placed tacho read was against the brick's read of it [ms] (also the
+    suite's check of the placement, over the ideal link). RuntimeError if the reads are not
+    batched: it measures batches."""
     brick = LocalBrick(Simulator(parse_map(CORRIDOR), SimParams().quiet(), seed=1,
                                  start_heading_rad=0.0), link=link)
     world = brick.world
@@ -83,6 +85,8 @@ def placement(link: str) -> list[float]:
     placed: list[tuple[float, int]] = []
     try:
         hw.open()
+        if not hw.pipelined:
+            raise RuntimeError(f"{link}: the brick's reads are not batched")
         start = hw.now()
         while hw.now() < start + 2.5:
             for wait_s in (0.018, 0.001):
@@ -95,6 +99,8 @@ def placement(link: str) -> list[float]:
     finally:
         hw.close()
         brick.close()
+    # Each placed read against the brick's read of the same count nearest it (at speed a
+    # count is read once, or by two reads a millisecond apart).
     return [min((abs(t + t0 - when), 1000 * (t + t0 - when)) for when, c in ran if c == raw)[1]
             for t, raw in placed if any(c == raw for _, c in ran)]
 

@@ -14,7 +14,6 @@ import socket
 import struct
 import subprocess
 import threading
-import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterator
@@ -386,43 +385,12 @@ def test_batched_tachos_are_placed_when_the_brick_read_them() -> None:
     ~1 ms after one woken early (every new wheel power wakes it). Two reads ~20 ms apart
     looked 1-3 ms apart, odometry's rate was thousands of deg/s for a moment, and a turn
     that took it for its coasting stopped 30-110 deg short. With cycles alternately long
-    and short, at speed, each read is placed within 5 ms of when the brick ran it."""
-    brick = LocalBrick(Simulator(CORRIDOR, SimParams().quiet(), seed=1, start_heading_rad=0.0))
-    world = brick.world
-    ran: list[tuple[float, int]] = []  # the left wheel's reads: when the brick ran each, its count
-    execute = world.execute
+    and short, at speed, each read is placed within 5 ms of when the brick ran it (the
+    measure `bench/turns.py` prints: the world's own record of each read)."""
+    from bench.turns import placement
 
-    def recorded(telegram: bytes, at_s: float | None = None) -> bytes:
-        reply = execute(telegram, at_s)
-        if telegram[1] == 0x06 and telegram[2] == world.left:  # GET_OUTPUT_STATE
-            with world.lock:
-                ran.append((time.monotonic(), int(world.raw_tacho(world.left))))
-        return reply
-
-    world.execute = recorded  # type: ignore[method-assign]
-    hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    placed: list[tuple[float, int]] = []  # where the backend put each, and the count it read
-    try:
-        hw.open()
-        assert hw.pipelined
-        start = hw.now()
-        while hw.now() < start + 2.0:
-            for wait_s in (0.018, 0.001):
-                hw.set_wheel_power(40, 40)  # wakes the owner
-                hw.tick(wait_s)
-                t = hw.tacho_time_s()
-                if hw.now() > start + 0.5 and (not placed or t > placed[-1][0]):
-                    placed.append((t, hw._raw[0]))
-        t0 = time.monotonic() - hw.now()
-    finally:
-        hw.close()
-        brick.close()
-    # Each placed read against the brick's read of the same count nearest it (at speed a
-    # count is read once, or by two reads a millisecond apart).
-    errors = [min((abs(t + t0 - when), round(1000 * (t + t0 - when), 1))
-                  for when, count in ran if count == raw)[1]
-              for t, raw in placed if any(count == raw for _, count in ran)]
-    assert len(errors) >= 50, (len(placed), len(errors))
+    errors = [round(e, 1) for e in placement("ideal")]
+    assert len(errors) >= 50, len(errors)
     assert max(map(abs, errors)) < 5.0, sorted(errors)[-10:]
 
 
