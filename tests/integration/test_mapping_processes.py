@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 from typing import Iterator
 
@@ -20,6 +21,7 @@ from common.grid_model import GridModel
 from common.wavefront import reference_distance_field
 
 REPO = Path(__file__).resolve().parents[2]
+PROBE = b"probe"  # on map/grid from the test itself: not the role's
 
 
 @pytest.fixture
@@ -54,7 +56,17 @@ def test_observations_from_one_session_seen_by_a_query_from_another(router, ns, 
     try:
         _wait_alive(reader, keys, proc, log)
         deltas = Inbox()
-        reader.subscribe(keys.map_grid, lambda _k, p: deltas.post("grid", p))
+        probed = threading.Event()
+        reader.subscribe(keys.map_grid, lambda _k, p: probed.set() if p == PROBE
+                         else deltas.post("grid", p))
+
+        def probe() -> bool:
+            sender.put(keys.map_grid, PROBE)
+            return probed.wait(0.2)
+
+        # The reader's subscription through the router before the delta is published once:
+        # on a loaded machine it came after it.
+        wait_for(probe, 20, what="the reader's subscription through the router")
         cones = [(6, 1, True), (7, 2, True), (6, 3, True)]
         sender.put(keys.map_observe, Observation(cells=tuple(cones), source="test").encode())
 
