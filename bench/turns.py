@@ -1,6 +1,6 @@
 """Turns in place, and when batched reads are placed, per link: the simulator against the virtual brick.
 
-    python bench/turns.py [--turns 30] [--links ideal usb bluetooth]
+    python bench/turns.py [--turns 30] [--links ideal usb bluetooth] [--only squares]
 
 Rotations: the seed's short map (``config/maps/short.yaml``), the simulator's
 noise on (seed 1), ``--turns`` rotations in place to a random other heading,
@@ -10,10 +10,17 @@ up across turns: what a turn costs, not where a walk drifts). On the sim
 backend, then through nxt-python and the virtual brick on each link (in this
 process, in real time).
 
+Squarings: ``--seeds`` new robots (noise on, each its own seed), each
+``--squares`` one-cell advances in an open 5 x 5 arena, north and back, squared on
+their line; each one's robot time and the estimate's heading error against
+the truth at its end (at rest): how good a squaring's fix is, on the sim
+backend and through the virtual brick on each link.
+
 Placement: on each link, a drive at power 40 for 2 s with the owner woken
-alternately after 18 and 1 ms (every new wheel power wakes it); each tacho
-read the backend placed against the time the brick ran it, from the world's
-own record: how late (positive) or early the placed read was.
+alternately after 18 and 1 ms (every new wheel power wakes it); the time the
+backend gave each pair of wheel tachos (the mean of its two reads' places)
+against the mean of the times the brick ran those two reads, from the
+world's own record: how late (positive) or early the placed pair was.
 """
 
 from __future__ import annotations
@@ -42,6 +49,7 @@ from bench.walk import _Brick, _Sim  # noqa: E402
 
 LINKS = ["ideal", "usb", "bluetooth"]
 CORRIDOR = "size: {rows: 2, cols: 12}\nstart: [0, 0]\ngoal: [11, 0]\n"
+OPEN = "size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n"
 
 
 def turns(backend: str, link: str, n: int) -> tuple[list[float], list[float]]:
@@ -63,26 +71,51 @@ def turns(backend: str, link: str, n: int) -> tuple[list[float], list[float]]:
     return times, errors
 
 
+def squarings(backend: str, link: str, n: int, seed: int) -> tuple[list[float], list[float]]:
+    """Advances of one cell in an open 5 x 5 arena, north and back, each squared on its line
+    (``square=True``): each one's robot time [s], and the estimate's heading error against
+    the truth at its end, at rest [deg] (the squaring's own error, and what the ~0.2 m to
+    the cell's middle added). The first two are left out: a new robot's calibration has
+    no fix yet."""
+    spec = parse_map(OPEN)
+    robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
+    times, errors = [], []
+    with robot:
+        m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+        for i in range(n + 2):
+            heading = Heading.N if i % 2 == 0 else Heading.S
+            run(m, m.rotate(heading))
+            t0 = robot.hw.now()
+            moved = run(m, m.advance(heading.step(m.cell), square=True))
+            if not moved.ok:
+                raise RuntimeError(f"{backend} {link}: {moved.detail}")
+            if i >= 2:
+                times.append(robot.hw.now() - t0)
+                errors.append(math.degrees(wrap_rad(m.est.yaw_rad - robot.truth()[2])))
+    return times, errors
+
+
 def placement(link: str) -> list[float]:
-    """How late each placed tacho read was against the brick's read of it [ms] (also the
-    suite's check of the placement, over the ideal link). RuntimeError if the reads are not
-    batched: it measures batches."""
+    """How late each placed pair of wheel reads was against the brick's reads of them [ms]
+    (also the suite's check of the placement, over the ideal link): the time the backend
+    gave the pair's tachos (its two reads' mean) against the mean of the times the brick
+    read those two counts. RuntimeError if the reads are not batched: it measures batches."""
     brick = LocalBrick(Simulator(parse_map(CORRIDOR), SimParams().quiet(), seed=1,
                                  start_heading_rad=0.0), link=link)
     world = brick.world
-    ran: list[tuple[float, int]] = []
+    ran: dict[int, list[tuple[float, int]]] = {world.left: [], world.right: []}
     execute = world.execute
 
     def recorded(telegram: bytes, at_s: float | None = None) -> bytes:
         reply = execute(telegram, at_s)
-        if telegram[1] == 0x06 and telegram[2] == world.left:  # GET_OUTPUT_STATE
+        if telegram[1] == 0x06 and telegram[2] in ran:  # GET_OUTPUT_STATE of a wheel
             with world.lock:
-                ran.append((time.monotonic(), int(world.raw_tacho(world.left))))
+                ran[telegram[2]].append((time.monotonic(), int(world.raw_tacho(telegram[2]))))
         return reply
 
     world.execute = recorded  # type: ignore[method-assign]
     hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
-    placed: list[tuple[float, int]] = []
+    placed: list[tuple[float, int, int]] = []
     try:
         hw.open()
         if not hw.pipelined:
@@ -94,28 +127,56 @@ def placement(link: str) -> list[float]:
                 hw.tick(wait_s)
                 t = hw.tacho_time_s()
                 if hw.now() > start + 0.5 and (not placed or t > placed[-1][0]):
-                    placed.append((t, hw._raw[0]))
+                    placed.append((t, hw._raw[0], hw._raw[1]))
         t0 = time.monotonic() - hw.now()
     finally:
         hw.close()
         brick.close()
-    # Each placed read against the brick's read of the same count nearest it (at speed a
-    # count is read once, or by two reads a millisecond apart).
-    return [min((abs(t + t0 - when), 1000 * (t + t0 - when)) for when, c in ran if c == raw)[1]
-            for t, raw in placed if any(c == raw for _, c in ran)]
+
+    def when(port: int, count: int, near: float) -> float | None:
+        # The brick's read of ``count`` nearest ``near`` (at speed a count is read once, or by
+        # two reads a millisecond apart).
+        times = [at for at, c in ran[port] if c == count]
+        return min(times, key=lambda at: abs(at - near)) if times else None
+
+    late = []
+    for t, left, right in placed:
+        a, b = when(world.left, left, t + t0), when(world.right, right, t + t0)
+        if a is not None and b is not None:
+            late.append(1000 * (t + t0 - 0.5 * (a + b)))
+    return late
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--turns", type=int, default=30)
     parser.add_argument("--links", nargs="+", default=LINKS, choices=LINKS)
+    parser.add_argument("--squares", type=int, default=14, help="squared advances a seed")
+    parser.add_argument("--seeds", type=int, default=2, help="for the squared advances")
+    parser.add_argument("--only", choices=("turns", "squares", "placement"),
+                        help="one of the three measures")
     args = parser.parse_args()
-    print(f"{'backend':<10} {'link':<10} {'turn s mean':>11} {'max':>6} "
-          f"{'true err deg mean':>18} {'max':>6}")
-    for backend, link in [("sim", "-")] + [("nxt", k) for k in args.links]:
-        times, errors = turns(backend, link, args.turns)
-        print(f"{backend:<10} {link:<10} {sum(times) / len(times):>11.2f} {max(times):>6.2f} "
-              f"{sum(errors) / len(errors):>18.2f} {max(errors):>6.2f}", flush=True)
+    backends = [("sim", "-")] + [("nxt", k) for k in args.links]
+    if args.only in (None, "turns"):
+        print(f"{'backend':<10} {'link':<10} {'turn s mean':>11} {'max':>6} "
+              f"{'true err deg mean':>18} {'max':>6}")
+        for backend, link in backends:
+            times, errors = turns(backend, link, args.turns)
+            print(f"{backend:<10} {link:<10} {sum(times) / len(times):>11.2f} {max(times):>6.2f} "
+                  f"{sum(errors) / len(errors):>18.2f} {max(errors):>6.2f}", flush=True)
+    if args.only in (None, "squares"):
+        print(f"\n{'backend':<10} {'link':<10} {'squared':>7} {'s mean':>7} "
+              f"{'estimate err deg rms':>21} {'max':>6}")
+        for backend, link in backends:
+            times, errors = [], []
+            for seed in range(args.seeds):
+                t, e = squarings(backend, link, args.squares, seed)
+                times, errors = times + t, errors + e
+            rms = math.sqrt(sum(e * e for e in errors) / len(errors))
+            print(f"{backend:<10} {link:<10} {len(errors):>7} {sum(times) / len(times):>7.2f} "
+                  f"{rms:>21.2f} {max(map(abs, errors)):>6.2f}", flush=True)
+    if args.only not in (None, "placement"):
+        return 0
     print(f"\n{'link':<10} {'reads':>6} {'placed late ms: median':>23} {'p90':>6} {'max':>6}")
     for link in args.links:
         late = sorted(placement(link))

@@ -144,7 +144,8 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
                 along *= heading.dx or heading.dy
                 print(f"     move {move:>3} to {to} facing {heading.value}: "
                       f"{100 * along:+5.1f} cm ahead, {100 * cross:+5.1f} across, "
-                      f"{yaw_deg:4.1f} deg off, "
+                      f"{yaw_deg:4.1f} deg off "
+                      f"(belief {math.degrees(wrap_rad(m.est.yaw_rad - yaw)):+4.1f}), "
                       f"t {robot.hw.now() - t0:6.1f} s{', squared' if moved.squared else ''}",
                       flush=True)
             worst_deg = max(worst_deg, yaw_deg)
