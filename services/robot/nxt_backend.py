@@ -60,7 +60,6 @@ PACE_PROBES = 3           # tacho reads timed at connection, for the link's firs
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
 IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state, 4 values
-BATCH_SLACK_S = 0.04      # a batched reply this much past its place on the link came late
 SPACINGS_KEPT = 25        # the link's spacing of two replies is the median of this many
 BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
 WAITED_S = 0.0005         # a reply read within this of asking the link for it was there already
@@ -89,6 +88,7 @@ class _Batch:
     queued: int                       # requests still on their way when it went out
     states: list[tuple[int, int, float]] = field(default_factory=list)  # run state, tacho, read
     answered_s: float = 0.0           # when its last reply came
+    out_s: float = 0.0                # when the link began to send its first request
     first_read_s: float | None = None  # where its first reply was placed
     last: tuple[float, float] | None = None  # its last reply read: when it came, where placed
     sonar_pending: bool = False       # its LS_READ found the I2C transaction not over
@@ -134,6 +134,7 @@ class NxtHardware:
         self._rx = b""                      # replies received, not yet parsed
         # Between two replies of one batch as they came, lately (see _placed) [s].
         self._spacings: deque[float] = deque(maxlen=SPACINGS_KEPT)
+        self._link_free_s = 0.0             # when the link has sent what it was handed (see _handed)
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
         # the move the brick has started, and the last one it reported done.
         self._move: tuple[float, float, int, int] | None = None
@@ -325,6 +326,8 @@ class NxtHardware:
         import nxt.sensor.generic
 
         brick = self._connect()
+        if batchable(brick):
+            brick._sock = _Outgoing(brick._sock, self._handed)
         c = self.cfg
         parts: dict[str, Any] = {"brick": brick}
         try:
@@ -617,6 +620,7 @@ class NxtHardware:
                 write.add_u8(1)
                 write.add_bytes(bytes((US_ADDRESS, US_DISTANCE)))
                 sock.send(write.to_bytes())
+            batch.out_s = max(time.monotonic(), self._link_free_s) - self._t0
             for opcode, port, _ in asks:
                 request = Telegram(opcode)
                 request.add_u8(port)
@@ -668,7 +672,10 @@ class NxtHardware:
             came = self.now()
             if k == 0 and not batch.queued:
                 self._rt_min = min(self._rt_min, came - batch.sent_s)
-            read = self._placed(batch, came, waited=came - wanted > WAITED_S)
+            waited = came - wanted > WAITED_S
+            if waited and batch.last is not None:
+                self._spacings.append(came - batch.last[0])
+            read = self._placed(batch, came)
             batch.answered_s = came
             if batch.first_read_s is None:
                 batch.first_read_s = read
@@ -698,42 +705,40 @@ class NxtHardware:
             reply.parse_s32(), reply.parse_s32()  # the tacho and block counts (see ROTATION)
             batch.states.append((run_state, reply.parse_s32(), read))
 
-    def _placed(self, batch: _Batch, came: float, waited: bool = True) -> float:
-        """When the brick read the request whose reply came in at ``came``: half the quickest
-        round trip before, unless that is later than its place on the link. The first reply
-        of a batch has its place behind the requests ahead of it; each later one is a
-        telegram behind the reply before it, which it followed out (the link's spacing of
-        two replies, the median of the last ones seen). A reply that comes later than its
-        place allows (Bluetooth, now and then, by a quarter of a second) is put there: the
-        second wheel's read placed by its arrival had looked a quarter of a second late,
-        and at speed the pair ~30 deg apart.
+    def _placed(self, batch: _Batch, came: float) -> float:
+        """When the brick read the request whose reply came in at ``came``: no later than half
+        the quickest round trip before it came, nor than its place on the link. The first
+        request of a batch has its place half that round trip after the link began to send
+        it (:meth:`_handed`: behind whatever was handed to it before); each later one a
+        telegram behind the one before it, which it followed out (the link's spacing of two
+        replies, the median of the last ones seen).
 
-        Not ``waited``: the reply was in before it was read (a batch left on its way is read
-        a cycle after it went out; on a quick link its replies wait for that), so ``came``
-        says only that it came by then, and it is put at its place. Placed by ``came``,
-        over USB each batch looked read a cycle late, ~20 ms, but one read at once did not:
-        two reads 20 ms apart looked 1 ms apart, odometry's rate was 15 deg over that
-        millisecond, and a turn that took it for its coasting stopped 30-110 deg short."""
-        half = 0.5 * self._rt_min
-        seen = came - half
-        # Late past its place by more than this: held up (over a quick link, a loaded machine's
-        # owner thread descheduled as the reply came in placed it 16 ms late), not the link.
-        slack = min(BATCH_SLACK_S, STALL_SHARE * self._rt_min)
+        By when it came alone, a reply is placed late by whatever held it: over Bluetooth
+        the replies to the batch before it, ahead of it on the way back (the reads looked
+        ~5 ms late at the median, 12 at p90); a reply that comes late (Bluetooth, now and
+        then, by a quarter of a second; the second wheel's read placed by it had looked a
+        quarter of a second late, and at speed the pair ~30 deg apart); an owner thread
+        held up as it came (a loaded machine: 16 ms over the ideal link); or a batch left
+        on its way and read a cycle after it went out (on a quick link its replies wait for
+        that: over USB each batch looked read ~20 ms late, and two reads 20 ms apart 1 ms
+        apart, odometry's rate 15 deg over that millisecond, and a turn that took it for its
+        coasting stopped 30-110 deg short). By its place alone, late where the link is
+        quicker than its quickest round trip so far."""
+        seen = came - 0.5 * self._rt_min
         if batch.last is None:
-            spacing = statistics.median(self._spacings) if self._spacings else 0.0
-            place = batch.sent_s + half + batch.queued * spacing
-            if not waited:
-                return max(batch.sent_s, min(seen, place))
-            return max(batch.sent_s, min(seen, batch.sent_s + half +
-                                         (batch.queued + 1) * slack))
-        last_came, last_read = batch.last
-        if waited:
-            self._spacings.append(came - last_came)
-        spacing = statistics.median(self._spacings) if self._spacings else 0.0
-        place = last_read + spacing
-        if not waited:
-            return max(last_read, min(seen, place))
-        return place if seen > place + slack else max(last_read, seen)
+            return max(batch.sent_s, min(seen, batch.out_s + 0.5 * self._rt_min))
+        last_read = batch.last[1]
+        return max(last_read, min(seen, last_read + self._spacing()))
+
+    def _spacing(self) -> float:
+        """Between two telegrams on the link, lately [s] (0 until replies have shown it)."""
+        return statistics.median(self._spacings) if self._spacings else 0.0
+
+    def _handed(self) -> None:
+        """A telegram was handed to the link: it is sent after those handed before it, a
+        spacing each (a request's read is placed by when its sending began: _placed)."""
+        now = time.monotonic()
+        self._link_free_s = max(now, self._link_free_s) + self._spacing()
 
     def _more(self, sock: Any) -> None:
         self._rx += _received(sock)
@@ -907,6 +912,22 @@ def _received(sock: Any) -> bytes:
     if not more:  # the brick, or the server in front of it, went away
         raise ConnectionError("the link closed mid-reply")
     return more
+
+
+class _Outgoing:
+    """nxt-python's socket, telling ``handed`` of every telegram handed to it (requests,
+    motor commands, I2C writes: all take their turn on the link)."""
+
+    def __init__(self, sock: Any, handed: Callable[[], None]) -> None:
+        self._sock = sock
+        self._handed = handed
+
+    def send(self, data: bytes) -> Any:
+        self._handed()
+        return self._sock.send(data)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._sock, name)
 
 
 def _timed_out(exc: BaseException) -> bool:

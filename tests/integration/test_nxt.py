@@ -394,6 +394,19 @@ def test_batched_tachos_are_placed_when_the_brick_read_them() -> None:
     assert max(map(abs, errors)) < 5.0, sorted(errors)[-10:]
 
 
+def test_over_bluetooth_a_reply_held_on_its_way_back_is_placed_where_the_brick_read_it() -> None:
+    """Over Bluetooth a batch's first reply follows the replies to the batch before it on
+    the way back, and now and then comes a quarter of a second late: placed by when it came,
+    the pair of wheel reads looked ~5 ms late at the median and 80 ms at worst in the
+    link's draw of this run. A request is placed no later than half the quickest round
+    trip after the link began to send it: each pair within 30 ms of when the brick ran it."""
+    from bench.turns import placement
+
+    errors = [round(e, 1) for e in placement("bluetooth")]
+    assert len(errors) >= 15, len(errors)
+    assert max(map(abs, errors)) < 30.0, sorted(errors)
+
+
 def test_over_a_link_a_turns_fine_phase_is_one_move_the_brick_stops() -> None:
     """Tachos 20 ms apart (a batch's round trip at the owner's 50 Hz, on any link): a fine
     turn steered by them moved ~4 deg a try against its 0.8 deg threshold, and went from
