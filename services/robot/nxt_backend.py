@@ -620,11 +620,16 @@ class NxtHardware:
                 write.add_u8(1)
                 write.add_bytes(bytes((US_ADDRESS, US_DISTANCE)))
                 sock.send(write.to_bytes())
-            batch.out_s = max(time.monotonic(), self._link_free_s) - self._t0
-            for opcode, port, _ in asks:
+            free = self._link_free_s  # the link busy until then with what was handed before
+            for k, (opcode, port, _) in enumerate(asks):
                 request = Telegram(opcode)
                 request.add_u8(port)
                 sock.send(request.to_bytes())
+                if k == 0:
+                    # Timed once handed over: timed before, an owner thread held up on its way
+                    # to the socket (a loaded CI machine) placed a read 25 ms before the brick
+                    # made it. Held up after, it is placed by its arrival, as before.
+                    batch.out_s = max(time.monotonic(), free) - self._t0
             self._inflight.append(batch)
             return self._answered(sock, BATCHES_AHEAD if ahead else 0)
 
