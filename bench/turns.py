@@ -43,6 +43,7 @@ from services.robot.drive import run  # noqa: E402
 from services.robot.nxt_backend import NxtHardware, socket_connector  # noqa: E402
 from services.robot.odometry import wrap_rad  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
+from services.virtual_brick.links import LinkProfile  # noqa: E402
 from services.virtual_brick.local import LocalBrick  # noqa: E402
 
 from bench.walk import _Brick, _Sim  # noqa: E402
@@ -95,7 +96,7 @@ def squarings(backend: str, link: str, n: int, seed: int) -> tuple[list[float], 
     return times, errors
 
 
-def placement(link: str) -> list[float]:
+def placement(link: str | LinkProfile) -> list[float]:
     """How late each placed pair of wheel reads was against the brick's reads of them [ms]
     (also the suite's check of the placement, over the ideal link): the time the backend
     gave the pair's tachos (its two reads' mean) against the mean of the times the brick
