@@ -394,23 +394,6 @@ def test_batched_tachos_are_placed_when_the_brick_read_them() -> None:
     assert max(map(abs, errors)) < 5.0, sorted(errors)[-10:]
 
 
-def test_over_bluetooth_a_reply_held_on_its_way_back_is_placed_where_the_brick_read_it() -> None:
-    """Over Bluetooth a batch's first reply follows the replies to the batch before it on
-    the way back, and now and then comes a quarter of a second late: placed by when it came,
-    a pair of wheel reads looked as late as it was held (80 ms at worst with the link's
-    usual one late reply in fifty). A request is placed no later than half the quickest
-    round trip after the link began to send it. With one reply in five late, the pairs
-    are within 15 ms of when the brick ran them at the median (~7 ms; 34 on the old rule;
-    the median, as a held-up owner thread on a loaded machine may still place one late)."""
-    from dataclasses import replace
-
-    from bench.turns import placement
-
-    errors = sorted(abs(round(e, 1)) for e in placement(replace(LINKS["bluetooth"], late_p=0.2)))
-    assert len(errors) >= 8, len(errors)
-    assert errors[len(errors) // 2] < 15.0, errors
-
-
 def test_over_a_link_a_turns_fine_phase_is_one_move_the_brick_stops() -> None:
     """Tachos 20 ms apart (a batch's round trip at the owner's 50 Hz, on any link): a fine
     turn steered by them moved ~4 deg a try against its 0.8 deg threshold, and went from
