@@ -31,16 +31,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from common.cells import Heading  # noqa: E402
-from common.grid_model import GridModel  # noqa: E402
 from common.mapfile import MapSpec, load_map, parse_map  # noqa: E402
 from common.procs import gridnav_command  # noqa: E402
 from common.simworld import SimParams  # noqa: E402
 from services.robot.sim_backend import SimBackend  # noqa: E402
 from common.wavefront import distance_field  # noqa: E402
-from services.navigation.navigator import Navigator, NavParams, Strategy  # noqa: E402
+from services.navigation.navigator import Strategy  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
 from tests.support.grids import random_grid  # noqa: E402
-from tests.support.inprocess import LocalMap, LocalRobot  # noqa: E402
+from tests.support.inprocess import local_navigator  # noqa: E402
 
 MAPS = ["config/mappa.yaml", "config/maps/free.yaml", "config/maps/known.yaml",
         "config/maps/unknown.yaml", "config/maps/maze.yaml", "config/maps/maze_known.yaml",
@@ -100,9 +99,7 @@ def random_fields(n: int) -> list[MapSpec]:
 def in_process(spec: MapSpec, strategy: str) -> tuple[float, int, int]:
     sim = SimBackend(spec, SimParams(), seed=1)
     motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
-    nav = Navigator(LocalRobot(motion), LocalMap(GridModel.from_spec(spec)), spec.start,
-                    spec.goal, Heading.N, True, NavParams(strategy=Strategy(strategy)))
-    result = nav.run()
+    result = local_navigator(motion, spec, Strategy(strategy), unknown=True).run()
     return result.sim_time_s, result.moves, len(sim.faults())
 
 

@@ -30,14 +30,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from common.cells import Heading  # noqa: E402
-from common.grid_model import GridModel  # noqa: E402
 from common.mapfile import MapSpec, load_map  # noqa: E402
 from common.simworld import SimParams  # noqa: E402
-from services.navigation.navigator import Navigator, NavParams, NavResult, Strategy  # noqa: E402
+from services.navigation.navigator import NavResult  # noqa: E402
 from services.robot.motion_params import MotionParams  # noqa: E402
 from services.robot.primitives import MOTOR_TOP_RADPS, Motion  # noqa: E402
 from services.robot.sim_backend import SimBackend  # noqa: E402
-from tests.support.inprocess import LocalMap, LocalRobot  # noqa: E402
+from tests.support.inprocess import local_navigator  # noqa: E402
 
 PAIRS = [("config/mappa.yaml", "config/maps/known.yaml"),
          ("config/maps/maze.yaml", "config/maps/maze_known.yaml")]
@@ -47,9 +46,7 @@ KNOWN = ["config/maps/known.yaml", "config/maps/free.yaml", "config/maps/maze_kn
 def mission(spec: MapSpec, seed: int) -> tuple[NavResult, int]:
     sim = SimBackend(spec, SimParams(), seed=seed)
     motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
-    nav = Navigator(LocalRobot(motion), LocalMap(GridModel.from_spec(spec)), spec.start,
-                    spec.goal, Heading.N, spec.unknown_map, NavParams(strategy=Strategy.FAST))
-    result = nav.run()
+    result = local_navigator(motion, spec).run()
     return result, len(sim.faults())
 
 

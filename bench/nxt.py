@@ -25,9 +25,10 @@ sys.path.insert(0, str(ROOT))
 
 from common.mapfile import load_map  # noqa: E402
 from common.procs import gridnav_command  # noqa: E402
+from services.virtual_brick.links import LINKS as VIRTUAL_LINKS  # noqa: E402
 
 MAPS = ["config/maps/short.yaml", "config/maps/known.yaml", "config/mappa.yaml"]
-LINKS = ["ideal", "usb", "bluetooth"]
+LINKS = list(VIRTUAL_LINKS)  # the virtual brick's link profiles
 
 
 def mission(map_path: str, *flags: str) -> dict:

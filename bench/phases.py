@@ -24,15 +24,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path[0] = str(ROOT)  # not this directory: its nxt.py would stand in for nxt-python
 
 from common.cells import Heading  # noqa: E402
-from common.grid_model import GridModel  # noqa: E402
 from common.mapfile import load_map  # noqa: E402
-from services.navigation.navigator import Navigator, NavParams, Strategy  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
-from tests.support.inprocess import LocalMap, LocalRobot  # noqa: E402
+from services.virtual_brick.links import LINKS  # noqa: E402
+from tests.support.inprocess import local_navigator  # noqa: E402
 
 from bench.walk import _Brick, _Sim  # noqa: E402
-
-LINKS = ["ideal", "usb", "bluetooth"]
 # The primitives' phases, each with the name the table gives it.
 PHASES = {
     "rotate": "rotate (a command)",
@@ -71,9 +68,7 @@ def phases(map_path: str, backend: str, link: str, seed: int) -> tuple[dict[str,
         robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
         with robot:
             motion = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
-            nav = Navigator(LocalRobot(motion), LocalMap(GridModel.from_spec(spec)), spec.start,
-                            spec.goal, Heading.N, spec.unknown_map,
-                            NavParams(strategy=Strategy.FAST))
+            nav = local_navigator(motion, spec)
             t0 = robot.hw.now()
             result = nav.run()
             took = robot.hw.now() - t0
@@ -87,7 +82,7 @@ def phases(map_path: str, backend: str, link: str, seed: int) -> tuple[dict[str,
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--map", default="config/maps/known.yaml")
-    parser.add_argument("--links", nargs="+", default=["bluetooth"], choices=LINKS)
+    parser.add_argument("--links", nargs="+", default=["bluetooth"], choices=list(LINKS))
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     runs = [("sim", "-")] + [("nxt", link) for link in args.links]

@@ -43,12 +43,11 @@ from services.robot.drive import run  # noqa: E402
 from services.robot.nxt_backend import NxtHardware, socket_connector  # noqa: E402
 from services.robot.odometry import wrap_rad  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
-from services.virtual_brick.links import LinkProfile  # noqa: E402
+from services.virtual_brick.links import LINKS, LinkProfile  # noqa: E402
 from services.virtual_brick.local import LocalBrick  # noqa: E402
 
 from bench.walk import _Brick, _Sim  # noqa: E402
 
-LINKS = ["ideal", "usb", "bluetooth"]
 CORRIDOR = "size: {rows: 2, cols: 12}\nstart: [0, 0]\ngoal: [11, 0]\n"
 OPEN = "size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n"
 
@@ -151,7 +150,7 @@ def placement(link: str | LinkProfile) -> list[float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--turns", type=int, default=30)
-    parser.add_argument("--links", nargs="+", default=LINKS, choices=LINKS)
+    parser.add_argument("--links", nargs="+", default=list(LINKS), choices=list(LINKS))
     parser.add_argument("--squares", type=int, default=14, help="squared advances a seed")
     parser.add_argument("--seeds", type=int, default=2, help="for the squared advances")
     parser.add_argument("--only", choices=("turns", "squares", "placement"),

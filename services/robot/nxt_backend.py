@@ -132,7 +132,7 @@ class NxtHardware:
         # brick connects; False after a failed check).
         self._pipelined = pipelined
         self._rx = b""                      # replies received, not yet parsed
-        # Between two replies of one batch as they came, lately (see _placed) [s].
+        # Between two replies of one batch as they came, lately (see _spacing) [s].
         self._spacings: deque[float] = deque(maxlen=SPACINGS_KEPT)
         self._link_free_s = 0.0             # when the link has sent what it was handed (see _handed)
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;

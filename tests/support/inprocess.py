@@ -8,10 +8,13 @@ the robot role, so the replies are what the robot role would send.
 from __future__ import annotations
 
 from common.errors import MessageError
+from common.cells import Heading
 from common.grid_model import GridModel
+from common.mapfile import MapSpec
 from common.messages import NavError, NavOp, NavReply, NavRequest
 from services.robot.dispatch import primitive_for, refusal, reply_to
 from services.robot.drive import run
+from services.navigation.navigator import Navigator, NavParams, Strategy
 from services.robot.primitives import Motion, Outcome
 
 
@@ -43,3 +46,12 @@ class LocalMap:
 
     def tick(self, count: int = 1) -> None:
         self.model.tick(count)
+
+
+def local_navigator(motion: Motion, spec: MapSpec, strategy: Strategy = Strategy.FAST,
+                    unknown: bool | None = None) -> Navigator:
+    """A navigator of ``spec``'s mission over ``motion`` and a grid in this process, facing
+    N at the start; ``unknown``: the map's cones unknown (default: as the map file says)."""
+    return Navigator(LocalRobot(motion), LocalMap(GridModel.from_spec(spec)), spec.start,
+                     spec.goal, Heading.N, spec.unknown_map if unknown is None else unknown,
+                     NavParams(strategy=strategy))
