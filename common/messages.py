@@ -275,6 +275,7 @@ class RobotStatus(Message):
     faults: tuple[str, ...] = ()
     heading_fixes: int = 0           # line squarings that fixed the heading
     lines_missed: int = 0            # lines crossed between two light readings, found again
+    lines_counted: int = 0           # lines crossed between two readings, the firmware counted
     backend: str = "sim"
     link: str = "up"                 # the brick: connected, connecting, lost (sim: up)
 

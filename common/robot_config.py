@@ -16,6 +16,7 @@ from common.errors import RobotConfigError
 from common.validate import FieldValidator, load_yaml_mapping, read_file
 
 MOTOR_PORTS = ("A", "B", "C")
+LIGHT_COUNT_PCT = 45.0  # the NXT firmware's dark/bright threshold for a light sensor [%]
 SENSOR_PORTS = (1, 2, 3, 4)
 
 # The file's sections and the RobotConfig fields each holds (defaults: the dataclass's).
@@ -23,7 +24,7 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
     "ports": ("left_wheel", "right_wheel", "sonar_mount", "light", "ultrasonic"),
     "geometry": ("wheel_radius_m", "axle_track_m", "light_offset_m"),
     "gears": ("wheel_ratio", "mount_ratio", "left_sign", "right_sign", "mount_sign"),
-    "thresholds": ("line_level", "cone_distance_cm"),
+    "thresholds": ("line_level", "cone_distance_cm", "line_count"),
     "polling": ("tacho_hz",),
     "mount": ("mount_spring_hz", "mount_damping", "mount_arm_m"),
 }
@@ -51,6 +52,10 @@ class RobotConfig:
     mount_sign: int = 1
     line_level: int = 48
     cone_distance_cm: int = 40
+    # The brick's firmware counts the light's changes across its own fixed threshold (45 % of
+    # the range, LIGHT_COUNT_PCT), so a line crossed between two readings is known; only where
+    # the arena's green and white lie either side of it (gridnav calibrate checks).
+    line_count: bool = True
     tacho_hz: float = 50.0
     mount_spring_hz: float = 3.0
     mount_damping: float = 0.12
@@ -95,6 +100,8 @@ class _RobotConfigValidator(FieldValidator):
             if port not in SENSOR_PORTS:
                 raise self.fail(name, f"must be a sensor port 1-4, got {port}")
             return port
+        if key == "line_count":
+            return self.flag(name, raw)
         if key.endswith("_sign"):
             sign = self.integer(name, raw)
             if sign not in (1, -1):
@@ -117,12 +124,14 @@ def load_robot_config(path: str | Path | None) -> RobotConfig:
     return _RobotConfigValidator(str(path)).config(doc)
 
 
-def write_thresholds(path: str | Path, line_level: int, cone_distance_cm: int) -> None:
-    """Set the two thresholds in a config file, keeping its comments and layout."""
+def write_thresholds(path: str | Path, line_level: int, cone_distance_cm: int,
+                     line_count: bool = True) -> None:
+    """Set the thresholds in a config file, keeping its comments and layout."""
     p = Path(path)
     text = p.read_text() if p.exists() else Path(__file__).resolve().parents[1].joinpath(
         "config", "robot.yaml").read_text()
-    for key, value in (("line_level", line_level), ("cone_distance_cm", cone_distance_cm)):
+    for key, value in (("line_level", line_level), ("cone_distance_cm", cone_distance_cm),
+                       ("line_count", "true" if line_count else "false")):
         pattern = re.compile(rf"^(\s*{key}:\s*)[^\s#]+", re.M)
         if pattern.search(text):
             text = pattern.sub(rf"\g<1>{value}", text, count=1)

@@ -1,6 +1,6 @@
 # The LEGO NXT the robot role drives (gridnav robot --backend nxt --config FILE).
 # Every key is optional; these are the defaults. `gridnav calibrate` rewrites
-# the two thresholds for your robot, light and arena.
+# the thresholds for your robot, light and arena.
 ports:
   left_wheel: B        # motor ports A, B, C
   right_wheel: C
@@ -20,6 +20,8 @@ gears:
 thresholds:
   line_level: 48       # light [%]: white above, green below
   cone_distance_cm: 40 # sonar: a cone in the next cell reads below this
+  line_count: true     # the brick's firmware counts the light's changes (its own 45 %
+                       # threshold between green and white): no line passes unseen
 polling:
   tacho_hz: 50         # wheel and mount tachos (USB: up to ~50, Bluetooth: ~5-8)
 mount:                 # the sonar head on its flexible coupling: how it rings (the scans'

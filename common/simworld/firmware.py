@@ -142,3 +142,71 @@ class OutputFirmware:
             return 0.0  # the partner is meant to stand still: nothing to keep step with
         lag = theirs * (f_mine / f_theirs) - mine  # where I should be, by the partner's progress
         return SYNC_KP * lag
+
+
+# --- inputs ---------------------------------------------------------------------------------
+
+# A sensor port's mode (SET_INPUT_MODE's mode byte, its top three bits): what the firmware
+# reports as the "scaled" value of GET_INPUT_VALUES. LEGO's firmware (c_input.c) samples each
+# port every millisecond and, for a light sensor, first turns the A/D reading into the
+# normalised value (0..1023, brighter higher); the boolean is then true at or below 45 % of
+# the range (dark) and false above it; EDGE counts the boolean's changes, PULSE its periods
+# (false, true, false), each count followed by 100 samples in which none is counted (what
+# changes meanwhile is not counted later either).
+SENSOR_RAW, SENSOR_BOOL, SENSOR_EDGE, SENSOR_PULSE, SENSOR_PERCENT = 0x00, 0x20, 0x40, 0x60, 0x80
+SENSOR_MODE_MASK = 0xE0
+BOOL_DARK_NORMALISED = 1023 * 45 // 100  # the boolean is true (dark) at or below this
+EDGE_DEBOUNCE_S = 0.1   # 100 samples of the firmware's 1 ms
+
+
+@dataclass
+class InputCount:
+    """What the firmware keeps for one sensor port besides its readings."""
+
+    mode: int = SENSOR_RAW
+    scaled: int = 0          # the count (EDGE, PULSE), reset by RESET_INPUT_SCALED_VALUE
+    dark: bool = False       # the boolean at the last sample
+    edges: int = 0           # PULSE: changes since its period began
+    quiet_until_s: float = -1.0  # no change counts before this (after the last one counted)
+
+
+class InputFirmware:
+    """The firmware's counting of a sensor port's boolean (EDGE and PULSE modes), sample by sample."""
+
+    def __init__(self, ports: int = 4) -> None:
+        self.inputs = [InputCount() for _ in range(ports)]
+
+    def set_mode(self, port: int, mode: int) -> None:
+        """SET_INPUT_MODE: the count is kept (a program resets it after a change of mode)."""
+        self.inputs[port].mode = mode & SENSOR_MODE_MASK
+
+    def reset(self, port: int) -> None:
+        """RESET_INPUT_SCALED_VALUE."""
+        self.inputs[port].scaled = 0
+        self.inputs[port].edges = 0
+
+    def sample(self, port: int, normalised: int, t_s: float) -> None:
+        """One sample of ``port``'s sensor, its normalised value at time ``t_s``."""
+        i = self.inputs[port]
+        dark = normalised <= BOOL_DARK_NORMALISED
+        if i.mode in (SENSOR_EDGE, SENSOR_PULSE) and dark != i.dark and t_s >= i.quiet_until_s:
+            i.quiet_until_s = t_s + EDGE_DEBOUNCE_S
+            if i.mode == SENSOR_EDGE:
+                i.scaled = (i.scaled + 1) & 0xFFFF
+            else:
+                i.edges += 1
+                if i.edges > 1 and not dark:
+                    i.edges = 0
+                    i.scaled = (i.scaled + 1) & 0xFFFF
+        i.dark = dark
+
+    def scaled(self, port: int, normalised: int) -> int:
+        """GET_INPUT_VALUES's scaled value (signed 16 bits), the port's normalised value now."""
+        i = self.inputs[port]
+        if i.mode == SENSOR_BOOL:
+            return int(normalised <= BOOL_DARK_NORMALISED)
+        if i.mode in (SENSOR_EDGE, SENSOR_PULSE):
+            return i.scaled - 0x10000 if i.scaled >= 0x8000 else i.scaled
+        if i.mode == SENSOR_PERCENT:
+            return normalised * 100 // 1023
+        return normalised

@@ -142,8 +142,10 @@ class Simulator:
     def mount_tacho_deg(self) -> int:
         return int(math.floor(math.degrees(self.state.mount_motor_rad)))
 
-    def light_level(self) -> int:
-        return self._light(self._sensor_rng)
+    def light_level(self, rng: random.Random | None = None) -> int:
+        """The light sensor's reading [%]; ``rng``: noise from a stream of its own (a brick's
+        firmware sampling the sensor between the host's reads), not the readings' stream."""
+        return self._light(self._sensor_rng if rng is None else rng)
 
     def sonar_cm(self) -> int:
         return self._sonar(self._sensor_rng)

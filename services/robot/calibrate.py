@@ -11,7 +11,10 @@ robot then, by itself:
 
 The line threshold is half-way between green and white; the cone threshold
 half a cell beyond the cone's reading, so a cone two cells away reads well
-above it.
+above it. The brick's firmware counts the light's changes across its own
+fixed threshold (45 %): ``line_count`` says whether green and white lie
+either side of it, by ``COUNT_MARGIN_PCT`` at least, so the count can be
+trusted to show a line crossed between two readings.
 """
 
 from __future__ import annotations
@@ -23,12 +26,13 @@ from dataclasses import dataclass
 from typing import Callable
 
 from common.errors import GridnavError
-from common.robot_config import RobotConfig
+from common.robot_config import LIGHT_COUNT_PCT, RobotConfig
 from services.robot.hardware import Hardware, Reading
 
 PERIOD_S = 0.05
 CREEP_POWER = 22
 SEARCH_M = 0.35
+COUNT_MARGIN_PCT = 4.0  # the firmware's threshold this far inside green..white: its count holds
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,7 @@ class Calibration:
     cone_cm: int
     line_level: int
     cone_distance_cm: int
+    line_count: bool  # the firmware's threshold lies between green and white: it counts lines
 
 
 def _travelled_m(hw: Hardware, start: tuple[int, int], config: RobotConfig) -> float:
@@ -102,4 +107,5 @@ def calibrate(hw: Hardware, config: RobotConfig, cell_size_m: float = 0.30) -> C
         raise GridnavError(f"the sonar reads {cone} cm: that is not a cone in the next cell")
     return Calibration(green=green, white=white, cone_cm=cone,
                        line_level=int(round((green + white) / 2)),
-                       cone_distance_cm=int(round(cone + 100 * cell_size_m / 2)))
+                       cone_distance_cm=int(round(cone + 100 * cell_size_m / 2)),
+                       line_count=green + COUNT_MARGIN_PCT <= LIGHT_COUNT_PCT <= white - COUNT_MARGIN_PCT)

@@ -31,6 +31,10 @@ class Reading:
     value: int
     asked_s: float   # when it was asked of the sensor (a brick: when the request went out)
     t_s: float       # when it was taken, as best known (a brick: mid-way through the request)
+    # The light: how often the brick's firmware saw it change between dark and bright (its own
+    # threshold, sampled every millisecond) up to this reading, modulo 2**16; None where no
+    # firmware counts. Two readings' counts differ where a line passed between them unseen.
+    edges: int | None = None
 
 
 class Hardware(Protocol):
@@ -88,7 +92,9 @@ class Hardware(Protocol):
     def light_since(self, t_s: float) -> Reading | None:
         """The newest light reading asked for at ``t_s`` or later; None until one is taken.
 
-        Reflected light [%]: about 35 over green, 60 over a white line.
+        Reflected light [%]: about 35 over green, 60 over a white line; with ``edges``
+        where the firmware counts the light's changes (a brick whose light sensor is in EDGE
+        mode, and the simulator, which counts as such a brick does).
         """
 
     def sonar_since(self, t_s: float) -> Reading | None:

@@ -336,6 +336,12 @@ class NxtHardware:
             for motor in parts["motors"]:  # whatever it did before, it stops now
                 motor.brake()
             parts["light"] = nxt.sensor.generic.Light(brick, nxt.sensor.Port(c.light - 1))
+            if c.line_count:
+                # The firmware counts the light's changes by itself, every millisecond: a line
+                # that passed between two readings shows in their counts (the value read is the
+                # normalised one in any mode).
+                parts["light"].set_input_mode(nxt.sensor.Type.LIGHT_ACTIVE, nxt.sensor.Mode.EDGE)
+                parts["light"].reset_input_scaled_value()
             parts["sonar"] = nxt.sensor.generic.Ultrasonic(brick, nxt.sensor.Port(c.ultrasonic - 1))
             raw = self._read_raw(parts)
             self._raw = raw
@@ -396,8 +402,8 @@ class NxtHardware:
         placed at comes from tachos read with it, not interpolated over half a second.
         """
         period = 1.0 / self.cfg.tacho_hz
-        sensors = {"light": lambda: _light_percent(parts["light"].get_lightness()),
-                   "sonar": lambda: int(parts["sonar"].get_distance())}
+        sensors = {"light": lambda: self._light_values(parts["light"].get_valid_input_values()),
+                   "sonar": lambda: (int(parts["sonar"].get_distance()), None)}
         light_only = False  # this cycle reads the light and not the tachos
         while not self._stop.is_set():
             start = time.monotonic()
@@ -429,15 +435,22 @@ class NxtHardware:
                     # meanwhile goes out first.
                     self._send_motors(parts)
                     asked = self.now()
-                    value = read()
+                    value, edges = read()
                     with self._lock:
-                        self._readings[sensor] = Reading(value, asked, 0.5 * (asked + self.now()))
+                        self._readings[sensor] = Reading(value, asked, 0.5 * (asked + self.now()),
+                                                         edges)
             self._wake.wait(max(0.0, period - (time.monotonic() - start)))
             self._wake.clear()
         self._safe_stop(parts)
         # The replies still on their way are read before the link closes: a socket closed
         # with replies unread is reset, and the stops just sent behind them were lost.
         self._drain(parts["brick"])
+
+    def _light_values(self, values: Any) -> tuple[int, int | None]:
+        """A light reading's value [%] and the firmware's count of its changes (EDGE mode),
+        from GET_INPUT_VALUES's fields."""
+        edges = values.scaled_value & 0xFFFF if self.cfg.line_count else None
+        return _light_percent(values.normalized_value), edges
 
     def _is_wanted(self, sensor: str) -> bool:
         """A reading newer than the last is waited for; or one was, a moment ago: a search
@@ -697,12 +710,12 @@ class NxtHardware:
             if opcode is Opcode.DIRECT_GET_IN_VALS:
                 valid = reply.parse_bool()
                 reply.parse_bool(), reply.parse_u8(), reply.parse_u8()  # calibrated, type, mode
-                reply.parse_u16(), reply.parse_u16()  # raw, normalized
-                scaled = reply.parse_s16()
+                reply.parse_u16()  # raw
+                normalised, scaled = reply.parse_u16(), reply.parse_s16()
                 if valid:  # right after its mode was set the brick says not yet
+                    value, edges = self._light_values(_InputValues(normalised, scaled))
                     with self._lock:
-                        self._readings["light"] = Reading(_light_percent(scaled),
-                                                          batch.sent_s, read)
+                        self._readings["light"] = Reading(value, batch.sent_s, read, edges)
                 continue
             reply.parse_s8(), reply.parse_u8(), reply.parse_u8(), reply.parse_s8()
             run_state = reply.parse_u8()
@@ -945,9 +958,17 @@ def batchable(brick: Any) -> bool:
     return getattr(brick, "_sock", None) is not None and getattr(brick, "_lock", None) is not None
 
 
-def _light_percent(scaled: int) -> int:
-    """The light sensor's value (0-1023, as the brick scales it) in percent, as thresholds are."""
-    return round(scaled / 10.23)
+@dataclass(frozen=True)
+class _InputValues:
+    """The two of GET_INPUT_VALUES's fields a light reading needs (as nxt-python names them)."""
+
+    normalized_value: int
+    scaled_value: int
+
+
+def _light_percent(normalised: int) -> int:
+    """The light sensor's normalised value (0-1023) in percent, as thresholds are."""
+    return round(normalised / 10.23)
 
 
 def _clamp(power: int) -> int:

@@ -60,6 +60,8 @@ MOTOR_TOP_RADPS = 17.8     # an NXT motor's unloaded top speed, ~170 rpm [rad/s]
 LINE_ACCEPT_CELLS = 0.4    # white this far (in cells) from where the line is expected is another line
 DETECT_STEP_SHARE = 0.5    # crossing a line at speed, the sensor moves this share of its width per reading
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
+COUNTED_STEP_M = 0.03      # crossing where the firmware counts the light's changes: this per reading
+COUNTED_MIN_SHARE = 0.5    # a count shows a line passed only if the sensor moved this share of it
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SLOW_SWEEP_STEP_RAD = math.radians(8)
 SLOW_SWEEP_S = 0.1         # light readings this far apart: a sweep steps SLOW_SWEEP_STEP_RAD
@@ -171,6 +173,7 @@ class Motion:
         self.fault: str | None = None
         self.squares = 0
         self.lines_missed = 0  # lines crossed between two readings, found again backing up
+        self.lines_counted = 0  # lines crossed between two readings, the firmware's count showed
         self.calibration = OdometryCalibration(p.axle_track_m)
         self._missed_fix = False
         self._straight_since_fix = 0   # advances since the last heading fix
@@ -553,8 +556,12 @@ class Motion:
         the link needs for a reading to fall on the line, so a run crosses it
         at speed. ``expected_along_m`` is the line's near edge on the axis.
         A line crossed between two readings (a host too busy to ask in time, a
-        reply late over the link) is found again backing up slowly
-        (:meth:`_back_to_line`); the robot stops on it.
+        reply late over the link) shows in the firmware's count of the light's
+        changes (:attr:`Reading.edges`): the position is fixed from the two
+        readings' places (:meth:`_counted_fix`), and a ``precise`` crossing comes
+        back onto the line by a firmware move. Where nothing counts, such a line
+        is found again backing up slowly (:meth:`_back_to_line`); the robot stops
+        on it.
         """
         p = self.params
         axis, sign = self._axis(heading)
@@ -566,6 +573,7 @@ class Motion:
         green: Reading | None = None  # the last reading off the line
         edge, toward = expected_along_m, sign  # the edge the sensor meets, and its way
         readings, gap, last_t = 0, 0.0, self.hw.now()  # for the error's detail
+        counted: float | None = None  # the line passed unseen, counted: the estimate's error
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
@@ -578,6 +586,12 @@ class Motion:
                 last_t = reading.asked_s
                 past = (self._sensor_at(reading.t_s, axis, sign) - expected_along_m) * sign
                 if reading.value < p.line_threshold:
+                    if green is not None and green.edges is not None and \
+                            reading.edges is not None and green.edges != reading.edges:
+                        counted = self._counted_fix(green, reading, axis, sign,
+                                                    expected_along_m, accept_m)
+                        if counted is not None:
+                            break
                     green = reading
                     if past > accept_m + p.line_width_m:
                         # Green where no white would count as this line any more: it was
@@ -589,7 +603,9 @@ class Motion:
                 elif abs(past) < accept_m:
                     break  # the line expected, not the one just crossed (its edge flickers)
             interval = self._light_pace.interval_s
-            slow = self._approach_power(interval) if precise else self._detect_power(interval)
+            counting = green is not None and green.edges is not None
+            slow = self._approach_power(interval) if precise else \
+                self._detect_power(interval, counting)
             # Slow in time: the robot goes on while the tachos age (between two reads, and
             # the newest's age now), and the motors take a while to slow down. Where the
             # tachos come slowly, a run goes no faster than SLOW_LINK_RUN_MPS between lines.
@@ -610,6 +626,15 @@ class Motion:
             yield from self._period()
         if self._guard is not None and self._guard.paused:
             self._guard.resume(self.hw.now())
+        if counted is not None:
+            self.lines_counted += 1
+            pos = (self.est.x_m, self.est.y_m)[axis] - counted
+            self._correct(**{("x_m", "y_m")[axis]: pos})
+            if precise:  # to stop on it: back onto its middle
+                self._power(0, 0)
+                yield from self._brake()
+                yield from self._onto_line(heading, expected_along_m + sign * p.line_width_m / 2)
+            return
         # The sensor left the green somewhere between the last green reading and
         # this white one, and is on the line now: on average half of that step
         # past the edge it met (or half the line, were the step longer).
@@ -623,6 +648,25 @@ class Motion:
             self._correct(x_m=axle)
         else:
             self._correct(y_m=axle)
+
+    def _counted_fix(self, before: Reading, after: Reading, axis: int, sign: float,
+                     expected_along_m: float, accept_m: float) -> float | None:
+        """Two green readings whose firmware counts differ: the sensor met the line's near edge
+        somewhere between where it was at the two (and, were both its changes counted, left
+        the far edge before the second). The estimate's error along ``axis`` [m] (belief
+        minus truth), taking the edge at the middle of where it can have been; None if
+        that is not near the line expected, or the sensor moved too little between the two to
+        have passed over a line (a change at the line's edge, or the count's first change
+        after the firmware began to count)."""
+        w = self.params.line_width_m
+        q0, q1 = ((self._sensor_at(r.t_s, axis, sign) - expected_along_m) * sign
+                  for r in (before, after))
+        both = (after.edges - before.edges) & 0xFFFF >= 2  # type: ignore[operator]
+        high = q1 - w if both and q1 - w > q0 else q1
+        met = 0.5 * (q0 + high)  # where the belief had the sensor as it met the edge
+        if q1 - q0 < COUNTED_MIN_SHARE * w or abs(met) > accept_m:
+            return None
+        return met * sign
 
     def _next_light(self, asked_s: float) -> tuple[Reading | None, float]:
         """A light reading asked for at ``asked_s`` or later (None while none is in), counted
@@ -707,11 +751,14 @@ class Motion:
         v = LINE_STEP_SHARE * p.line_width_m / (interval + back + p.coast_s)
         return int(max(MIN_POWER, min(p.approach_power, 100.0 * v / self._top_mps)))
 
-    def _detect_power(self, interval_s: float) -> int:
+    def _detect_power(self, interval_s: float, counting: bool = False) -> int:
         """Power for crossing a line without a stop: a reading falls on it, even after a gap
-        twice the usual (the sensor moves half the line's width per reading)."""
+        twice the usual (the sensor moves half the line's width per reading); where the
+        firmware counts the light's changes, the line shows anyway, and the sensor moves
+        up to COUNTED_STEP_M per reading (the fix within half of that)."""
         p = self.params
-        v = DETECT_STEP_SHARE * p.line_width_m / max(interval_s, p.control_period_s)
+        step = COUNTED_STEP_M if counting else DETECT_STEP_SHARE * p.line_width_m
+        v = step / max(interval_s, p.control_period_s)
         return int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
 
     def _sweep_power(self, interval_s: float) -> int:

@@ -450,6 +450,7 @@ class RobotRole:
                 t_s=t, state=state, cell=self.motion.cell, heading=self.motion.heading.value,
                 command=running, commands=self.commands_done, faults=self.hw.faults(),
                 heading_fixes=self.motion.squares, lines_missed=self.motion.lines_missed,
+                lines_counted=self.motion.lines_counted,
                 backend=self.backend,
                 link=self.hw.link).encode(), force)
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import random
 import threading
 from typing import Any
 
 from common.simworld import Simulator
-from common.simworld.firmware import (MODE_BRAKE, MODE_ON, MODE_REGULATED, OutputFirmware,
-                                      Regulation, RunState)
+from common.simworld.firmware import (MODE_BRAKE, MODE_ON, MODE_REGULATED, SENSOR_EDGE,
+                                      InputFirmware, OutputFirmware, Regulation, RunState)
 from services.robot.hardware import Reading, straight_move
 
 
@@ -28,6 +29,11 @@ class SimBackend(Simulator):
         self._moving = False
         self._synced = False  # both wheels in the firmware's SYNC until the next command
         self._mount_moving = False  # the firmware drives the mount to a tacho limit
+        # The light's changes, counted every physics step as a brick's firmware counts them
+        # (EDGE mode), from a noise stream of their own.
+        self._inputs = InputFirmware(ports=1)
+        self._inputs.set_mode(0, SENSOR_EDGE)
+        self._sample_rng = random.Random(self.seed * 7919 + 13)
 
     def open(self, stop: threading.Event) -> None:
         """The simulator is always there."""
@@ -93,13 +99,14 @@ class SimBackend(Simulator):
                                 coast=(not duties[0][1], not duties[1][1]))
             if all(o.run_state is RunState.IDLE for o in self._firmware.outputs[:2]):
                 self._moving = False
+        self._inputs.sample(0, round(self.light_level(self._sample_rng) * 10.23), self.t_s)
         super()._step(dt)
 
     # The world is read the moment it is asked: every reading is fresh, and the
     # tachos are always of now.
 
     def light_since(self, t_s: float) -> Reading:
-        return Reading(self.light_level(), self.t_s, self.t_s)
+        return Reading(self.light_level(), self.t_s, self.t_s, self._inputs.inputs[0].scaled)
 
     def sonar_since(self, t_s: float) -> Reading:
         return Reading(self.sonar_cm(), self.t_s, self.t_s)

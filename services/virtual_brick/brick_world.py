@@ -12,7 +12,9 @@ nxt-python 3.5.
 Implemented: SET/GET_OUTPUT_STATE, RESET_MOTOR_POSITION, SET_INPUT_MODE,
 GET_INPUT_VALUES (light: normalised 0..1023, brighter higher; data invalid
 for 50 ms after SET_INPUT_MODE, as the firmware does, so clients' retry path
-runs), LS_WRITE / LS_GET_STATUS / LS_READ against the ultrasonic sensor's
+runs; the scaled value by the port's mode, the firmware sampling the sensor
+every physics step and counting its changes in EDGE and PULSE modes:
+``common.simworld.firmware.InputFirmware``), RESET_INPUT_SCALED_VALUE, LS_WRITE / LS_GET_STATUS / LS_READ against the ultrasonic sensor's
 I2C registers (a transaction takes the bus's time, :func:`i2c_transaction_s`:
 asked for before it is over, the brick answers "pending", status 0x20, as
 the firmware does, so a client that asks too soon finds out), KEEP_ALIVE,
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import random
 import struct
 import threading
 import time
@@ -31,7 +34,7 @@ from typing import Callable
 
 from common.robot_config import RobotConfig
 from common.simworld import Simulator
-from common.simworld.firmware import OutputFirmware
+from common.simworld.firmware import InputFirmware, OutputFirmware
 from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
 
 LIGHT_TYPES = (0x05, 0x06)
@@ -89,6 +92,10 @@ class BrickWorld:
                                              motor[config.sonar_mount])
         # The firmware runs the motors between telegrams: limits, regulation, sync.
         self.firmware = OutputFirmware(sim.p.motor_max_radps * config.wheel_ratio)
+        # And samples the light sensor every step, counting its changes (EDGE, PULSE modes),
+        # with noise of its own: the host's readings draw theirs as before.
+        self.input_firmware = InputFirmware()
+        self._sample_rng = random.Random(sim.seed * 7919 + 13)
 
     def start(self) -> None:
         self._wall0, self._t0 = time.monotonic(), self.sim.t_s
@@ -169,6 +176,10 @@ class BrickWorld:
         (dl, bl), (dr, br), (dm, bm) = duties[self.left], duties[self.right], duties[self.mount]
         self.sim.set_wheel_duty(dl * c.left_sign, dr * c.right_sign, coast=(not bl, not br))
         self.sim.set_mount_power(dm * c.mount_sign)
+        port = c.light - 1
+        if self.inputs[port][0] in LIGHT_TYPES:
+            self.input_firmware.sample(port, self._normalised(self.sim.light_level(self._sample_rng)),
+                                       self.sim.t_s)
 
     def _gearing(self, port: int) -> tuple[int | None, float]:
         """Which world motor a port drives (0, 1: the wheels, 2: the mount; None: nothing), and
@@ -205,10 +216,14 @@ class BrickWorld:
         valid = self._now_s - set_t >= INVALID_AFTER_MODE_S
         raw = norm = 0
         if port == self.config.light - 1 and typ in LIGHT_TYPES:
-            norm = max(0, min(1023, round(self.sim.light_level() * 10.23)))
+            norm = self._normalised(self.sim.light_level())
             raw = 1023 - norm  # brighter: a lower voltage on the sensor line
-        scaled = norm
+        scaled = self.input_firmware.scaled(port, norm)
         return struct.pack("<B??BBHHhh", port, valid, False, typ, mode, raw, norm, scaled, scaled)
+
+    @staticmethod
+    def _normalised(percent: int) -> int:
+        return max(0, min(1023, round(percent * 10.23)))
 
     def _i2c_busy(self, port: int) -> bool:
         return self._now_s < self.i2c_done_at.get(port, -math.inf)
@@ -277,6 +292,7 @@ class BrickWorld:
                     status = STATUS_RANGE
                 else:
                     w.inputs[port] = [typ, mode, w._now_s]
+                    w.input_firmware.set_mode(port, mode)
             elif opcode == 0x07:  # GET_INPUT_VALUES
                 port = body[0]
                 if port > 3:
@@ -312,7 +328,12 @@ class BrickWorld:
                 payload = struct.pack("<I", 600_000)
             elif opcode == 0x0B:  # GET_BATTERY_LEVEL
                 payload = struct.pack("<H", 8100)
-            elif opcode in (0x03, 0x0C, 0x08):  # PLAY_TONE, STOP_SOUND, RESET_INPUT_SCALED
+            elif opcode == 0x08:  # RESET_INPUT_SCALED_VALUE
+                if body[0] > 3:
+                    status = STATUS_RANGE
+                else:
+                    w.input_firmware.reset(body[0])
+            elif opcode in (0x03, 0x0C):  # PLAY_TONE, STOP_SOUND
                 pass
             elif opcode == 0x88:  # GET_FIRMWARE_VERSION: protocol 1.124, firmware 1.31
                 payload = bytes((124, 1, 31, 1))

@@ -174,3 +174,36 @@ def test_a_telegram_is_run_with_the_world_as_it_was_when_it_arrived() -> None:
         wait_for(lambda: w.sim.t_s > t_first + 0.5, 5, 0.01, what="the world on again")
     finally:
         w.stop()
+
+
+def test_the_firmware_counts_the_lights_changes_by_itself() -> None:
+    """A light sensor in EDGE mode: the brick counts each change between dark and bright
+    (its own 45 % threshold, sampled every step), whatever the host reads meanwhile; a
+    change within 0.1 s of the last one counted is not counted (a line crossed at speed
+    counts once); RESET_INPUT_SCALED_VALUE sets the count to 0; BOOL mode says dark."""
+    w = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams().quiet(), seed=2),
+                   RobotConfig())
+    light = RobotConfig().light - 1
+    scaled = lambda: int.from_bytes(w.execute(bytes((0x00, 0x07, light)))[12:14],  # noqa: E731
+                                    "little", signed=True)
+    w.execute(bytes((0x80, 0x05, light, 0x05, 0x40)))  # SET_INPUT_MODE: light active, EDGE
+    run_for(w, 0.05)
+    assert scaled() == 1  # the first sample: dark, after the firmware's bright at start
+    w.execute(bytes((0x80, 0x08, light)))  # RESET_INPUT_SCALED_VALUE
+    assert scaled() == 0
+
+    def drive(power: int, seconds: float) -> None:
+        for port in (LEFT, RIGHT):
+            w.firmware.set_output_state(port, power, MODE_ON | MODE_REGULATED,
+                                        Regulation.SPEED, 0, RUNNING, 0, w.raw_tacho(port))
+        run_for(w, seconds)
+
+    y0 = w.sim.state.y_m
+    drive(40, 1.0)  # ~0.17 m/s: over the line ahead (8 cm) in ~0.13 s, and on to green
+    assert 0.12 < w.sim.state.y_m - y0 < 0.25 and w.sim.light_level() < 40
+    assert scaled() == 2  # on, and off again
+    drive(100, 0.9)  # ~0.4 m/s: over the next line in ~0.05 s, its far edge within 0.1 s
+    assert w.sim.state.y_m - y0 > 0.40 and w.sim.light_level() < 40
+    assert scaled() == 3
+    w.execute(bytes((0x80, 0x05, light, 0x05, 0x20)))  # BOOL
+    assert scaled() == 1  # dark: green

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 from pathlib import Path
@@ -447,16 +448,20 @@ def test_with_slow_tachos_a_period_without_new_tachos_is_not_a_wheel_at_rest() -
 
 class MissesLines(SimBackend):
     """The simulator whose light readings skip the next ``misses`` lines: none comes while
-    the sensor is over one of them (a host too busy to ask in time, a late reply)."""
+    the sensor is over one of them (a host too busy to ask in time, a late reply). With
+    ``counts`` False its readings carry no firmware count of the light's changes."""
 
-    def __init__(self, *args, misses: int = 1, **kwargs) -> None:
+    def __init__(self, *args, misses: int = 1, counts: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.misses = misses
+        self.counts = counts
         self._over = False
         self._white = MotionParams().line_threshold
 
     def light_since(self, t_s: float):
         reading = super().light_since(t_s)
+        if not self.counts:
+            reading = dataclasses.replace(reading, edges=None)
         white = reading.value >= self._white
         if self.misses and white:
             self._over = True
@@ -470,10 +475,10 @@ class MissesLines(SimBackend):
 @pytest.mark.parametrize("square", [True, False])
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_line_crossed_between_two_readings_is_found_again(square: bool, seed: int) -> None:
-    """A run's first line goes by unseen: the robot backs up to it, and the run ends in the
-    middle of its last cell, the world agreeing; were it not found again, the robot stops
-    near it with no_line."""
-    sim = MissesLines(LONG, SimParams(), seed=seed)
+    """Where no firmware counts the light's changes, a run's first line goes by unseen: the
+    robot backs up to it, and the run ends in the middle of its last cell, the world
+    agreeing; were it not found again, the robot stops near it with no_line."""
+    sim = MissesLines(LONG, SimParams(), seed=seed, counts=False)
     m = Motion(sim, LONG.rows, LONG.cols, LONG.cell_size_m, LONG.start, Heading.N, MotionParams())
     outcome = run(m, m.advance(to=(4, 3), square=square))
     assert outcome.ok and m.cell == (4, 3) == sim.true_cell(), outcome
@@ -482,11 +487,32 @@ def test_a_line_crossed_between_two_readings_is_found_again(square: bool, seed: 
     assert abs(across) < 0.03 or not square  # (the start's heading is fixed only by squaring)
     assert sim.faults() == ()
 
-    sim = MissesLines(LONG, SimParams(), seed=seed, misses=99)
+    sim = MissesLines(LONG, SimParams(), seed=seed, misses=99, counts=False)
     m = Motion(sim, LONG.rows, LONG.cols, LONG.cell_size_m, LONG.start, Heading.N, MotionParams())
     outcome = run(m, m.advance(to=(4, 3), square=square))
     assert not outcome.ok and outcome.error is NavError.NO_LINE and "backing up" in outcome.detail
     assert sim.true_cell() == LONG.start and sim.faults() == ()  # back where it came from
+
+
+@pytest.mark.parametrize("square", [True, False])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_line_crossed_between_two_readings_shows_in_the_firmwares_count(
+        square: bool, seed: int) -> None:
+    """The firmware counts the light's changes: a line no reading fell on is known from the
+    two readings around it, the position fixed from where they were, with no backing up; a
+    line to square on is come back to. Even with no reading ever on a line the run ends in
+    the middle of its last cell, the world agreeing."""
+    for misses in (1, 99):
+        sim = MissesLines(LONG, SimParams(), seed=seed, misses=misses)
+        m = Motion(sim, LONG.rows, LONG.cols, LONG.cell_size_m, LONG.start, Heading.N,
+                   MotionParams())
+        outcome = run(m, m.advance(to=(4, 3), square=square))
+        assert outcome.ok and m.cell == (4, 3) == sim.true_cell(), (misses, outcome)
+        across, ahead = sim.offset_in_cell_m()
+        assert m.lines_missed == 0 and m.lines_counted == min(misses, 3), m.lines_counted
+        assert abs(ahead) < 0.015, (misses, ahead)  # each line fixes the run's axis
+        assert sim.faults() == ()
+    # (A squaring on a line no reading falls on finds no fix: tried on the next line.)
 
 
 @pytest.mark.parametrize("seed", [1, 4])
