@@ -48,6 +48,7 @@ from typing import Any, Callable, Sequence
 from common.errors import ConfigError, GridnavError
 from common.robot_config import RobotConfig
 from services.robot.hardware import Reading, straight_move
+from services.robot.odometry import RATE_MIN_S
 
 logger = logging.getLogger(__name__)
 
@@ -575,7 +576,10 @@ class NxtHardware:
         rates: list[float | None] = [None, None]  # forward, in the robot's terms [deg/s]
         for i in (0, 1):
             last = self._wheel_last[i]
-            if last is not None and 0.0 < read_at[i] - last[1] < 1.0:
+            # Two reads placed within RATE_MIN_S (a late reply's batch placed as it came,
+            # the next one by its place on the link) give no rate: one degree over 0.7 ms
+            # carried a wheel 2000 degrees on.
+            if last is not None and RATE_MIN_S <= read_at[i] - last[1] < 1.0:
                 rates[i] = signs[i] * (raw[i] - last[0]) / (read_at[i] - last[1])
             self._wheel_last[i] = (raw[i], read_at[i])
         r0, r1 = rates
@@ -749,8 +753,12 @@ class NxtHardware:
         return max(last_read, min(seen, last_read + self._spacing()))
 
     def _spacing(self) -> float:
-        """Between two telegrams on the link, lately [s] (0 until replies have shown it)."""
-        return statistics.median(self._spacings) if self._spacings else 0.0
+        """Between two telegrams on the link, lately [s] (0 until replies have shown it). Two
+        replies further apart than the quickest round trip were not the link's pace but a
+        late reply: right after connecting, one such was the median of the few seen, and the
+        next wheel read was placed by its arrival (a quarter of a second late)."""
+        pace = [s for s in self._spacings if s <= self._rt_min]
+        return statistics.median(pace) if pace else 0.0
 
     def _handed(self) -> None:
         """A telegram was handed to the link: it is sent after those handed before it, a

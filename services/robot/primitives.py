@@ -66,9 +66,11 @@ SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light r
 SLOW_SWEEP_STEP_RAD = math.radians(8)
 SLOW_SWEEP_S = 0.1         # light readings this far apart: a sweep steps SLOW_SWEEP_STEP_RAD
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
+FIRMWARE_SWEEP_MARGIN_RAD = math.radians(10)  # a firmware pass: this past where its edge should be
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
+COUNTED_RUN_MPS = 0.25     # and where the firmware counts the light's changes
 SYNC_TACHOS_S = 0.1        # tachos slower than this: straight drives synced by the firmware
 SYNC_TURN_PER_RAD = 57.0   # a synced drive's turn ratio per rad of heading error (1 per degree)
 ASIDE_REACH_CELLS = 0.2    # a look aside while driving counts readings this near the middle
@@ -446,10 +448,13 @@ class Motion:
         """The tachos come too slowly to stop a motor on time: let the brick's firmware do it."""
         return self.hw.tacho_interval_s() > FIRMWARE_PACE_S
 
-    def _firmware_move(self, left_deg: float, right_deg: float,
-                       power: int) -> Generator[None, None, float]:
+    def _firmware_move(self, left_deg: float, right_deg: float, power: int,
+                       each: Callable[[], None] | None = None,
+                       settle: bool = True) -> Generator[None, None, float]:
         """One tacho-limited move from rest, less the overshoot learned at ``power``; the wheel
-        degrees done. It ends at rest too."""
+        degrees done. It ends at rest too, or (``settle`` False) once the brick says it
+        stopped the motors (they brake on a degree or two). ``each`` runs every control
+        period till then (a sweep's light readings)."""
         size = 0.5 * (abs(left_deg) + abs(right_deg))
         over = min(self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power), 0.5 * size)
         scale = (size - over) / size if size > 0 else 0.0
@@ -457,11 +462,16 @@ class Motion:
         self._stopped_s = None
         self.hw.move_wheels(left_deg * scale, right_deg * scale, power)
         while self.hw.wheels_moving():
+            if each is not None:
+                each()
             yield from self._period()
         # The brick stopped them by the tachos it read last (or one read before them, as the
         # owner takes a batch in): the wheels coast on a little, and reads after show them still.
         self._stopped_s = self.hw.tacho_time_s()
-        yield from self._settled(self._stopped_s)
+        if not settle:
+            after = self.hw.wheel_tachos_deg()
+            return 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
+        yield from self._settled(self._stopped_s, each)
         after = self.hw.wheel_tachos_deg()
         done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
         seen = done - size * scale
@@ -488,14 +498,18 @@ class Motion:
             self._stopped_s = self.hw.now()
         self.hw.set_wheel_power(left, right)
 
-    def _settled(self, since_s: float) -> Generator[None, None, None]:
+    def _settled(self, since_s: float,
+                 each: Callable[[], None] | None = None) -> Generator[None, None, None]:
         """Until odometry has taken in tachos read after ``since_s`` and they show the wheels
         still (at most FIRMWARE_SETTLE_S): neither moved more than a tacho degree since the
         read before (a braked motor holds its place within a degree, and at a link's pace a
-        degree between two reads looked like motion: every stop waited ~0.25 s over USB)."""
+        degree between two reads looked like motion: every stop waited ~0.25 s over USB).
+        ``each`` runs every control period meanwhile."""
         deadline = self.hw.now() + FIRMWARE_SETTLE_S
         while (self.est.t_s is None or self.est.t_s <= since_s or not self._wheels_still()) \
                 and self.hw.now() < deadline:
+            if each is not None:
+                each()
             yield from self._period()
 
     def _wheels_still(self) -> bool:
@@ -547,14 +561,17 @@ class Motion:
         return (0, float(heading.dx)) if heading.dx else (1, float(heading.dy))
 
     def _cross_line(self, heading: Heading, max_m: float, expected_along_m: float,
-                    precise: bool) -> Generator[None, None, None]:
+                    precise: bool, back: bool = False) -> Generator[None, None, None]:
         """Drive along ``heading`` until the light sensor sees the line; fix the position on that axis.
 
         The motors keep running: the caller drives on, or stops. ``precise``:
         slow to the approach power near the line (a fix within a millimetre or
         two, and a stop on the line to square there); otherwise only as slow as
         the link needs for a reading to fall on the line, so a run crosses it
-        at speed. ``expected_along_m`` is the line's near edge on the axis.
+        at speed. ``expected_along_m`` is the line's near edge on the axis. ``back``:
+        the robot comes back onto the line after (a slow link's squaring), by the fix:
+        crossed as fast as a reading falls on it, not as fast as the firmware's count
+        allows (a fix within 1.5 cm put the sensor off the 2 cm line).
         A line crossed between two readings (a host too busy to ask in time, a
         reply late over the link) shows in the firmware's count of the light's
         changes (:attr:`Reading.edges`): the position is fixed from the two
@@ -603,14 +620,16 @@ class Motion:
                 elif abs(past) < accept_m:
                     break  # the line expected, not the one just crossed (its edge flickers)
             interval = self._light_pace.interval_s
-            counting = green is not None and green.edges is not None
+            counting = green is not None and green.edges is not None and not back
             slow = self._approach_power(interval) if precise else \
                 self._detect_power(interval, counting)
             # Slow in time: the robot goes on while the tachos age (between two reads, and
             # the newest's age now), and the motors take a while to slow down. Where the
-            # tachos come slowly, a run goes no faster than SLOW_LINK_RUN_MPS between lines.
+            # tachos come slowly, a run goes no faster than SLOW_LINK_RUN_MPS between lines,
+            # or COUNTED_RUN_MPS where the firmware counts them (no slow-down to see one).
+            top = COUNTED_RUN_MPS if counting else SLOW_LINK_RUN_MPS
             fast = p.drive_power if self.hw.tacho_interval_s() <= SYNC_TACHOS_S else \
-                min(p.drive_power, int(100.0 * SLOW_LINK_RUN_MPS / self._top_mps))
+                min(p.drive_power, int(100.0 * top / self._top_mps))
             unseen = self.hw.tacho_interval_s() + max(0.0, self.hw.now() - self.hw.tacho_time_s())
             window = max(p.approach_window_m, p.line_width_m + fast / 100.0 *
                          self._top_mps * (3.0 * p.coast_s + interval + unseen))
@@ -789,7 +808,59 @@ class Motion:
         nominal = heading.yaw_rad
         axis, sign = self._axis(heading)
         sweep = p.square_sweep_rad
-        passes: list[list[Reading]] = []  # each pass's readings, to place again at the end
+        slow = self._slow_tachos()
+        # Each pass's readings, to place again at the end.
+        passes = (yield from self._firmware_sweep(nominal, sweep)) if slow else \
+            (yield from self._powered_sweep(nominal, sweep, axis, sign))
+        # While it swept, a reading newer than the tachos was placed by carrying the last
+        # pose on; once tachos from after the last reading are in, every reading can be
+        # placed between two of them.
+        last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
+        deadline = self.hw.now() + FIRMWARE_SETTLE_S
+        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
+            yield from self._period()
+        edges: list[Edge] = []
+        for taken in passes:
+            placed = [self.history.at(r.t_s) for r in taken]
+            samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
+                                      along(then, axis) * sign, (then.turned_rad, then.driven_m))
+                                     for r, then in zip(taken, placed)]
+            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
+                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
+        fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
+        if fix is not None:
+            error, mid = fix
+            if p.learn_odometry:
+                # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
+                # however close its readings come: they come closer with batches overlapping,
+                # and its fixes, trusted as the sim's, let the calibration drift (the
+                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before).
+                coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
+                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
+                self.calibration.apply(self.est)
+            else:
+                self.calibration.restart(mid)
+            self._correct(yaw_rad=self.est.yaw_rad - error)
+            if self.on_fix is not None:
+                self.on_fix(self.est.yaw_rad)
+            self.squares += 1
+            self._straight_since_fix = 0
+            self._turned_since_fix = False
+        self._missed_fix = fix is None
+        if slow:
+            # Within REAIM_RAD a firmware straight drives on as it is; a synced run steers.
+            yield from self._firmware_turn(nominal, p.rotate_coarse_power,
+                                           max(p.rotate_final_tol_rad, REAIM_RAD))
+        else:
+            yield from self._turn_in_two_phases(nominal)
+        return fix is not None
+
+    def _powered_sweep(self, nominal: float, sweep: float, axis: int, sign: float
+                       ) -> Generator[None, None, list[list[Reading]]]:
+        """A squaring's three passes by wheel power, each ended by its readings (the tachos
+        timely enough); each pass's readings, in order."""
+        p = self.params
+        passes: list[list[Reading]] = []
         try:
             # Out one way until the sensor has left the line, back the other way over the
             # line and off its far side, each pass a few degrees past its last edge (at
@@ -830,43 +901,61 @@ class Motion:
                     yield from self._period()
         finally:
             self._power(0, 0)
-        # While it swept, a reading newer than the tachos was placed by carrying the last
-        # pose on; once tachos from after the last reading are in, every reading can be
-        # placed between two of them.
-        last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
-        deadline = self.hw.now() + FIRMWARE_SETTLE_S
-        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
-            yield from self._period()
-        edges: list[Edge] = []
-        for taken in passes:
-            placed = [self.history.at(r.t_s) for r in taken]
-            samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
-                                      along(then, axis) * sign, (then.turned_rad, then.driven_m))
-                                     for r, then in zip(taken, placed)]
-            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
-                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
-        fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
-        if fix is not None:
-            error, mid = fix
-            if p.learn_odometry:
-                # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
-                # however close its readings come: they come closer with batches overlapping,
-                # and its fixes, trusted as the sim's, let the calibration drift (the
-                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before).
-                coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
-                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
-                self.calibration.apply(self.est)
-            else:
-                self.calibration.restart(mid)
-            self._correct(yaw_rad=self.est.yaw_rad - error)
-            if self.on_fix is not None:
-                self.on_fix(self.est.yaw_rad)
-            self.squares += 1
-            self._straight_since_fix = 0
-            self._turned_since_fix = False
-        self._missed_fix = fix is None
-        yield from self._turn_in_two_phases(nominal)
-        return fix is not None
+        return passes
+
+    def _firmware_sweep(self, nominal: float, sweep: float
+                        ) -> Generator[None, None, list[list[Reading]]]:
+        """A squaring's three passes by tacho-limited turns (a slow link): out past one edge,
+        over the line and past the other, back to the nominal heading over it again; each
+        its readings, in order. The first pass turns as far as the line's geometry puts its
+        edge (the sensor on the line's middle) and FIRMWARE_SWEEP_MARGIN_RAD on, the second
+        as far the other way, and a pass whose readings show its edge not passed goes on
+        FIRMWARE_SWEEP_MARGIN_RAD more at a time, up to ``sweep``. The brick stops each pass
+        where it is told: ended by the readings, which come a round trip late, a pass over
+        Bluetooth ran 30-40 deg past its edge before it turned back."""
+        p = self.params
+        white = p.line_threshold
+        passes: list[list[Reading]] = []
+        asked = [self.hw.now()]
+
+        def read() -> None:
+            reading, asked[0] = self._next_light(asked[0])
+            if reading is not None:
+                passes[-1].append(reading)
+
+        def passed(taken: list[Reading], end_white: bool) -> bool:
+            """The pass ends on the side it was for, having been on the other (off the line
+            after being on it; on it after being off)."""
+            return bool(taken) and (taken[-1].value >= white) == end_white and \
+                any((r.value >= white) != end_white for r in taken)
+
+        edge = math.acos(max(-1.0, min(1.0, 1.0 - 0.5 * p.line_width_m / p.light_offset_m)))
+        reach = min(sweep, edge + FIRMWARE_SWEEP_MARGIN_RAD)
+        self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
+        try:
+            yield from self._at_rest()
+            for way, end_white in ((1, False), (-1, False), (0, True)):
+                passes.append([])
+                target = nominal + way * reach
+                while True:
+                    err = wrap_rad(target - self.est.yaw_rad)
+                    wheel_deg = math.degrees(err * self.est.axle_track_m / 2.0 /
+                                             p.wheel_radius_m)
+                    if abs(wheel_deg) >= 1.0:
+                        power = self._sweep_power(self._light_pace.interval_s)
+                        # The next pass turns the other way at once: the brick braked these.
+                        yield from self._firmware_move(-wheel_deg, wheel_deg, power, read,
+                                                       settle=way == 0)
+                    if passed(passes[-1], end_white) or way == 0 or \
+                            abs(wrap_rad(target - nominal)) >= sweep - 1e-6:
+                        break
+                    target = nominal + way * min(sweep, abs(wrap_rad(target - nominal)) +
+                                                 FIRMWARE_SWEEP_MARGIN_RAD)
+                if way == 1:
+                    reach = abs(wrap_rad(target - nominal))  # the other side as far
+        finally:
+            self._power(0, 0)
+        return passes
 
     def _run_cells(self, to: Cell | None) -> list[Cell] | Outcome:
         """The cells an advance to ``to`` (None: the next cell) passes, in order; or why not."""
@@ -942,7 +1031,8 @@ class Motion:
                     # is crossed as a run crosses it, and the robot comes back onto it.
                     back = square_here and self._slow_tachos()
                     yield from self._cross_line(self.heading, p.line_search_cells * self.cell_m,
-                                                near_edge, precise=square_here and not back)
+                                                near_edge, precise=square_here and not back,
+                                                back=back)
                     if square_here:
                         self._power(0, 0)
                         yield from self._brake()
