@@ -420,6 +420,49 @@ def test_over_a_link_a_turns_fine_phase_is_one_move_the_brick_stops() -> None:
         brick.close()
 
 
+def test_over_bluetooth_a_squarings_passes_stop_where_the_brick_is_told() -> None:
+    """A squaring sweep's pass ended by its readings, which come a round trip late, swung
+    far past its edge over Bluetooth (the estimate 63-78 deg off the line's normal, the
+    edges ~31; here the world 55 deg). Each pass is now a tacho-limited turn the brick stops where it is told: the
+    sweep turns no further than where the edge should be and a margin, and its fix holds
+    against the world's own heading. The robot starts 3 deg off square."""
+    spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 1]\ngoal: [2, 4]\n")
+    brick, hw = _over_bluetooth(spec, start_heading_rad=Heading.N.yaw_rad + math.radians(3))
+    world = brick.world
+    try:
+        m = Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
+                   MotionParams())
+        swung: list[float] = []
+        square, period = m._square_on_line, m._period
+
+        def watched():
+            with world.lock:
+                swung.append(abs(math.degrees(wrap_rad(world.sim.state.yaw_rad -
+                                                       Heading.N.yaw_rad))))
+            yield from period()
+
+        def sweep(heading: Heading):
+            m._period = watched  # type: ignore[method-assign]
+            try:
+                return (yield from square(heading))
+            finally:
+                m._period = period  # type: ignore[method-assign]
+
+        m._square_on_line = sweep  # type: ignore[method-assign]
+        outcome = run(m, m.advance(square=True))
+        assert outcome.ok and outcome.squared, outcome
+        edge = math.degrees(math.acos(1 - 0.5 * m.params.line_width_m / m.params.light_offset_m))
+        # The edge where it should be, 3 deg off, a 10 deg margin, and a few for the brake
+        # (ended by the readings: 54.6 deg; by the brick: 45.1).
+        assert max(swung) < edge + 3 + 10 + 7, max(swung)
+        with world.lock:
+            truth = world.sim.state.yaw_rad
+        assert abs(math.degrees(wrap_rad(m.est.yaw_rad - truth))) < 2.0
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_drives() -> None:
     """With ``right_sign: -1`` the firmware's SYNC would keep two counts that run opposite
     together: the robot crept ~30 wheel degrees in 2.5 s at power 60. Each wheel's speed is
@@ -944,7 +987,8 @@ def test_calibrate_against_the_virtual_brick(tmp_path: Path) -> None:
     vb = spawn(gridnav_command("virtual-brick", "--map", "config/mappa.yaml", "--port", str(port)),
                tmp_path / "vb.log")
     config = tmp_path / "robot.yaml"
-    config.write_text("thresholds:\n  line_level: 80\n  cone_distance_cm: 100\n")
+    config.write_text("thresholds:\n  line_level: 80\n  cone_distance_cm: 100\n"
+                      "  line_count: false\n")
     try:
         res = subprocess.run(gridnav_command("calibrate", "--config", str(config), "--nxt-server",
                                              f"127.0.0.1:{port}"),
@@ -955,6 +999,7 @@ def test_calibrate_against_the_virtual_brick(tmp_path: Path) -> None:
     c = load_robot_config(config)
     assert 44 <= c.line_level <= 52  # half-way between green (~35) and white (~60)
     assert 35 <= c.cone_distance_cm <= 45  # the cone at ~25 cm, plus half a cell
+    assert c.line_count and "line_count true" in res.stdout  # 35 < 45 % < 60: the firmware counts
 
 
 def test_nxt_info_describes_the_brick(tmp_path: Path) -> None:

@@ -27,6 +27,7 @@ def test_shipped_config_is_the_defaults() -> None:
     ("gears: {left_sign: 2}\n", "gears.left_sign: must be 1 or -1, got 2"),
     ("mount: {mount_damping: 1.5}\n", "mount.mount_damping: must be between 0.02 and 0.9"),
     ("thresholds: {line_level: 48.5}\n", "thresholds.line_level: must be an integer, got 48.5"),
+    ("thresholds: {line_count: maybe}\n", "thresholds.line_count: must be 0 or 1, got 'maybe'"),
     ("thresholds: {cone_distanc_cm: 40}\n",
      "thresholds.cone_distanc_cm: unknown key (did you mean 'cone_distance_cm'?)"),
     ("port: {}\n", "port: unknown key (did you mean 'ports'?)"),
@@ -53,12 +54,12 @@ def test_a_bad_config_is_one_line_and_exit_2(tmp_path: Path, capsys) -> None:
 def test_write_thresholds_keeps_comments(tmp_path: Path) -> None:
     path = tmp_path / "robot.yaml"
     path.write_text((REPO / "config/robot.yaml").read_text())
-    write_thresholds(path, 51, 37)
+    write_thresholds(path, 51, 37, line_count=False)
     text = path.read_text()
     assert "line_level: 51" in text and "cone_distance_cm: 37" in text
     assert "# light [%]: white above, green below" in text
     config = load_robot_config(path)
-    assert (config.line_level, config.cone_distance_cm) == (51, 37)
+    assert (config.line_level, config.cone_distance_cm, config.line_count) == (51, 37, False)
     fresh = tmp_path / "new.yaml"
     write_thresholds(fresh, 45, 42)  # from the defaults when there is no file yet
     assert load_robot_config(fresh).line_level == 45
