@@ -26,6 +26,8 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+from common.robot_config import LIGHT_COUNT_PCT
+
 MODE_ON, MODE_BRAKE, MODE_REGULATED = 0x01, 0x02, 0x04
 
 
@@ -155,7 +157,7 @@ class OutputFirmware:
 # changes meanwhile is not counted later either).
 SENSOR_RAW, SENSOR_BOOL, SENSOR_EDGE, SENSOR_PULSE, SENSOR_PERCENT = 0x00, 0x20, 0x40, 0x60, 0x80
 SENSOR_MODE_MASK = 0xE0
-BOOL_DARK_NORMALISED = 1023 * 45 // 100  # the boolean is true (dark) at or below this
+BOOL_DARK_NORMALISED = int(1023 * LIGHT_COUNT_PCT / 100)  # true (dark) at or below this: 460
 EDGE_DEBOUNCE_S = 0.1   # 100 samples of the firmware's 1 ms
 
 
@@ -168,6 +170,11 @@ class InputCount:
     dark: bool = False       # the boolean at the last sample
     edges: int = 0           # PULSE: changes since its period began
     quiet_until_s: float = -1.0  # no change counts before this (after the last one counted)
+
+
+def light_normalised(percent: float) -> int:
+    """A light reading [%] as the firmware's normalised value (0..1023)."""
+    return max(0, min(1023, round(percent * 10.23)))
 
 
 class InputFirmware:

@@ -184,7 +184,7 @@ def calibrate(args: argparse.Namespace) -> int:
     print(f"green {result.green:.1f} %, white {result.white:.1f} %, cone one cell away "
           f"{result.cone_cm} cm -> line_level {result.line_level}, "
           f"cone_distance_cm {result.cone_distance_cm}, line_count "
-          f"{'true' if result.line_count else 'false (the firmware cannot tell this green from white)'}")
+          f"{'true' if result.line_count else 'false (the firmware cannot tell them apart)'}")
     if not args.dry_run:
         write_thresholds(config_path, result.line_level, result.cone_distance_cm,
                          result.line_count)

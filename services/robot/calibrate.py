@@ -108,4 +108,5 @@ def calibrate(hw: Hardware, config: RobotConfig, cell_size_m: float = 0.30) -> C
     return Calibration(green=green, white=white, cone_cm=cone,
                        line_level=int(round((green + white) / 2)),
                        cone_distance_cm=int(round(cone + 100 * cell_size_m / 2)),
-                       line_count=green + COUNT_MARGIN_PCT <= LIGHT_COUNT_PCT <= white - COUNT_MARGIN_PCT)
+                       line_count=green + COUNT_MARGIN_PCT <= LIGHT_COUNT_PCT
+                       <= white - COUNT_MARGIN_PCT)

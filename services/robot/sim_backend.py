@@ -9,7 +9,8 @@ from typing import Any
 
 from common.simworld import Simulator
 from common.simworld.firmware import (MODE_BRAKE, MODE_ON, MODE_REGULATED, SENSOR_EDGE,
-                                      InputFirmware, OutputFirmware, Regulation, RunState)
+                                      InputFirmware, OutputFirmware, Regulation, RunState,
+                                      light_normalised)
 from services.robot.hardware import Reading, straight_move
 
 
@@ -99,7 +100,7 @@ class SimBackend(Simulator):
                                 coast=(not duties[0][1], not duties[1][1]))
             if all(o.run_state is RunState.IDLE for o in self._firmware.outputs[:2]):
                 self._moving = False
-        self._inputs.sample(0, round(self.light_level(self._sample_rng) * 10.23), self.t_s)
+        self._inputs.sample(0, light_normalised(self.light_level(self._sample_rng)), self.t_s)
         super()._step(dt)
 
     # The world is read the moment it is asked: every reading is fresh, and the

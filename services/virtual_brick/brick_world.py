@@ -14,7 +14,8 @@ GET_INPUT_VALUES (light: normalised 0..1023, brighter higher; data invalid
 for 50 ms after SET_INPUT_MODE, as the firmware does, so clients' retry path
 runs; the scaled value by the port's mode, the firmware sampling the sensor
 every physics step and counting its changes in EDGE and PULSE modes:
-``common.simworld.firmware.InputFirmware``), RESET_INPUT_SCALED_VALUE, LS_WRITE / LS_GET_STATUS / LS_READ against the ultrasonic sensor's
+``common.simworld.firmware.InputFirmware``), RESET_INPUT_SCALED_VALUE,
+LS_WRITE / LS_GET_STATUS / LS_READ against the ultrasonic sensor's
 I2C registers (a transaction takes the bus's time, :func:`i2c_transaction_s`:
 asked for before it is over, the brick answers "pending", status 0x20, as
 the firmware does, so a client that asks too soon finds out), KEEP_ALIVE,
@@ -34,7 +35,7 @@ from typing import Callable
 
 from common.robot_config import RobotConfig
 from common.simworld import Simulator
-from common.simworld.firmware import InputFirmware, OutputFirmware
+from common.simworld.firmware import InputFirmware, OutputFirmware, light_normalised
 from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
 
 LIGHT_TYPES = (0x05, 0x06)
@@ -178,8 +179,8 @@ class BrickWorld:
         self.sim.set_mount_power(dm * c.mount_sign)
         port = c.light - 1
         if self.inputs[port][0] in LIGHT_TYPES:
-            self.input_firmware.sample(port, self._normalised(self.sim.light_level(self._sample_rng)),
-                                       self.sim.t_s)
+            level = self.sim.light_level(self._sample_rng)
+            self.input_firmware.sample(port, light_normalised(level), self.sim.t_s)
 
     def _gearing(self, port: int) -> tuple[int | None, float]:
         """Which world motor a port drives (0, 1: the wheels, 2: the mount; None: nothing), and
@@ -216,14 +217,10 @@ class BrickWorld:
         valid = self._now_s - set_t >= INVALID_AFTER_MODE_S
         raw = norm = 0
         if port == self.config.light - 1 and typ in LIGHT_TYPES:
-            norm = self._normalised(self.sim.light_level())
+            norm = light_normalised(self.sim.light_level())
             raw = 1023 - norm  # brighter: a lower voltage on the sensor line
         scaled = self.input_firmware.scaled(port, norm)
         return struct.pack("<B??BBHHhh", port, valid, False, typ, mode, raw, norm, scaled, scaled)
-
-    @staticmethod
-    def _normalised(percent: int) -> int:
-        return max(0, min(1023, round(percent * 10.23)))
 
     def _i2c_busy(self, port: int) -> bool:
         return self._now_s < self.i2c_done_at.get(port, -math.inf)

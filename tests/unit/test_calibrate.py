@@ -24,6 +24,7 @@ def test_calibration_says_whether_the_firmware_can_count_the_lines(
     only where the green and the white lie either side of it, by 4 points at least."""
     params = dataclasses.replace(SimParams().quiet(), light_green=green, light_white=white)
     result = calibrate(SimBackend(ARENA, params, seed=1), RobotConfig())
-    assert result.green == pytest.approx(green, abs=1) and result.white == pytest.approx(white, abs=1)
+    assert result.green == pytest.approx(green, abs=1)
+    assert result.white == pytest.approx(white, abs=1)
     assert result.line_level == round((result.green + result.white) / 2)
     assert result.line_count is counts
