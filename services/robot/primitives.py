@@ -66,7 +66,6 @@ SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light r
 SLOW_SWEEP_STEP_RAD = math.radians(8)
 SLOW_SWEEP_S = 0.1         # light readings this far apart: a sweep steps SLOW_SWEEP_STEP_RAD
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
-FIRMWARE_SWEEP_MARGIN_RAD = math.radians(10)  # a firmware pass: this past where its edge should be
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
@@ -448,13 +447,10 @@ class Motion:
         """The tachos come too slowly to stop a motor on time: let the brick's firmware do it."""
         return self.hw.tacho_interval_s() > FIRMWARE_PACE_S
 
-    def _firmware_move(self, left_deg: float, right_deg: float, power: int,
-                       each: Callable[[], None] | None = None,
-                       settle: bool = True) -> Generator[None, None, float]:
+    def _firmware_move(self, left_deg: float, right_deg: float,
+                       power: int) -> Generator[None, None, float]:
         """One tacho-limited move from rest, less the overshoot learned at ``power``; the wheel
-        degrees done. It ends at rest too, or (``settle`` False) once the brick says it
-        stopped the motors (they brake on a degree or two). ``each`` runs every control
-        period till then (a sweep's light readings)."""
+        degrees done. It ends at rest too."""
         size = 0.5 * (abs(left_deg) + abs(right_deg))
         over = min(self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power), 0.5 * size)
         scale = (size - over) / size if size > 0 else 0.0
@@ -462,16 +458,11 @@ class Motion:
         self._stopped_s = None
         self.hw.move_wheels(left_deg * scale, right_deg * scale, power)
         while self.hw.wheels_moving():
-            if each is not None:
-                each()
             yield from self._period()
         # The brick stopped them by the tachos it read last (or one read before them, as the
         # owner takes a batch in): the wheels coast on a little, and reads after show them still.
         self._stopped_s = self.hw.tacho_time_s()
-        if not settle:
-            after = self.hw.wheel_tachos_deg()
-            return 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
-        yield from self._settled(self._stopped_s, each)
+        yield from self._settled(self._stopped_s)
         after = self.hw.wheel_tachos_deg()
         done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
         seen = done - size * scale
@@ -498,18 +489,14 @@ class Motion:
             self._stopped_s = self.hw.now()
         self.hw.set_wheel_power(left, right)
 
-    def _settled(self, since_s: float,
-                 each: Callable[[], None] | None = None) -> Generator[None, None, None]:
+    def _settled(self, since_s: float) -> Generator[None, None, None]:
         """Until odometry has taken in tachos read after ``since_s`` and they show the wheels
         still (at most FIRMWARE_SETTLE_S): neither moved more than a tacho degree since the
         read before (a braked motor holds its place within a degree, and at a link's pace a
-        degree between two reads looked like motion: every stop waited ~0.25 s over USB).
-        ``each`` runs every control period meanwhile."""
+        degree between two reads looked like motion: every stop waited ~0.25 s over USB)."""
         deadline = self.hw.now() + FIRMWARE_SETTLE_S
         while (self.est.t_s is None or self.est.t_s <= since_s or not self._wheels_still()) \
                 and self.hw.now() < deadline:
-            if each is not None:
-                each()
             yield from self._period()
 
     def _wheels_still(self) -> bool:
@@ -808,10 +795,8 @@ class Motion:
         nominal = heading.yaw_rad
         axis, sign = self._axis(heading)
         sweep = p.square_sweep_rad
-        slow = self._slow_tachos()
         # Each pass's readings, to place again at the end.
-        passes = (yield from self._firmware_sweep(nominal, sweep)) if slow else \
-            (yield from self._powered_sweep(nominal, sweep, axis, sign))
+        passes = yield from self._sweep(nominal, sweep, axis, sign)
         # While it swept, a reading newer than the tachos was placed by carrying the last
         # pose on; once tachos from after the last reading are in, every reading can be
         # placed between two of them.
@@ -847,18 +832,14 @@ class Motion:
             self._straight_since_fix = 0
             self._turned_since_fix = False
         self._missed_fix = fix is None
-        if slow:
-            # Within REAIM_RAD a firmware straight drives on as it is; a synced run steers.
-            yield from self._firmware_turn(nominal, p.rotate_coarse_power,
-                                           max(p.rotate_final_tol_rad, REAIM_RAD))
-        else:
-            yield from self._turn_in_two_phases(nominal)
+        yield from self._turn_in_two_phases(nominal)
         return fix is not None
 
-    def _powered_sweep(self, nominal: float, sweep: float, axis: int, sign: float
-                       ) -> Generator[None, None, list[list[Reading]]]:
-        """A squaring's three passes by wheel power, each ended by its readings (the tachos
-        timely enough); each pass's readings, in order."""
+    def _sweep(self, nominal: float, sweep: float, axis: int, sign: float
+               ) -> Generator[None, None, list[list[Reading]]]:
+        """A squaring's three passes by wheel power, each ended by its readings; each pass's
+        readings, in order. (Passes by tacho-limited turns over a slow link were tried: see
+        docs/nxt-hardware.md.)"""
         p = self.params
         passes: list[list[Reading]] = []
         try:
@@ -899,60 +880,6 @@ class Motion:
                     power = self._sweep_power(self._light_pace.interval_s)
                     self._power(-turn * power, turn * power)
                     yield from self._period()
-        finally:
-            self._power(0, 0)
-        return passes
-
-    def _firmware_sweep(self, nominal: float, sweep: float
-                        ) -> Generator[None, None, list[list[Reading]]]:
-        """A squaring's three passes by tacho-limited turns (a slow link): out past one edge,
-        over the line and past the other, back to the nominal heading over it again; each
-        its readings, in order. The first pass turns as far as the line's geometry puts its
-        edge (the sensor on the line's middle) and FIRMWARE_SWEEP_MARGIN_RAD on, the second
-        as far the other way, and a pass whose readings show its edge not passed goes on
-        FIRMWARE_SWEEP_MARGIN_RAD more at a time, up to ``sweep``. The brick stops each pass
-        where it is told: ended by the readings, which come a round trip late, a pass over
-        Bluetooth ran 30-40 deg past its edge before it turned back."""
-        p = self.params
-        white = p.line_threshold
-        passes: list[list[Reading]] = []
-        asked = [self.hw.now()]
-
-        def read() -> None:
-            reading, asked[0] = self._next_light(asked[0])
-            if reading is not None:
-                passes[-1].append(reading)
-
-        def passed(taken: list[Reading], end_white: bool) -> bool:
-            """The pass ends on the side it was for, having been on the other (off the line
-            after being on it; on it after being off)."""
-            return bool(taken) and (taken[-1].value >= white) == end_white and \
-                any((r.value >= white) != end_white for r in taken)
-
-        edge = math.acos(max(-1.0, min(1.0, 1.0 - 0.5 * p.line_width_m / p.light_offset_m)))
-        reach = min(sweep, edge + FIRMWARE_SWEEP_MARGIN_RAD)
-        self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
-        try:
-            yield from self._at_rest()
-            for way, end_white in ((1, False), (-1, False), (0, True)):
-                passes.append([])
-                target = nominal + way * reach
-                while True:
-                    err = wrap_rad(target - self.est.yaw_rad)
-                    wheel_deg = math.degrees(err * self.est.axle_track_m / 2.0 /
-                                             p.wheel_radius_m)
-                    if abs(wheel_deg) >= 1.0:
-                        power = self._sweep_power(self._light_pace.interval_s)
-                        # The next pass turns the other way at once: the brick braked these.
-                        yield from self._firmware_move(-wheel_deg, wheel_deg, power, read,
-                                                       settle=way == 0)
-                    if passed(passes[-1], end_white) or way == 0 or \
-                            abs(wrap_rad(target - nominal)) >= sweep - 1e-6:
-                        break
-                    target = nominal + way * min(sweep, abs(wrap_rad(target - nominal)) +
-                                                 FIRMWARE_SWEEP_MARGIN_RAD)
-                if way == 1:
-                    reach = abs(wrap_rad(target - nominal))  # the other side as far
         finally:
             self._power(0, 0)
         return passes

@@ -420,49 +420,6 @@ def test_over_a_link_a_turns_fine_phase_is_one_move_the_brick_stops() -> None:
         brick.close()
 
 
-def test_over_bluetooth_a_squarings_passes_stop_where_the_brick_is_told() -> None:
-    """A squaring sweep's pass ended by its readings, which come a round trip late, swung
-    far past its edge over Bluetooth (the estimate 63-78 deg off the line's normal, the
-    edges ~31; here the world 55 deg). Each pass is now a tacho-limited turn the brick stops where it is told: the
-    sweep turns no further than where the edge should be and a margin, and its fix holds
-    against the world's own heading. The robot starts 3 deg off square."""
-    spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 1]\ngoal: [2, 4]\n")
-    brick, hw = _over_bluetooth(spec, start_heading_rad=Heading.N.yaw_rad + math.radians(3))
-    world = brick.world
-    try:
-        m = Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
-                   MotionParams())
-        swung: list[float] = []
-        square, period = m._square_on_line, m._period
-
-        def watched():
-            with world.lock:
-                swung.append(abs(math.degrees(wrap_rad(world.sim.state.yaw_rad -
-                                                       Heading.N.yaw_rad))))
-            yield from period()
-
-        def sweep(heading: Heading):
-            m._period = watched  # type: ignore[method-assign]
-            try:
-                return (yield from square(heading))
-            finally:
-                m._period = period  # type: ignore[method-assign]
-
-        m._square_on_line = sweep  # type: ignore[method-assign]
-        outcome = run(m, m.advance(square=True))
-        assert outcome.ok and outcome.squared, outcome
-        edge = math.degrees(math.acos(1 - 0.5 * m.params.line_width_m / m.params.light_offset_m))
-        # The edge where it should be, 3 deg off, a 10 deg margin, and a few for the brake
-        # (ended by the readings: 54.6 deg; by the brick: 45.1).
-        assert max(swung) < edge + 3 + 10 + 7, max(swung)
-        with world.lock:
-            truth = world.sim.state.yaw_rad
-        assert abs(math.degrees(wrap_rad(m.est.yaw_rad - truth))) < 2.0
-    finally:
-        hw.close()
-        brick.close()
-
-
 def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_drives() -> None:
     """With ``right_sign: -1`` the firmware's SYNC would keep two counts that run opposite
     together: the robot crept ~30 wheel degrees in 2.5 s at power 60. Each wheel's speed is
