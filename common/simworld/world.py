@@ -84,6 +84,8 @@ class Simulator:
         # noise that later reads, or the physics, get.
         self._sensor_rng = random.Random()
         self._telemetry_rng = random.Random(self.seed + 1)
+        # And so has a brick's firmware sampling the sensor between reads (its counts).
+        self._sample_rng = random.Random(self.seed * 7919 + 13)
         self._ticks = 0
         self.cell_m = spec.cell_size_m
         self.width_m = spec.cols * self.cell_m
@@ -142,10 +144,13 @@ class Simulator:
     def mount_tacho_deg(self) -> int:
         return int(math.floor(math.degrees(self.state.mount_motor_rad)))
 
-    def light_level(self, rng: random.Random | None = None) -> int:
-        """The light sensor's reading [%]; ``rng``: noise from a stream of its own (a brick's
-        firmware sampling the sensor between the host's reads), not the readings' stream."""
-        return self._light(self._sensor_rng if rng is None else rng)
+    def light_level(self) -> int:
+        return self._light(self._sensor_rng)
+
+    def light_sample(self) -> int:
+        """The light sensor [%] as a brick's firmware samples it between the host's reads:
+        noise from a stream of its own, so the readings' stream is not shifted."""
+        return self._light(self._sample_rng)
 
     def sonar_cm(self) -> int:
         return self._sonar(self._sensor_rng)

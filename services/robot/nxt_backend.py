@@ -403,8 +403,11 @@ class NxtHardware:
         placed at comes from tachos read with it, not interpolated over half a second.
         """
         period = 1.0 / self.cfg.tacho_hz
-        sensors = {"light": lambda: self._light_values(parts["light"].get_valid_input_values()),
-                   "sonar": lambda: (int(parts["sonar"].get_distance()), None)}
+        def light() -> tuple[int, int | None]:
+            values = parts["light"].get_valid_input_values()
+            return self._light_of(values.normalized_value, values.scaled_value)
+
+        sensors = {"light": light, "sonar": lambda: (int(parts["sonar"].get_distance()), None)}
         light_only = False  # this cycle reads the light and not the tachos
         while not self._stop.is_set():
             start = time.monotonic()
@@ -447,11 +450,10 @@ class NxtHardware:
         # with replies unread is reset, and the stops just sent behind them were lost.
         self._drain(parts["brick"])
 
-    def _light_values(self, values: Any) -> tuple[int, int | None]:
+    def _light_of(self, normalised: int, scaled: int) -> tuple[int, int | None]:
         """A light reading's value [%] and the firmware's count of its changes (EDGE mode),
-        from GET_INPUT_VALUES's fields."""
-        edges = values.scaled_value & 0xFFFF if self.cfg.line_count else None
-        return _light_percent(values.normalized_value), edges
+        from GET_INPUT_VALUES's normalised and scaled values."""
+        return _light_percent(normalised), scaled & 0xFFFF if self.cfg.line_count else None
 
     def _is_wanted(self, sensor: str) -> bool:
         """A reading newer than the last is waited for; or one was, a moment ago: a search
@@ -717,7 +719,7 @@ class NxtHardware:
                 reply.parse_u16()  # raw
                 normalised, scaled = reply.parse_u16(), reply.parse_s16()
                 if valid:  # right after its mode was set the brick says not yet
-                    value, edges = self._light_values(_InputValues(normalised, scaled))
+                    value, edges = self._light_of(normalised, scaled)
                     with self._lock:
                         self._readings["light"] = Reading(value, batch.sent_s, read, edges)
                 continue
@@ -964,14 +966,6 @@ def _timed_out(exc: BaseException) -> bool:
 def batchable(brick: Any) -> bool:
     """An nxt-python Brick whose socket and lock a batch can use (private: the pinned version's)."""
     return getattr(brick, "_sock", None) is not None and getattr(brick, "_lock", None) is not None
-
-
-@dataclass(frozen=True)
-class _InputValues:
-    """The two of GET_INPUT_VALUES's fields a light reading needs (as nxt-python names them)."""
-
-    normalized_value: int
-    scaled_value: int
 
 
 def _light_percent(normalised: int) -> int:

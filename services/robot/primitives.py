@@ -795,53 +795,7 @@ class Motion:
         nominal = heading.yaw_rad
         axis, sign = self._axis(heading)
         sweep = p.square_sweep_rad
-        # Each pass's readings, to place again at the end.
-        passes = yield from self._sweep(nominal, sweep, axis, sign)
-        # While it swept, a reading newer than the tachos was placed by carrying the last
-        # pose on; once tachos from after the last reading are in, every reading can be
-        # placed between two of them.
-        last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
-        deadline = self.hw.now() + FIRMWARE_SETTLE_S
-        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
-            yield from self._period()
-        edges: list[Edge] = []
-        for taken in passes:
-            placed = [self.history.at(r.t_s) for r in taken]
-            samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
-                                      along(then, axis) * sign, (then.turned_rad, then.driven_m))
-                                     for r, then in zip(taken, placed)]
-            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
-                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
-        fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
-        if fix is not None:
-            error, mid = fix
-            if p.learn_odometry:
-                # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
-                # however close its readings come: they come closer with batches overlapping,
-                # and its fixes, trusted as the sim's, let the calibration drift (the
-                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before).
-                coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
-                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
-                self.calibration.apply(self.est)
-            else:
-                self.calibration.restart(mid)
-            self._correct(yaw_rad=self.est.yaw_rad - error)
-            if self.on_fix is not None:
-                self.on_fix(self.est.yaw_rad)
-            self.squares += 1
-            self._straight_since_fix = 0
-            self._turned_since_fix = False
-        self._missed_fix = fix is None
-        yield from self._turn_in_two_phases(nominal)
-        return fix is not None
-
-    def _sweep(self, nominal: float, sweep: float, axis: int, sign: float
-               ) -> Generator[None, None, list[list[Reading]]]:
-        """A squaring's three passes by wheel power, each ended by its readings; each pass's
-        readings, in order. (Passes by tacho-limited turns over a slow link were tried: see
-        docs/nxt-hardware.md.)"""
-        p = self.params
-        passes: list[list[Reading]] = []
+        passes: list[list[Reading]] = []  # each pass's readings, to place again at the end
         try:
             # Out one way until the sensor has left the line, back the other way over the
             # line and off its far side, each pass a few degrees past its last edge (at
@@ -882,7 +836,43 @@ class Motion:
                     yield from self._period()
         finally:
             self._power(0, 0)
-        return passes
+        # While it swept, a reading newer than the tachos was placed by carrying the last
+        # pose on; once tachos from after the last reading are in, every reading can be
+        # placed between two of them.
+        last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
+        deadline = self.hw.now() + FIRMWARE_SETTLE_S
+        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
+            yield from self._period()
+        edges: list[Edge] = []
+        for taken in passes:
+            placed = [self.history.at(r.t_s) for r in taken]
+            samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
+                                      along(then, axis) * sign, (then.turned_rad, then.driven_m))
+                                     for r, then in zip(taken, placed)]
+            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
+                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
+        fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
+        if fix is not None:
+            error, mid = fix
+            if p.learn_odometry:
+                # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
+                # however close its readings come: they come closer with batches overlapping,
+                # and its fixes, trusted as the sim's, let the calibration drift (the
+                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before).
+                coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
+                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
+                self.calibration.apply(self.est)
+            else:
+                self.calibration.restart(mid)
+            self._correct(yaw_rad=self.est.yaw_rad - error)
+            if self.on_fix is not None:
+                self.on_fix(self.est.yaw_rad)
+            self.squares += 1
+            self._straight_since_fix = 0
+            self._turned_since_fix = False
+        self._missed_fix = fix is None
+        yield from self._turn_in_two_phases(nominal)
+        return fix is not None
 
     def _run_cells(self, to: Cell | None) -> list[Cell] | Outcome:
         """The cells an advance to ``to`` (None: the next cell) passes, in order; or why not."""

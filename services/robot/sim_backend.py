@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import random
 import threading
 from typing import Any
 
@@ -31,10 +30,9 @@ class SimBackend(Simulator):
         self._synced = False  # both wheels in the firmware's SYNC until the next command
         self._mount_moving = False  # the firmware drives the mount to a tacho limit
         # The light's changes, counted every physics step as a brick's firmware counts them
-        # (EDGE mode), from a noise stream of their own.
+        # (EDGE mode).
         self._inputs = InputFirmware(ports=1)
         self._inputs.set_mode(0, SENSOR_EDGE)
-        self._sample_rng = random.Random(self.seed * 7919 + 13)
 
     def open(self, stop: threading.Event) -> None:
         """The simulator is always there."""
@@ -100,7 +98,7 @@ class SimBackend(Simulator):
                                 coast=(not duties[0][1], not duties[1][1]))
             if all(o.run_state is RunState.IDLE for o in self._firmware.outputs[:2]):
                 self._moving = False
-        self._inputs.sample(0, light_normalised(self.light_level(self._sample_rng)), self.t_s)
+        self._inputs.sample(0, light_normalised(self.light_sample()), self.t_s)
         super()._step(dt)
 
     # The world is read the moment it is asked: every reading is fresh, and the

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import heapq
 import math
-import random
 import struct
 import threading
 import time
@@ -93,10 +92,8 @@ class BrickWorld:
                                              motor[config.sonar_mount])
         # The firmware runs the motors between telegrams: limits, regulation, sync.
         self.firmware = OutputFirmware(sim.p.motor_max_radps * config.wheel_ratio)
-        # And samples the light sensor every step, counting its changes (EDGE, PULSE modes),
-        # with noise of its own: the host's readings draw theirs as before.
+        # And samples the light sensor every step, counting its changes (EDGE, PULSE modes).
         self.input_firmware = InputFirmware()
-        self._sample_rng = random.Random(sim.seed * 7919 + 13)
 
     def start(self) -> None:
         self._wall0, self._t0 = time.monotonic(), self.sim.t_s
@@ -179,8 +176,8 @@ class BrickWorld:
         self.sim.set_mount_power(dm * c.mount_sign)
         port = c.light - 1
         if self.inputs[port][0] in LIGHT_TYPES:
-            level = self.sim.light_level(self._sample_rng)
-            self.input_firmware.sample(port, light_normalised(level), self.sim.t_s)
+            self.input_firmware.sample(port, light_normalised(self.sim.light_sample()),
+                                       self.sim.t_s)
 
     def _gearing(self, port: int) -> tuple[int | None, float]:
         """Which world motor a port drives (0, 1: the wheels, 2: the mount; None: nothing), and
