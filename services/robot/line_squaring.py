@@ -41,13 +41,14 @@ def crossing(a: Sample, b: Sample, threshold: int) -> Edge:
 
 
 def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
-                  max_fix_rad: float) -> tuple[float, tuple[float, float]] | None:
+                  max_fix_rad: float, agree_rad: float = math.pi
+                  ) -> tuple[float, tuple[float, float]] | None:
     """The heading error the sweep shows, and the calibration totals at the sweep's middle.
 
     ``edges`` are the crossings seen while sweeping ``sweep_rad`` either side
-    of the nominal heading, each edge once or twice. None when they do not give a trustworthy fix: fewer
-    than two, one at the sweep's end, too close together, or an error over
-    ``max_fix_rad``.
+    of the nominal heading, each edge once or twice. None when they do not give a
+    trustworthy fix: fewer than two, one at the sweep's end, too close together, one
+    edge's crossings further apart than ``agree_rad``, or an error over ``max_fix_rad``.
     """
     if len(edges) < 2:
         return None
@@ -56,8 +57,15 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
     # between a reading and the pose it is put at cancels between the two ways.
     ordered = sorted(edges)
     gap = max(range(1, len(ordered)), key=lambda i: ordered[i][0] - ordered[i - 1][0])
-    psi1, s1, at1 = _mean(ordered[:gap])
-    psi2, s2, at2 = _mean(ordered[gap:])
+    groups = ordered[:gap], ordered[gap:]
+    # An edge crossed twice further apart than the readings' spacing explains is not one
+    # edge: a sensor at the line's near edge when the sweep began leaves it a few degrees
+    # either side, and the axle's creep puts a crossing near the middle (Bluetooth: the
+    # crossings 14.7, 19.9, -19.9 and -2.0 deg, a fix 5 deg wrong).
+    if any(g[-1][0] - g[0][0] > agree_rad for g in groups):
+        return None
+    psi1, s1, at1 = _mean(groups[0])
+    psi2, s2, at2 = _mean(groups[1])
     half = 0.5 * (psi2 - psi1)
     limit = sweep_rad - EDGE_MARGIN_RAD
     if not (-limit < psi1 and psi2 < limit and half > MIN_HALF_GAP_RAD):

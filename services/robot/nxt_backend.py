@@ -121,7 +121,8 @@ class NxtHardware:
         self._raw = (0, 0, 0)               # the motors' own counts, as last read
         self._wheels_still = False          # the wheels' counts the same two reads running
         self._wheel_last: list[tuple[int, float] | None] = [None, None]  # count, when read
-        self._pair_rate: float | None = None  # both wheels' rate, driving straight [deg/s]
+        # Both wheels' ways (forward +1, back -1) and their speed [deg/s], moving steadily.
+        self._pair_rate: tuple[tuple[int, int], float] | None = None
         # Both wheels synced by the firmware at (power, turn); what the brick was last told.
         self._sync: tuple[int, int] | None = None
         self._sync_sent: tuple[int, int] | None = None
@@ -567,13 +568,18 @@ class NxtHardware:
         self._tacho_t = t
 
     def _at_one_time(self, raw: list[int], read_at: list[float], t: float) -> tuple[float, float]:
-        """The wheels' counts at ``t`` (between their reads). Driving straight (both wheels
-        one way, each at STEADY_DPS or more since its last read), each is carried on (or
-        back) to ``t`` at the pair's rate, smoothed (the mean with the last: a read's time is
-        known to ~10 ms of the ~100 between two over Bluetooth, so one interval's rate is
-        off by up to half); otherwise as read: turning on the spot (the pair's mean time has
-        the heading right), starting, stopping (slower than STEADY_SHARE of that rate), at
-        rest."""
+        """The wheels' counts at ``t`` (between their reads). Both wheels moving, each at
+        STEADY_DPS or more since its last read, each is carried on (or back) to ``t`` at the
+        pair's speed, smoothed (the mean with the last: a read's time is known to ~10 ms of
+        the ~100 between two over Bluetooth, so one interval's rate is off by up to half),
+        each its own way: driving straight, and turning on the spot. Otherwise as read:
+        starting, stopping (slower than STEADY_SHARE of that speed), at rest.
+
+        Turning on the spot too: over Bluetooth the brick is told to move each wheel one
+        telegram (~30 ms) after the other, so one starts and stops before the other and the
+        axle swings. Read in the same order, the two counts as read looked alike all the
+        way: each 180 deg turn moved the axle ~0.75 cm, unseen, and the runs up and down a
+        column drifted 3-4 cm across it."""
         signs = (self.cfg.left_sign, self.cfg.right_sign)
         rates: list[float | None] = [None, None]  # forward, in the robot's terms [deg/s]
         for i in (0, 1):
@@ -585,16 +591,18 @@ class NxtHardware:
                 rates[i] = signs[i] * (raw[i] - last[0]) / (read_at[i] - last[1])
             self._wheel_last[i] = (raw[i], read_at[i])
         r0, r1 = rates
-        if r0 is None or r1 is None or r0 * r1 <= 0 or min(abs(r0), abs(r1)) < STEADY_DPS:
+        if r0 is None or r1 is None or min(abs(r0), abs(r1)) < STEADY_DPS:
             self._pair_rate = None
             return float(raw[0]), float(raw[1])
-        now = 0.5 * (r0 + r1)
-        pace = now if self._pair_rate is None else 0.5 * (self._pair_rate + now)
-        self._pair_rate = pace
-        if abs(now) < STEADY_SHARE * abs(pace):
+        ways = (1 if r0 > 0 else -1, 1 if r1 > 0 else -1)
+        now = 0.5 * (abs(r0) + abs(r1))
+        last_pair = self._pair_rate
+        pace = now if last_pair is None or last_pair[0] != ways else 0.5 * (last_pair[1] + now)
+        self._pair_rate = (ways, pace)
+        if now < STEADY_SHARE * pace:
             return float(raw[0]), float(raw[1])
-        return (raw[0] + signs[0] * pace * (t - read_at[0]),
-                raw[1] + signs[1] * pace * (t - read_at[1]))
+        return (raw[0] + signs[0] * ways[0] * pace * (t - read_at[0]),
+                raw[1] + signs[1] * ways[1] * pace * (t - read_at[1]))
 
     def _batch(self, brick: Any, parts: dict[str, Any], ports: tuple[int, ...],
                seqs: tuple[int, int], light: bool, ahead: bool,

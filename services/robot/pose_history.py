@@ -75,6 +75,17 @@ class PoseHistory:
                                    a.turned_rad + f * (b.turned_rad - a.turned_rad),
                                    a.driven_m + f * (b.driven_m - a.driven_m)))
 
+    def widest_turn_rad(self, t0_s: float, t1_s: float) -> float:
+        """The most the heading turned between two poses kept one after the other, from the
+        one at or before ``t0_s`` to the one at or after ``t1_s``: how coarsely the tachos
+        show a turn in that span (a reading between two is placed by interpolation)."""
+        poses = self._poses
+        widest = 0.0
+        for a, b in zip(poses, list(poses)[1:]):
+            if b.t_s >= t0_s and a.t_s <= t1_s:
+                widest = max(widest, abs(wrap_rad(b.yaw_rad - a.yaw_rad)))
+        return widest
+
     def _as_fixed(self, kept: Pose) -> Pose:
         dx, dy, dyaw = self._fixed
         return replace(kept, x_m=kept.x_m + dx, y_m=kept.y_m + dy,

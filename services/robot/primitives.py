@@ -62,10 +62,14 @@ DETECT_STEP_SHARE = 0.5    # crossing a line at speed, the sensor moves this sha
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
 COUNTED_STEP_M = 0.03      # where the firmware counts the light's changes: this per reading
 COUNTED_MIN_SHARE = 0.5    # a count shows a line passed only if the sensor moved this share of it
+INTERPOLATE_STEP_SHARE = 0.25  # a line met between readings further apart: placed by their light
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SLOW_SWEEP_STEP_RAD = math.radians(8)
 SLOW_SWEEP_S = 0.1         # light readings this far apart: a sweep steps SLOW_SWEEP_STEP_RAD
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
+EDGE_AGREE_STEPS = 1.5     # one edge's crossings, either way round, agree within this many steps
+ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this share of it past the middle
+FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
@@ -447,10 +451,13 @@ class Motion:
         """The tachos come too slowly to stop a motor on time: let the brick's firmware do it."""
         return self.hw.tacho_interval_s() > FIRMWARE_PACE_S
 
-    def _firmware_move(self, left_deg: float, right_deg: float,
-                       power: int) -> Generator[None, None, float]:
+    def _firmware_move(self, left_deg: float, right_deg: float, power: int,
+                       each: Callable[[], None] | None = None,
+                       settle: bool = True) -> Generator[None, None, float]:
         """One tacho-limited move from rest, less the overshoot learned at ``power``; the wheel
-        degrees done. It ends at rest too."""
+        degrees done. It ends at rest too, or (``settle`` False) once the brick says it
+        stopped the motors. ``each`` runs every control period till then (a sweep's light
+        readings)."""
         size = 0.5 * (abs(left_deg) + abs(right_deg))
         over = min(self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power), 0.5 * size)
         scale = (size - over) / size if size > 0 else 0.0
@@ -458,11 +465,16 @@ class Motion:
         self._stopped_s = None
         self.hw.move_wheels(left_deg * scale, right_deg * scale, power)
         while self.hw.wheels_moving():
+            if each is not None:
+                each()
             yield from self._period()
         # The brick stopped them by the tachos it read last (or one read before them, as the
         # owner takes a batch in): the wheels coast on a little, and reads after show them still.
         self._stopped_s = self.hw.tacho_time_s()
-        yield from self._settled(self._stopped_s)
+        if not settle:
+            after = self.hw.wheel_tachos_deg()
+            return 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
+        yield from self._settled(self._stopped_s, each)
         after = self.hw.wheel_tachos_deg()
         done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
         seen = done - size * scale
@@ -489,14 +501,18 @@ class Motion:
             self._stopped_s = self.hw.now()
         self.hw.set_wheel_power(left, right)
 
-    def _settled(self, since_s: float) -> Generator[None, None, None]:
+    def _settled(self, since_s: float,
+                 each: Callable[[], None] | None = None) -> Generator[None, None, None]:
         """Until odometry has taken in tachos read after ``since_s`` and they show the wheels
         still (at most FIRMWARE_SETTLE_S): neither moved more than a tacho degree since the
         read before (a braked motor holds its place within a degree, and at a link's pace a
-        degree between two reads looked like motion: every stop waited ~0.25 s over USB)."""
+        degree between two reads looked like motion: every stop waited ~0.25 s over USB).
+        ``each`` runs every control period meanwhile."""
         deadline = self.hw.now() + FIRMWARE_SETTLE_S
         while (self.est.t_s is None or self.est.t_s <= since_s or not self._wheels_still()) \
                 and self.hw.now() < deadline:
+            if each is not None:
+                each()
             yield from self._period()
 
     def _wheels_still(self) -> bool:
@@ -641,14 +657,22 @@ class Motion:
                 yield from self._brake()
                 yield from self._onto_line(heading, expected_along_m + sign * p.line_width_m / 2)
             return
-        # The sensor left the green somewhere between the last green reading and
-        # this white one, and is on the line now: on average half of that step
-        # past the edge it met (or half the line, were the step longer).
+        # The sensor met the edge somewhere between the last green reading and this white
+        # one: half that step past it (or half the line, were the step longer); where the
+        # step is long (over a link: up to 1.2 cm at a crossing to come back onto), where
+        # the light crossed the threshold between them, its spot blurring the edge over a
+        # few millimetres (over Bluetooth the sweeps then began within -0.3..+0.5 cm of
+        # where they were meant to, against -0.2..+1.1).
         then = along(self.history.at(reading.t_s), axis)
-        step = p.line_width_m if green is None else \
-            abs(then - along(self.history.at(green.t_s), axis))
-        sensor_then = edge + toward * 0.5 * min(step, p.line_width_m)
-        axle = sensor_then - sign * p.light_offset_m
+        before = then - toward * p.line_width_m if green is None else \
+            along(self.history.at(green.t_s), axis)
+        step = abs(then - before)
+        if green is not None and INTERPOLATE_STEP_SHARE * p.line_width_m < step < p.line_width_m:
+            f = (p.line_threshold - green.value) / max(1, reading.value - green.value)
+            met = before + max(0.0, min(1.0, f)) * (then - before)  # the axle then
+            axle = edge - sign * p.light_offset_m + (then - met)
+        else:
+            axle = edge + toward * 0.5 * min(step, p.line_width_m) - sign * p.light_offset_m
         axle += along(self.history.at(self.hw.tacho_time_s()), axis) - then
         if axis == 0:
             self._correct(x_m=axle)
@@ -735,7 +759,11 @@ class Motion:
         axis, sign = self._axis(heading)
         yield from self._at_rest()
         sensor = (self.est.x_m, self.est.y_m)[axis] + sign * p.light_offset_m
-        gap = (middle_m - sensor) * sign
+        # A little past the middle, away from the near edge that the sweep finds: the move
+        # ends within ~0.7 cm (Bluetooth), and a sensor left at the near edge leaves the line
+        # a few degrees either side, where the axle's creep, which odometry misses, decides
+        # (a fix 5 deg wrong).
+        gap = (middle_m - sensor) * sign + ONTO_AHEAD_SHARE * p.line_width_m
         if abs(gap) > p.straight_tol_m:
             yield from self._firmware_straight(gap)
 
@@ -768,9 +796,13 @@ class Motion:
         return int(max(MIN_POWER, min(p.drive_power, 100.0 * v / self._top_mps)))
 
     def _sweep_power(self, interval_s: float) -> int:
-        """Power for a squaring sweep: a light reading every :meth:`_sweep_step_rad` of heading."""
+        """Power for a squaring sweep: a light reading every :meth:`_sweep_step_rad` of heading,
+        and two steps at most between two tachos, which place the readings (tachos 0.25 s
+        apart had a firmware sweep turn 57 deg between two, and a crossing's two ways
+        disagree by 14)."""
         p = self.params
-        w = self._sweep_step_rad(interval_s) / max(interval_s, p.control_period_s)  # [rad/s]
+        pace = max(interval_s, 0.5 * self.hw.tacho_interval_s(), p.control_period_s)
+        w = self._sweep_step_rad(interval_s) / pace  # [rad/s]
         wheel_mps = w * self.est.axle_track_m / 2.0
         return int(max(MIN_POWER, min(p.square_power, 100.0 * wheel_mps / self._top_mps)))
 
@@ -795,7 +827,65 @@ class Motion:
         nominal = heading.yaw_rad
         axis, sign = self._axis(heading)
         sweep = p.square_sweep_rad
-        passes: list[list[Reading]] = []  # each pass's readings, to place again at the end
+        slow = self._slow_tachos()
+        # Each pass's readings, to place again at the end.
+        passes = (yield from self._firmware_sweep(nominal, sweep)) if slow else \
+            (yield from self._powered_sweep(nominal, sweep, axis, sign))
+        # While it swept, a reading newer than the tachos was placed by carrying the last
+        # pose on; once tachos from after the last reading are in, every reading can be
+        # placed between two of them.
+        last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
+        deadline = self.hw.now() + FIRMWARE_SETTLE_S
+        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
+            yield from self._period()
+        edges: list[Edge] = []
+        for taken in passes:
+            placed = [self.history.at(r.t_s) for r in taken]
+            samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
+                                      along(then, axis) * sign, (then.turned_rad, then.driven_m))
+                                     for r, then in zip(taken, placed)]
+            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
+                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
+        # One edge's crossings either way agree within where a crossing can be placed: the
+        # readings' step, or half the turn between two tachos, which places them.
+        first_t = min((r.t_s for taken in passes for r in taken), default=last_t)
+        coarse_rad = max(self._sweep_step_rad(self._light_pace.interval_s),
+                         0.5 * self.history.widest_turn_rad(first_t, last_t))
+        fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad,
+                            EDGE_AGREE_STEPS * coarse_rad)
+        if fix is not None:
+            error, mid = fix
+            if p.learn_odometry:
+                # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
+                # however close its readings come: they come closer with batches overlapping,
+                # and its fixes, trusted as the sim's, let the calibration drift (the
+                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before).
+                coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
+                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
+                self.calibration.apply(self.est)
+            else:
+                self.calibration.restart(mid)
+            self._correct(yaw_rad=self.est.yaw_rad - error)
+            if self.on_fix is not None:
+                self.on_fix(self.est.yaw_rad)
+            self.squares += 1
+            self._straight_since_fix = 0
+            self._turned_since_fix = False
+        self._missed_fix = fix is None
+        if slow:
+            # The last pass ended at the nominal heading as it was believed: within REAIM_RAD
+            # of it as now fixed, a firmware straight drives on as it is (a synced run steers).
+            yield from self._reaim(nominal)
+        else:
+            yield from self._turn_in_two_phases(nominal)
+        return fix is not None
+
+    def _powered_sweep(self, nominal: float, sweep: float, axis: int, sign: float
+                       ) -> Generator[None, None, list[list[Reading]]]:
+        """A squaring's three passes by wheel power, each ended by its readings (the tachos
+        timely enough); each pass's readings, in order."""
+        p = self.params
+        passes: list[list[Reading]] = []
         try:
             # Out one way until the sensor has left the line, back the other way over the
             # line and off its far side, each pass a few degrees past its last edge (at
@@ -836,43 +926,41 @@ class Motion:
                     yield from self._period()
         finally:
             self._power(0, 0)
-        # While it swept, a reading newer than the tachos was placed by carrying the last
-        # pose on; once tachos from after the last reading are in, every reading can be
-        # placed between two of them.
-        last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
-        deadline = self.hw.now() + FIRMWARE_SETTLE_S
-        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
-            yield from self._period()
-        edges: list[Edge] = []
-        for taken in passes:
-            placed = [self.history.at(r.t_s) for r in taken]
-            samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
-                                      along(then, axis) * sign, (then.turned_rad, then.driven_m))
-                                     for r, then in zip(taken, placed)]
-            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
-                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
-        fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad)
-        if fix is not None:
-            error, mid = fix
-            if p.learn_odometry:
-                # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
-                # however close its readings come: they come closer with batches overlapping,
-                # and its fixes, trusted as the sim's, let the calibration drift (the
-                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before).
-                coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
-                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
-                self.calibration.apply(self.est)
-            else:
-                self.calibration.restart(mid)
-            self._correct(yaw_rad=self.est.yaw_rad - error)
-            if self.on_fix is not None:
-                self.on_fix(self.est.yaw_rad)
-            self.squares += 1
-            self._straight_since_fix = 0
-            self._turned_since_fix = False
-        self._missed_fix = fix is None
-        yield from self._turn_in_two_phases(nominal)
-        return fix is not None
+        return passes
+
+    def _firmware_sweep(self, nominal: float, sweep: float
+                        ) -> Generator[None, None, list[list[Reading]]]:
+        """A squaring's three passes by tacho-limited turns (a slow link), their readings as
+        one pass: out to where the line's geometry puts its near edge, the sensor where
+        :meth:`_onto_line` leaves it, and FIRMWARE_SWEEP_MARGIN_RAD on (at most ``sweep``),
+        as far the other way, and back to the nominal heading. The brick stops each where it
+        is told and the next begins at once. Ended by their readings, which come a round
+        trip late, the passes over Bluetooth ran 10-40 deg past their edges."""
+        p = self.params
+        taken: list[Reading] = []
+        asked = [self.hw.now()]
+
+        def read() -> None:
+            reading, asked[0] = self._next_light(asked[0])
+            if reading is not None:
+                taken.append(reading)
+
+        past_edge = (0.5 + ONTO_AHEAD_SHARE) * p.line_width_m
+        edge = math.acos(max(-1.0, min(1.0, 1.0 - past_edge / p.light_offset_m)))
+        reach = min(sweep, edge + FIRMWARE_SWEEP_MARGIN_RAD)
+        try:
+            yield from self._at_rest()
+            self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
+            for way in (1, -1, 0):
+                err = wrap_rad(nominal + way * reach - self.est.yaw_rad)
+                wheel_deg = math.degrees(err * self.est.axle_track_m / 2.0 / p.wheel_radius_m)
+                if abs(wheel_deg) >= 1.0:
+                    power = self._sweep_power(self._light_pace.interval_s)
+                    yield from self._firmware_move(-wheel_deg, wheel_deg, power, read,
+                                                   settle=way == 0)
+        finally:
+            self._power(0, 0)
+        return [taken]
 
     def _run_cells(self, to: Cell | None) -> list[Cell] | Outcome:
         """The cells an advance to ``to`` (None: the next cell) passes, in order; or why not."""

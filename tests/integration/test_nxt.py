@@ -420,6 +420,37 @@ def test_over_a_link_a_turns_fine_phase_is_one_move_the_brick_stops() -> None:
         brick.close()
 
 
+def test_over_bluetooth_the_axles_swing_in_a_turn_on_the_spot_is_seen() -> None:
+    """The brick is told to move each wheel one telegram (~30 ms) after the other, so in a
+    turn on the spot one wheel starts and stops before the other and the axle swings. Read
+    in the same order, the counts as read looked alike: each half turn moved the axle
+    ~0.75 cm that the estimate never saw (-0.1 cm), and runs up and down a column drifted
+    3-4 cm across it. The counts are now carried to one time in turns too."""
+    spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n")
+    brick, hw = _over_bluetooth(spec)
+    world = brick.world
+    try:
+        m = Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
+                   MotionParams())
+
+        def axle() -> tuple[float, float]:
+            with world.lock:
+                return world.sim.state.x_m, world.sim.state.y_m
+
+        w0, e0 = axle(), (m.est.x_m, m.est.y_m)
+        for heading in (Heading.S, Heading.N):
+            assert run(m, m.rotate(heading)).ok
+        assert run(m, m.hold(0.5)).ok
+        w1, e1 = axle(), (m.est.x_m, m.est.y_m)
+        swung = math.hypot(w1[0] - w0[0], w1[1] - w0[1])
+        assert swung > 0.005, swung  # what the brick's timing does (each half turn ~0.75 cm)
+        unseen = math.hypot((w1[0] - w0[0]) - (e1[0] - e0[0]), (w1[1] - w0[1]) - (e1[1] - e0[1]))
+        assert unseen < 0.4 * swung, (swung, unseen)
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_drives() -> None:
     """With ``right_sign: -1`` the firmware's SYNC would keep two counts that run opposite
     together: the robot crept ~30 wheel degrees in 2.5 s at power 60. Each wheel's speed is

@@ -47,3 +47,20 @@ def test_no_fix_from_too_little() -> None:
     assert heading_error([(0.3, 0.0, (0.0, 0.0))], sweep, R, limit) is None
     at_the_end = [(math.radians(-20), 0.0, (0.0, 0.0)), (math.radians(59), 0.0, (0.0, 0.0))]
     assert heading_error(at_the_end, sweep, R, limit) is None
+
+
+def test_no_fix_from_an_edge_whose_crossings_disagree() -> None:
+    """One edge crossed twice, far further apart than the readings' spacing explains, is
+    not one edge: a sensor at the near edge when the sweep began, the axle creeping, put a
+    crossing near the middle (a Bluetooth sweep: 14.7, 19.9, -19.9 and -2.0 deg; the widest
+    gap split them into -19.9 and the rest, a fix 5 deg wrong)."""
+    sweep, limit, step = math.radians(60), math.radians(15), math.radians(8)
+    seen = [(math.radians(d), 0.0, (0.0, 0.0)) for d in (14.7, 19.9, -19.9, -2.0)]
+    assert heading_error(seen, sweep, R, limit) is not None  # unguarded: a wrong fix
+    assert heading_error(seen, sweep, R, limit, 1.5 * step) is None
+    lo, hi = edge_angles(math.radians(1.0), 0.013)
+    apart = math.radians(5.0)  # within the spacing: still one edge each
+    fine = [(hi - apart, 0.0, (0.0, 0.0)), (hi, 0.0, (0.0, 0.0)),
+            (lo, 0.0, (0.0, 0.0)), (lo + apart, 0.0, (0.0, 0.0))]
+    fix = heading_error(fine, sweep, R, limit, 1.5 * step)
+    assert fix is not None and math.degrees(fix[0]) == pytest.approx(1.0, abs=1e-6)

@@ -51,3 +51,16 @@ def test_a_fix_moves_the_poses_kept_before_it_not_those_after() -> None:
     assert (h.at(0.5).x_m, h.at(0.5).yaw_rad) == pytest.approx((0.10, 0.02))
     h.add(Pose(2.0, 0.25, 0.0, 0.02))  # after the fix: as it came
     assert h.at(2.0).x_m == pytest.approx(0.25) and h.at(1.5).x_m == pytest.approx(0.2)
+
+
+def test_the_widest_turn_between_two_poses_in_a_span() -> None:
+    """How coarsely the tachos show a turn: the most the heading moved between two poses
+    kept one after the other, the ones on either side of the span counted, across the
+    wrap too."""
+    h = PoseHistory()
+    for t, deg in ((0.0, 170.0), (0.2, 178.0), (0.4, -170.0), (0.6, -168.0), (0.8, -140.0)):
+        h.add(Pose(t, 0.0, 0.0, math.radians(deg)))
+    assert math.degrees(h.widest_turn_rad(0.3, 0.5)) == pytest.approx(12.0)  # 178 to -170
+    assert math.degrees(h.widest_turn_rad(0.45, 0.55)) == pytest.approx(2.0)
+    assert math.degrees(h.widest_turn_rad(0.0, 0.8)) == pytest.approx(28.0)
+    assert h.widest_turn_rad(2.0, 3.0) == 0.0

@@ -19,7 +19,8 @@ from services.robot.drive import run
 from services.robot.hardware import Reading
 from services.robot.motion_params import MotionParams
 from services.robot.odometry import wrap_rad
-from services.robot.primitives import FIRMWARE_SETTLE_S, Motion, Outcome
+from services.robot.primitives import (FIRMWARE_SETTLE_S, FIRMWARE_SWEEP_MARGIN_RAD, ONTO_AHEAD_SHARE,
+                                       Motion, Outcome)
 from tests.support.nav import letters
 
 REPO = Path(__file__).resolve().parents[2]
@@ -537,8 +538,9 @@ def test_with_slow_tachos_the_firmware_turns_and_drives(seed: int) -> None:
 def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: int) -> None:
     """A stop on a line by the light is a round trip late: over a slow link the approach had
     to crawl (over Bluetooth ~3.5 cm/s, ~3 s a line). The line is crossed as a run crosses it
-    and the robot comes back onto it by a firmware move: at speed on the way, the sensor on
-    its middle when the sweep begins, and the sweep finds its fix."""
+    and the robot comes back onto it by a firmware move: at speed on the way, the sensor a
+    little past its middle when the sweep begins, and the sweep, by tacho-limited turns,
+    finds its fix."""
     sim = SlowTachos(OPEN, SimParams(), seed=seed)
     m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
     params = sim.p
@@ -549,26 +551,41 @@ def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: 
 
     edge_mps: list[float] = []  # the sensor's speed as it met the line's near edge
     tick = sim.tick
-    at_sweep: list[float] = []
+    at_sweep: list[float] = []  # the sensor's place as the sweep began
+    swung: list[float] = []  # the world's heading off the line's normal, while it swept
+    ended: list[float] = []  # the estimate's heading error as the squaring ended [deg]
 
     def ticked(dt_s: float) -> None:
         before = sensor_y()
         tick(dt_s)
         if not edge_mps and before < line - params.line_width_m / 2 <= sensor_y():
             edge_mps.append((sensor_y() - before) / dt_s)
+        if at_sweep:
+            swung.append(abs(yaw_error_deg(sim, Heading.N)))
 
     sim.tick = ticked  # type: ignore[method-assign]
     square = m._square_on_line
 
     def sweep(heading: Heading):
         at_sweep.append(sensor_y())
-        return (yield from square(heading))
+        try:
+            return (yield from square(heading))
+        finally:
+            ended.append(math.degrees(wrap_rad(m.est.yaw_rad - sim.state.yaw_rad)))
 
     m._square_on_line = sweep  # type: ignore[method-assign]
     outcome = run(m, m.advance(square=True))
     assert outcome.ok and outcome.squared, outcome
     assert edge_mps[0] > 0.1, edge_mps  # a run's speed, not a crawl
-    assert len(at_sweep) == 1 and abs(at_sweep[0] - line) < params.line_width_m / 4, at_sweep
+    # Past the middle, away from the near edge the sweep finds (there it leaves the line a
+    # few degrees either side, and the axle's creep decides: a fix 5 deg wrong).
+    assert len(at_sweep) == 1 and 0.0 < at_sweep[0] - line < params.line_width_m / 2, at_sweep
+    # Each pass a turn the brick stops where it is told: as far as the edge should be and
+    # the margin (ended by readings 0.25 s late, a pass swung on far past it).
+    past = (0.5 + ONTO_AHEAD_SHARE) * params.line_width_m
+    reach = math.degrees(math.acos(1.0 - past / params.light_offset_m) + FIRMWARE_SWEEP_MARGIN_RAD)
+    assert max(swung) < reach + 3.0, (max(swung), reach)
+    assert abs(ended[0]) < 1.0, ended  # the fix, against the world
     assert sim.true_cell() == (2, 3) and sim.faults() == ()
 
 
