@@ -58,10 +58,20 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
     ordered = sorted(edges)
     gap = max(range(1, len(ordered)), key=lambda i: ordered[i][0] - ordered[i - 1][0])
     groups = ordered[:gap], ordered[gap:]
-    # An edge crossed twice further apart than the readings' spacing explains is not one
-    # edge: a sensor at the line's near edge when the sweep began leaves it a few degrees
-    # either side, and the axle's creep puts a crossing near the middle (Bluetooth: the
-    # crossings 14.7, 19.9, -19.9 and -2.0 deg, a fix 5 deg wrong).
+    # Crossings further apart than ``agree_rad`` are not one edge. Groups of them
+    # in between the outermost two are the far edge, reached near the nominal heading by
+    # a sensor that began the sweep past it (over Bluetooth the move back onto the line
+    # ends within about 1 cm): the near edge, crossed each way round, is the outermost
+    # groups. One edge's crossings further apart still are not one edge either: a sensor
+    # at the line's near edge when the sweep began leaves it a few degrees either side,
+    # and the axle's creep puts a crossing near the middle (Bluetooth: the crossings
+    # 14.7, 19.9, -19.9 and -2.0 deg; the widest gap split them, a fix 5 deg wrong).
+    apart = [0] + [i for i in range(1, len(ordered))
+                   if ordered[i][0] - ordered[i - 1][0] > agree_rad] + [len(ordered)]
+    if len(apart) > 3:
+        groups = ordered[:apart[1]], ordered[apart[-2]:]
+        if min(len(g) for g in groups) < 2:
+            return None
     if any(g[-1][0] - g[0][0] > agree_rad for g in groups):
         return None
     psi1, s1, at1 = _mean(groups[0])

@@ -64,3 +64,20 @@ def test_no_fix_from_an_edge_whose_crossings_disagree() -> None:
             (lo, 0.0, (0.0, 0.0)), (lo + apart, 0.0, (0.0, 0.0))]
     fix = heading_error(fine, sweep, R, limit, 1.5 * step)
     assert fix is not None and math.degrees(fix[0]) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_sensor_past_the_far_edge_still_fixes_by_the_near_one() -> None:
+    """Begun with the sensor just past the line's far edge, a sweep also crosses the far
+    edge near the nominal heading (a Bluetooth sweep under load: 43.0, 42.9, 8.0, -10.5,
+    -44.8 and -42.6 deg). The near edge, crossed each way round, is the outermost two
+    groups; the far edge between them is left out (the widest gap had split them wrongly,
+    and gave no fix)."""
+    sweep, limit, agree = math.radians(60), math.radians(15), math.radians(12)
+    lo, hi = edge_angles(math.radians(-0.5), 0.0195)
+    near = [(hi, 0.0, (0.0, 0.0)), (hi - math.radians(1.0), 0.0, (0.0, 0.0)),
+            (lo, 0.0, (0.0, 0.0)), (lo + math.radians(1.0), 0.0, (0.0, 0.0))]
+    far = [(math.radians(8.0), 0.0, (0.0, 0.0)), (math.radians(-10.5), 0.0, (0.0, 0.0))]
+    fix = heading_error(near + far, sweep, R, limit, agree)
+    assert fix is not None and math.degrees(fix[0]) == pytest.approx(-0.5, abs=1e-6)
+    # A far-edge group between them but a near edge crossed only once: no fix.
+    assert heading_error(near[1:] + far, sweep, R, limit, agree) is None
