@@ -13,8 +13,9 @@ process, in real time).
 Squarings: ``--seeds`` new robots (noise on, each its own seed), each
 ``--squares`` one-cell advances in an open 5 x 5 arena, north and back, squared on
 their line; each one's robot time and the estimate's heading error against
-the truth at its end (at rest): how good a squaring's fix is, on the sim
-backend and through the virtual brick on each link.
+the truth at its end (at rest), and as its squaring ended (at rest too,
+before the drive to the cell's middle): how good a squaring's fix is, on the
+sim backend and through the virtual brick on each link.
 
 Placement: on each link, a drive at power 40 for 2 s with the owner woken
 alternately after 18 and 1 ms (every new wheel power wakes it); the time the
@@ -71,17 +72,28 @@ def turns(backend: str, link: str, n: int) -> tuple[list[float], list[float]]:
     return times, errors
 
 
-def squarings(backend: str, link: str, n: int, seed: int) -> tuple[list[float], list[float]]:
+def squarings(backend: str, link: str, n: int, seed: int
+              ) -> tuple[list[float], list[float], list[float]]:
     """Advances of one cell in an open 5 x 5 arena, north and back, each squared on its line
     (``square=True``): each one's robot time [s], and the estimate's heading error against
     the truth at its end, at rest [deg] (the squaring's own error, and what the ~0.2 m to
-    the cell's middle added). The first two are left out: a new robot's calibration has
-    no fix yet."""
+    the cell's middle added), and as its squaring ended, at rest too [deg] (the squaring's
+    own). The first two are left out: a new robot's calibration has no fix yet."""
     spec = parse_map(OPEN)
     robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
-    times, errors = [], []
+    times, errors, squared = [], [], []
     with robot:
         m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+        square = m._square_on_line
+        ended: list[float] = []
+
+        def timed_square(heading: Heading):
+            try:
+                return (yield from square(heading))
+            finally:
+                ended.append(math.degrees(wrap_rad(m.est.yaw_rad - robot.truth()[2])))
+
+        m._square_on_line = timed_square  # type: ignore[method-assign]
         for i in range(n + 2):
             heading = Heading.N if i % 2 == 0 else Heading.S
             run(m, m.rotate(heading))
@@ -92,7 +104,9 @@ def squarings(backend: str, link: str, n: int, seed: int) -> tuple[list[float], 
             if i >= 2:
                 times.append(robot.hw.now() - t0)
                 errors.append(math.degrees(wrap_rad(m.est.yaw_rad - robot.truth()[2])))
-    return times, errors
+                squared += ended
+            ended.clear()
+    return times, errors, squared
 
 
 def placement(link: str | LinkProfile) -> list[float]:
@@ -166,15 +180,20 @@ def main() -> int:
                   f"{sum(errors) / len(errors):>18.2f} {max(errors):>6.2f}", flush=True)
     if args.only in (None, "squares"):
         print(f"\n{'backend':<10} {'link':<10} {'squared':>7} {'s mean':>7} "
-              f"{'estimate err deg rms':>21} {'max':>6}")
+              f"{'estimate err deg rms':>21} {'max':>6} {'as it squared: rms':>19} {'max':>6}")
+
+        def rms(errors: list[float]) -> float:
+            return math.sqrt(sum(e * e for e in errors) / len(errors)) if errors else math.nan
+
         for backend, link in backends:
-            times, errors = [], []
+            times, errors, squared = [], [], []
             for seed in range(args.seeds):
-                t, e = squarings(backend, link, args.squares, seed)
-                times, errors = times + t, errors + e
-            rms = math.sqrt(sum(e * e for e in errors) / len(errors))
+                t, e, q = squarings(backend, link, args.squares, seed)
+                times, errors, squared = times + t, errors + e, squared + q
             print(f"{backend:<10} {link:<10} {len(errors):>7} {sum(times) / len(times):>7.2f} "
-                  f"{rms:>21.2f} {max(map(abs, errors)):>6.2f}", flush=True)
+                  f"{rms(errors):>21.2f} {max(map(abs, errors)):>6.2f} "
+                  f"{rms(squared):>19.2f} {max(map(abs, squared), default=math.nan):>6.2f}",
+                  flush=True)
     if args.only not in (None, "placement"):
         return 0
     print(f"\n{'link':<10} {'reads':>6} {'placed late ms: median':>23} {'p90':>6} {'max':>6}")
