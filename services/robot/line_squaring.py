@@ -29,10 +29,16 @@ EDGE_MARGIN_RAD = math.radians(3)  # a crossing this close to the sweep's end is
 MIN_HALF_GAP_RAD = math.radians(3)
 
 
+def threshold_share(a: int, b: int, threshold: int) -> float:
+    """How far from light ``a`` to light ``b`` the threshold lies (0..1; half way if they
+    are the same)."""
+    span = b - a
+    return 0.5 if span == 0 else max(0.0, min(1.0, (threshold - a) / span))
+
+
 def crossing(a: Sample, b: Sample, threshold: int) -> Edge:
     """Linear interpolation between two samples at the light threshold."""
-    span = b[0] - a[0]
-    f = 0.5 if span == 0 else max(0.0, min(1.0, (threshold - a[0]) / span))
+    f = threshold_share(a[0], b[0], threshold)
 
     def lerp(u: float, v: float) -> float:
         return u + f * (v - u)

@@ -47,7 +47,7 @@ from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
 from common.messages import NavError
 from services.robot.guard import AdvanceGuard, AsideWatch
 from services.robot.hardware import Hardware, Reading
-from services.robot.line_squaring import Edge, Sample, crossing, heading_error
+from services.robot.line_squaring import Edge, Sample, crossing, heading_error, threshold_share
 from services.robot.motion_params import MotionParams
 from services.robot.mount_ring import RATE_WINDOW_S, MountRing
 from services.robot.odometry import (FIX_SD_RAD, SLOW_FIX_SD_RAD, Odometry, OdometryCalibration,
@@ -471,14 +471,13 @@ class Motion:
         # The brick stopped them by the tachos it read last (or one read before them, as the
         # owner takes a batch in): the wheels coast on a little, and reads after show them still.
         self._stopped_s = self.hw.tacho_time_s()
-        if not settle:
-            after = self.hw.wheel_tachos_deg()
-            return 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
-        yield from self._settled(self._stopped_s, each)
+        if settle:
+            yield from self._settled(self._stopped_s, each)
         after = self.hw.wheel_tachos_deg()
         done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
         seen = done - size * scale
-        if size * scale >= 5.0 and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
+        # Not yet at rest (``settle`` False), the overshoot is not all in.
+        if settle and size * scale >= 5.0 and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
             # Learnt from moves long enough to reach their speed; a wheel that was still
             # moving when asked (or was stopped by something) teaches nothing.
             self._overshoot_deg[power] = 0.5 * self._overshoot_deg.get(power, seen) + 0.5 * seen
@@ -668,8 +667,8 @@ class Motion:
             along(self.history.at(green.t_s), axis)
         step = abs(then - before)
         if green is not None and INTERPOLATE_STEP_SHARE * p.line_width_m < step < p.line_width_m:
-            f = (p.line_threshold - green.value) / max(1, reading.value - green.value)
-            met = before + max(0.0, min(1.0, f)) * (then - before)  # the axle then
+            f = threshold_share(green.value, reading.value, p.line_threshold)
+            met = before + f * (then - before)  # the axle then
             axle = edge - sign * p.light_offset_m + (then - met)
         else:
             axle = edge + toward * 0.5 * min(step, p.line_width_m) - sign * p.light_offset_m
@@ -761,8 +760,7 @@ class Motion:
         sensor = (self.est.x_m, self.est.y_m)[axis] + sign * p.light_offset_m
         # A little past the middle, away from the near edge that the sweep finds: the move
         # ends within ~0.7 cm (Bluetooth), and a sensor left at the near edge leaves the line
-        # a few degrees either side, where the axle's creep, which odometry misses, decides
-        # (a fix 5 deg wrong).
+        # a few degrees either side, where the axle's creep decides (a fix 5 deg wrong).
         gap = (middle_m - sensor) * sign + ONTO_AHEAD_SHARE * p.line_width_m
         if abs(gap) > p.straight_tol_m:
             yield from self._firmware_straight(gap)
