@@ -857,7 +857,8 @@ class Motion:
                 # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
                 # however close its readings come: they come closer with batches overlapping,
                 # and its fixes, trusted as the sim's, let the calibration drift (the
-                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before).
+                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before). Counted as what they
+                # measure (SLOW_FIX_SD_RAD), the robot squares less often than at 1.0 deg.
                 coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
                 self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
                 self.calibration.apply(self.est)
