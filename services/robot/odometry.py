@@ -15,7 +15,7 @@ TWO_PI = 2.0 * math.pi
 SLIP_VAR_RAD2_PER_M = math.radians(0.6) ** 2  # random heading error per metre of travel
 FIX_SD_RAD = math.radians(0.5)  # a fix's spread as counted (0.32 deg rms: bench/walk.py)
 # Where a sweep's light readings come ~5 deg apart, placed by tachos a round trip old
-# (Bluetooth), a fix is coarser: 0.52-0.71 deg rms as it squared (bench/turns.py).
+# (Bluetooth), a fix is coarser: 0.52-0.58 deg rms as it squared (bench/turns.py).
 SLOW_FIX_SD_RAD = math.radians(0.7)
 # Speeds are taken over this long at least: two reads a millisecond or two apart (one a
 # link's owner placed late) made one tacho degree look like 500 deg/s.
