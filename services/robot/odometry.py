@@ -14,7 +14,7 @@ import math
 TWO_PI = 2.0 * math.pi
 SLIP_VAR_RAD2_PER_M = math.radians(0.6) ** 2  # random heading error per metre of travel
 FIX_SD_RAD = math.radians(0.5)  # a fix's spread as counted (0.32 deg rms: bench/walk.py)
-# Where a sweep's light readings come ~5 deg apart, placed by tachos a round trip old
+# Where a sweep's light readings come ~5 deg apart, placed between tachos 0.1-0.2 s apart
 # (Bluetooth), a fix is coarser: 0.52-0.58 deg rms as it squared (bench/turns.py).
 SLOW_FIX_SD_RAD = math.radians(0.7)
 # Speeds are taken over this long at least: two reads a millisecond or two apart (one a
