@@ -10,6 +10,7 @@ carried forward to now. Pure code.
 from __future__ import annotations
 
 from collections import deque
+from itertools import pairwise
 from dataclasses import dataclass, replace
 
 from services.robot.odometry import wrap_rad
@@ -79,9 +80,8 @@ class PoseHistory:
         """The most the heading turned between two poses kept one after the other, from the
         one at or before ``t0_s`` to the one at or after ``t1_s``: how coarsely the tachos
         show a turn in that span (a reading between two is placed by interpolation)."""
-        poses = self._poses
         widest = 0.0
-        for a, b in zip(poses, list(poses)[1:]):
+        for a, b in pairwise(self._poses):
             if b.t_s >= t0_s and a.t_s <= t1_s:
                 widest = max(widest, abs(wrap_rad(b.yaw_rad - a.yaw_rad)))
         return widest

@@ -521,6 +521,11 @@ class Motion:
         degree = math.radians(STILL_TACHO_DEG) * self.params.wheel_radius_m
         return abs(e.last_step_m - half) <= degree and abs(e.last_step_m + half) <= degree
 
+    def _spin_wheel_deg(self, turn_rad: float) -> float:
+        """How far each wheel turns (the right forward, the left back) for a turn on the spot
+        of ``turn_rad`` [deg]."""
+        return math.degrees(turn_rad * self.est.axle_track_m / 2.0 / self.params.wheel_radius_m)
+
     def _firmware_turn(self, target: float, power: int, tol: float) -> Generator[None, None, None]:
         """Turn by a tacho-limited move, and one gentle move for what it left.
 
@@ -534,7 +539,7 @@ class Motion:
             err = wrap_rad(target - self.est.yaw_rad)
             if abs(err) <= tol:
                 return
-            wheel_deg = math.degrees(err * self.est.axle_track_m / 2.0 / p.wheel_radius_m)
+            wheel_deg = self._spin_wheel_deg(err)
             if abs(wheel_deg) < 1.0:
                 return  # less than the tachos count
             # A short turn at less power: a braked motor overshoots its limit with its speed.
@@ -952,7 +957,7 @@ class Motion:
             self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
             for way in (1, -1, 0):
                 err = wrap_rad(nominal + way * reach - self.est.yaw_rad)
-                wheel_deg = math.degrees(err * self.est.axle_track_m / 2.0 / p.wheel_radius_m)
+                wheel_deg = self._spin_wheel_deg(err)
                 if abs(wheel_deg) >= 1.0:
                     power = self._sweep_power(self._light_pace.interval_s)
                     yield from self._firmware_move(-wheel_deg, wheel_deg, power, read,
