@@ -8,7 +8,8 @@ track): a random walk of rotate + advance to a free neighbour. After every
 advance, at rest, the simulator's truth is compared with what the robot
 believes: the cell, the distance of the axle from the cell's middle, the
 heading error. A seed is ``lost`` when the true cell ever differs. Also:
-the mean simulated time per move, the squarings done, and their own error
+the mean simulated time per move, the squarings done (and the fixes doubted:
+far from the belief, not confirmed, not taken), and their own error
 (``fix sd``: the heading a squaring set against the truth at that moment,
 root mean square; the odometry calibration counts a fix's spread as 0.5
 deg; on the sim backend only, where the estimate is as new as the truth). The heading is given
@@ -155,6 +156,7 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
         return {"seed": seed, "lost_at": lost_at, "worst_cm": worst_cm, "worst_deg": worst_deg,
                 "later_deg": later_deg, "cells": cells, "why": why,
                 "s_per_move": elapsed / max(1, move + 1), "squares": m.squares,
+                "doubted": m.fixes_doubted,
                 "fixes": fixes, "faults": robot.faults()}
 
 
@@ -177,7 +179,7 @@ def main() -> int:
     parser.add_argument("--verbose", action="store_true", help="a line per move")
     args = parser.parse_args()
     print(f"{'seed':>4} {'outcome':<12} {'worst cm':>8} {'worst deg':>9} {'from 3rd':>8} "
-          f"{'s/move':>7} {'squares':>7} {'fix sd':>6} {'faults':>6}")
+          f"{'s/move':>7} {'squares':>7} {'doubted':>7} {'fix sd':>6} {'faults':>6}")
     rows = []
     for seed in range(args.seeds):
         r = walk(seed, args.moves, args.backend, args.link, args.runs, args.verbose)
@@ -187,7 +189,7 @@ def main() -> int:
             print(f"     seed {seed}, move {r['lost_at']}: {r['why']}")
         print(f"{seed:>4} {outcome:<12} {r['worst_cm']:>8.2f} {r['worst_deg']:>9.2f} "
               f"{r['later_deg']:>8.2f} "
-              f"{r['s_per_move']:>7.2f} {r['squares']:>7} {_sd(r['fixes']):>6} "
+              f"{r['s_per_move']:>7.2f} {r['squares']:>7} {r['doubted']:>7} {_sd(r['fixes']):>6} "
               f"{r['faults']:>6}", flush=True)
     lost = sum(r["lost_at"] is not None for r in rows)
     print(f"{args.seeds} seeds x {args.moves} moves: {lost} lost; worst {max(r['worst_cm'] for r in rows):.2f} cm "

@@ -70,6 +70,9 @@ SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last 
 EDGE_AGREE_STEPS = 1.5     # one edge's crossings, either way round, agree within this many steps
 ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this share of it past the middle
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
+LEARN_GATE_SIGMAS = 3.0    # a fix further from the belief than this many spreads teaches nothing
+FIX_GATE_SIGMAS = 4.0      # and one further than this is doubted
+FIX_GATE_MIN_RAD = math.radians(6)  # and only one further than this
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
@@ -181,6 +184,8 @@ class Motion:
         self.lines_counted = 0  # lines crossed between two readings, the firmware's count showed
         self.calibration = OdometryCalibration(p.axle_track_m)
         self._missed_fix = False
+        self.fixes_doubted = 0  # fixes not taken: too far from the belief, and not confirmed
+        self._doubted: float | None = None  # the last one's error, while none was taken since
         self._straight_since_fix = 0   # advances since the last heading fix
         self._turned_since_fix = True  # a turn since the last fix (the start counts as one)
         self._guard: AdvanceGuard | None = None  # set while a guarded advance drives
@@ -856,16 +861,21 @@ class Motion:
                          0.5 * self.history.widest_turn_rad(first_t, last_t))
         fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad,
                             EDGE_AGREE_STEPS * coarse_rad)
+        # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart), however
+        # close its readings come: they come closer with batches overlapping, and its fixes,
+        # trusted as the sim's, let the calibration drift (the Bluetooth walk's heading
+        # 3.2-5.4 deg, 2.0 before). Counted as what they measure (SLOW_FIX_SD_RAD), the
+        # robot squares less often than at 1.0 deg.
+        coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
+        fix_sd = SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD
+        learn = p.learn_odometry
+        if fix is not None:
+            take, taught = self._weigh_fix(fix[0], fix_sd)
+            fix, learn = (fix if take else None), learn and taught
         if fix is not None:
             error, mid = fix
-            if p.learn_odometry:
-                # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart),
-                # however close its readings come: they come closer with batches overlapping,
-                # and its fixes, trusted as the sim's, let the calibration drift (the
-                # Bluetooth walk's heading 3.2-5.4 deg, 2.0 before). Counted as what they
-                # measure (SLOW_FIX_SD_RAD), the robot squares less often than at 1.0 deg.
-                coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
-                self.calibration.fix(error, mid, SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD)
+            if learn:
+                self.calibration.fix(error, mid, fix_sd)
                 self.calibration.apply(self.est)
             else:
                 self.calibration.restart(mid)
@@ -883,6 +893,33 @@ class Motion:
         else:
             yield from self._turn_in_two_phases(nominal)
         return fix is not None
+
+    def _weigh_fix(self, error: float, fix_sd: float) -> tuple[bool, bool]:
+        """Whether to take a fix that finds the estimate ``error`` off, and whether the odometry
+        calibration learns from it, by how far the heading can have drifted since the last
+        fix (that spread and the fix's own, ``fix_sd``, together). Within LEARN_GATE_SIGMAS of
+        them, both. Within FIX_GATE_SIGMAS (FIX_GATE_MIN_RAD at least), or as the fix doubted
+        last says (within the same bound, none taken since), taken but not learnt: the
+        calibration's errors are the track's and the wheels', not a knock's. Further,
+        doubted: not taken. Two sweeps that see the same error are right (a robot knocked
+        off its way); one alone need not be (over Bluetooth, one sweep in a hundred or two
+        set the heading 14 deg wrong, the passes that followed, aimed by it, missed the
+        line's far side, and the robot ended a run a cell off). The first fix is taken and
+        learnt whatever it says: the robot is as it was put down."""
+        if self.squares == 0:
+            return True, True
+        spread = math.hypot(self.calibration.drift_sd_rad(), fix_sd)
+        if abs(error) <= LEARN_GATE_SIGMAS * spread:
+            self._doubted = None
+            return True, True
+        bound = max(FIX_GATE_MIN_RAD, FIX_GATE_SIGMAS * spread)
+        if abs(error) <= bound or (self._doubted is not None and
+                                   abs(error - self._doubted) <= bound):
+            self._doubted = None
+            return True, False
+        self._doubted = error
+        self.fixes_doubted += 1
+        return False, False
 
     def _powered_sweep(self, nominal: float, sweep: float, axis: int, sign: float
                        ) -> Generator[None, None, list[list[Reading]]]:
@@ -951,7 +988,9 @@ class Motion:
 
         past_edge = (0.5 + ONTO_AHEAD_SHARE) * p.line_width_m
         edge = math.acos(max(-1.0, min(1.0, 1.0 - past_edge / p.light_offset_m)))
-        reach = min(sweep, edge + FIRMWARE_SWEEP_MARGIN_RAD)
+        # After a sweep that gave no fix (or one doubted), as far as a sweep goes: the heading
+        # may be further off than the margin.
+        reach = sweep if self._missed_fix else min(sweep, edge + FIRMWARE_SWEEP_MARGIN_RAD)
         try:
             yield from self._at_rest()
             self._light_pace.restart(0.5 * self.hw.tacho_interval_s())

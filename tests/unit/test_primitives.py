@@ -589,6 +589,82 @@ def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: 
     assert sim.true_cell() == (2, 3) and sim.faults() == ()
 
 
+def _belief_off_deg(sim: SimBackend, m: Motion) -> float:
+    return abs(math.degrees(wrap_rad(m.est.yaw_rad - sim.state.yaw_rad)))
+
+
+def test_a_fix_far_from_the_belief_alone_is_doubted(monkeypatch) -> None:
+    """A sweep that sees the heading 14 deg off, when it can have drifted a degree or two,
+    is wrong (over Bluetooth one in a hundred or two did, and lost the robot): not taken;
+    the next line squares again, and that fix is taken."""
+    import services.robot.primitives as primitives
+
+    sim, m = setup(OPEN, noise=False, heading=Heading.E)
+    assert run(m, m.advance(square=True)).ok and m.squares == 1
+    assert run(m, m.rotate(Heading.N)).ok
+    honest = primitives.heading_error
+    wrong = [math.radians(14.0)]
+
+    def once_wrong(*args, **kwargs):
+        fix = honest(*args, **kwargs)
+        if fix is not None and wrong:
+            fix = (fix[0] + wrong.pop(), fix[1])
+        return fix
+
+    monkeypatch.setattr(primitives, "heading_error", once_wrong)
+    assert run(m, m.advance(square=True)).ok
+    assert not wrong and m.fixes_doubted == 1 and m.squares == 1
+    assert _belief_off_deg(sim, m) < 1.5
+    assert run(m, m.advance()).ok  # squares on its first line: the last sweep gave no fix
+    assert m.squares == 2 and _belief_off_deg(sim, m) < 1.0
+    assert sim.true_cell() == m.cell == (3, 4)
+
+
+def _knocked(slow: bool) -> tuple[SimBackend, Motion]:
+    """A robot on a 3x7 arena that has squared on six lines (five fixes at least), turning
+    between some (its odometry calibration has learnt from them), in the middle of (1, 2)
+    facing N; then turned 9 deg by a knock its estimate cannot see."""
+    spec = parse_map("size: {rows: 7, cols: 3}\nstart: [1, 0]\ngoal: [1, 6]\n")
+    sim = SlowTachos(spec, SimParams().quiet(), seed=1) if slow else \
+        SimBackend(spec, SimParams().quiet(), seed=1)
+    m = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N, MotionParams())
+    for heading in (Heading.N, Heading.N, Heading.S, Heading.N, Heading.S, Heading.N):
+        assert run(m, m.rotate(heading)).ok and run(m, m.advance(square=True)).ok
+    assert m.squares >= 5 and m.cell == (1, 2), (m.squares, m.cell)
+    sim.state.yaw_rad += math.radians(9.0)
+    return sim, m
+
+
+def test_a_robot_knocked_off_its_heading_takes_the_fix_two_sweeps_agree_on() -> None:
+    """The first sweep after the knock sees it, further than the heading can have drifted:
+    doubted. The second agrees with it and is taken, not learnt as the wheels' error (the
+    calibration would have steered the robot 3 deg off by the next cell's middle)."""
+    sim, m = _knocked(slow=False)
+    fixes = m.squares
+    assert run(m, m.advance(square=True)).ok
+    assert m.fixes_doubted == 1 and m.squares == fixes and _belief_off_deg(sim, m) > 8.0
+    assert run(m, m.advance()).ok  # squares on its first line: the last sweep gave no fix
+    assert m.squares == fixes + 1 and _belief_off_deg(sim, m) < 1.0
+    assert run(m, m.advance()).ok
+    assert yaw_error_deg(sim, Heading.N) < 1.5 and sim.true_cell() == m.cell == (1, 5)
+    assert sim.faults() == ()
+
+
+def test_with_slow_tachos_a_sweep_after_one_without_a_fix_reaches_as_far_as_a_sweep_may() -> None:
+    """Aimed by a belief 9 deg off, a firmware sweep's passes (a margin past where the line's
+    edge should be) miss the edge on one side: no fix. The next sweep's passes go on up to
+    ``square_sweep_rad`` and find both edges: a fix that sees the knock (doubted, the
+    calibration having learnt that the heading drifts less)."""
+    sim, m = _knocked(slow=True)
+    fixes = m.squares
+    assert run(m, m.advance(square=True)).ok
+    assert m.squares == fixes and m.fixes_doubted == 0 and _belief_off_deg(sim, m) > 8.0
+    assert run(m, m.advance()).ok  # squares again: the last sweep gave no fix
+    assert m.fixes_doubted == 1 and m._doubted is not None
+    assert math.degrees(m._doubted) == pytest.approx(-9.0, abs=1.0)
+    assert sim.true_cell() == m.cell == (1, 4) and sim.faults() == ()
+
+
 def test_with_slow_tachos_a_look_aside_ends_the_run_where_it_would_look() -> None:
     """On a slow link the mount moves by firmware moves and a sonar reading takes a third of
     a second: the run stops at the look's cell with nothing seen (the navigator turns to
