@@ -70,8 +70,7 @@ SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last 
 EDGE_AGREE_STEPS = 1.5     # one edge's crossings, either way round, agree within this many steps
 ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this share of it past the middle
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
-LEARN_GATE_SIGMAS = 3.0    # a fix further from the belief than this many spreads teaches nothing
-FIX_GATE_SIGMAS = 4.0      # and one further than this is doubted
+FIX_GATE_SIGMAS = 4.0      # a fix further from the belief than this many spreads is doubted
 FIX_GATE_MIN_RAD = math.radians(6)  # and only one further than this
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
@@ -897,25 +896,22 @@ class Motion:
     def _weigh_fix(self, error: float, fix_sd: float) -> tuple[bool, bool]:
         """Whether to take a fix that finds the estimate ``error`` off, and whether the odometry
         calibration learns from it, by how far the heading can have drifted since the last
-        fix (that spread and the fix's own, ``fix_sd``, together). Within LEARN_GATE_SIGMAS of
-        them, both. Within FIX_GATE_SIGMAS (FIX_GATE_MIN_RAD at least), or as the fix doubted
-        last says (within the same bound, none taken since), taken but not learnt: the
-        calibration's errors are the track's and the wheels', not a knock's. Further,
-        doubted: not taken. Two sweeps that see the same error are right (a robot knocked
-        off its way); one alone need not be (over Bluetooth, one sweep in a hundred or two
-        set the heading 14 deg wrong, the passes that followed, aimed by it, missed the
-        line's far side, and the robot ended a run a cell off). The first fix is taken and
-        learnt whatever it says: the robot is as it was put down."""
+        fix (that spread and the fix's own, ``fix_sd``, together). Within FIX_GATE_SIGMAS of
+        them (FIX_GATE_MIN_RAD at least), both. Further, doubted: not taken, unless the fix
+        doubted last agrees with it (within the same bound, none taken since): then taken
+        but not learnt (a knock, not the track's or the wheels' error). Two sweeps that see
+        the same error are right; one alone need not be (over Bluetooth, one sweep in a
+        hundred or two set the heading 14 deg wrong, the passes that followed, aimed by it,
+        missed the line's far side, and the robot ended a run a cell off). The first fix is
+        taken whatever it says: the robot is as it was put down."""
         if self.squares == 0:
             return True, True
         spread = math.hypot(self.calibration.drift_sd_rad(), fix_sd)
-        if abs(error) <= LEARN_GATE_SIGMAS * spread:
-            self._doubted = None
-            return True, True
         bound = max(FIX_GATE_MIN_RAD, FIX_GATE_SIGMAS * spread)
-        if abs(error) <= bound or (self._doubted is not None and
-                                   abs(error - self._doubted) <= bound):
-            self._doubted = None
+        doubted, self._doubted = self._doubted, None
+        if abs(error) <= bound:
+            return True, True
+        if doubted is not None and abs(error - doubted) <= bound:
             return True, False
         self._doubted = error
         self.fixes_doubted += 1
