@@ -637,8 +637,8 @@ def _knocked(slow: bool) -> tuple[SimBackend, Motion]:
 
 def test_a_robot_knocked_off_its_heading_takes_the_fix_two_sweeps_agree_on() -> None:
     """The first sweep after the knock sees it, further than the heading can have drifted:
-    doubted. The second agrees with it and is taken, not learnt as the wheels' error (the
-    calibration would have steered the robot 3 deg off by the next cell's middle)."""
+    doubted. The second agrees with it and is taken, not learnt as the wheels' error (learnt,
+    the estimate was 1.4 deg off at that cell's middle, and 3.8 deg at the next)."""
     sim, m = _knocked(slow=False)
     fixes = m.squares
     assert run(m, m.advance(square=True)).ok
