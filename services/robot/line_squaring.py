@@ -46,6 +46,16 @@ def crossing(a: Sample, b: Sample, threshold: int) -> Edge:
     return (lerp(a[1], b[1]), lerp(a[2], b[2]), (lerp(a[3][0], b[3][0]), lerp(a[3][1], b[3][1])))
 
 
+def crossings(samples: list[Sample], threshold: int, max_step_rad: float) -> list[Edge]:
+    """Where one pass's light crossed the threshold, between each two samples in a row on
+    either side of it; not between two further apart than ``max_step_rad`` of heading (a
+    reply that came late): such a crossing is placed within only half of that (over
+    Bluetooth, readings 21 deg apart put one 10 deg off its edge's other crossing, and a fix
+    2 deg wrong)."""
+    return [crossing(a, b, threshold) for a, b in zip(samples, samples[1:])
+            if (a[0] >= threshold) != (b[0] >= threshold) and abs(b[1] - a[1]) <= max_step_rad]
+
+
 def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
                   max_fix_rad: float, agree_rad: float = math.pi
                   ) -> tuple[float, tuple[float, float]] | None:

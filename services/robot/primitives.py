@@ -47,7 +47,8 @@ from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
 from common.messages import NavError
 from services.robot.guard import AdvanceGuard, AsideWatch
 from services.robot.hardware import Hardware, Reading
-from services.robot.line_squaring import Edge, Sample, crossing, heading_error, threshold_share
+from services.robot.line_squaring import (Edge, Sample, crossing, crossings, heading_error,
+                                          threshold_share)
 from services.robot.motion_params import MotionParams
 from services.robot.mount_ring import RATE_WINDOW_S, MountRing
 from services.robot.odometry import (FIX_SD_RAD, SLOW_FIX_SD_RAD, Odometry, OdometryCalibration,
@@ -68,6 +69,7 @@ SLOW_SWEEP_STEP_RAD = math.radians(8)
 SLOW_SWEEP_S = 0.1         # light readings this far apart: a sweep steps SLOW_SWEEP_STEP_RAD
 SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last edge
 EDGE_AGREE_STEPS = 1.5     # one edge's crossings, either way round, agree within this many steps
+CROSSING_MAX_STEPS = 2.0   # a sweep's crossing counts between readings at most this many steps apart
 ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this share of it past the middle
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
 FIX_GATE_SIGMAS = 4.0      # a fix further from the belief than this many spreads is doubted
@@ -846,18 +848,17 @@ class Motion:
         while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
             yield from self._period()
         edges: list[Edge] = []
+        step_rad = self._sweep_step_rad(self._light_pace.interval_s)
         for taken in passes:
             placed = [self.history.at(r.t_s) for r in taken]
             samples: list[Sample] = [(r.value, wrap_rad(then.yaw_rad - nominal),
                                       along(then, axis) * sign, (then.turned_rad, then.driven_m))
                                      for r, then in zip(taken, placed)]
-            edges += [crossing(a, b, p.line_threshold) for a, b in zip(samples, samples[1:])
-                      if (a[0] >= p.line_threshold) != (b[0] >= p.line_threshold)]
+            edges += crossings(samples, p.line_threshold, CROSSING_MAX_STEPS * step_rad)
         # One edge's crossings either way agree within where a crossing can be placed: the
         # readings' step, or half the turn between two tachos, which places them.
         first_t = min((r.t_s for taken in passes for r in taken), default=last_t)
-        coarse_rad = max(self._sweep_step_rad(self._light_pace.interval_s),
-                         0.5 * self.history.widest_turn_rad(first_t, last_t))
+        coarse_rad = max(step_rad, 0.5 * self.history.widest_turn_rad(first_t, last_t))
         fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad,
                             EDGE_AGREE_STEPS * coarse_rad)
         # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart), however

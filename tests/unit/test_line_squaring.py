@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from services.robot.line_squaring import heading_error
+from services.robot.line_squaring import crossings, heading_error
 
 R = 0.07  # the light sensor ahead of the axle [m]
 
@@ -81,3 +81,30 @@ def test_a_sensor_past_the_far_edge_still_fixes_by_the_near_one() -> None:
     assert fix is not None and math.degrees(fix[0]) == pytest.approx(-0.5, abs=1e-6)
     # A far-edge group between them but a near edge crossed only once: no fix.
     assert heading_error(near[1:] + far, sweep, R, limit, agree) is None
+
+
+def test_a_crossing_between_readings_far_apart_does_not_count() -> None:
+    """A Bluetooth sweep's readings (heading in deg, light): out over the high edge, back
+    over both, and back over the low edge again, where a late reply left 21 deg between two
+    readings. The crossing between those was placed 10 deg off the low edge's other one (at
+    -27.7, not -37.4), and the fix came out 2 deg wrong; without it, the low edge is its one
+    crossing the other way, and the fix is within a few tenths of a degree."""
+    def samples(pairs: list[tuple[float, int]]) -> list:
+        return [(light, math.radians(deg), 0.0, (0.0, 0.0)) for deg, light in pairs]
+
+    passes = [samples([(28.3, 56), (32.8, 48), (36.8, 38), (40.9, 35)]),          # out, off
+              samples([(39.0, 34), (33.4, 48), (28.0, 61), (-31.3, 61), (-36.9, 52),
+                       (-41.3, 39), (-44.8, 35)]),                                  # back, both
+              samples([(-46.5, 35), (-40.2, 35), (-18.8, 59), (-16.4, 61)])]       # the gap
+    threshold, step = 48, math.radians(8)
+    sweep, limit = math.radians(60), math.radians(15)
+    kept = [e for taken in passes for e in crossings(taken, threshold, 2.0 * step)]
+    every = [e for taken in passes for e in crossings(taken, threshold, math.pi)]
+    assert len(every) == 4 and len(kept) == 3
+    gapped = [e for e in every if e not in kept][0]
+    assert abs(math.degrees(gapped[0]) + 38.2) > 8.0  # the low edge, crossed the other way
+    truth = 0.5 * (33.4 - 38.6)  # the two edges' middles as the other crossings put them
+    fix_every = heading_error(every, sweep, R, limit, 1.5 * step)
+    fix_kept = heading_error(kept, sweep, R, limit, 1.5 * step)
+    assert fix_every is not None and abs(math.degrees(fix_every[0]) - truth) > 2.0
+    assert fix_kept is not None and abs(math.degrees(fix_kept[0]) - truth) < 0.5
