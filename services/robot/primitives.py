@@ -901,8 +901,8 @@ class Motion:
         them (FIX_GATE_MIN_RAD at least), both. Further, doubted: not taken, unless the fix
         doubted last agrees with it (within the same bound, none taken since): then taken
         but not learnt (a knock, not the track's or the wheels' error). Two sweeps that see
-        the same error are right; one alone need not be (over Bluetooth, one sweep in a
-        hundred or two set the heading 14 deg wrong, the passes that followed, aimed by it,
+        the same error are right; one alone need not be (over Bluetooth, one sweep of
+        some 500 logged set the heading 14 deg wrong, the passes that followed, aimed by it,
         missed the line's far side, and the robot ended a run a cell off). The first fix is
         taken whatever it says: the robot is as it was put down."""
         if self.squares == 0:

@@ -595,7 +595,7 @@ def _belief_off_deg(sim: SimBackend, m: Motion) -> float:
 
 def test_a_fix_far_from_the_belief_alone_is_doubted(monkeypatch) -> None:
     """A sweep that sees the heading 14 deg off, when it can have drifted a degree or two,
-    is wrong (over Bluetooth one in a hundred or two did, and lost the robot): not taken;
+    is wrong (over Bluetooth one of some 500 logged did, and lost the robot): not taken;
     the next line squares again, and that fix is taken."""
     import services.robot.primitives as primitives
 
