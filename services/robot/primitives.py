@@ -45,6 +45,7 @@ from typing import Callable, Generator, Iterable
 
 from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
 from common.messages import NavError
+from services.robot.along_fix import AlongSpread, counted_error
 from services.robot.guard import AdvanceGuard, AsideWatch
 from services.robot.hardware import Hardware, Reading
 from services.robot.line_squaring import (Edge, Sample, crossing, crossings, heading_error,
@@ -62,7 +63,7 @@ LINE_ACCEPT_CELLS = 0.4    # white this far (in cells) from where the line is ex
 DETECT_STEP_SHARE = 0.5    # crossing a line at speed, the sensor moves this share of its width per reading
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
 COUNTED_STEP_M = 0.03      # where the firmware counts the light's changes: this per reading
-COUNTED_MIN_SHARE = 0.5    # a count shows a line passed only if the sensor moved this share of it
+COUNTED_MIN_SHARE = 0.1    # a count shows a line met only if the sensor moved this share of its width (not at rest on its edge)
 INTERPOLATE_STEP_SHARE = 0.25  # a line met between readings further apart: placed by their light
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SLOW_SWEEP_STEP_RAD = math.radians(8)
@@ -74,6 +75,10 @@ ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this shar
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
 FIX_GATE_SIGMAS = 4.0      # a fix further from the belief than this many spreads is doubted
 FIX_GATE_MIN_RAD = math.radians(6)  # and only one further than this
+PLACED_SD_M = 0.01         # the robot put down in its start cell's middle, to about this
+PLACED_SD_RAD = math.radians(2)  # and facing its heading, to about this
+SEEN_FIX_SD_M = 0.003      # a line seen: the position on its axis good to this, at best
+COUNT_BLUR_M = 0.003       # a line counted: where each of the two readings is placed, to this
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
@@ -185,6 +190,9 @@ class Motion:
         self.lines_counted = 0  # lines crossed between two readings, the firmware's count showed
         self.calibration = OdometryCalibration(p.axle_track_m)
         self._missed_fix = False
+        self._fix_sd_rad = PLACED_SD_RAD  # the last heading fix's own spread
+        # How far the position may be off on each axis, to weigh a line counted unseen.
+        self.spread = AlongSpread(PLACED_SD_M)
         self.fixes_doubted = 0  # fixes not taken: too far from the belief, and not confirmed
         self._doubted: float | None = None  # the last one's error, while none was taken since
         self._straight_since_fix = 0   # advances since the last heading fix
@@ -219,7 +227,10 @@ class Motion:
             # Tachos read since the last period (over a link most periods bring none): a step
             # is then what the wheels did between two reads, and "still" means still.
             self.odom.update(t, left, right)
+            x, y = self.est.x_m, self.est.y_m
             self.est.update(t, left, right)
+            self.spread.moved(self.est.x_m - x, self.est.y_m - y,
+                              math.hypot(self.calibration.drift_sd_rad(), self._fix_sd_rad))
             self._driven_m += self.odom.last_step_m
             self.calibration.moved(self.est.last_turn_rad, self.est.last_step_m)
         self.ring.observe(t, self.mount_rad, self.odom.yaw_rad, self._driven_m)
@@ -603,7 +614,7 @@ class Motion:
         green: Reading | None = None  # the last reading off the line
         edge, toward = expected_along_m, sign  # the edge the sensor meets, and its way
         readings, gap, last_t = 0, 0.0, self.hw.now()  # for the error's detail
-        counted: float | None = None  # the line passed unseen, counted: the estimate's error
+        counted: tuple[float, float] | None = None  # a line counted unseen: the estimate's error, its sd
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
@@ -618,6 +629,9 @@ class Motion:
                 if reading.value < p.line_threshold:
                     if green is not None and green.edges is not None and \
                             reading.edges is not None and green.edges != reading.edges:
+                        # Placed between two tachos, not carried on past the newest: the
+                        # motors run on meanwhile.
+                        yield from self._tachos_after(reading.t_s)
                         counted = self._counted_fix(green, reading, axis, sign,
                                                     expected_along_m, accept_m)
                         if counted is not None:
@@ -660,13 +674,17 @@ class Motion:
             self._guard.resume(self.hw.now())
         if counted is not None:
             self.lines_counted += 1
-            pos = (self.est.x_m, self.est.y_m)[axis] - counted
+            pos = (self.est.x_m, self.est.y_m)[axis] - counted[0]
+            self.spread.fixed(axis, counted[1])
             self._correct(**{("x_m", "y_m")[axis]: pos})
             if precise:  # to stop on it: back onto its middle
                 self._power(0, 0)
                 yield from self._brake()
                 yield from self._onto_line(heading, expected_along_m + sign * p.line_width_m / 2)
             return
+        if precise:
+            self._power(0, 0)  # the caller stops on the line
+        yield from self._tachos_after(reading.t_s)
         # The sensor met the edge somewhere between the last green reading and this white
         # one: half that step past it (or half the line, were the step longer); where the
         # step is long (over a link: up to 1.2 cm at a crossing to come back onto), where
@@ -688,25 +706,29 @@ class Motion:
             self._correct(x_m=axle)
         else:
             self._correct(y_m=axle)
+        # Between two readings, the edge is anywhere in half that step either way.
+        self.spread.fixed(axis, math.hypot(SEEN_FIX_SD_M, 0.5 * min(step, p.line_width_m) /
+                                           math.sqrt(3.0)))
 
     def _counted_fix(self, before: Reading, after: Reading, axis: int, sign: float,
-                     expected_along_m: float, accept_m: float) -> float | None:
+                     expected_along_m: float, accept_m: float) -> tuple[float, float] | None:
         """Two green readings whose firmware counts differ: the sensor met the line's near edge
         somewhere between where it was at the two (and, were both its changes counted, left
         the far edge before the second). The estimate's error along ``axis`` [m] (belief
-        minus truth), taking the edge at the middle of where it can have been; None if
-        that is not near the line expected, or the sensor moved too little between the two to
-        have passed over a line (a change at the line's edge, or the count's first change
-        after the firmware began to count)."""
+        minus truth) and its sd, that span weighed against how far odometry may have drifted
+        on the axis (``services.robot.along_fix``); None if the span is not near the line
+        expected, or the sensor moved too little between the two to have passed over a line
+        (a change at the line's edge, or the count's first change after the firmware began
+        to count)."""
         w = self.params.line_width_m
         q0, q1 = ((self._sensor_at(r.t_s, axis, sign) - expected_along_m) * sign
                   for r in (before, after))
         both = (after.edges - before.edges) & 0xFFFF >= 2  # type: ignore[operator]
         high = q1 - w if both and q1 - w > q0 else q1
-        met = 0.5 * (q0 + high)  # where the belief had the sensor as it met the edge
-        if q1 - q0 < COUNTED_MIN_SHARE * w or abs(met) > accept_m:
+        if q1 - q0 < COUNTED_MIN_SHARE * w or abs(0.5 * (q0 + high)) > accept_m:
             return None
-        return met * sign
+        error, sd = counted_error(q0, high, self.spread.sd_m[axis], COUNT_BLUR_M)
+        return error * sign, sd
 
     def _next_light(self, asked_s: float) -> tuple[Reading | None, float]:
         """A light reading asked for at ``asked_s`` or later (None while none is in), counted
@@ -716,6 +738,15 @@ class Motion:
             return None, asked_s
         self._light_pace.came(reading)
         return reading, reading.asked_s + 1e-9
+
+    def _tachos_after(self, t_s: float) -> Generator[None, None, None]:
+        """Until odometry has tachos read after ``t_s`` (at most FIRMWARE_SETTLE_S): a reading
+        taken then is placed between two, not carried on past the newest along the last
+        two. Over Bluetooth a line counted between readings newer than the tachos had the
+        sensor's place 1.5-3.7 cm off, and the fix put the robot as far off."""
+        deadline = self.hw.now() + FIRMWARE_SETTLE_S
+        while self.hw.tacho_time_s() < t_s and self.hw.now() < deadline:
+            yield from self._period()
 
     def _sensor_at(self, t_s: float, axis: int, sign: float) -> float:
         """Where the light sensor was on ``axis`` at ``t_s`` (by the pose history)."""
@@ -844,9 +875,7 @@ class Motion:
         # pose on; once tachos from after the last reading are in, every reading can be
         # placed between two of them.
         last_t = max((r.t_s for taken in passes for r in taken), default=-math.inf)
-        deadline = self.hw.now() + FIRMWARE_SETTLE_S
-        while self.hw.tacho_time_s() <= last_t and self.hw.now() < deadline:
-            yield from self._period()
+        yield from self._tachos_after(last_t)
         edges: list[Edge] = []
         step_rad = self._sweep_step_rad(self._light_pace.interval_s)
         for taken in passes:
@@ -880,6 +909,7 @@ class Motion:
             else:
                 self.calibration.restart(mid)
             self._correct(yaw_rad=self.est.yaw_rad - error)
+            self._fix_sd_rad = fix_sd
             if self.on_fix is not None:
                 self.on_fix(self.est.yaw_rad)
             self.squares += 1

@@ -234,7 +234,10 @@ def test_advance_refuses_to_leave_the_arena() -> None:
 
 
 def test_advance_without_a_line_stops_with_no_line() -> None:
-    sim, m = setup(OPEN, noise=False, line_threshold=99)
+    """A floor with no line on it (white as dark as green: neither the readings nor the
+    firmware's count see one)."""
+    sim = SimBackend(OPEN, dataclasses.replace(SimParams().quiet(), light_white=SimParams().light_green))
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
     outcome = run(m, m.advance())
     assert not outcome.ok and outcome.error is NavError.NO_LINE
     assert sim.faults() == ()
@@ -514,6 +517,33 @@ def test_a_line_crossed_between_two_readings_shows_in_the_firmwares_count(
         assert abs(ahead) < 0.015, (misses, ahead)  # each line fixes the run's axis
         assert sim.faults() == ()
     # (A squaring on a line no reading falls on finds no fix: tried on the next line.)
+
+
+class SlowTachosMissesLines(SlowTachos, MissesLines):
+    """Tachos every 0.25 s, and light readings each period that skip the lines (the firmware
+    counting them): each reading newer than the tachos."""
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_line_counted_unseen_is_placed_between_tachos_after_its_readings(seed: int) -> None:
+    """The two readings a count shows a line between are placed on the robot's path once
+    tachos read after them are in, not carried on past the newest (over Bluetooth that put
+    the sensor 1.5-3.7 cm off, and the robot as far); the run's lines, all counted unseen,
+    still end it in its last cell's middle."""
+    sim = SlowTachosMissesLines(LONG, SimParams(), seed=seed, misses=99)
+    m = Motion(sim, LONG.rows, LONG.cols, LONG.cell_size_m, LONG.start, Heading.N, MotionParams())
+    placed: list[float] = []
+    counted_fix = m._counted_fix
+
+    def placing(before: Reading, after: Reading, *args):
+        placed.append(sim.tacho_time_s() - after.t_s)
+        return counted_fix(before, after, *args)
+
+    m._counted_fix = placing  # type: ignore[method-assign]
+    outcome = run(m, m.advance(to=(4, 3), square=False))
+    assert outcome.ok and m.cell == (4, 3) == sim.true_cell(), outcome
+    assert m.lines_counted == 3 and placed and min(placed) >= 0.0, placed
+    assert abs(sim.offset_in_cell_m()[1]) < 0.015
 
 
 @pytest.mark.parametrize("seed", [1, 4])
