@@ -1,4 +1,4 @@
-"""Where a line counted between two readings puts the robot: that span, weighed against odometry's own spread.
+"""Where a line counted between two readings puts the robot: that span, weighed against odometry.
 
 A line the light sensor crossed between two readings shows only in the
 firmware's count of the light's changes (EDGE mode): the sensor met the
@@ -7,7 +7,7 @@ estimate's error along the way lies in a span [low, high] (belief minus
 truth, in the direction of travel). Over Bluetooth that span is 1-6 cm wide
 (the readings 0.1-0.4 s apart at 0.25 m/s), while odometry since the last
 line seen is seldom more than half a centimetre off: the span's middle,
-taken alone, put the robot up to 2 cm off where it had been right.
+taken alone, put the robot up to 2.3 cm off where it had been right.
 
 So the span is one measurement and odometry another: the error's prior is
 normal, N(0, prior_sd) (:class:`AlongSpread` follows how far each axis may

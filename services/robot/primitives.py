@@ -63,7 +63,7 @@ LINE_ACCEPT_CELLS = 0.4    # white this far (in cells) from where the line is ex
 DETECT_STEP_SHARE = 0.5    # crossing a line at speed, the sensor moves this share of its width per reading
 LINE_STEP_SHARE = 0.6      # near a line, the sensor moves this share of its width per reading
 COUNTED_STEP_M = 0.03      # where the firmware counts the light's changes: this per reading
-COUNTED_MIN_SHARE = 0.1    # a count shows a line met only if the sensor moved this share of its width (not at rest on its edge)
+COUNTED_MIN_SHARE = 0.1    # a count shows a line met if the sensor moved this share of it (not at rest)
 INTERPOLATE_STEP_SHARE = 0.25  # a line met between readings further apart: placed by their light
 SWEEP_STEP_RAD = math.radians(5)  # a squaring sweep turns this much per light reading, at most
 SLOW_SWEEP_STEP_RAD = math.radians(8)
@@ -614,7 +614,7 @@ class Motion:
         green: Reading | None = None  # the last reading off the line
         edge, toward = expected_along_m, sign  # the edge the sensor meets, and its way
         readings, gap, last_t = 0, 0.0, self.hw.now()  # for the error's detail
-        counted: tuple[float, float] | None = None  # a line counted unseen: the estimate's error, its sd
+        counted: tuple[float, float] | None = None  # a line counted unseen: the error, its sd
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
@@ -717,9 +717,8 @@ class Motion:
         the far edge before the second). The estimate's error along ``axis`` [m] (belief
         minus truth) and its sd, that span weighed against how far odometry may have drifted
         on the axis (``services.robot.along_fix``); None if the span is not near the line
-        expected, or the sensor moved too little between the two to have passed over a line
-        (a change at the line's edge, or the count's first change after the firmware began
-        to count)."""
+        expected, or the sensor barely moved between the two (at rest on the line's edge, or
+        the count's first change after the firmware began to count)."""
         w = self.params.line_width_m
         q0, q1 = ((self._sensor_at(r.t_s, axis, sign) - expected_along_m) * sign
                   for r in (before, after))

@@ -1,4 +1,4 @@
-"""A line counted between two readings, weighed against odometry's spread (services.robot.along_fix)."""
+"""A line counted between two readings, weighed against odometry (services.robot.along_fix)."""
 
 from __future__ import annotations
 
