@@ -12,7 +12,11 @@ the mean simulated time per move, the squarings done (and the fixes doubted:
 far from the belief, not confirmed, not taken), and their own error
 (``fix sd``: the heading a squaring set against the truth at that moment,
 root mean square; the odometry calibration counts a fix's spread as 0.5
-deg; on the sim backend only, where the estimate is as new as the truth). The heading is given
+deg; on the sim backend only, where the estimate is as new as the truth); and
+where lines were counted unseen (between two light readings: over a slow link),
+how far those fixes left the estimate off the truth on the line's axis, against
+what the span's middle alone, or no fix, would have left (the truth looked up
+at the time of the tachos the estimate stands at). The heading is given
 twice: over every move, and from the third move on: a new robot's first two
 moves come before its odometry calibration has fixes of its turning and of
 its driving, and the ~0.2 m it drives from its first fix to the cell's
@@ -29,9 +33,12 @@ bluetooth --runs --moves 30 --seeds 3``.
 from __future__ import annotations
 
 import argparse
+import bisect
+import collections
 import math
 import random
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -66,6 +73,11 @@ class _Sim:
         w = self.world
         return w.true_cell(), w.offset_in_cell_m(), w.state.yaw_rad
 
+    def truth_along(self, t_s: float, axis: int) -> float:
+        """The axle's true place on ``axis`` [m] at the backend's time ``t_s`` (the
+        simulator's tachos are read as it steps: now)."""
+        return (self.world.state.x_m, self.world.state.y_m)[axis]
+
     def faults(self) -> int:
         return len(self.world.faults())
 
@@ -85,10 +97,26 @@ class _Brick(_Sim):
         self.world = Simulator(spec, replace(SimParams(), **config.geometry()), seed=seed)
         self.brick = LocalBrick(self.world, link=link, config=config)
         self.hw = NxtHardware(socket_connector(self.brick.address), config, connect_timeout_s=10)
+        # The world's poses as it steps (its thread, under its lock), to look the truth up at
+        # a past moment: the tachos a fix corrects are a batch old.
+        self._trail: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=4000)
+        self.brick.world.on_step = lambda sim: self._trail.append(
+            (sim.t_s, sim.state.x_m, sim.state.y_m))
 
     def __enter__(self):
         self.hw.open()
+        self._mono0 = time.monotonic() - self.hw.now()  # the backend's clock on the world's
         return self
+
+    def truth_along(self, t_s: float, axis: int) -> float:
+        world = self.brick.world
+        with world.lock:
+            at = world.sim_time_at(t_s + self._mono0)
+            trail = list(self._trail)
+        i = min(max(1, bisect.bisect_left([p[0] for p in trail], at)), len(trail) - 1)
+        (t0, *a), (t1, *b) = trail[i - 1], trail[i]
+        f = 0.0 if t1 <= t0 else min(1.0, max(0.0, (at - t0) / (t1 - t0)))
+        return a[axis] + f * (b[axis] - a[axis])
 
     def __exit__(self, *exc) -> None:
         self.hw.close()
@@ -127,6 +155,11 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
             (lambda yaw: fixes.append(math.degrees(wrap_rad(yaw - robot.truth()[2]))))
         m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
                    on_fix=on_fix)
+        # Each line counted unseen: the estimate's true error on its axis before the fix, and
+        # the error the fix took it to have, weighed and as the span's middle alone [m].
+        counted: list[tuple[float, float, float]] = []
+        m.on_counted = lambda axis, weighed, middle: counted.append(
+            ((m.est.x_m, m.est.y_m)[axis] - robot.truth_along(m.est.t_s, axis), weighed, middle))
         t0 = robot.hw.now()
         for move in range(moves):
             heading, to = _run_to(m, spec, robot.world.cones, rng, runs)
@@ -157,7 +190,7 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
                 "later_deg": later_deg, "cells": cells, "why": why,
                 "s_per_move": elapsed / max(1, move + 1), "squares": m.squares,
                 "doubted": m.fixes_doubted,
-                "fixes": fixes, "faults": robot.faults()}
+                "fixes": fixes, "counted": counted, "faults": robot.faults()}
 
 
 def _sd(errors_deg: list[float]) -> str:
@@ -198,6 +231,14 @@ def main() -> int:
           f"{max(r['later_deg'] for r in rows):.2f} deg (target 3); mean "
           f"{sum(r['s_per_move'] for r in rows) / len(rows):.2f} s robot time per move, "
           f"{sum(r['cells'] for r in rows) / sum(args.moves for r in rows):.2f} cells per move")
+    counted = [c for r in rows for c in r["counted"]]
+    if counted:
+        def left(i: int) -> str:  # what the estimate's error on the axis became [cm]
+            cm = [100.0 * (c[0] - (c[i] if i else 0.0)) for c in counted]
+            return f"{_sd(cm)} cm rms (worst {max(map(abs, cm)):.2f})"
+        print(f"lines counted unseen: {len(counted)}; after their fixes the estimate was "
+              f"{left(1)} off the truth on the line's axis; the span's middle alone would "
+              f"have left {left(2)}, no fix {left(0)}")
     fixes = [e for r in rows for e in r["fixes"]]
     if fixes:
         print(f"the squarings' own heading error, against the truth the moment each fixed the "

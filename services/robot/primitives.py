@@ -173,6 +173,10 @@ class Motion:
     # Called with the estimate's yaw [rad] the moment a squaring fixed it (a bench
     # compares it with the truth there).
     on_fix: Callable[[float], None] | None = None
+    # Called as a line counted unseen fixes the position: its axis (0: x, 1: y), the
+    # estimate's error as weighed and as the span's middle alone would have had it [m],
+    # before the estimate (at the tachos' time) is corrected (a bench compares with the truth).
+    on_counted: Callable[[int, float, float], None] | None = None
 
     def __post_init__(self) -> None:
         p = self.params
@@ -614,7 +618,7 @@ class Motion:
         green: Reading | None = None  # the last reading off the line
         edge, toward = expected_along_m, sign  # the edge the sensor meets, and its way
         readings, gap, last_t = 0, 0.0, self.hw.now()  # for the error's detail
-        counted: tuple[float, float] | None = None  # a line counted unseen: the error, its sd
+        counted: tuple[float, float, float] | None = None  # counted unseen: error, sd, middle
         while True:
             pos = (self.est.x_m, self.est.y_m)[axis]
             if (pos - start) * sign > max_m:
@@ -674,6 +678,8 @@ class Motion:
             self._guard.resume(self.hw.now())
         if counted is not None:
             self.lines_counted += 1
+            if self.on_counted is not None:
+                self.on_counted(axis, counted[0], counted[2])
             pos = (self.est.x_m, self.est.y_m)[axis] - counted[0]
             self.spread.fixed(axis, counted[1])
             self._correct(**{("x_m", "y_m")[axis]: pos})
@@ -711,12 +717,13 @@ class Motion:
                                            math.sqrt(3.0)))
 
     def _counted_fix(self, before: Reading, after: Reading, axis: int, sign: float,
-                     expected_along_m: float, accept_m: float) -> tuple[float, float] | None:
+                     expected_along_m: float, accept_m: float
+                     ) -> tuple[float, float, float] | None:
         """Two green readings whose firmware counts differ: the sensor met the line's near edge
         somewhere between where it was at the two (and, were both its changes counted, left
         the far edge before the second). The estimate's error along ``axis`` [m] (belief
         minus truth) and its sd, that span weighed against how far odometry may have drifted
-        on the axis (``services.robot.along_fix``); None if the span is not near the line
+        on the axis (``services.robot.along_fix``), and the span's middle; None if the span is not near the line
         expected, or the sensor barely moved between the two (at rest on the line's edge, or
         the count's first change after the firmware began to count)."""
         w = self.params.line_width_m
@@ -727,7 +734,7 @@ class Motion:
         if q1 - q0 < COUNTED_MIN_SHARE * w or abs(0.5 * (q0 + high)) > accept_m:
             return None
         error, sd = counted_error(q0, high, self.spread.sd_m[axis], COUNT_BLUR_M)
-        return error * sign, sd
+        return error * sign, sd, 0.5 * (q0 + high) * sign
 
     def _next_light(self, asked_s: float) -> tuple[Reading | None, float]:
         """A light reading asked for at ``asked_s`` or later (None while none is in), counted
