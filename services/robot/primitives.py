@@ -723,18 +723,19 @@ class Motion:
         somewhere between where it was at the two (and, were both its changes counted, left
         the far edge before the second). The estimate's error along ``axis`` [m] (belief
         minus truth) and its sd, that span weighed against how far odometry may have drifted
-        on the axis (``services.robot.along_fix``), and the span's middle; None if the span is not near the line
-        expected, or the sensor barely moved between the two (at rest on the line's edge, or
-        the count's first change after the firmware began to count)."""
+        on the axis (``services.robot.along_fix``), and the span's middle; None if the span is
+        not near the line expected, or the sensor barely moved between the two (at rest on
+        the line's edge, or the count's first change after the firmware began to count)."""
         w = self.params.line_width_m
         q0, q1 = ((self._sensor_at(r.t_s, axis, sign) - expected_along_m) * sign
                   for r in (before, after))
         both = (after.edges - before.edges) & 0xFFFF >= 2  # type: ignore[operator]
         high = q1 - w if both and q1 - w > q0 else q1
-        if q1 - q0 < COUNTED_MIN_SHARE * w or abs(0.5 * (q0 + high)) > accept_m:
+        middle = 0.5 * (q0 + high)  # the span's middle: where the belief had the edge met
+        if q1 - q0 < COUNTED_MIN_SHARE * w or abs(middle) > accept_m:
             return None
         error, sd = counted_error(q0, high, self.spread.sd_m[axis], COUNT_BLUR_M)
-        return error * sign, sd, 0.5 * (q0 + high) * sign
+        return error * sign, sd, middle * sign
 
     def _next_light(self, asked_s: float) -> tuple[Reading | None, float]:
         """A light reading asked for at ``asked_s`` or later (None while none is in), counted

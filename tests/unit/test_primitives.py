@@ -236,7 +236,8 @@ def test_advance_refuses_to_leave_the_arena() -> None:
 def test_advance_without_a_line_stops_with_no_line() -> None:
     """A floor with no line on it (white as dark as green: neither the readings nor the
     firmware's count see one)."""
-    sim = SimBackend(OPEN, dataclasses.replace(SimParams().quiet(), light_white=SimParams().light_green))
+    quiet = SimParams().quiet()
+    sim = SimBackend(OPEN, dataclasses.replace(quiet, light_white=quiet.light_green))
     m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
     outcome = run(m, m.advance())
     assert not outcome.ok and outcome.error is NavError.NO_LINE
