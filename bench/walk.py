@@ -10,9 +10,9 @@ believes: the cell, the distance of the axle from the cell's middle, the
 heading error. A seed is ``lost`` when the true cell ever differs. Also:
 the mean simulated time per move, the squarings done (and the fixes doubted:
 far from the belief, not confirmed, not taken), and their own error
-(``fix sd``: the heading a squaring set against the truth at that moment,
-root mean square; the odometry calibration counts a fix's spread as 0.5
-deg; on the sim backend only, where the estimate is as new as the truth); and
+(``fix sd``: the heading a squaring set against the truth at the time of
+the tachos the estimate stands at, root mean square; the odometry
+calibration counts a fix's spread as 0.5 deg, 0.7 over a slow link); and
 where lines were counted unseen (between two light readings: over a slow link),
 how far those fixes left the estimate off the truth on the line's axis, against
 what the span's middle alone, or no fix, would have left (the truth looked up
@@ -73,10 +73,11 @@ class _Sim:
         w = self.world
         return w.true_cell(), w.offset_in_cell_m(), w.state.yaw_rad
 
-    def truth_along(self, t_s: float, axis: int) -> float:
-        """The axle's true place on ``axis`` [m] at the backend's time ``t_s`` (the
+    def truth_at(self, t_s: float) -> tuple[float, float, float]:
+        """The axle's true place [m] and yaw [rad] at the backend's time ``t_s`` (the
         simulator's tachos are read as it steps: now)."""
-        return (self.world.state.x_m, self.world.state.y_m)[axis]
+        s = self.world.state
+        return s.x_m, s.y_m, s.yaw_rad
 
     def faults(self) -> int:
         return len(self.world.faults())
@@ -99,16 +100,17 @@ class _Brick(_Sim):
         self.hw = NxtHardware(socket_connector(self.brick.address), config, connect_timeout_s=10)
         # The world's poses as it steps (its thread, under its lock), to look the truth up at
         # a past moment: the tachos a fix corrects are a batch old.
-        self._trail: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=4000)
+        self._trail: collections.deque[tuple[float, float, float, float]] = \
+            collections.deque(maxlen=4000)
         self.brick.world.on_step = lambda sim: self._trail.append(
-            (sim.t_s, sim.state.x_m, sim.state.y_m))
+            (sim.t_s, sim.state.x_m, sim.state.y_m, sim.state.yaw_rad))
 
     def __enter__(self):
         self.hw.open()
         self._mono0 = time.monotonic() - self.hw.now()  # the backend's clock on the world's
         return self
 
-    def truth_along(self, t_s: float, axis: int) -> float:
+    def truth_at(self, t_s: float) -> tuple[float, float, float]:
         world = self.brick.world
         with world.lock:
             at = world.sim_time_at(t_s + self._mono0)
@@ -116,7 +118,8 @@ class _Brick(_Sim):
         i = min(max(1, bisect.bisect_left([p[0] for p in trail], at)), len(trail) - 1)
         (t0, *a), (t1, *b) = trail[i - 1], trail[i]
         f = 0.0 if t1 <= t0 else min(1.0, max(0.0, (at - t0) / (t1 - t0)))
-        return a[axis] + f * (b[axis] - a[axis])
+        return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]),
+                a[2] + f * wrap_rad(b[2] - a[2]))
 
     def __exit__(self, *exc) -> None:
         self.hw.close()
@@ -149,20 +152,20 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
     cells = 0
     fixes: list[float] = []  # each squaring's own heading error [deg], the moment it fixed
     with robot:
-        # Only where the estimate is as new as the truth: over a slow link the tachos a fix
-        # corrects are a batch old, and the robot may still be coming to rest.
-        on_fix = None if backend != "sim" else \
-            (lambda yaw: fixes.append(math.degrees(wrap_rad(yaw - robot.truth()[2]))))
+        # The truth at the time of the tachos the estimate stands at: over a slow link they
+        # are a batch old, and the robot may still be coming to rest.
         m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
-                   on_fix=on_fix)
+                   on_fix=lambda yaw: fixes.append(math.degrees(
+                       wrap_rad(yaw - robot.truth_at(m.est.t_s)[2]))))
         # Each line counted unseen: the estimate's true error on its axis before the fix, and
         # the error the fix took it to have, weighed and as the span's middle alone [m].
         counted: list[tuple[float, float, float]] = []
         m.on_counted = lambda axis, weighed, middle: counted.append(
-            ((m.est.x_m, m.est.y_m)[axis] - robot.truth_along(m.est.t_s, axis), weighed, middle))
+            ((m.est.x_m, m.est.y_m)[axis] - robot.truth_at(m.est.t_s)[axis], weighed, middle))
         t0 = robot.hw.now()
         for move in range(moves):
             heading, to = _run_to(m, spec, robot.world.cones, rng, runs)
+            fixed = len(fixes)
             cells += abs(to[0] - m.cell[0]) + abs(to[1] - m.cell[1])
             turned = run(m, m.rotate(heading))
             moved = run(m, m.advance(to)) if turned.ok else turned
@@ -176,11 +179,15 @@ def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
             if verbose:
                 along, cross = (dx, dy) if heading.dx else (dy, dx)
                 along *= heading.dx or heading.dy
+                middle = m.cell_center(m.cell)
+                believed = (m.est.y_m - middle[1]) if heading.dx else (m.est.x_m - middle[0])
                 print(f"     move {move:>3} to {to} facing {heading.value}: "
-                      f"{100 * along:+5.1f} cm ahead, {100 * cross:+5.1f} across, "
+                      f"{100 * along:+5.1f} cm ahead, {100 * cross:+5.1f} across "
+                      f"(believed {100 * believed:+4.1f}), "
                       f"{yaw_deg:4.1f} deg off "
                       f"(belief {math.degrees(wrap_rad(m.est.yaw_rad - yaw)):+4.1f}), "
-                      f"t {robot.hw.now() - t0:6.1f} s{', squared' if moved.squared else ''}",
+                      f"t {robot.hw.now() - t0:6.1f} s"
+                      + "".join(f", fixed {e:+.1f} deg off" for e in fixes[fixed:]),
                       flush=True)
             worst_deg = max(worst_deg, yaw_deg)
             if move >= 2:

@@ -102,6 +102,8 @@ FINE_TACHOS_S = 0.015      # tachos slower than this (any link's): fine turns by
 FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
 FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
 REAIM_RAD = math.radians(1.5)  # off its way this far, a firmware straight turns first
+AIM_MAX_RAD = math.radians(8)  # a firmware straight aims at most this far off its way
+AIM_MIN_M = 0.05               # to end in the middle of its row, if at least this long
 STILL_TACHO_DEG = 1.1      # a wheel this far between two reads is still (a degree, and a margin)
 FIRMWARE_SETTLE_S = 1.0    # the longest wait for the wheels to come to rest after a move
 MAX_OVERSHOOT_DEG = 40.0   # a braked NXT motor at full power stops within this past its limit
@@ -377,6 +379,20 @@ class Motion:
 
     # --- straight ----------------------------------------------------------------------------
 
+    def _left_of_row_m(self, yaw: float) -> float:
+        """How far the estimate is left of the middle of its row or column, driving along
+        ``yaw`` [m]."""
+        axis = 1 if abs(math.cos(yaw)) > 0.5 else 0  # the coordinate across the motion
+        across = (self.est.x_m, self.est.y_m)[axis] - self.cell_center(self.cell)[axis]
+        return across * (math.cos(yaw) if axis == 1 else -math.sin(yaw))
+
+    def _toward_row_rad(self, yaw: float, length_m: float) -> float:
+        """The turn off ``yaw`` that a straight of ``length_m`` (negative: back) takes to end in
+        the middle of the row, at most AIM_MAX_RAD; none for a straight under AIM_MIN_M."""
+        if abs(length_m) < AIM_MIN_M:
+            return 0.0
+        return max(-AIM_MAX_RAD, min(AIM_MAX_RAD, math.atan(-self._left_of_row_m(yaw) / length_m)))
+
     def _drive_along(self, yaw: float, direction: int, power: int) -> None:
         """Wheel powers for driving along ``yaw`` (direction +1 forward, -1 back).
 
@@ -388,9 +404,7 @@ class Motion:
         middle of the row or column, as far as the estimate sees.
         """
         p = self.params
-        axis = 1 if abs(math.cos(yaw)) > 0.5 else 0  # the coordinate across the motion
-        across = (self.est.x_m, self.est.y_m)[axis] - self.cell_center(self.cell)[axis]
-        left = across * (math.cos(yaw) if axis == 1 else -math.sin(yaw))  # left of the way [m]
+        left = self._left_of_row_m(yaw)
         want = yaw - max(-CROSS_MAX_RAD, min(CROSS_MAX_RAD, CROSS_GAIN_RAD_PER_M * left * direction))
         err = wrap_rad(want - self.est.yaw_rad)
         if self.hw.tacho_interval_s() > SYNC_TACHOS_S:
@@ -434,8 +448,11 @@ class Motion:
             # the run here was steered by tachos a link's delay old, and it stopped, and a
             # firmware move cannot steer; and after it, as the wheels' own stops at their
             # limits turn it.
-            yield from self._reaim(yaw)
-            yield from self._firmware_straight(length_m - gone)
+            # Aimed at the row's middle (a firmware move cannot steer): over Bluetooth a
+            # robot that knew it was 2 cm across its row ended each one-cell move as far off.
+            left_m = length_m - gone
+            yield from self._reaim(yaw + self._toward_row_rad(yaw, left_m))
+            yield from self._firmware_straight(left_m / math.cos(wrap_rad(self.est.yaw_rad - yaw)))
             yield from self._reaim(yaw)
             return
         yaw = self.heading.yaw_rad

@@ -565,6 +565,29 @@ def test_with_slow_tachos_the_firmware_turns_and_drives(seed: int) -> None:
     assert sim.faults() == ()
 
 
+@pytest.mark.parametrize("heading", [Heading.N, Heading.E])
+@pytest.mark.parametrize("left_m", [0.02, -0.02])
+def test_with_slow_tachos_a_straight_to_a_cells_middle_aims_at_its_row(
+        heading: Heading, left_m: float) -> None:
+    """A firmware move cannot steer: a robot that knows it is 2 cm across its row aims its
+    straight to the cell's middle at it, and turns back onto its way after. It drove along
+    its way, and ended each one-cell move as far across as it began (over Bluetooth, 2 cm
+    and more)."""
+    sim = SlowTachos(OPEN, SimParams().quiet(), seed=1, start_heading_rad=heading.yaw_rad)
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, heading, MotionParams())
+    # Put down left_m to the left of its way, and it knows it.
+    dx, dy = -left_m * math.sin(heading.yaw_rad), left_m * math.cos(heading.yaw_rad)
+    sim.state.x_m += dx
+    sim.state.y_m += dy
+    m.est.correct(x_m=m.est.x_m + dx, y_m=m.est.y_m + dy)
+    outcome = run(m, m.advance())
+    assert outcome.ok and m.cell == heading.step(OPEN.start) == sim.true_cell(), outcome
+    across = sim.offset_in_cell_m()[0 if heading.dy else 1]
+    assert abs(across) < 0.006, across
+    assert yaw_error_deg(sim, heading) < 2.0
+    assert sim.faults() == ()
+
+
 @pytest.mark.parametrize("seed", [1, 4])
 def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: int) -> None:
     """A stop on a line by the light is a round trip late: over a slow link the approach had
