@@ -2,6 +2,7 @@
 
     python bench/nxt.py                        # the maps below, on ideal, usb and bluetooth
     python bench/nxt.py --links usb --maps config/maps/known.yaml
+    python bench/nxt.py --links bluetooth --warm  # and again, from what each run learnt
 
 Each row is one ``gridnav run MAP --backend virtual-nxt --link L`` as a user
 runs it, in real time, beside the same map on the sim backend (as fast as
@@ -9,6 +10,12 @@ possible). Columns: the outcome, simulated (robot) time, moves, the time
 against the sim backend's, and what the simulated world says happened
 (the true final cell against the goal, collisions), not what the robot
 believes. A run that did not reach the goal gives its reason.
+
+With ``--warm`` each run is made twice on the same robot (the same seed's
+world): the first with ``--odometry FILE`` writes the odometry calibration it
+learnt, the second starts from it (a robot that remembers its track and
+wheels); the second row, ``warm``, is set against the sim backend's own
+second run.
 """
 
 from __future__ import annotations
@@ -51,11 +58,11 @@ def mission(map_path: str, *flags: str) -> dict:
 
 def row(name: str, link: str, r: dict, sim_s: float | None, goal: list[int]) -> str:
     if r.get("reason") == "error":
-        return f"{name:<10} {link:<10} error at {r.get('detail', '')[:100]}"
+        return f"{name:<10} {link:<14} error at {r.get('detail', '')[:100]}"
     ratio = f"{r['sim_time_s'] / sim_s:5.2f}x" if sim_s else "     -"
     truth = "-" if r.get("true_cell") is None else (
         "goal" if r["true_cell"] == goal else f"{tuple(r['true_cell'])}")
-    return (f"{name:<10} {link:<10} {r['reason']:<11} {r['sim_time_s']:7.1f} {r['moves']:>5} "
+    return (f"{name:<10} {link:<14} {r['reason']:<11} {r['sim_time_s']:7.1f} {r['moves']:>5} "
             f"{ratio:>7} {truth:>8} {r['collisions']:>10}")
 
 
@@ -63,18 +70,27 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--maps", nargs="+", default=MAPS)
     parser.add_argument("--links", nargs="+", default=LINKS, choices=LINKS)
+    parser.add_argument("--warm", action="store_true",
+                        help="each run again, started from the odometry calibration it learnt")
     args = parser.parse_args()
-    print(f"{'map':<10} {'backend':<10} {'outcome':<11} {'sim s':>7} {'moves':>5} "
+    print(f"{'map':<10} {'backend':<14} {'outcome':<11} {'sim s':>7} {'moves':>5} "
           f"{'vs sim':>7} {'true end':>8} {'collisions':>10}")
-    for map_path in args.maps:
-        name = Path(map_path).stem
-        goal = list(load_map(ROOT / map_path).goal)
-        sim = mission(map_path, "--strategy", "fast")
-        print(row(name, "sim", sim, None, goal), flush=True)
-        sim_s = sim.get("sim_time_s")
-        for link in args.links:
-            r = mission(map_path, "--strategy", "fast", "--backend", "virtual-nxt", "--link", link)
-            print(row(name, link, r, sim_s, goal), flush=True)
+    with tempfile.TemporaryDirectory() as kept:
+        for map_path in args.maps:
+            name = Path(map_path).stem
+            goal = list(load_map(ROOT / map_path).goal)
+            sim_s: dict[bool, float | None] = {}
+            for link in ["sim", *args.links]:
+                backend = [] if link == "sim" else ["--backend", "virtual-nxt", "--link", link]
+                odometry = ["--odometry", str(Path(kept) / f"{name}-{link}.json")] \
+                    if args.warm else []
+                for warm in (False, True) if args.warm else (False,):
+                    r = mission(map_path, "--strategy", "fast", *backend, *odometry)
+                    if link == "sim":
+                        sim_s[warm] = r.get("sim_time_s")
+                    label = link + (" warm" if warm else "")
+                    print(row(name, label, r, None if link == "sim" else sim_s[warm], goal),
+                          flush=True)
     return 0
 
 

@@ -57,6 +57,8 @@ class FleetRun:
         if args.backend not in ("sim", "virtual-nxt"):
             raise ConfigError(f"--backend {args.backend}: a fleet runs on the sim backend or "
                               "on virtual bricks for now (docs/fleet.md)")
+        if getattr(args, "odometry", None):
+            raise ConfigError("--odometry is one robot's file: not for a fleet")
         self.args, self.spec = args, spec
         self.speed = args.speed if args.backend == "sim" else 1.0  # a brick's own pace
         self.keys = Keys()  # the session is under --ns (zenoh's namespace)

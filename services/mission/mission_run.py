@@ -140,8 +140,9 @@ class MissionRun:
         """The robot role's flags for ``--backend``; starts a virtual brick for virtual-nxt."""
         args = self.args
         seed = ["--seed", str(args.seed)] if args.seed is not None else []
+        odometry = ["--odometry", args.odometry] if args.odometry else []
         if args.backend == "sim":
-            return ["--speed", str(args.speed)] + seed
+            return ["--speed", str(args.speed)] + seed + odometry
         config = ["--config", args.config] if args.config else []
         if args.backend == "virtual-nxt":
             port = free_port()
@@ -150,13 +151,13 @@ class MissionRun:
                 "virtual-brick", "--map", str(args.map), "--port", str(port), "--link",
                 args.link, *seed, *config, *common)
             self._spawn("virtual-brick")
-            return ["--backend", "nxt", *config, "--nxt-server", f"127.0.0.1:{port}"]
+            return ["--backend", "nxt", *config, "--nxt-server", f"127.0.0.1:{port}", *odometry]
         brick = list(config)
         for flag in ("nxt_name", "nxt_host", "nxt_backends", "nxt_devfile", "nxt_server"):
             value = getattr(args, flag, None)
             if value:
                 brick += ["--" + flag.replace("_", "-"), str(value)]
-        return ["--backend", "nxt", *brick]
+        return ["--backend", "nxt", *brick, *odometry]
 
     def _connect(self, endpoint: str, stop_event: threading.Event) -> ZenohBus:
         return connect_to_router(endpoint, self.procs.get("router"), self.logs, stop_event,

@@ -15,9 +15,12 @@ from common.flags import Parents
 HEADINGS = ("N", "E", "S", "W")
 
 
-def brick_flags(config: bool = True) -> argparse.ArgumentParser:
-    """How to reach a brick: a parent parser for ``robot``, ``calibrate`` and ``run``."""
+def brick_flags(config: bool = True, odometry: bool = False) -> argparse.ArgumentParser:
+    """How to reach a brick: a parent parser for ``robot``, ``calibrate`` and ``run``; with
+    ``odometry``, ``--odometry`` too (the robot role's, which ``run`` passes on)."""
     p = argparse.ArgumentParser(add_help=False)
+    if odometry:
+        odometry_flag(p)
     g = p.add_argument_group("NXT brick (--backend nxt)")
     if config:
         g.add_argument("--config", metavar="ROBOT.yaml",
@@ -37,7 +40,7 @@ def brick_flags(config: bool = True) -> argparse.ArgumentParser:
 
 
 def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
-    p = sub.add_parser("robot", parents=[parents.session, brick_flags()],
+    p = sub.add_parser("robot", parents=[parents.session, brick_flags(odometry=True)],
                        help="run the robot role: simulator or NXT, primitives, nav/cmd")
     p.add_argument("--map", required=True, metavar="MAP.yaml", help="the arena (and the start cell)")
     p.add_argument("--backend", choices=("sim", "nxt"), default="sim")
@@ -74,6 +77,14 @@ def add_commands(sub: argparse._SubParsersAction, parents: Parents) -> None:
     p.set_defaults(func=nxt_info)
 
 
+def odometry_flag(p: argparse.ArgumentParser) -> None:
+    """``--odometry FILE``: for ``robot``, and ``run`` passes it on."""
+    p.add_argument("--odometry", metavar="FILE",
+                   help="the robot's odometry calibration (its track and wheels, learnt from "
+                        "the line fixes): started from if the file is there, written when the "
+                        "robot role stops; one file per robot")
+
+
 def brick_connector(args: argparse.Namespace) -> Callable[[], Any]:
     """How to reach the brick the flags name (``--nxt-server``, or nxt-python's locator)."""
     from services.robot.nxt_backend import locator_connector, socket_connector
@@ -88,6 +99,7 @@ def brick_connector(args: argparse.Namespace) -> Callable[[], Any]:
 
 def robot(args: argparse.Namespace) -> int:
     import dataclasses
+    from pathlib import Path
 
     from common.bus import SHORT_LEASE_S, SessionOptions, open_bus
     from common.cells import Heading
@@ -106,13 +118,14 @@ def robot(args: argparse.Namespace) -> int:
     opts = dataclasses.replace(SessionOptions.from_args(args), lease_s=SHORT_LEASE_S)
     spec = load_map(args.map)
     if args.arena:
-        if args.backend != "sim" or args.name or args.start_heading:
+        if args.backend != "sim" or args.name or args.start_heading or args.odometry:
             raise ConfigError("--arena simulates the file's robots as it lists them: not with "
-                              "--backend nxt, --name or --start-heading")
+                              "--backend nxt, --name, --start-heading or --odometry")
         return run_role(lambda: _arena(args, spec, opts), "robot")
     spec = spec.for_robot(args.name) if args.name else spec
     heading = Heading(args.start_heading) if args.start_heading else spec.start_heading
     keys = Keys(robot=args.name or "")
+    odometry = Path(args.odometry) if args.odometry else None
 
     def motion(hw: Any, params: MotionParams) -> Motion:
         return Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, heading, params)
@@ -125,14 +138,14 @@ def robot(args: argparse.Namespace) -> int:
             hw = NxtHardware(connect, config, args.connect_brick_s)
             params = MotionParams.for_robot(config, square_on_lines=not args.no_square)
             return RobotRole(open_bus(opts), keys, hw, motion(hw, params), speed=1.0,
-                             backend="nxt")
+                             backend="nxt", odometry_path=odometry)
     else:
         def build() -> RobotRole:
             sim = SimBackend(spec, sim_params(args), seed=args.seed,
                              start_heading_rad=heading.yaw_rad)
             params = MotionParams(square_on_lines=not args.no_square)
             return RobotRole(open_bus(opts), keys, sim, motion(sim, params), speed=args.speed,
-                             simulator=sim)
+                             simulator=sim, odometry_path=odometry)
 
     return run_role(build, "robot")
 

@@ -10,6 +10,7 @@ makes on the lines (:class:`OdometryCalibration`). Pure code.
 from __future__ import annotations
 
 import math
+from typing import Any, Mapping
 
 TWO_PI = 2.0 * math.pi
 SLIP_VAR_RAD2_PER_M = math.radians(0.6) ** 2  # random heading error per metre of travel
@@ -17,6 +18,10 @@ FIX_SD_RAD = math.radians(0.5)  # a fix's spread as counted (0.32 deg rms: bench
 # Where a sweep's light readings come ~5 deg apart, placed between tachos 0.1-0.2 s apart
 # (Bluetooth), a fix is coarser: 0.52-0.58 deg rms as it squared (bench/turns.py).
 SLOW_FIX_SD_RAD = math.radians(0.7)
+# A calibration an earlier session learnt starts this one with its spread widened this much (a
+# robot may have changed since: new tyres, a rebuilt axle), and no narrower than these.
+RESTORE_WIDEN = 1.5
+RESTORE_MIN_SD = (0.003, 0.01)  # a [1], b [rad/m]
 # Speeds are taken over this long at least: two reads a millisecond or two apart (one a
 # link's owner placed late) made one tacho degree look like 500 deg/s.
 RATE_MIN_S = 0.01
@@ -152,6 +157,34 @@ class OdometryCalibration:
         self._p = [[(p[0][0] - k[0] * px[0]) / self._lam, (p[0][1] - k[0] * px[1]) / self._lam],
                    [(p[1][0] - k[1] * px[0]) / self._lam, (p[1][1] - k[1] * px[1]) / self._lam]]
         self.fixes += 1
+
+    def state(self) -> dict[str, Any]:
+        """What was learnt, to start a later session from (:meth:`restore`)."""
+        return {"axle_track_m": self.nominal_track_m, "track_error": self.a,
+                "curvature_per_m": self.b, "covariance": [list(row) for row in self._p],
+                "fixes": self.fixes}
+
+    def restore(self, state: Mapping[str, Any], widen: float = RESTORE_WIDEN) -> None:
+        """Start from what an earlier session learnt (:meth:`state`), its spread widened by
+        ``widen``; the fixes of this session then teach it as they would have that one's.
+        Raises ValueError for a state not of this robot's geometry, or not a calibration."""
+        track = float(state["axle_track_m"])
+        if not math.isclose(track, self.nominal_track_m, rel_tol=1e-6):
+            raise ValueError(f"learnt for an axle track of {track} m, not "
+                             f"{self.nominal_track_m} m")
+        a, b = float(state["track_error"]), float(state["curvature_per_m"])
+        p = [[float(v) for v in row] for row in state["covariance"]]
+        if len(p) != 2 or any(len(row) != 2 for row in p) or not all(
+                math.isfinite(v) for v in (a, b, *p[0], *p[1])):
+            raise ValueError("not a calibration: track_error, curvature_per_m, a 2x2 covariance")
+        det = p[0][0] * p[1][1] - p[0][1] * p[1][0]
+        if p[0][0] <= 0.0 or p[1][1] <= 0.0 or det <= 0.0:
+            raise ValueError("its covariance is not positive definite")
+        # Widened, and each sd no narrower than RESTORE_MIN_SD (the correlation kept).
+        sd = [max(math.sqrt(p[i][i]) * widen, RESTORE_MIN_SD[i]) for i in range(2)]
+        rho = p[0][1] / math.sqrt(p[0][0] * p[1][1])
+        self.a, self.b = max(-0.12, min(0.12, a)), max(-0.4, min(0.4, b))
+        self._p = [[sd[0] ** 2, rho * sd[0] * sd[1]], [rho * sd[0] * sd[1], sd[1] ** 2]]
 
     def apply(self, odom: Odometry) -> None:
         odom.axle_track_m = self.nominal_track_m * (1.0 + self.a)

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Generator, Iterable
+from typing import Any, Callable, Generator, Iterable, Mapping
 
 from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
 from common.messages import NavError
@@ -102,8 +102,9 @@ FINE_TACHOS_S = 0.015      # tachos slower than this (any link's): fine turns by
 FIRMWARE_PACE_S = 0.06     # tachos slower than this: the firmware stops the motors (tacho limits)
 FIRMWARE_FINE_POWER = 8    # a firmware turn's gentle move: it coasts ~3 wheel degrees past
 REAIM_RAD = math.radians(1.5)  # off its way this far, a firmware straight turns first
-AIM_MAX_RAD = math.radians(8)  # a firmware straight aims at most this far off its way
-AIM_MIN_M = 0.05               # to end in the middle of its row, if at least this long
+AIM_ACROSS_M = 0.01            # a firmware straight that would end this far across its row
+AIM_MAX_RAD = math.radians(8)  # aims at most this far off its way
+AIM_MIN_M = 0.05               # to end in the middle of the row, if at least this long
 STILL_TACHO_DEG = 1.1      # a wheel this far between two reads is still (a degree, and a margin)
 FIRMWARE_SETTLE_S = 1.0    # the longest wait for the wheels to come to rest after a move
 MAX_OVERSHOOT_DEG = 40.0   # a braked NXT motor at full power stops within this past its limit
@@ -217,6 +218,12 @@ class Motion:
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
+
+    def restore_calibration(self, state: Mapping[str, Any]) -> None:
+        """Start the odometry calibration from what an earlier session learnt
+        (:meth:`OdometryCalibration.state`), and steer by it from now on."""
+        self.calibration.restore(state)
+        self.calibration.apply(self.est)
 
     def cell_center(self, cell: Cell) -> tuple[float, float]:
         return ((cell[0] + 0.5) * self.cell_m, (cell[1] + 0.5) * self.cell_m)
@@ -447,11 +454,14 @@ class Motion:
             # Off its way this far (as the estimate sees) the robot turns back onto it first:
             # the run here was steered by tachos a link's delay old, and it stopped, and a
             # firmware move cannot steer; and after it, as the wheels' own stops at their
-            # limits turn it.
-            # Aimed at the row's middle (a firmware move cannot steer): over Bluetooth a
-            # robot that knew it was 2 cm across its row ended each one-cell move as far off.
+            # limits turn it. The way it turns onto is aimed at the row's middle where the
+            # straight would end further across (over Bluetooth a robot that knew it was 2 cm
+            # across its row ended each one-cell move as far off).
             left_m = length_m - gone
-            yield from self._reaim(yaw + self._toward_row_rad(yaw, left_m))
+            off = wrap_rad(self.est.yaw_rad - yaw)
+            ends_left = self._left_of_row_m(yaw) + left_m * math.sin(off)
+            yield from self._reaim(yaw + (self._toward_row_rad(yaw, left_m)
+                                          if abs(ends_left) > AIM_ACROSS_M else 0.0))
             yield from self._firmware_straight(left_m / math.cos(wrap_rad(self.est.yaw_rad - yaw)))
             yield from self._reaim(yaw)
             return

@@ -20,7 +20,9 @@ Inputs:
 
 Outputs: ``nxt/odom``, ``nxt/sonar``, ``nxt/light``, ``nxt/joint_states``,
 ``nxt/status``, and with the simulator ``sim/clock`` and ``sim/truth``;
-liveliness token ``alive/robot`` once the hardware is open.
+liveliness token ``alive/robot`` once the hardware is open. With
+``odometry_path`` the odometry calibration starts from that file, and what it
+learnt is written back when the role closes (``services.robot.odometry_file``).
 
 Time: with the simulator, ``speed`` X > 0 runs simulated time at X times the
 wall clock; ``speed`` 0 runs as fast as possible while a command, teleop or
@@ -40,6 +42,7 @@ import math
 import threading
 import time
 from collections import OrderedDict
+from pathlib import Path
 from typing import Any
 
 from common.bus import Bus, Inbox, Request, answer
@@ -52,6 +55,7 @@ from common.messages import (MAX_ANGULAR_RADPS, MAX_LINEAR_MPS, Angle, CmdVel, C
                              JointStates, Light, NavError, NavOp, NavReply, NavRequest, Odom,
                              RobotStatus, SimCone, SimClock, Sonar, control_reply)
 from common.simworld import Simulator
+from services.robot import odometry_file
 from services.robot.dispatch import primitive_for, refusal, reply_to
 from services.robot.drive import DriveLoop
 from services.robot.hardware import Hardware
@@ -68,8 +72,12 @@ class RobotRole:
 
     def __init__(self, bus: Bus, keys: Keys, hw: Hardware, motion: Motion, speed: float = 0.0,
                  simulator: Simulator | None = None, backend: str = "sim",
-                 odom_rate_hz: float = 20.0) -> None:
+                 odom_rate_hz: float = 20.0, odometry_path: Path | None = None) -> None:
         self.bus, self.keys, self.hw, self.motion = bus, keys, hw, motion
+        # The odometry calibration an earlier session learnt, and where this one's goes.
+        self.odometry_path = odometry_path
+        if odometry_path is not None:
+            odometry_file.restore(motion, odometry_path)
         self.speed = speed
         self.sim = simulator
         self.backend = backend
@@ -455,6 +463,11 @@ class RobotRole:
                 link=self.hw.link).encode(), force)
 
     def close(self) -> None:
+        if self.odometry_path is not None:
+            try:
+                odometry_file.save(self.motion, self.odometry_path)
+            except OSError as exc:
+                logger.warning("could not save the odometry calibration: %s", exc)
         self.hw.close()
         self.bus.close()
 

@@ -931,12 +931,17 @@ def _virtual_nxt_mission(map_path: str, link: str, ns: str, out: Path, timeout_s
 
 
 def test_the_seeds_known_map_over_usb(ns: str, tmp_path: Path) -> None:
-    """Through nxt-python and an emulated USB link; checked against the world's truth."""
+    """Through nxt-python and an emulated USB link; checked against the world's truth. The
+    robot's odometry calibration is written where ``--odometry`` says, as the role stops."""
     spec = load_map(REPO / "config/maps/known.yaml")
-    body = _virtual_nxt_mission("config/maps/known.yaml", "usb", ns, tmp_path, 240)
+    odometry = tmp_path / "robot-odometry.json"
+    body = _virtual_nxt_mission("config/maps/known.yaml", "usb", ns, tmp_path, 240,
+                                "--odometry", str(odometry))
     assert body["reached"] and len(body["path"]) == 10 and body["scans"] == 0  # planned, followed
     assert not {tuple(c) for c in body["path"]} & set(spec.cones())
     assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0  # the world agrees
+    learnt = json.loads(odometry.read_text())
+    assert learnt["fixes"] > 0 and learnt["axle_track_m"] == RobotConfig().axle_track_m
 
 
 def test_the_seeds_unknown_map_with_fast_over_bluetooth(ns: str, tmp_path: Path) -> None:

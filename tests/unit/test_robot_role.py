@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 from pathlib import Path
@@ -15,6 +16,7 @@ from common.mapfile import load_map
 from common.messages import Angle, CmdVel, NavError, NavReply
 from common.procs import wait_for
 from common.simworld import SimParams
+from services.robot import drive
 from services.robot.motion_params import MotionParams
 from services.robot.primitives import Motion
 from services.robot.robot_role import RobotRole
@@ -192,3 +194,32 @@ def test_at_speed_0_the_mount_turns_back_ahead_within_the_next_command(robot) ->
     assert not role.active()  # so the clock stands still
     assert cmd(op="center").ok
     assert abs(m.mount_target_rad - m.mount_rad) <= m.params.mount_tol_rad  # back ahead
+
+
+def test_a_robot_role_with_an_odometry_file_starts_from_it_and_writes_it_back(
+        tmp_path: Path) -> None:
+    """``--odometry FILE``: the calibration an earlier session learnt is where the role starts;
+    what this one learnt is written back when it closes."""
+    spec = load_map(REPO / "config/mappa.yaml")
+    path = tmp_path / "odometry.json"
+
+    def role() -> RobotRole:
+        sim = SimBackend(spec, SimParams(), seed=3)
+        motion = Motion(sim, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
+                        MotionParams())
+        return RobotRole(MemoryBus().attach(), Keys("unit"), sim, motion, simulator=sim,
+                         odometry_path=path)
+
+    first = role()
+    assert first.motion.calibration.fixes == 0  # no file yet
+    for heading in (Heading.E, Heading.W):
+        assert drive.run(first.motion, first.motion.rotate(heading)).ok
+        assert drive.run(first.motion, first.motion.advance()).ok
+    assert first.motion.calibration.fixes > 0
+    first.close()
+    saved = json.loads(path.read_text())
+    assert saved["track_error"] == first.motion.calibration.a
+    second = role()
+    assert second.motion.calibration.a == first.motion.calibration.a
+    assert second.motion.est.axle_track_m == pytest.approx(first.motion.est.axle_track_m)
+    second.close()
