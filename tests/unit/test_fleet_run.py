@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import pytest
+
+from common.errors import ConfigError
 from common.mapfile import load_map
 from common.messages import SimTruth
 from services.mission.fleet_run import FleetRun
@@ -31,3 +34,12 @@ def test_contacts_are_the_worlds_once_a_pair(tmp_path: Path) -> None:
     run._on_truth("bob", b"junk")                              # a bad message changes nothing
     assert run.contacts == [{"robots": ["ada", "bob"], "t_s": 2.0},
                             {"robots": ["ada", "bob"], "t_s": 9.0}]
+
+
+def test_a_fleet_refuses_one_robots_odometry_file(tmp_path: Path) -> None:
+    spec = load_map(REPO / "config/maps/fleet_corridor.yaml")
+    args = argparse.Namespace(map="fleet.yaml", backend="sim", speed=0.0, ns="",
+                              out=str(tmp_path), seed=None, draw=False, no_draw=True, serve=None,
+                              odometry=str(tmp_path / "odometry.json"))
+    with pytest.raises(ConfigError, match="--odometry"):
+        FleetRun(args, spec)
