@@ -20,7 +20,8 @@ from services import (fleet, mapping, mission, navigation, recording, robot, ros
 
 def _run_command(sub: argparse._SubParsersAction, parents: Parents) -> None:
     # gridnav run starts a robot role and a virtual brick: it passes their flags on.
-    mission.add_commands(sub, parents, brick=robot.brick_flags(odometry=True), links=virtual_brick.LINK_NAMES)
+    mission.add_commands(sub, parents, brick=robot.brick_flags(odometry=True),
+                         links=virtual_brick.LINK_NAMES)
 
 
 def build_parser() -> argparse.ArgumentParser:
