@@ -18,6 +18,9 @@ FIX_SD_RAD = math.radians(0.5)  # a fix's spread as counted (0.32 deg rms: bench
 # Where a sweep's light readings come ~5 deg apart, placed between tachos 0.1-0.2 s apart
 # (Bluetooth), a fix is coarser: 0.52-0.58 deg rms as it squared (bench/turns.py).
 SLOW_FIX_SD_RAD = math.radians(0.7)
+# What the calibration may learn at most: the track's relative error, the curvature [rad/m].
+TRACK_ERROR_MAX = 0.12
+CURVATURE_MAX_PER_M = 0.4
 # A calibration an earlier session learnt starts this one with its spread widened this much (a
 # robot may have changed since: new tyres, a rebuilt axle), and no narrower than these.
 RESTORE_WIDEN = 1.5
@@ -150,13 +153,16 @@ class OdometryCalibration:
         denom = self._lam * noise + x[0] * px[0] + x[1] * px[1]
         k = (px[0] / denom, px[1] / denom)
         resid = y - (x[0] * self.a + x[1] * self.b)
-        self.a += k[0] * resid
-        self.b += k[1] * resid
-        self.a = max(-0.12, min(0.12, self.a))
-        self.b = max(-0.4, min(0.4, self.b))
+        self._learnt(self.a + k[0] * resid, self.b + k[1] * resid)
         self._p = [[(p[0][0] - k[0] * px[0]) / self._lam, (p[0][1] - k[0] * px[1]) / self._lam],
                    [(p[1][0] - k[1] * px[0]) / self._lam, (p[1][1] - k[1] * px[1]) / self._lam]]
         self.fixes += 1
+
+    def _learnt(self, a: float, b: float) -> None:
+        """Take ``a`` and ``b``, each within what a robot can have (TRACK_ERROR_MAX,
+        CURVATURE_MAX_PER_M)."""
+        self.a = max(-TRACK_ERROR_MAX, min(TRACK_ERROR_MAX, a))
+        self.b = max(-CURVATURE_MAX_PER_M, min(CURVATURE_MAX_PER_M, b))
 
     def state(self) -> dict[str, Any]:
         """What was learnt, to start a later session from (:meth:`restore`)."""
@@ -183,7 +189,7 @@ class OdometryCalibration:
         # Widened, and each sd no narrower than RESTORE_MIN_SD (the correlation kept).
         sd = [max(math.sqrt(p[i][i]) * widen, RESTORE_MIN_SD[i]) for i in range(2)]
         rho = p[0][1] / math.sqrt(p[0][0] * p[1][1])
-        self.a, self.b = max(-0.12, min(0.12, a)), max(-0.4, min(0.4, b))
+        self._learnt(a, b)
         self._p = [[sd[0] ** 2, rho * sd[0] * sd[1]], [rho * sd[0] * sd[1], sd[1] ** 2]]
 
     def apply(self, odom: Odometry) -> None:

@@ -393,12 +393,14 @@ class Motion:
         across = (self.est.x_m, self.est.y_m)[axis] - self.cell_center(self.cell)[axis]
         return across * (math.cos(yaw) if axis == 1 else -math.sin(yaw))
 
-    def _toward_row_rad(self, yaw: float, length_m: float) -> float:
-        """The turn off ``yaw`` that a straight of ``length_m`` (negative: back) takes to end in
-        the middle of the row, at most AIM_MAX_RAD; none for a straight under AIM_MIN_M."""
+    @staticmethod
+    def _toward_row_rad(left_m: float, length_m: float) -> float:
+        """The turn off its way that a straight of ``length_m`` (negative: back), begun
+        ``left_m`` left of the row's middle (:meth:`_left_of_row_m`), takes to end in that
+        middle, at most AIM_MAX_RAD; none for a straight under AIM_MIN_M."""
         if abs(length_m) < AIM_MIN_M:
             return 0.0
-        return max(-AIM_MAX_RAD, min(AIM_MAX_RAD, math.atan(-self._left_of_row_m(yaw) / length_m)))
+        return max(-AIM_MAX_RAD, min(AIM_MAX_RAD, math.atan(-left_m / length_m)))
 
     def _drive_along(self, yaw: float, direction: int, power: int) -> None:
         """Wheel powers for driving along ``yaw`` (direction +1 forward, -1 back).
@@ -457,12 +459,12 @@ class Motion:
             # limits turn it. The way it turns onto is aimed at the row's middle where the
             # straight would end further across (over Bluetooth a robot that knew it was 2 cm
             # across its row ended each one-cell move as far off).
-            left_m = length_m - gone
-            off = wrap_rad(self.est.yaw_rad - yaw)
-            ends_left = self._left_of_row_m(yaw) + left_m * math.sin(off)
-            yield from self._reaim(yaw + (self._toward_row_rad(yaw, left_m)
+            rest_m = length_m - gone
+            left = self._left_of_row_m(yaw)
+            ends_left = left + rest_m * math.sin(wrap_rad(self.est.yaw_rad - yaw))
+            yield from self._reaim(yaw + (self._toward_row_rad(left, rest_m)
                                           if abs(ends_left) > AIM_ACROSS_M else 0.0))
-            yield from self._firmware_straight(left_m / math.cos(wrap_rad(self.est.yaw_rad - yaw)))
+            yield from self._firmware_straight(rest_m / math.cos(wrap_rad(self.est.yaw_rad - yaw)))
             yield from self._reaim(yaw)
             return
         yaw = self.heading.yaw_rad
