@@ -106,6 +106,10 @@ class Hardware(Protocol):
     def tacho_interval_s(self) -> float:
         """How often the tachos are new, as measured (the simulator: every control period)."""
 
+    def command_delay_s(self) -> float:
+        """How long a wheel command takes to reach the motors, as measured (the simulator: 0):
+        a move sent this long before the one under way ends follows it without a stop."""
+
     def last_readings(self) -> tuple[int | None, int | None]:
         """The latest light and sonar values for telemetry, without asking for new reads."""
 

@@ -4,7 +4,10 @@ The brick is slow (USB ~10-20 ms a request, Bluetooth ~100-150 ms; an
 ultrasonic read is three I2C telegrams) and nxt-python's Brick is not safe
 to share between threads. So one owner thread talks to it:
 
-- motor powers are queued and sent only when they change;
+- motor powers are queued and sent only when they change, at the top of each
+  cycle or, while the owner waits for replies over a socket, at once (over
+  Bluetooth a command had waited ~40 ms for the owner at the median); how
+  long a move takes to reach the brick is measured (:meth:`NxtHardware.command_delay_s`);
 - the tachos are polled at ``tacho_hz``, each set stamped with when it was
   read; the light sensor and the sonar only when a primitive waits for a
   reading newer than the last one (telemetry reads the last values and asks
@@ -38,6 +41,7 @@ from __future__ import annotations
 
 import logging
 import math
+import select
 import statistics
 import threading
 import time
@@ -63,6 +67,7 @@ POWER_DEADBAND = 3        # a running motor's power is resent when it changes by
 IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state, 4 values
 SPACINGS_KEPT = 25        # the link's spacing of two replies is the median of this many
 BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
+COMMAND_POLL_S = 0.003    # waiting for replies, a motor command asked meanwhile goes out this soon
 WAITED_S = 0.0005         # a reply read within this of asking the link for it was there already
 OUT_STATE_REPLY = 25      # GET_OUTPUT_STATE's reply: 3 header bytes, 6 of state, 4 counters
 # The tacho counter odometry reads, in nxt-python's get_output_state tuple: the rotation count.
@@ -134,9 +139,12 @@ class NxtHardware:
         # brick connects; False after a failed check).
         self._pipelined = pipelined
         self._rx = b""                      # replies received, not yet parsed
+        self._parts: dict[str, Any] | None = None  # the connected brick's, while it is served
         # Between two replies of one batch as they came, lately (see _spacing) [s].
         self._spacings: deque[float] = deque(maxlen=SPACINGS_KEPT)
         self._link_free_s = 0.0             # when the link has sent what it was handed (see _handed)
+        self._move_asked = 0.0              # when the primitives asked for the last move [monotonic]
+        self._command_delay = 0.0           # from a move asked to its telegram at the brick, smoothed
         # A tacho-limited move of the wheels: (left deg, right deg, power, seq), or None;
         # the move the brick has started, and the last one it reported done.
         self._move: tuple[float, float, int, int] | None = None
@@ -199,6 +207,7 @@ class NxtHardware:
             self._sync = None
             self._move_seq += 1
             self._move = (left_deg, right_deg, _clamp(power), self._move_seq)
+            self._move_asked = time.monotonic()
         self._wake.set()
 
     def drive_synced(self, power: int, turn: int = 0) -> None:
@@ -273,6 +282,9 @@ class NxtHardware:
     def tacho_interval_s(self) -> float:
         return self._tacho_interval
 
+    def command_delay_s(self) -> float:
+        return self._command_delay
+
     def last_readings(self) -> tuple[int | None, int | None]:
         """The last light and sonar values, without asking for new ones."""
         light, sonar = self._readings["light"], self._readings["sonar"]
@@ -320,6 +332,7 @@ class NxtHardware:
                 self._forget_wishes()
                 self._safe_stop(parts)
             finally:
+                self._parts = None
                 self._close(parts)
 
     def _open(self) -> dict[str, Any]:
@@ -330,6 +343,9 @@ class NxtHardware:
         brick = self._connect()
         if batchable(brick):
             brick._sock = _Outgoing(brick._sock, self._handed)
+            # The owner sends a wheel command while it waits for replies (:meth:`_more`),
+            # under the lock it holds for them: its own, to take again.
+            brick._lock = threading.RLock()
         c = self.cfg
         parts: dict[str, Any] = {"brick": brick}
         try:
@@ -404,6 +420,8 @@ class NxtHardware:
         placed at comes from tachos read with it, not interpolated over half a second.
         """
         period = 1.0 / self.cfg.tacho_hz
+        self._parts = parts
+
         def light() -> tuple[int, int | None]:
             values = parts["light"].get_valid_input_values()
             return self._light_of(values.normalized_value, values.scaled_value)
@@ -446,6 +464,7 @@ class NxtHardware:
                                                          edges)
             self._wake.wait(max(0.0, period - (time.monotonic() - start)))
             self._wake.clear()
+        self._parts = None  # stopping: nothing more goes out while the last replies come
         self._safe_stop(parts)
         # The replies still on their way are read before the link closes: a socket closed
         # with replies unread is reset, and the stops just sent behind them were lost.
@@ -777,6 +796,14 @@ class NxtHardware:
         self._link_free_s = max(now, self._link_free_s) + self._spacing()
 
     def _more(self, sock: Any) -> None:
+        """More of the replies on their way. Until they come, a motor command asked for
+        meanwhile goes out at once (where the link has a socket to wait on): over Bluetooth
+        a command waited ~40 ms for the owner at the median, a late reply's quarter of a
+        second at worst, and the brick stopped a pass of a sweep, or a run at its line, late."""
+        ready = _ready(sock)
+        if ready is not None and self._parts is not None:
+            while not ready(COMMAND_POLL_S):
+                self._send_motors(self._parts)
         self._rx += _received(sock)
 
     def _take_sonar(self, cm: int, batch: _Batch) -> None:
@@ -843,6 +870,7 @@ class NxtHardware:
             # straight move in step (SYNC), or the wheels' own starts turn it on its way.
             regulation = m.RegulationMode.SYNC if straight_move(move[0], move[1]) and \
                 c.left_sign == c.right_sign else m.RegulationMode.SPEED
+            self._took_command()
             for i in (0, 1):
                 deg = move[i] * signs[i]
                 _run_regulated(parts["brick"], wheels[i], move[2] if deg >= 0 else -move[2],
@@ -874,6 +902,17 @@ class NxtHardware:
                 else:
                     motor.run(power)
                 self._sent[i] = power
+
+    def _took_command(self) -> None:
+        """A move's telegrams are being handed to the link: how long it waited for the owner,
+        for the telegrams handed before it (:meth:`_handed`), and half the quickest round trip
+        on its way to the brick, smoothed into :meth:`command_delay_s`."""
+        now = time.monotonic()
+        rt = min(self._rt_min, self._plain_rt_min)
+        delay = (now - self._move_asked) + max(0.0, self._link_free_s - now) + \
+            (0.5 * rt if math.isfinite(rt) else 0.0)
+        self._command_delay = delay if self._command_delay == 0.0 else \
+            0.7 * self._command_delay + 0.3 * delay
 
     def _read_raw(self, parts: dict[str, Any]) -> tuple[int, int, int]:
         return tuple(m.get_tacho().rotation_count for m in parts["motors"])  # type: ignore[return-value]
@@ -940,6 +979,20 @@ def answers_in_turn(brick: Any, ports: Sequence[int]) -> tuple[float, float]:
                 raise ConnectionError("the brick answers requests sent together out of turn: "
                                       "asked one at a time from now on")
     return first, time.monotonic() - sent
+
+
+def _ready(sock: Any) -> Callable[[float], bool] | None:
+    """For nxt-python's socket (TCP, Bluetooth): whether a reply is in within a timeout [s];
+    None for a link without a socket to wait on (USB)."""
+    inner = sock
+    while inner is not None and not hasattr(inner, "fileno"):
+        inner = getattr(inner, "_sock", None)  # through _Outgoing and nxt-python's own
+    if inner is None:
+        return None
+
+    def ready(timeout_s: float) -> bool:
+        return bool(select.select([inner], [], [], timeout_s)[0])
+    return ready
 
 
 def _received(sock: Any) -> bytes:

@@ -73,6 +73,7 @@ EDGE_AGREE_STEPS = 1.5     # one edge's crossings, either way round, agree withi
 CROSSING_MAX_STEPS = 2.0   # a sweep's crossing counts between readings at most this many steps apart
 ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this share of it past the middle
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
+FIRMWARE_SWEEP_CUT_RAD = math.radians(8)  # the next pass sent at most this before a pass's end
 FIX_GATE_SIGMAS = 4.0      # a fix further from the belief than this many spreads is doubted
 FIX_GATE_MIN_RAD = math.radians(6)  # and only one further than this
 PLACED_SD_M = 0.01         # the robot put down in its start cell's middle, to about this
@@ -459,11 +460,14 @@ class Motion:
             # limits turn it. The way it turns onto is aimed at the row's middle where the
             # straight would end further across (over Bluetooth a robot that knew it was 2 cm
             # across its row ended each one-cell move as far off).
+            # A robot that turns anyway (off its way more than REAIM_RAD: a squaring just
+            # fixed its heading) aims at the middle whatever its offset.
             rest_m = length_m - gone
             left = self._left_of_row_m(yaw)
-            ends_left = left + rest_m * math.sin(wrap_rad(self.est.yaw_rad - yaw))
-            yield from self._reaim(yaw + (self._toward_row_rad(left, rest_m)
-                                          if abs(ends_left) > AIM_ACROSS_M else 0.0))
+            off = wrap_rad(self.est.yaw_rad - yaw)
+            ends_left = left + rest_m * math.sin(off)
+            aims = abs(ends_left) > AIM_ACROSS_M or abs(off) > REAIM_RAD
+            yield from self._reaim(yaw + (self._toward_row_rad(left, rest_m) if aims else 0.0))
             yield from self._firmware_straight(rest_m / math.cos(wrap_rad(self.est.yaw_rad - yaw)))
             yield from self._reaim(yaw)
             return
@@ -502,21 +506,26 @@ class Motion:
         return self.hw.tacho_interval_s() > FIRMWARE_PACE_S
 
     def _firmware_move(self, left_deg: float, right_deg: float, power: int,
-                       each: Callable[[], None] | None = None,
-                       settle: bool = True) -> Generator[None, None, float]:
-        """One tacho-limited move from rest, less the overshoot learned at ``power``; the wheel
-        degrees done. It ends at rest too, or (``settle`` False) once the brick says it
-        stopped the motors. ``each`` runs every control period till then (a sweep's light
-        readings)."""
+                       each: Callable[[], None] | None = None, settle: bool = True,
+                       then: Callable[[], bool] | None = None) -> Generator[None, None, float]:
+        """One tacho-limited move, less the overshoot learned at ``power``; the wheel degrees
+        done. It ends at rest too, or (``settle`` False) once the brick says it stopped the
+        motors, or as soon as ``then`` says the next move is to be sent (it reaches the brick
+        as this one ends: :meth:`_ends_within`). ``each`` runs every control period till then
+        (a sweep's light readings). Begun from rest (:meth:`_at_rest`), it learns the
+        overshoot; begun as another move ended, its measure began mid-way."""
         size = 0.5 * (abs(left_deg) + abs(right_deg))
         over = min(self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power), 0.5 * size)
         scale = (size - over) / size if size > 0 else 0.0
-        before = self.hw.wheel_tachos_deg()  # the caller brought the robot to rest (_at_rest)
+        from_rest = not self.hw.wheels_moving()
+        before = self.hw.wheel_tachos_deg()
         self._stopped_s = None
         self.hw.move_wheels(left_deg * scale, right_deg * scale, power)
         while self.hw.wheels_moving():
             if each is not None:
                 each()
+            if then is not None and then():
+                return size * scale  # the next move takes over: this one is as good as done
             yield from self._period()
         # The brick stopped them by the tachos it read last (or one read before them, as the
         # owner takes a batch in): the wheels coast on a little, and reads after show them still.
@@ -527,11 +536,24 @@ class Motion:
         done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
         seen = done - size * scale
         # Not yet at rest (``settle`` False), the overshoot is not all in.
-        if settle and size * scale >= 5.0 and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
+        if from_rest and settle and size * scale >= 5.0 and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
             # Learnt from moves long enough to reach their speed; a wheel that was still
             # moving when asked (or was stopped by something) teaches nothing.
             self._overshoot_deg[power] = 0.5 * self._overshoot_deg.get(power, seen) + 0.5 * seen
         return done
+
+    def _ends_within(self, target: float, way: int, most_rad: float) -> bool:
+        """A turn under way toward ``target`` (``way`` 1 to the left, -1 to the right) ends within the time a command takes to reach
+        the brick (:meth:`Hardware.command_delay_s`), by the tachos carried on to now: a
+        command sent now arrives as it ends. Never further than ``most_rad`` from the end (a
+        rate misjudged would cut the turn short by more)."""
+        delay = self.hw.command_delay_s()
+        rate = self.est.w_radps * way
+        if delay <= 0.0 or rate <= 0.0:
+            return False  # not under way toward it yet, by the tachos
+        unseen = max(0.0, self.hw.now() - self.hw.tacho_time_s())
+        left = wrap_rad(target - self.est.yaw_rad) * way - rate * unseen
+        return left <= min(most_rad, rate * delay)
 
     def _at_rest(self) -> Generator[None, None, None]:
         """Stopped, and the estimate from tachos read since the stop: a move is measured from
@@ -893,8 +915,12 @@ class Motion:
         pace = SWEEP_STEP_RAD * interval_s / self.params.control_period_s
         return max(SWEEP_STEP_RAD, min(SLOW_SWEEP_STEP_RAD, pace))
 
-    def _square_on_line(self, heading: Heading) -> Generator[None, None, bool]:
+    def _square_on_line(self, heading: Heading,
+                        straight_next: bool = False) -> Generator[None, None, bool]:
         """Sweep the sensor across the line both ways; fix the heading from the two edges.
+        It ends facing along ``heading`` as now fixed, but over a slow link with
+        ``straight_next`` (a straight to a point follows), whose own turn onto its way
+        (:meth:`_straight`) takes that one's place.
 
         The geometry is in ``services.robot.line_squaring``; a fix also feeds
         the odometry calibration, which then corrects the estimate.
@@ -955,7 +981,8 @@ class Motion:
         if slow:
             # The last pass ended at the nominal heading as it was believed: within REAIM_RAD
             # of it as now fixed, a firmware straight drives on as it is (a synced run steers).
-            yield from self._reaim(nominal)
+            if not straight_next:
+                yield from self._reaim(nominal)
         else:
             yield from self._turn_in_two_phases(nominal)
         return fix is not None
@@ -1038,8 +1065,10 @@ class Motion:
         one pass: out to where the line's geometry puts its near edge, the sensor where
         :meth:`_onto_line` leaves it, and FIRMWARE_SWEEP_MARGIN_RAD on (at most ``sweep``),
         as far the other way, and back to the nominal heading. The brick stops each where it
-        is told and the next begins at once. Ended by their readings, which come a round
-        trip late, the passes over Bluetooth ran 10-40 deg past their edges."""
+        is told; the next is sent to reach it as the last one ends (:meth:`_ends_within`),
+        and the last ends as the brick stops it: what follows waits for rest. Ended by their
+        readings, which come a round trip late, the passes over Bluetooth ran 10-40 deg past
+        their edges."""
         p = self.params
         taken: list[Reading] = []
         asked = [self.hw.now()]
@@ -1057,13 +1086,22 @@ class Motion:
         try:
             yield from self._at_rest()
             self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
+            begins = self.est.yaw_rad  # where the next pass begins
             for way in (1, -1, 0):
-                err = wrap_rad(nominal + way * reach - self.est.yaw_rad)
-                wheel_deg = self._spin_wheel_deg(err)
+                target = nominal + way * reach
+                wheel_deg = self._spin_wheel_deg(wrap_rad(target - begins))
                 if abs(wheel_deg) >= 1.0:
                     power = self._sweep_power(self._light_pace.interval_s)
-                    yield from self._firmware_move(-wheel_deg, wheel_deg, power, read,
-                                                   settle=way == 0)
+                    # The passes out are chained: the next is sent to reach the brick as this
+                    # one ends, and begins where this one was to end. Over Bluetooth each
+                    # stop, seen a round trip late, and the next pass's way out cost ~0.4 s.
+                    # The last pass ends as the brick stops it: whatever follows waits for
+                    # rest, and reads no light meanwhile (tachos twice as often).
+                    yield from self._firmware_move(
+                        -wheel_deg, wheel_deg, power, read, settle=False,
+                        then=None if way == 0 else
+                        lambda: self._ends_within(target, way, FIRMWARE_SWEEP_CUT_RAD))
+                begins = target if self.hw.wheels_moving() else self.est.yaw_rad
         finally:
             self._power(0, 0)
         return [taken]
@@ -1151,7 +1189,9 @@ class Motion:
                             self._guard.paused = True  # sweeping: the sonar looks sideways
                         if back:
                             yield from self._onto_line(self.heading, border)
-                        squared = (yield from self._square_on_line(self.heading)) or squared
+                        straight_next = i + 1 == len(cells) or target in looks
+                        squared = (yield from self._square_on_line(
+                            self.heading, straight_next and back)) or squared
                         if self._guard is not None:
                             self._guard.resume(self.hw.now())
                     if not square_here:
@@ -1355,7 +1395,7 @@ class Motion:
                 near_edge = here + sign * (self.cell_m - p.line_width_m) / 2.0
                 yield from self._drive_to_line(heading, self.cell_m, near_edge)
                 if p.square_on_lines:
-                    yield from self._square_on_line(heading)
+                    yield from self._square_on_line(heading, straight_next=True)
                 yield from self._to_middle(self.cell, heading)
             yield from self.rotate(start)
         finally:

@@ -115,3 +115,6 @@ class SimBackend(Simulator):
 
     def tacho_interval_s(self) -> float:
         return 0.0  # read the moment they are asked for
+
+    def command_delay_s(self) -> float:
+        return 0.0  # and told at once

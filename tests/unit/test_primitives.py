@@ -588,6 +588,90 @@ def test_with_slow_tachos_a_straight_to_a_cells_middle_aims_at_its_row(
     assert sim.faults() == ()
 
 
+class SlowLink(SlowTachos):
+    """The simulator as a Bluetooth link gives it: tachos 0.15 s apart, and each wheel
+    command reaches the motors DELAY_S after it was sent (a move is under way from then on,
+    as :class:`NxtHardware` says)."""
+
+    EVERY_S = 0.15
+    DELAY_S = 0.1
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._due: list[tuple[float, str, tuple]] = []  # when, SimBackend's method, its args
+
+    def _later(self, name: str, *args) -> None:
+        self._due.append((self.t_s + self.DELAY_S, name, args))
+
+    def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
+        self._later("move_wheels", left_deg, right_deg, power)
+
+    def set_wheel_power(self, left: int, right: int) -> None:
+        self._later("set_wheel_power", left, right)
+
+    def drive_synced(self, power: int, turn: int = 0) -> None:
+        self._later("drive_synced", power, turn)
+
+    def wheels_moving(self) -> bool:
+        return any(name == "move_wheels" for _, name, _ in self._due) or super().wheels_moving()
+
+    def command_delay_s(self) -> float:
+        return self.DELAY_S
+
+    def tick(self, dt_s: float) -> None:
+        while self._due and self._due[0][0] <= self.t_s + 1e-9:
+            _, name, args = self._due.pop(0)
+            getattr(SimBackend, name)(self, *args)
+        super().tick(dt_s)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_over_a_slow_link_a_squarings_passes_follow_one_another_without_a_stop(
+        seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each pass of a firmware sweep is sent to reach the brick as the one before it ends, and
+    begins where that one was to end: over Bluetooth each stop, seen a round trip late, and the
+    next pass's way to the brick cost ~0.4 s. The fix is as good."""
+    sim = SlowLink(OPEN, SimParams(), seed=seed)
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
+    # Each pass after the first: how long after the pass before it stopped it reached the
+    # motors (0: before it stopped).
+    waited: list[float] = []
+    stopped: list[float | None] = [None]
+    sweeping = [False]
+    tick = sim.tick
+
+    def ticked(dt_s: float) -> None:
+        moving = sim._moving
+        due = [d for d in sim._due if d[1] == "move_wheels" and d[0] <= sim.t_s + 1e-9]
+        tick(dt_s)
+        if not sweeping[0]:
+            return
+        if due and stopped[0] is not None:
+            waited.append(sim.t_s - dt_s - stopped[0] if not moving else 0.0)
+        if moving and not sim._moving:
+            stopped[0] = sim.t_s
+
+    sim.tick = ticked  # type: ignore[method-assign]
+    sweep = m._firmware_sweep
+    fixed: list[float] = []  # the estimate's heading off the world's, the sweep's fix taken
+
+    def watched(nominal: float, reach: float):
+        sweeping[0], stopped[0] = True, None
+        try:
+            return (yield from sweep(nominal, reach))
+        finally:
+            sweeping[0] = False
+
+    monkeypatch.setattr(m, "_firmware_sweep", watched)
+    monkeypatch.setattr(m, "on_fix", lambda _: fixed.append(_belief_off_deg(sim, m)))
+    outcome = run(m, m.advance(square=True))
+    assert outcome.ok and outcome.squared, outcome
+    # Unchained, each pass reached the motors a command's delay after the stop, at least.
+    assert len(waited) == 2 and max(waited) < 0.5 * SlowLink.DELAY_S, waited
+    assert len(fixed) == 1 and fixed[0] < 1.0, fixed
+    assert sim.true_cell() == (2, 3) and sim.faults() == ()
+
+
 @pytest.mark.parametrize("seed", [1, 4])
 def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: int) -> None:
     """A stop on a line by the light is a round trip late: over a slow link the approach had
@@ -620,10 +704,10 @@ def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: 
     sim.tick = ticked  # type: ignore[method-assign]
     square = m._square_on_line
 
-    def sweep(heading: Heading):
+    def sweep(heading: Heading, straight_next: bool = False):
         at_sweep.append(sensor_y())
         try:
-            return (yield from square(heading))
+            return (yield from square(heading, straight_next))
         finally:
             ended.append(math.degrees(wrap_rad(m.est.yaw_rad - sim.state.yaw_rad)))
 
