@@ -89,8 +89,10 @@ class Hardware(Protocol):
     def mount_tacho_deg(self) -> int:
         """Sonar mount motor tacho [deg] (gear ratio applied: mount degrees)."""
 
-    def light_since(self, t_s: float) -> Reading | None:
+    def light_since(self, t_s: float, placed: bool = False) -> Reading | None:
         """The newest light reading asked for at ``t_s`` or later; None until one is taken.
+        ``placed``: each reading comes with tachos read with it (a sweep places each by them);
+        otherwise, over a slow link, the tachos may be read with every other one.
 
         Reflected light [%]: about 35 over green, 60 over a white line; with ``edges``
         where the firmware counts the light's changes (a brick whose light sensor is in EDGE

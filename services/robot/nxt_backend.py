@@ -158,6 +158,7 @@ class NxtHardware:
         self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
         self._wanted = {"light": -math.inf, "sonar": -math.inf}  # a reading asked for since
         self._asked_at = {"light": -math.inf, "sonar": -math.inf}  # when one was last asked for
+        self._placed_at = -math.inf         # a light reading with tachos read with it, asked then
         self.link = "connecting"
         self.connects = 0
         self.last_error: str | None = None
@@ -255,7 +256,9 @@ class NxtHardware:
     def mount_tacho_deg(self) -> int:
         return int(math.floor(self._tachos[2]))
 
-    def light_since(self, t_s: float) -> Reading | None:
+    def light_since(self, t_s: float, placed: bool = False) -> Reading | None:
+        if placed:
+            self._placed_at = self.now()
         return self._since("light", t_s)
 
     def sonar_since(self, t_s: float) -> Reading | None:
@@ -437,7 +440,11 @@ class NxtHardware:
             # (USB), or two telegrams beside the light's one (Bluetooth): the tachos every
             # other reading (the primitives place each reading between the tachos read
             # around it, or carry the last two on).
-            light_only = light and self._tacho_interval > LIGHT_FIRST_S and not light_only
+            # Not in a sweep, which places each reading by the tachos read with it: over
+            # Bluetooth, read every other batch (~0.17 s apart, a pass's turn of 13 deg),
+            # its passes' fixes were 0.75 deg rms off the truth, 0.51 with each.
+            light_only = light and self._tacho_interval > LIGHT_FIRST_S and not light_only \
+                and self.now() - self._placed_at >= SEARCH_KEEP_S
             if batch and (light or sonar):
                 # A search over a slow link keeps its next batch on the way while it reads
                 # the last; a sonar reading's batch is read to its end (its LS_READ last),

@@ -73,7 +73,8 @@ EDGE_AGREE_STEPS = 1.5     # one edge's crossings, either way round, agree withi
 CROSSING_MAX_STEPS = 2.0   # a sweep's crossing counts between readings at most this many steps apart
 ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this share of it past the middle
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
-FIRMWARE_SWEEP_CUT_RAD = math.radians(8)  # the next pass sent at most this before a pass's end
+FIRMWARE_SWEEP_CUT_RAD = math.radians(5)  # the next pass sent at most this before a pass's end
+ONTO_CUT_M = 0.003         # and the first at most this before the move back onto the line ends
 FIX_GATE_SIGMAS = 4.0      # a fix further from the belief than this many spreads is doubted
 FIX_GATE_MIN_RAD = math.radians(6)  # and only one further than this
 PLACED_SD_M = 0.01         # the robot put down in its start cell's middle, to about this
@@ -213,6 +214,9 @@ class Motion:
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
         self._stopped_s: float | None = None  # the wheels were told to stop then (None: to move)
+        # Tachos read from then on show the wheels at rest: the brick stopped them before, and
+        # they coast no longer (None: not known so, a stop the host asked for).
+        self._rest_at_s: float | None = None
         self.ring = MountRing(p.mount_spring_hz, p.mount_damping, p.mount_arm_m)
         self._driven_m = 0.0  # by raw odometry, forwards and back
         self.settled_s: dict[Heading, float] = {}  # the last scan's settle, per direction
@@ -422,7 +426,7 @@ class Motion:
             # the brick keeps the wheels in step instead, and a gentle turn ratio, a step per
             # SYNC_TURN_PER_RAD of heading error, takes out the drift of unequal wheels.
             turn = int(round(max(-SYNC_TURN_MAX, min(SYNC_TURN_MAX, SYNC_TURN_PER_RAD * err))))
-            self._stopped_s = None
+            self._stopped_s = self._rest_at_s = None
             self.hw.drive_synced(int(direction * power), turn * direction)
             return
         if abs(self.est.v_mps) > 0.05 and not self._lagging_tachos():
@@ -519,7 +523,7 @@ class Motion:
         scale = (size - over) / size if size > 0 else 0.0
         from_rest = not self.hw.wheels_moving()
         before = self.hw.wheel_tachos_deg()
-        self._stopped_s = None
+        self._stopped_s = self._rest_at_s = None
         self.hw.move_wheels(left_deg * scale, right_deg * scale, power)
         while self.hw.wheels_moving():
             if each is not None:
@@ -530,6 +534,7 @@ class Motion:
         # The brick stopped them by the tachos it read last (or one read before them, as the
         # owner takes a batch in): the wheels coast on a little, and reads after show them still.
         self._stopped_s = self.hw.tacho_time_s()
+        self._rest_at_s = self._stopped_s + self._coasts_s(over)
         if settle:
             yield from self._settled(self._stopped_s, each)
         after = self.hw.wheel_tachos_deg()
@@ -542,18 +547,22 @@ class Motion:
             self._overshoot_deg[power] = 0.5 * self._overshoot_deg.get(power, seen) + 0.5 * seen
         return done
 
-    def _ends_within(self, target: float, way: int, most_rad: float) -> bool:
-        """A turn under way toward ``target`` (``way`` 1 to the left, -1 to the right) ends within the time a command takes to reach
-        the brick (:meth:`Hardware.command_delay_s`), by the tachos carried on to now: a
-        command sent now arrives as it ends. Never further than ``most_rad`` from the end (a
-        rate misjudged would cut the turn short by more)."""
+    def _ends_within(self, left: float, rate: float, most: float) -> bool:
+        """A move under way, ``left`` from its end by the last tachos and going toward it at
+        ``rate`` (per second, by the estimate), ends within the time a command takes to reach
+        the brick (:meth:`Hardware.command_delay_s`), the tachos carried on to now: a command
+        sent now arrives as it ends. Never further than ``most`` from the end (a rate
+        misjudged would cut the move short by more)."""
         delay = self.hw.command_delay_s()
-        rate = self.est.w_radps * way
         if delay <= 0.0 or rate <= 0.0:
             return False  # not under way toward it yet, by the tachos
         unseen = max(0.0, self.hw.now() - self.hw.tacho_time_s())
-        left = wrap_rad(target - self.est.yaw_rad) * way - rate * unseen
-        return left <= min(most_rad, rate * delay)
+        return left - rate * unseen <= min(most, rate * delay)
+
+    def _turn_ends_within(self, target: float, way: int, most_rad: float) -> bool:
+        """:meth:`_ends_within` for a turn toward ``target`` (``way`` 1 to the left, -1 right)."""
+        return self._ends_within(wrap_rad(target - self.est.yaw_rad) * way,
+                                 self.est.w_radps * way, most_rad)
 
     def _at_rest(self) -> Generator[None, None, None]:
         """Stopped, and the estimate from tachos read since the stop: a move is measured from
@@ -567,7 +576,7 @@ class Motion:
     def _power(self, left: int, right: int) -> None:
         """Wheel powers, and when the wheels were last told to stop (None: told to move)."""
         if left or right:
-            self._stopped_s = None
+            self._stopped_s = self._rest_at_s = None
         elif self._stopped_s is None:
             self._stopped_s = self.hw.now()
         self.hw.set_wheel_power(left, right)
@@ -577,14 +586,25 @@ class Motion:
         """Until odometry has taken in tachos read after ``since_s`` and they show the wheels
         still (at most FIRMWARE_SETTLE_S): neither moved more than a tacho degree since the
         read before (a braked motor holds its place within a degree, and at a link's pace a
-        degree between two reads looked like motion: every stop waited ~0.25 s over USB).
-        ``each`` runs every control period meanwhile."""
+        degree between two reads looked like motion: every stop waited ~0.25 s over USB), or
+        read once the wheels the brick stopped can coast no more (:meth:`_coasts_s`): over
+        Bluetooth the second read after a stop came ~0.15 s after the first. ``each`` runs
+        every control period meanwhile."""
         deadline = self.hw.now() + FIRMWARE_SETTLE_S
-        while (self.est.t_s is None or self.est.t_s <= since_s or not self._wheels_still()) \
-                and self.hw.now() < deadline:
+        while self.hw.now() < deadline:
+            t = self.est.t_s
+            if t is not None and t > since_s and (
+                    self._wheels_still() or (self._rest_at_s is not None and t >= self._rest_at_s)):
+                return
             if each is not None:
                 each()
             yield from self._period()
+
+    def _coasts_s(self, over_deg: float) -> float:
+        """How long after the brick stopped the wheels at a tacho limit (braking) they may still
+        turn a tacho degree: a braked motor slows as the coast does, from a speed whose whole
+        coast is the move's overshoot, ``over_deg``."""
+        return self.params.coast_s * math.log(max(1.0, over_deg / STILL_TACHO_DEG))
 
     def _wheels_still(self) -> bool:
         """Neither wheel moved more than one tacho degree between the last two reads."""
@@ -619,13 +639,25 @@ class Motion:
                 if attempt == 0 and abs(err) > p.rotate_coarse_tol_rad else FIRMWARE_FINE_POWER
             yield from self._firmware_move(-wheel_deg, wheel_deg, use)
 
-    def _firmware_straight(self, length_m: float) -> Generator[None, None, None]:
-        """Drive ``length_m`` (negative: back) by one tacho-limited move of both wheels."""
+    def _firmware_straight(self, length_m: float,
+                           chain_m: float | None = None) -> Generator[None, None, None]:
+        """Drive ``length_m`` (negative: back) by one tacho-limited move of both wheels, from
+        rest; with ``chain_m``, only until the next move is to be sent (:meth:`_ends_within`,
+        at most ``chain_m`` before the end): the wheels may still be turning."""
         p = self.params
         wheel_deg = math.degrees(length_m / p.wheel_radius_m)
         if abs(wheel_deg) >= 1.0:
             power = p.drive_power if abs(length_m) > 0.06 else p.approach_power
-            yield from self._firmware_move(wheel_deg, wheel_deg, power)
+            yaw = self.est.yaw_rad
+            way = 1.0 if length_m > 0 else -1.0
+
+            def along() -> float:
+                return self.est.x_m * math.cos(yaw) + self.est.y_m * math.sin(yaw)
+            end = along() + length_m
+            then = None if chain_m is None else \
+                lambda: self._ends_within((end - along()) * way, self.est.v_mps * way, chain_m)
+            yield from self._firmware_move(wheel_deg, wheel_deg, power, settle=then is None,
+                                           then=then)
 
     # --- advance -------------------------------------------------------------------------------
 
@@ -788,10 +820,11 @@ class Motion:
         error, sd = counted_error(q0, high, self.spread.sd_m[axis], COUNT_BLUR_M)
         return error * sign, sd, middle * sign
 
-    def _next_light(self, asked_s: float) -> tuple[Reading | None, float]:
+    def _next_light(self, asked_s: float, placed: bool = False) -> tuple[Reading | None, float]:
         """A light reading asked for at ``asked_s`` or later (None while none is in), counted
-        into the light's pace; and when the next one must have been asked for."""
-        reading = self.hw.light_since(asked_s)
+        into the light's pace; and when the next one must have been asked for. ``placed``:
+        each with tachos read with it (:meth:`Hardware.light_since`)."""
+        reading = self.hw.light_since(asked_s, placed)
         if reading is None:
             return None, asked_s
         self._light_pace.came(reading)
@@ -847,7 +880,8 @@ class Motion:
         self._power(0, 0)
         yield from self._brake()
 
-    def _onto_line(self, heading: Heading, middle_m: float) -> Generator[None, None, None]:
+    def _onto_line(self, heading: Heading, middle_m: float,
+                   chain: bool = False) -> Generator[None, None, None]:
         """Back (or on) to the line just crossed, by one firmware move: the light sensor onto
         its middle, ``middle_m`` on the axis of ``heading`` (the crossing fixed the position
         along it). Over a slow link a stop on a line by the light takes an approach
@@ -863,7 +897,8 @@ class Motion:
         # a few degrees either side, where the axle's creep decides (a fix 5 deg wrong).
         gap = (middle_m - sensor) * sign + ONTO_AHEAD_SHARE * p.line_width_m
         if abs(gap) > p.straight_tol_m:
-            yield from self._firmware_straight(gap)
+            # With ``chain``, a firmware sweep's first pass is sent to follow it without a stop.
+            yield from self._firmware_straight(gap, chain_m=ONTO_CUT_M if chain else None)
 
     @property
     def _top_mps(self) -> float:
@@ -1031,7 +1066,7 @@ class Motion:
                 self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
                 passes.append([])
                 while (wrap_rad(target - self.est.yaw_rad) > 0) == (turn > 0):
-                    reading, asked = self._next_light(asked)
+                    reading, asked = self._next_light(asked, placed=True)
                     if reading is not None:
                         passes[-1].append(reading)
                         # Where the robot pointed, and its axle was, when the light was read.
@@ -1065,7 +1100,8 @@ class Motion:
         one pass: out to where the line's geometry puts its near edge, the sensor where
         :meth:`_onto_line` leaves it, and FIRMWARE_SWEEP_MARGIN_RAD on (at most ``sweep``),
         as far the other way, and back to the nominal heading. The brick stops each where it
-        is told; the next is sent to reach it as the last one ends (:meth:`_ends_within`),
+        is told; the next is sent to reach it as the last one ends (:meth:`_ends_within`;
+        the first as the move back onto the line ends, :meth:`_onto_line`),
         and the last ends as the brick stops it: what follows waits for rest. Ended by their
         readings, which come a round trip late, the passes over Bluetooth ran 10-40 deg past
         their edges."""
@@ -1074,7 +1110,7 @@ class Motion:
         asked = [self.hw.now()]
 
         def read() -> None:
-            reading, asked[0] = self._next_light(asked[0])
+            reading, asked[0] = self._next_light(asked[0], placed=True)
             if reading is not None:
                 taken.append(reading)
 
@@ -1084,7 +1120,8 @@ class Motion:
         # may be further off than the margin.
         reach = sweep if self._missed_fix else min(sweep, edge + FIRMWARE_SWEEP_MARGIN_RAD)
         try:
-            yield from self._at_rest()
+            if not self.hw.wheels_moving():  # the move back onto the line may still end
+                yield from self._at_rest()
             self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
             begins = self.est.yaw_rad  # where the next pass begins
             for way in (1, -1, 0):
@@ -1100,7 +1137,7 @@ class Motion:
                     yield from self._firmware_move(
                         -wheel_deg, wheel_deg, power, read, settle=False,
                         then=None if way == 0 else
-                        lambda: self._ends_within(target, way, FIRMWARE_SWEEP_CUT_RAD))
+                        lambda: self._turn_ends_within(target, way, FIRMWARE_SWEEP_CUT_RAD))
                 begins = target if self.hw.wheels_moving() else self.est.yaw_rad
         finally:
             self._power(0, 0)
@@ -1188,7 +1225,7 @@ class Motion:
                         if self._guard is not None:
                             self._guard.paused = True  # sweeping: the sonar looks sideways
                         if back:
-                            yield from self._onto_line(self.heading, border)
+                            yield from self._onto_line(self.heading, border, chain=True)
                         straight_next = i + 1 == len(cells) or target in looks
                         squared = (yield from self._square_on_line(
                             self.heading, straight_next and back)) or squared

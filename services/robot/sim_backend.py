@@ -104,7 +104,7 @@ class SimBackend(Simulator):
     # The world is read the moment it is asked: every reading is fresh, and the
     # tachos are always of now.
 
-    def light_since(self, t_s: float) -> Reading:
+    def light_since(self, t_s: float, placed: bool = False) -> Reading:
         return Reading(self.light_level(), self.t_s, self.t_s, self._inputs.inputs[0].scaled)
 
     def sonar_since(self, t_s: float) -> Reading:

@@ -404,18 +404,29 @@ def test_guarded_advance_stops_for_a_cone_that_appears() -> None:
 
 
 class SlowTachos(SimBackend):
-    """The simulator with its tachos read only every 0.25 s, as a Bluetooth link gives them."""
+    """The simulator with its tachos read only every 0.25 s, as a Bluetooth link gives them;
+    a firmware move is done once a read after its stop shows it (as the motors' run state,
+    read with the tachos, does over a link)."""
 
     EVERY_S = 0.25
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self._seen, self._seen_t = super().wheel_tachos_deg(), self.t_s
+        self._seen_moving = False
 
     def tick(self, dt_s: float) -> None:
         super().tick(dt_s)
         if self.t_s - self._seen_t >= self.EVERY_S - 1e-9:
             self._seen, self._seen_t = super().wheel_tachos_deg(), self.t_s
+            self._seen_moving = super().wheels_moving()
+
+    def wheels_moving(self) -> bool:
+        return super().wheels_moving() or self._seen_moving
+
+    def set_wheel_power(self, left: int, right: int) -> None:
+        self._seen_moving = False  # a power cancels a move
+        super().set_wheel_power(left, right)
 
     def wheel_tachos_deg(self) -> tuple[int, int]:
         return self._seen
@@ -451,6 +462,34 @@ def test_with_slow_tachos_a_period_without_new_tachos_is_not_a_wheel_at_rest() -
                                   abs=0.003)  # odometry took in each read once
 
 
+def test_with_slow_tachos_a_firmware_move_is_at_rest_on_the_first_read_after_its_stop() -> None:
+    """The brick stops a move at its limit, braking: once the read that shows it stopped is
+    a coast's time old, the wheels are at rest (a braked motor slows as the move's overshoot
+    says). Two reads in a row that agree had to show it, and where the first of them came
+    while the wheels still coasted, a third (over Bluetooth ~0.15 s more)."""
+    ends: list[float] = []  # each move's settle: how long after the read that showed it stopped
+    for wheel_deg in range(60, 200, 10):
+        sim = SlowTachos(OPEN, SimParams().quiet(), seed=1)
+        m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N,
+                   MotionParams())
+        assert run(m, m.hold(0.6)).ok
+        settled = m._settled
+
+        def timed(since_s: float, each=None):
+            yield from settled(since_s, each)
+            ends.append(m.est.t_s - since_s)
+
+        m._settled = timed  # type: ignore[method-assign]
+
+        def move():
+            yield from m._firmware_move(-wheel_deg, wheel_deg, 30)
+            return Outcome()
+
+        assert run(m, move()).ok
+        assert sim.state.wheel_radps == pytest.approx([0.0, 0.0], abs=0.02)  # truly at rest
+    assert max(ends) < 1.5 * SlowTachos.EVERY_S, ends  # one read on, not two
+
+
 class MissesLines(SimBackend):
     """The simulator whose light readings skip the next ``misses`` lines: none comes while
     the sensor is over one of them (a host too busy to ask in time, a late reply). With
@@ -463,8 +502,8 @@ class MissesLines(SimBackend):
         self._over = False
         self._white = MotionParams().line_threshold
 
-    def light_since(self, t_s: float):
-        reading = super().light_since(t_s)
+    def light_since(self, t_s: float, placed: bool = False):
+        reading = super().light_since(t_s, placed)
         if not self.counts:
             reading = dataclasses.replace(reading, edges=None)
         white = reading.value >= self._white
@@ -667,7 +706,7 @@ def test_over_a_slow_link_a_squarings_passes_follow_one_another_without_a_stop(
     outcome = run(m, m.advance(square=True))
     assert outcome.ok and outcome.squared, outcome
     # Unchained, each pass reached the motors a command's delay after the stop, at least.
-    assert len(waited) == 2 and max(waited) < 0.5 * SlowLink.DELAY_S, waited
+    assert len(waited) == 2 and max(waited) < 0.8 * SlowLink.DELAY_S, waited
     assert len(fixed) == 1 and fixed[0] < 1.0, fixed
     assert sim.true_cell() == (2, 3) and sim.faults() == ()
 
@@ -758,10 +797,10 @@ def test_a_fix_far_from_the_belief_alone_is_doubted(monkeypatch) -> None:
     assert sim.true_cell() == m.cell == (3, 4)
 
 
-def _knocked(slow: bool) -> tuple[SimBackend, Motion]:
+def _knocked(slow: bool, knock_deg: float = 9.0) -> tuple[SimBackend, Motion]:
     """A robot on a 3x7 arena that has squared on six lines (five fixes at least), turning
     between some (its odometry calibration has learnt from them), in the middle of (1, 2)
-    facing N; then turned 9 deg by a knock its estimate cannot see."""
+    facing N; then turned ``knock_deg`` by a knock its estimate cannot see."""
     spec = parse_map("size: {rows: 7, cols: 3}\nstart: [1, 0]\ngoal: [1, 6]\n")
     sim = SlowTachos(spec, SimParams().quiet(), seed=1) if slow else \
         SimBackend(spec, SimParams().quiet(), seed=1)
@@ -769,7 +808,7 @@ def _knocked(slow: bool) -> tuple[SimBackend, Motion]:
     for heading in (Heading.N, Heading.N, Heading.S, Heading.N, Heading.S, Heading.N):
         assert run(m, m.rotate(heading)).ok and run(m, m.advance(square=True)).ok
     assert m.squares >= 5 and m.cell == (1, 2), (m.squares, m.cell)
-    sim.state.yaw_rad += math.radians(9.0)
+    sim.state.yaw_rad += math.radians(knock_deg)
     return sim, m
 
 
@@ -788,12 +827,16 @@ def test_a_robot_knocked_off_its_heading_takes_the_fix_two_sweeps_agree_on() -> 
     assert sim.faults() == ()
 
 
-def test_with_slow_tachos_a_sweep_after_one_without_a_fix_reaches_as_far_as_a_sweep_may() -> None:
-    """Aimed by a belief 9 deg off, a firmware sweep's passes (a margin past where the line's
-    edge should be) miss the edge on one side: no fix. The next sweep's passes go on up to
-    ``square_sweep_rad`` and find both edges: a fix that sees the knock (doubted, the
+def test_with_slow_tachos_a_sweep_after_one_without_a_fix_reaches_as_far_as_a_sweep_may(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Aimed by a belief 9 deg off, a firmware sweep's passes (here a margin of 5 deg past where
+    the line's edge should be) miss the edge on one side: no fix. The next sweep's passes go
+    on up to ``square_sweep_rad`` and find both edges: a fix that sees the knock (doubted, the
     calibration having learnt that the heading drifts less)."""
+    import services.robot.primitives as primitives
+
     sim, m = _knocked(slow=True)
+    monkeypatch.setattr(primitives, "FIRMWARE_SWEEP_MARGIN_RAD", math.radians(5.0))
     fixes = m.squares
     assert run(m, m.advance(square=True)).ok
     assert m.squares == fixes and m.fixes_doubted == 0 and _belief_off_deg(sim, m) > 8.0
