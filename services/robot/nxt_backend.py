@@ -350,7 +350,9 @@ class NxtHardware:
             # under the lock it holds for them: its own, to take again.
             brick._lock = threading.RLock()
         c = self.cfg
-        parts: dict[str, Any] = {"brick": brick}
+        # Whether a reply is in, for :meth:`_more` (found once: nxt-python's socket inside).
+        parts: dict[str, Any] = {"brick": brick,
+                                 "ready": _ready(brick._sock) if batchable(brick) else None}
         try:
             parts["ports"] = [nxt.motor.Port[p] for p in (c.left_wheel, c.right_wheel, c.sonar_mount)]
             parts["motors"] = [brick.get_motor(p) for p in parts["ports"]]
@@ -442,7 +444,7 @@ class NxtHardware:
             # around it, or carry the last two on).
             # Not in a sweep, which places each reading by the tachos read with it: over
             # Bluetooth, read every other batch (~0.17 s apart, a pass's turn of 13 deg),
-            # its passes' fixes were 0.75 deg rms off the truth, 0.51 with each.
+            # its passes' fixes were 0.74 deg rms off the truth, 0.52 with each.
             light_only = light and self._tacho_interval > LIGHT_FIRST_S and not light_only \
                 and self.now() - self._placed_at >= SEARCH_KEEP_S
             if batch and (light or sonar):
@@ -807,10 +809,11 @@ class NxtHardware:
         meanwhile goes out at once (where the link has a socket to wait on): over Bluetooth
         a command waited ~40 ms for the owner at the median, a late reply's quarter of a
         second at worst, and the brick stopped a pass of a sweep, or a run at its line, late."""
-        ready = _ready(sock)
-        if ready is not None and self._parts is not None:
+        parts = self._parts
+        ready = parts.get("ready") if parts is not None else None
+        if ready is not None:
             while not ready(COMMAND_POLL_S):
-                self._send_motors(self._parts)
+                self._send_motors(parts)
         self._rx += _received(sock)
 
     def _take_sonar(self, cm: int, batch: _Batch) -> None:

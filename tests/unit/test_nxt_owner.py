@@ -10,7 +10,7 @@ import pytest
 
 from common.procs import wait_for
 from common.robot_config import RobotConfig
-from services.robot.nxt_backend import NxtHardware
+from services.robot.nxt_backend import NxtHardware, _ready
 
 
 class _Sock:
@@ -50,7 +50,8 @@ def test_a_move_asked_while_the_owner_waits_for_replies_goes_out_before_they_com
     ours, brick_end = socket.socketpair()
     hw = NxtHardware(lambda: None, RobotConfig(), pipelined=True)  # never opened
     brick = _Brick()
-    hw._parts = {"brick": brick, "motors": [_Motor(), _Motor(), _Motor()]}
+    hw._parts = {"brick": brick, "motors": [_Motor(), _Motor(), _Motor()],
+                 "ready": _ready(_Sock(ours))}
     hw._sent = [0, 0, 0]
     replied: list[float] = []
 
