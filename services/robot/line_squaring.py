@@ -57,7 +57,8 @@ def crossings(samples: list[Sample], threshold: int, max_step_rad: float) -> lis
 
 
 def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
-                  max_fix_rad: float, agree_rad: float = math.pi
+                  max_fix_rad: float, agree_rad: float = math.pi,
+                  near_edge_m: float | None = None
                   ) -> tuple[float, tuple[float, float]] | None:
     """The heading error the sweep shows, and the calibration totals at the sweep's middle.
 
@@ -65,6 +66,8 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
     of the nominal heading, each edge once or twice. None when they do not give a
     trustworthy fix: fewer than two, one at the sweep's end, too close together, one
     edge's crossings further apart than ``agree_rad``, or an error over ``max_fix_rad``.
+    ``near_edge_m``: where the line's near edge is on the axle positions' axis (it picks
+    that edge's crossings where they are not plain).
     """
     if len(edges) < 2:
         return None
@@ -85,7 +88,18 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
     apart = [0] + [i for i in range(1, len(ordered))
                    if ordered[i][0] - ordered[i - 1][0] > agree_rad] + [len(ordered)]
     if len(apart) > 3:
-        groups = ordered[:apart[1]], ordered[apart[-2]:]
+        clusters = [ordered[a:b] for a, b in zip(apart, apart[1:])]
+        groups = clusters[0], clusters[-1]
+        # A robot far off its heading and its row (a knock unseen: 14 deg, 8 cm across)
+        # also meets the line across its row near the end of a pass, outside the near edge
+        # there: of the groups crossed each way round, the two that put the sensor where
+        # the estimate had it past the near edge (the sensor leaves the line where its arc
+        # has come back that far, at a half-gap h: r (1 - cos h)). The outermost two had
+        # put it 2 cm past, the estimate 1.3 cm, and the fix was 13 deg wrong.
+        pairs = [(a, b) for i, a in enumerate(clusters) for b in clusters[i + 1:]
+                 if len(a) >= 2 and len(b) >= 2]
+        if near_edge_m is not None and pairs:
+            groups = min(pairs, key=lambda ab: abs(_past_edge_m(ab, light_offset_m, near_edge_m)))
         if min(len(g) for g in groups) < 2:
             return None
     if any(g[-1][0] - g[0][0] > agree_rad for g in groups):
@@ -103,6 +117,16 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
     # The error stands at the sweep's middle: what turned and drove since
     # then belongs to the next segment of the calibration.
     return error, (0.5 * (at1[0] + at2[0]), 0.5 * (at1[1] + at2[1]))
+
+
+def _past_edge_m(groups: tuple[list[Edge], list[Edge]], light_offset_m: float,
+                 near_edge_m: float) -> float:
+    """How much further past the near edge (at ``near_edge_m``) two groups of crossings, as
+    that edge's either side, put the sensor facing the line than the axle's positions at
+    them do [m]."""
+    (psi1, s1, _), (psi2, s2, _) = _mean(groups[0]), _mean(groups[1])
+    seen = light_offset_m * (1.0 - math.cos(0.5 * (psi2 - psi1)))
+    return seen - (0.5 * (s1 + s2) + light_offset_m - near_edge_m)
 
 
 def _mean(group: list[Edge]) -> Edge:

@@ -667,6 +667,12 @@ class Motion:
         target = self.cell_center(cell)[axis]
         yield from self._straight((target - (self.est.x_m, self.est.y_m)[axis]) * sign)
 
+    def _near_edge_m(self, heading: Heading) -> float:
+        """Where the near edge of the line ahead of the cell along ``heading`` is, on its axis."""
+        axis, sign = self._axis(heading)
+        middle = self.cell_center(self.cell)[axis]
+        return middle + sign * (self.cell_m - self.params.line_width_m) / 2.0
+
     def _axis(self, heading: Heading) -> tuple[int, float]:
         """0 for x, 1 for y; and the sign of motion along it."""
         return (0, float(heading.dx)) if heading.dx else (1, float(heading.dy))
@@ -986,7 +992,7 @@ class Motion:
         first_t = min((r.t_s for taken in passes for r in taken), default=last_t)
         coarse_rad = max(step_rad, 0.5 * self.history.widest_turn_rad(first_t, last_t))
         fix = heading_error(edges, sweep, p.light_offset_m, p.square_max_fix_rad,
-                            EDGE_AGREE_STEPS * coarse_rad)
+                            EDGE_AGREE_STEPS * coarse_rad, self._near_edge_m(heading) * sign)
         # A slow link's sweep (its tachos a round trip of SLOW_SWEEP_S or more apart), however
         # close its readings come: they come closer with batches overlapping, and its fixes,
         # trusted as the sim's, let the calibration drift (the Bluetooth walk's heading
@@ -1427,10 +1433,7 @@ class Motion:
         try:
             for heading in (Heading.N, Heading.E):
                 yield from self.rotate(heading)
-                axis, sign = self._axis(heading)
-                here = self.cell_center(self.cell)[axis]
-                near_edge = here + sign * (self.cell_m - p.line_width_m) / 2.0
-                yield from self._drive_to_line(heading, self.cell_m, near_edge)
+                yield from self._drive_to_line(heading, self.cell_m, self._near_edge_m(heading))
                 if p.square_on_lines:
                     yield from self._square_on_line(heading, straight_next=True)
                 yield from self._to_middle(self.cell, heading)

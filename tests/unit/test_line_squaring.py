@@ -83,6 +83,36 @@ def test_a_sensor_past_the_far_edge_still_fixes_by_the_near_one() -> None:
     assert heading_error(near[1:] + far, sweep, R, limit, agree) is None
 
 
+def test_the_near_edge_is_the_pair_of_groups_that_puts_the_sensor_where_it_is() -> None:
+    """A robot knocked 14 deg unseen and some 8 cm across its row: a slow link's sweep (the
+    crossings in deg, rounded) met the near edge at 18.7-21.4 each way round and at -45.7,
+    and the line across its row at 43.5 and 45.0. The outermost two groups put the sensor
+    2 cm past the near edge, where the axle's place puts it 1.3 cm past: the fix was 0.7 deg,
+    the truth 14. Told where the near edge is, the pair that agrees is the near edge's."""
+    sweep, limit, agree = math.radians(60), math.radians(15), math.radians(12)
+    past = 0.013  # the sensor past the near edge, facing the line
+    lo, hi = edge_angles(math.radians(-12.0), past)
+    axle = 0.0  # on the axle positions' axis; the near edge is then at R - past
+
+    def at(deg: float) -> tuple:
+        return (math.radians(deg), axle, (0.0, 0.0))
+
+    near = [at(math.degrees(hi) - 1.3), at(math.degrees(hi) + 1.3), at(math.degrees(hi) + 0.4),
+            at(math.degrees(hi) - 0.4), at(math.degrees(lo) + 0.4), at(math.degrees(lo) - 0.4)]
+    across = [at(43.5), at(45.0)]  # the line across the row
+    unguided = heading_error(near + across, sweep, R, limit, agree)
+    assert unguided is not None and abs(math.degrees(unguided[0]) + 12.0) > 10.0
+    fix = heading_error(near + across, sweep, R, limit, agree, near_edge_m=R - past)
+    assert fix is not None and math.degrees(fix[0]) == pytest.approx(-12.0, abs=0.1)
+    # The sensor past the far edge (the test above): the outermost groups still, the far
+    # edge's crossed once each side.
+    lo, hi = edge_angles(math.radians(-0.5), 0.0195)
+    edge = [at(math.degrees(hi)), at(math.degrees(hi) - 1.0), at(math.degrees(lo)),
+            at(math.degrees(lo) + 1.0), at(8.0), at(-10.5)]
+    fix = heading_error(edge, sweep, R, limit, agree, near_edge_m=R - 0.013)
+    assert fix is not None and math.degrees(fix[0]) == pytest.approx(-0.5, abs=1e-6)
+
+
 def test_a_crossing_between_readings_far_apart_does_not_count() -> None:
     """A Bluetooth sweep's readings (heading in deg, light): out over the high edge, back
     over both, and back over the low edge again, where a late reply left 21 deg between two

@@ -414,12 +414,19 @@ class SlowTachos(SimBackend):
         super().__init__(*args, **kwargs)
         self._seen, self._seen_t = super().wheel_tachos_deg(), self.t_s
         self._seen_moving = False
+        self.seen_yaw_rad = self.state.yaw_rad  # the world's heading as the tachos were read
 
     def tick(self, dt_s: float) -> None:
         super().tick(dt_s)
         if self.t_s - self._seen_t >= self.EVERY_S - 1e-9:
             self._seen, self._seen_t = super().wheel_tachos_deg(), self.t_s
             self._seen_moving = super().wheels_moving()
+            self.seen_yaw_rad = self.state.yaw_rad
+
+    def belief_off_deg(self, m: Motion) -> float:
+        """How far the estimate's heading is off the world's as the tachos it has were read
+        (while the robot turns, the world's heading now is a tacho interval on)."""
+        return abs(math.degrees(wrap_rad(m.est.yaw_rad - self.seen_yaw_rad)))
 
     def wheels_moving(self) -> bool:
         return super().wheels_moving() or self._seen_moving
@@ -702,7 +709,7 @@ def test_over_a_slow_link_a_squarings_passes_follow_one_another_without_a_stop(
             sweeping[0] = False
 
     monkeypatch.setattr(m, "_firmware_sweep", watched)
-    monkeypatch.setattr(m, "on_fix", lambda _: fixed.append(_belief_off_deg(sim, m)))
+    monkeypatch.setattr(m, "on_fix", lambda _: fixed.append(sim.belief_off_deg(m)))
     outcome = run(m, m.advance(square=True))
     assert outcome.ok and outcome.squared, outcome
     # Unchained, each pass reached the motors a command's delay after the stop, at least.
@@ -844,6 +851,23 @@ def test_with_slow_tachos_a_sweep_after_one_without_a_fix_reaches_as_far_as_a_sw
     assert m.fixes_doubted == 1 and m._doubted is not None
     assert math.degrees(m._doubted) == pytest.approx(-9.0, abs=1.0)
     assert sim.true_cell() == m.cell == (1, 4) and sim.faults() == ()
+
+
+def test_with_slow_tachos_a_robot_knocked_far_off_its_row_finds_the_near_edge_all_the_same(
+        ) -> None:
+    """Knocked 14 deg unseen, the robot drives a cell on by its belief and ends some 8 cm
+    across its row; the next sweep's passes then also meet the line across the row. The
+    crossings that put the sensor where it is past the near edge are that edge's: a fix
+    that sees the knock (doubted), then one that agrees with it (the outermost crossings
+    had given a fix of 0.7 deg, taken, and the robot left its row for good)."""
+    sim, m = _knocked(slow=True, knock_deg=14.0)
+    assert run(m, m.advance(square=False)).ok
+    assert abs(sim.offset_in_cell_m()[0]) > 0.06, sim.offset_in_cell_m()
+    assert run(m, m.advance(square=True)).ok
+    assert m.fixes_doubted == 1 and m._doubted is not None
+    assert math.degrees(m._doubted) == pytest.approx(-14.0, abs=2.0)
+    assert run(m, m.advance()).ok  # squares again: the last sweep's fix was doubted
+    assert _belief_off_deg(sim, m) < 1.0
 
 
 def test_with_slow_tachos_a_look_aside_ends_the_run_where_it_would_look() -> None:
