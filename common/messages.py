@@ -470,7 +470,9 @@ class NavRequest(Message):
     drives into each of those cells (``settle_deg``, ``window_s`` as for a
     scan): a free cell aside ends the run there, a cone lets it drive on
     without stopping; the reply's ``blocked`` and ``range_cm`` say what the
-    last look saw.
+    last look saw. ``advance`` with ``final`` is the last move of a goal: nothing follows
+    it, so the robot squares on a line of the run only where its heading would not hold
+    to the end's middle (within a centimetre), not to keep it for the moves after.
     ``id`` makes a retry safe: the
     robot answers a repeated id from memory, or attaches it to the running
     command, and never runs it twice.
@@ -486,8 +488,11 @@ class NavRequest(Message):
     to: CellT | None = None
     settle_deg: float | None = None
     look_at: tuple[CellT, ...] | None = None
+    final: bool = False
 
     def __post_init__(self) -> None:
+        if self.final and self.op is not NavOp.ADVANCE:
+            raise ValueError("final: an advance's, the last move of a goal")
         if self.look_at is not None and (self.op is not NavOp.ADVANCE or
                                          self.directions is None or
                                          len(self.directions) != len(self.look_at)):

@@ -421,7 +421,8 @@ class Navigator:
                            window_s=self.params.fast_window_s)
         try:
             reply = self._cmd(NavRequest(op=NavOp.ADVANCE, guard=guard,
-                                         to=None if to in (None, target) else to, **looking))
+                                         to=None if to in (None, target) else to,
+                                         final=(to or target) == self.goal, **looking))
         except CommandInterrupted as c:  # stopped on its way: the cells it did pass count
             cancelled, reply = c, c.reply
         passed: list[Cell] = []

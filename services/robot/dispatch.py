@@ -20,7 +20,7 @@ def primitive_for(motion: Motion, request: NavRequest) -> Step:
         looks = dict(zip(request.look_at or (), request.directions or ()))
         return motion.advance(to=request.to, guard=request.guard, looks=looks,
                               look_settle_deg=request.settle_deg,
-                              look_window_s=request.window_s)
+                              look_window_s=request.window_s, final=request.final)
     if request.op is NavOp.WAIT:
         return motion.hold(request.settle_s or 0.0)
     if request.op is NavOp.CENTER:

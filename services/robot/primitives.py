@@ -75,6 +75,7 @@ ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this shar
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
 FIRMWARE_SWEEP_CUT_RAD = math.radians(5)  # the next pass sent at most this before a pass's end
 ONTO_CUT_M = 0.003         # and the first at most this before the move back onto the line ends
+FINAL_ACROSS_M = 0.01      # a goal's last run squares where its heading would leave it this off
 FIX_GATE_SIGMAS = 4.0      # a fix further from the belief than this many spreads is doubted
 FIX_GATE_MIN_RAD = math.radians(6)  # and only one further than this
 PLACED_SD_M = 0.01         # the robot put down in its start cell's middle, to about this
@@ -574,11 +575,21 @@ class Motion:
         yield from self._settled(self.hw.now() if stopped is None else stopped)
 
     def _power(self, left: int, right: int) -> None:
-        """Wheel powers, and when the wheels were last told to stop (None: told to move)."""
+        """Wheel powers, and when the wheels were last told to stop (None: told to move).
+
+        Where the firmware stops the motors (a slow link), a stop of wheels under way is
+        at rest once the brake has reached the brick (:meth:`Hardware.command_delay_s`) and
+        the wheels can coast no more from their speed (:meth:`_coasts_s`): over Bluetooth
+        two reads in a row that agreed came ~0.5 s after a run's stop."""
         if left or right:
             self._stopped_s = self._rest_at_s = None
         elif self._stopped_s is None:
             self._stopped_s = self.hw.now()
+            delay = self.hw.command_delay_s()
+            if delay > 0.0 and self._slow_tachos() and not self.hw.wheels_moving():
+                wheel_mps = abs(self.est.v_mps) + 0.5 * abs(self.est.w_radps) * self.est.axle_track_m
+                coast_deg = math.degrees(wheel_mps * self.params.coast_s / self.params.wheel_radius_m)
+                self._rest_at_s = self._stopped_s + delay + self._coasts_s(coast_deg)
         self.hw.set_wheel_power(left, right)
 
     def _settled(self, since_s: float,
@@ -1173,7 +1184,7 @@ class Motion:
     def advance(self, to: Cell | None = None, square: bool | None = None,
                 guard: bool = False, looks: dict[Cell, Heading] | None = None,
                 look_settle_deg: float | None = None,
-                look_window_s: float | None = None) -> Step:
+                look_window_s: float | None = None, final: bool = False) -> Step:
         """Drive along the heading into the next cell (or on to ``to``) and stop at its middle.
 
         A run over several cells crosses the lines between them at speed,
@@ -1188,6 +1199,9 @@ class Motion:
         with ``look_settle_deg`` and ``look_window_s`` as :meth:`scan` takes
         them): a free cell aside ends the run there, a cone lets it drive on.
         The outcome's ``blocked`` and ``range_cm`` hold what the last look saw.
+
+        ``final``: nothing follows the run (a goal's last move), and a squaring when due
+        is due by the run's end alone (:meth:`_square_due`).
         """
         p = self.params
         cells = self._run_cells(to)
@@ -1216,8 +1230,8 @@ class Motion:
                 for i, target in enumerate(cells):
                     border = self.cell_center(self.cell)[axis] + sign * self.cell_m / 2.0
                     near_edge = border - sign * p.line_width_m / 2.0
-                    square_here = self._square_next(square, i, len(cells)) if decided is None \
-                        else decided
+                    square_here = self._square_next(square, i, len(cells), final) \
+                        if decided is None else decided
                     decided = None
                     # Where the firmware stops the motors (a slow link), the line to square on
                     # is crossed as a run crosses it, and the robot comes back onto it.
@@ -1252,7 +1266,7 @@ class Motion:
                         if not last:
                             # Decided as on a run that does not stop here: by the line just
                             # crossed, not by the middle of the cell after it.
-                            decided = self._square_next(square, i + 1, len(cells))
+                            decided = self._square_next(square, i + 1, len(cells), final)
                         low = yield from self._look_aside(target, look, look_settle_deg,
                                                           look_window_s, stop=last)
                         seen = (look, low < p.cone_distance_cm, low)
@@ -1378,27 +1392,36 @@ class Motion:
             self._drive_along(yaw, 1, power)
             yield from self._period()
 
-    def _square_next(self, square: bool | None, i: int, count: int) -> bool:
-        """Square on the ``i``-th line of a run over ``count`` cells?"""
+    def _square_next(self, square: bool | None, i: int, count: int, final: bool = False) -> bool:
+        """Square on the ``i``-th line of a run over ``count`` cells (``final``: the last run
+        of a goal)?"""
         if square is False:
             return False
-        # The next line, or the last cell's middle: how far until another chance.
-        ahead = self.cell_m if i + 1 < count else self.cell_m / 2 + self.params.light_offset_m
-        return (square is True and i == 0) or self._square_due(ahead)
+        # The next line, or the last cell's middle: how far until another chance (a final
+        # run's: until its end).
+        end = self.cell_m / 2 + self.params.light_offset_m
+        ahead = end + (count - 1 - i) * self.cell_m if final else \
+            self.cell_m if i + 1 < count else end
+        return (square is True and i == 0) or self._square_due(ahead, final)
 
-    def _square_due(self, ahead_m: float) -> bool:
+    def _square_due(self, ahead_m: float, final: bool = False) -> bool:
         """Square on this line? When the heading may have drifted too far
         by the next line or the run's end, ``ahead_m`` on (the calibration's spread of the
         track and wheel errors, over what was turned and driven since the last fix), or
-        the last sweep found no fix."""
+        the last sweep found no fix. On a ``final`` run (nothing follows it) the heading
+        needs to hold only to the run's end, ``ahead_m`` on: due where its spread would put
+        the robot more than FINAL_ACROSS_M off there (over Bluetooth a squaring took ~4 s
+        of a goal's last move, for a heading no move used)."""
         p = self.params
         if not p.square_on_lines:
             return False
         if not p.learn_odometry:
             return self._turned_since_fix or self._missed_fix or \
                 self._straight_since_fix + 1 >= p.square_after_straight
-        return self._missed_fix or \
-            self.calibration.drift_sd_rad(ahead_m) > p.square_drift_sd_rad
+        drift = self.calibration.drift_sd_rad(ahead_m)
+        if final:
+            return self._missed_fix or drift * ahead_m > FINAL_ACROSS_M
+        return self._missed_fix or drift > p.square_drift_sd_rad
 
     def hold(self, duration_s: float) -> Step:
         """Stand still for ``duration_s`` of robot time."""

@@ -132,6 +132,7 @@ def test_nav_cmd_requests_are_checked() -> None:
     assert request(op="scan", settle_deg=6).settle_deg == 6.0
     assert request(op="scan").directions is None  # the robot's default: the seed's S, E, N, W
     assert request(op="advance", to=[6, 4]).to == (6, 4) and request(op="advance").to is None
+    assert request(op="advance", final=True).final and not request(op="advance").final
     for fields, why in (({"op": "fly"}, "expected one of rotate, advance"),
                         ({"op": "rotate"}, "rotate needs a heading"),
                         ({"op": "rotate", "heading": "NE"}, "expected one of N, E, S, W"),
@@ -144,6 +145,7 @@ def test_nav_cmd_requests_are_checked() -> None:
                         ({"op": "scan", "settle_deg": 3, "settle_s": 1}, "one or the other"),
                         ({"op": "advance", "to": [6]}, "NavRequest.to"),
                         ({"op": "advance", "to": "far"}, "NavRequest.to"),
+                        ({"op": "rotate", "heading": "N", "final": True}, "an advance's"),
                         ({"op": "stop", "id": [1]}, "NavRequest.id"),
                         ({"op": "stop", "id": True}, "NavRequest.id")):
         with pytest.raises(MessageError, match=why):

@@ -34,6 +34,7 @@ class RecordingRobot(LocalRobot):
         self.seen_free: set[tuple[int, int]] = set()
         self.unseen_advances: list[tuple[int, int]] = []
         self.runs: list[int] = []  # cells per advance asked for
+        self.finals: list[bool] = []  # per advance: sent as the goal's last move
         self.rotations = 0
         self.looks_aside = 0  # advances that stopped where they looked aside
 
@@ -44,6 +45,7 @@ class RecordingRobot(LocalRobot):
             while request.to is not None and cells[-1] != request.to and len(cells) < 50:
                 cells.append(m.heading.step(cells[-1]))
             self.runs.append(len(cells))
+            self.finals.append(request.final)
             self.unseen_advances.extend(c for c in cells if c not in self.seen_free)
         reply = super().command(request)
         if request.op is NavOp.SCAN and reply.blocked is not None and reply.range_cm is not None:
@@ -110,6 +112,8 @@ def test_known_maps_follow_the_shortest_path(name: str, strategy: str) -> None:
     check_path(result, spec, sim)
     assert result.moves == optimal(spec)
     assert result.scans == 0  # planned, then followed
+    # The run into the goal, and only that one, is its last move: nothing follows it.
+    assert robot.finals[-1] and not any(robot.finals[:-1]), robot.finals
 
 
 @pytest.mark.parametrize("strategy", ["seed", "fast"])

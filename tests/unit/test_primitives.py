@@ -870,6 +870,29 @@ def test_with_slow_tachos_a_robot_knocked_far_off_its_row_finds_the_near_edge_al
     assert _belief_off_deg(sim, m) < 1.0
 
 
+def test_a_goals_last_run_squares_only_where_its_heading_would_not_hold_to_its_end() -> None:
+    """Nothing follows a goal's last move: a squaring there would keep the heading for moves
+    that never come (over Bluetooth ~4 s of it). Where the heading is due a fix for the next
+    move, the last run drives on to its end's middle; where the heading may be so far off that
+    the run itself would end a centimetre off (a robot that has not squared yet), it squares."""
+    def squared_after_a_turn(final: bool) -> tuple[bool, SimBackend, Motion]:
+        sim, m = setup(OPEN, heading=Heading.N)
+        assert run(m, m.advance(square=True)).ok and m.squares == 1
+        assert run(m, m.rotate(Heading.E)).ok and run(m, m.rotate(Heading.N)).ok
+        assert m._square_due(m.cell_m / 2 + m.params.light_offset_m)  # due, for the next move
+        outcome = run(m, m.advance(final=final))
+        assert outcome.ok and m.cell == sim.true_cell()
+        return outcome.squared, sim, m
+
+    assert squared_after_a_turn(final=False)[0]
+    squared, sim, m = squared_after_a_turn(final=True)
+    assert not squared and max(abs(v) for v in sim.offset_in_cell_m()) < 0.01
+    fresh_sim, fresh = setup(OPEN, heading=Heading.N)
+    assert run(fresh, fresh.rotate(Heading.E)).ok  # by the calibration's prior: ~4 deg off
+    outcome = run(fresh, fresh.advance(final=True))
+    assert outcome.ok and outcome.squared and fresh.cell == fresh_sim.true_cell()
+
+
 def test_with_slow_tachos_a_look_aside_ends_the_run_where_it_would_look() -> None:
     """On a slow link the mount moves by firmware moves and a sonar reading takes a third of
     a second: the run stops at the look's cell with nothing seen (the navigator turns to
