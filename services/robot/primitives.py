@@ -575,21 +575,11 @@ class Motion:
         yield from self._settled(self.hw.now() if stopped is None else stopped)
 
     def _power(self, left: int, right: int) -> None:
-        """Wheel powers, and when the wheels were last told to stop (None: told to move).
-
-        Where the firmware stops the motors (a slow link), a stop of wheels under way is
-        at rest once the brake has reached the brick (:meth:`Hardware.command_delay_s`) and
-        the wheels can coast no more from their speed (:meth:`_coasts_s`): over Bluetooth
-        two reads in a row that agreed came ~0.5 s after a run's stop."""
+        """Wheel powers, and when the wheels were last told to stop (None: told to move)."""
         if left or right:
             self._stopped_s = self._rest_at_s = None
         elif self._stopped_s is None:
             self._stopped_s = self.hw.now()
-            delay = self.hw.command_delay_s()
-            if delay > 0.0 and self._slow_tachos() and not self.hw.wheels_moving():
-                wheel_mps = abs(self.est.v_mps) + 0.5 * abs(self.est.w_radps) * self.est.axle_track_m
-                coast_deg = math.degrees(wheel_mps * self.params.coast_s / self.params.wheel_radius_m)
-                self._rest_at_s = self._stopped_s + delay + self._coasts_s(coast_deg)
         self.hw.set_wheel_power(left, right)
 
     def _settled(self, since_s: float,
