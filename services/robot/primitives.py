@@ -1219,7 +1219,7 @@ class Motion:
                 decided: bool | None = None  # squaring on the next line, decided at the last
                 for i, target in enumerate(cells):
                     border = self.cell_center(self.cell)[axis] + sign * self.cell_m / 2.0
-                    near_edge = border - sign * p.line_width_m / 2.0
+                    near_edge = self._near_edge_m(self.heading)
                     square_here = self._square_next(square, i, len(cells), final) \
                         if decided is None else decided
                     decided = None
