@@ -96,10 +96,12 @@ def heading_error(edges: list[Edge], sweep_rad: float, light_offset_m: float,
         # the estimate had it past the near edge (the sensor leaves the line where its arc
         # has come back that far, at a half-gap h: r (1 - cos h)). The outermost two had
         # put it 2 cm past, the estimate 1.3 cm, and the fix was 13 deg wrong.
-        pairs = [(a, b) for i, a in enumerate(clusters) for b in clusters[i + 1:]
-                 if len(a) >= 2 and len(b) >= 2]
-        if near_edge_m is not None and pairs:
-            groups = min(pairs, key=lambda ab: abs(_past_edge_m(ab, light_offset_m, near_edge_m)))
+        if near_edge_m is not None:
+            pairs = [(a, b) for i, a in enumerate(clusters) for b in clusters[i + 1:]
+                     if len(a) >= 2 and len(b) >= 2]
+            if pairs:
+                groups = min(pairs, key=lambda ab: abs(_past_edge_m(ab, light_offset_m,
+                                                                    near_edge_m)))
         if min(len(g) for g in groups) < 2:
             return None
     if any(g[-1][0] - g[0][0] > agree_rad for g in groups):
