@@ -13,7 +13,13 @@ every millisecond and with no word from the computer:
   battery and a motor's own weakness (an unregulated power is a duty cycle);
 - with SYNC regulation on two motors, keeps them in step, the turn ratio
   steering them: 0 straight, 50 one motor stopped, 100 the two turning
-  opposite ways; negative ratios steer the other way;
+  opposite ways; negative ratios steer the other way. In step means by the
+  two motors' block counts (LEGO's d_output.c: the sync error is block count
+  one less block count two, held to +-500 degrees, with what the turn ratio
+  has asked for since the command taken off), and a SET_OUTPUT_STATE does not
+  reset them: only a relative RESET_MOTOR_POSITION does. A synced move sent
+  after a turn on the spot without that reset first makes up the turn's
+  difference (over Bluetooth a straight after a 166 degree move never ended);
 - ramps the power up (RAMP_UP) or down (RAMP_DOWN) over the limit.
 
 ``shared/NXT-FACTS.md`` has the telegram's layout. This is a model of that
@@ -51,6 +57,7 @@ SPEED_KP = 60.0          # duty per (rad/s of error / top speed) [%]
 SPEED_KI = 150.0         # duty per (error integrated over a second) [%]
 INTEGRAL_LIMIT = 0.08    # anti-windup: the integral corrects at most this x SPEED_KI [%]
 SYNC_KP = 1.5            # duty per degree the two motors are out of step [%]
+SYNC_MAX_DEG = 500.0     # the firmware holds the sync error to this
 RAMP_MIN_SHARE = 0.15    # a ramp starts (or ends) at this share of the power
 
 
@@ -82,6 +89,11 @@ class OutputFirmware:
     def __init__(self, top_radps: float) -> None:
         self.top_radps = top_radps  # a nominal motor's unloaded top speed [rad/s]
         self.outputs = [Output() for _ in range(3)]
+        self.block_zero_deg = [0.0, 0.0, 0.0]  # each motor's tacho at its block count's reset
+
+    def reset_block(self, port: int, tacho_deg: float) -> None:
+        """A relative RESET_MOTOR_POSITION for ``port``, whose motor stands at ``tacho_deg``."""
+        self.block_zero_deg[port] = tacho_deg
 
     def set_output_state(self, port: int, power: int, mode: int, regulation: int, turn_ratio: int,
                          run_state: int, tacho_limit: int, tacho_deg: float) -> None:
@@ -143,7 +155,10 @@ class OutputFirmware:
         if abs(f_theirs) < 1e-6:
             return 0.0  # the partner is meant to stand still: nothing to keep step with
         lag = theirs * (f_mine / f_theirs) - mine  # where I should be, by the partner's progress
-        return SYNC_KP * lag
+        # And the block counts' difference as each command came: the error is kept by them.
+        lag += (self.outputs[other].start_deg - self.block_zero_deg[other]) - \
+            (self.outputs[port].start_deg - self.block_zero_deg[port])
+        return SYNC_KP * max(-SYNC_MAX_DEG, min(SYNC_MAX_DEG, lag))
 
 
 # --- inputs ---------------------------------------------------------------------------------

@@ -856,6 +856,8 @@ class NxtHardware:
         if sync is not None and sync != self._sync_sent:
             power, turn = sync
             if c.left_sign == c.right_sign:
+                if self._sync_sent is None:  # a run begins (not a steer): in step from here
+                    _reset_blocks(parts["brick"], wheels)
                 # One telegram a wheel; the firmware then keeps the two in step by itself. Its
                 # turn ratio slows the port after the lower one when positive (NXT convention).
                 left_first = m.Port[wheels[0]].value < m.Port[wheels[1]].value
@@ -881,6 +883,8 @@ class NxtHardware:
             regulation = m.RegulationMode.SYNC if straight_move(move[0], move[1]) and \
                 c.left_sign == c.right_sign else m.RegulationMode.SPEED
             self._took_command()
+            if regulation is m.RegulationMode.SYNC:
+                _reset_blocks(parts["brick"], wheels)
             for i in (0, 1):
                 deg = move[i] * signs[i]
                 _run_regulated(parts["brick"], wheels[i], move[2] if deg >= 0 else -move[2],
@@ -946,6 +950,21 @@ class NxtHardware:
         except Exception:  # the link is already broken
             pass
         brick.close = lambda: None  # nxt-python closes again when collected: once is enough
+
+
+def _reset_blocks(brick: Any, ports: Sequence[str]) -> None:
+    """A relative RESET_MOTOR_POSITION of each of ``ports``, no reply asked. The firmware keeps
+    a SYNC pair in step by their block counts, which a SET_OUTPUT_STATE does not reset (LEGO's
+    d_output.c): a synced straight after a turn on the spot would make up the turn's
+    difference first (the virtual brick: a straight after a 166 degree move never ended)."""
+    import nxt.motor as m
+    from nxt.telegram import Opcode, Telegram
+
+    for port in ports:
+        telegram = Telegram(Opcode.DIRECT_RESET_POSITION, reply_req=False)
+        telegram.add_u8(m.Port[port].value)
+        telegram.add_bool(True)
+        brick._cmd_noreply(telegram)
 
 
 def _run_regulated(brick: Any, port: str, power: int, regulation: Any, limit_deg: int = 0,

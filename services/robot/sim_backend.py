@@ -28,6 +28,7 @@ class SimBackend(Simulator):
         self._firmware = OutputFirmware(self.p.motor_max_radps)
         self._moving = False
         self._synced = False  # both wheels in the firmware's SYNC until the next command
+        self._run_synced = False  # and driven by a synced run (no tacho limit)
         self._mount_moving = False  # the firmware drives the mount to a tacho limit
         # The light's changes, counted every physics step as a brick's firmware counts them
         # (EDGE mode).
@@ -41,21 +42,23 @@ class SimBackend(Simulator):
         self.stop_all()
 
     def set_wheel_power(self, left: int, right: int) -> None:
-        self._moving = self._synced = False
+        self._moving = self._synced = self._run_synced = False
         super().set_wheel_power(left, right)
 
     def stop_all(self) -> None:
-        self._moving = self._synced = self._mount_moving = False
+        self._moving = self._synced = self._mount_moving = self._run_synced = False
         super().stop_all()
 
     def move_wheels(self, left_deg: float, right_deg: float, power: int) -> None:
         straight = straight_move(left_deg, right_deg)
+        if straight:
+            self._reset_blocks()
         for i, deg in enumerate((left_deg, right_deg)):
             self._firmware.set_output_state(
                 i, power if deg >= 0 else -power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
                 Regulation.SYNC if straight else Regulation.SPEED, 0, RunState.RUNNING,
                 int(round(abs(deg))), self.state.tacho_deg[i])
-        self._moving, self._synced = True, straight
+        self._moving, self._synced, self._run_synced = True, straight, False
 
     def wheels_moving(self) -> bool:
         return self._moving
@@ -74,12 +77,20 @@ class SimBackend(Simulator):
         self._mount_moving = False
         super().set_mount_power(power)
 
+    def _reset_blocks(self) -> None:
+        """Both wheels' block counts reset before a synced command from rest, as
+        :class:`NxtHardware` resets them (the firmware keeps the pair in step by them)."""
+        for i in (0, 1):
+            self._firmware.reset_block(i, self.state.tacho_deg[i])
+
     def drive_synced(self, power: int, turn: int = 0) -> None:
+        if not self._run_synced:  # a run's steering goes on from its own counts
+            self._reset_blocks()
         for i in (0, 1):  # the left wheel is the lower port: a positive ratio slows the right
             self._firmware.set_output_state(i, power, MODE_ON | MODE_BRAKE | MODE_REGULATED,
                                             Regulation.SYNC, -turn, RunState.RUNNING, 0,
                                             self.state.tacho_deg[i])
-        self._moving, self._synced = False, True
+        self._moving, self._synced, self._run_synced = False, True, True
 
     def _step(self, dt: float) -> None:
         if self._mount_moving:

@@ -280,6 +280,8 @@ class BrickWorld:
                     status = STATUS_RANGE
                 else:
                     w.offsets[port][1 if relative else 2] = w.raw_tacho(port)
+                    if relative:  # the firmware keeps a SYNC pair in step by these
+                        w.firmware.reset_block(port, w.raw_tacho(port))
             elif opcode == 0x05:  # SET_INPUT_MODE
                 port, typ, mode = body
                 if port > 3:

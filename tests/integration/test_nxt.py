@@ -622,6 +622,45 @@ def test_the_wheels_odometry_runs_on_across_firmware_moves(link: str) -> None:
         brick.close()
 
 
+@pytest.mark.parametrize("reset", [True, False])
+def test_over_bluetooth_a_synced_straight_after_a_turn_goes_straight(
+        reset: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The firmware keeps a SYNC pair in step by their block counts, which only a relative
+    RESET_MOTOR_POSITION zeroes: the backend resets both before a synced move or run, and a
+    straight after a turn on the spot goes straight. Without the reset the brick made up the
+    turn's difference first: the robot turned back, and the move never ended."""
+    import services.robot.nxt_backend as backend
+
+    if not reset:
+        monkeypatch.setattr(backend, "_reset_blocks", lambda brick, ports: None)
+    brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
+    sim = brick.world.sim
+    try:
+        hw.move_wheels(-180, 180, 40)
+        wait_for(lambda: not hw.wheels_moving(), 10, 0.005, what="the turn done")
+        wait_for(lambda: _still(brick.world), 5, what="the wheels at rest")
+        with brick.world.lock:
+            yaw0, tachos0 = sim.state.yaw_rad, list(sim.state.tacho_deg)
+        hw.move_wheels(360, 360, 40)
+        try:
+            wait_for(lambda: not hw.wheels_moving(), 5, 0.005, what="the straight done")
+            done = True
+        except TimeoutError:
+            if reset:
+                raise
+            done = False
+        with brick.world.lock:
+            turned = math.degrees(sim.state.yaw_rad - yaw0)
+            moved = [a - b for a, b in zip(sim.state.tacho_deg, tachos0)]
+        if reset:
+            assert abs(turned) < 3.0 and abs(moved[0] - moved[1]) < 8, (turned, moved)
+        else:
+            assert not done or abs(turned) > 10.0, (turned, moved)
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_over_bluetooth_a_move_is_done_when_a_state_asked_after_it_says_so() -> None:
     """Motor states asked for before a move's telegrams and read after them (a batch on its
     way) show the wheels idle: that is not the move done."""

@@ -74,6 +74,35 @@ def test_sync_keeps_the_wheels_in_step_by_the_turn_ratio(turn: int, left_sign: i
         assert abs(w.sim.state.yaw_rad - yaw0) < 0.02  # straight
 
 
+@pytest.mark.parametrize("reset", [True, False])
+def test_sync_keeps_step_by_the_block_counts_which_only_a_relative_reset_zeroes(
+        reset: bool) -> None:
+    """LEGO's firmware keeps a SYNC pair in step by the two motors' block counts, which a
+    SET_OUTPUT_STATE leaves as they are: after a turn on the spot (the wheels 360 degrees
+    apart), a synced straight of 360 makes up that difference unless both block counts were
+    reset first (a relative RESET_MOTOR_POSITION, as the NXT backend sends)."""
+    w = world()
+    for port, deg in ((LEFT, -180), (RIGHT, 180)):  # a turn on the spot, speed-regulated
+        w.firmware.set_output_state(port, 40 if deg > 0 else -40,
+                                    MODE_ON | MODE_BRAKE | MODE_REGULATED, Regulation.SPEED, 0,
+                                    RUNNING, abs(deg), w.raw_tacho(port))
+    run_for(w, 2.0)
+    if reset:
+        for port in (LEFT, RIGHT):
+            w.firmware.reset_block(port, w.raw_tacho(port))
+    start = {port: w.raw_tacho(port) for port in (LEFT, RIGHT)}
+    for port in (LEFT, RIGHT):
+        w.firmware.set_output_state(port, 40, MODE_ON | MODE_BRAKE | MODE_REGULATED,
+                                    Regulation.SYNC, 0, RUNNING, 360, w.raw_tacho(port))
+    run_for(w, 3.0)
+    moved = [w.raw_tacho(port) - start[port] for port in (LEFT, RIGHT)]
+    if reset:
+        assert all(o.run_state is RunState.IDLE for o in (w.firmware.outputs[p] for p in (LEFT, RIGHT)))
+        assert abs(moved[0] - moved[1]) < 6 and min(moved) > 340, moved  # straight
+    else:
+        assert moved[0] - moved[1] > 100, moved  # the left made up the turn's difference
+
+
 def test_ramp_up_starts_slow() -> None:
     w = world()
     w.firmware.set_output_state(LEFT, 80, MODE_ON | MODE_BRAKE, Regulation.IDLE, 0,

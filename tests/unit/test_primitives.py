@@ -861,9 +861,18 @@ def test_with_slow_tachos_a_robot_knocked_far_off_its_row_finds_the_near_edge_al
     that sees the knock (doubted), then one that agrees with it (the outermost crossings
     had given a fix of 0.7 deg, taken, and the robot left its row for good)."""
     sim, m = _knocked(slow=True, knock_deg=14.0)
-    assert run(m, m.advance(square=False)).ok
-    assert abs(sim.offset_in_cell_m()[0]) > 0.06, sim.offset_in_cell_m()
-    assert run(m, m.advance(square=True)).ok
+    # As a cell's drive by its belief leaves it, its line to square on crossed and come back
+    # to: 7.8 cm across its row, the sensor 0.7 cm past the line's near edge (the belief,
+    # facing its way, has it 1.3 cm past, where the move back onto the line puts it). Put
+    # there, not driven there: which of the near edge's crossings a pass meets comes and
+    # goes with a few millimetres of the drive.
+    p = m.params
+    near = (m.cell[1] + 1) * m.cell_m - p.line_width_m / 2
+    sim.state.x_m = m.cell_center(m.cell)[0] - 0.078
+    sim.state.y_m = near + 0.007 - p.light_offset_m * math.sin(sim.state.yaw_rad)
+    m.est.correct(x_m=m.cell_center(m.cell)[0],
+                  y_m=near + (0.5 + ONTO_AHEAD_SHARE) * p.line_width_m - p.light_offset_m)
+    assert run(m, m._square_on_line(Heading.N)) is False
     assert m.fixes_doubted == 1 and m._doubted is not None
     assert math.degrees(m._doubted) == pytest.approx(-14.0, abs=2.0)
     assert run(m, m.advance()).ok  # squares again: the last sweep's fix was doubted
