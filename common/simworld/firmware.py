@@ -17,9 +17,9 @@ every millisecond and with no word from the computer:
   two motors' block counts (LEGO's d_output.c: the sync error is block count
   one less block count two, held to +-500 degrees, with what the turn ratio
   has asked for since the command taken off), and a SET_OUTPUT_STATE does not
-  reset them: only a relative RESET_MOTOR_POSITION does. A synced move sent
-  after a turn on the spot without that reset first makes up the turn's
-  difference (over Bluetooth a straight after a 166 degree move never ended);
+  reset them: only a relative RESET_MOTOR_POSITION does. A synced straight
+  sent after a turn on the spot without that reset first makes up the turn's
+  difference (the wheels 360 degrees apart: the robot turned back);
 - ramps the power up (RAMP_UP) or down (RAMP_DOWN) over the limit.
 
 ``shared/NXT-FACTS.md`` has the telegram's layout. This is a model of that

@@ -956,7 +956,7 @@ def _reset_blocks(brick: Any, ports: Sequence[str]) -> None:
     """A relative RESET_MOTOR_POSITION of each of ``ports``, no reply asked. The firmware keeps
     a SYNC pair in step by their block counts, which a SET_OUTPUT_STATE does not reset (LEGO's
     d_output.c): a synced straight after a turn on the spot would make up the turn's
-    difference first (the virtual brick: a straight after a 166 degree move never ended)."""
+    difference first (the virtual brick: the robot turned back, the move never ended)."""
     import nxt.motor as m
     from nxt.telegram import Opcode, Telegram
 
