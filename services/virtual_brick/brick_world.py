@@ -72,10 +72,10 @@ class BrickWorld:
         self.telegrams = 0
         self.on_step: Callable[[Simulator], None] | None = None  # after each step, under the lock
         self.lock = threading.Lock()
-        # Where each port's three counters were last reset: the internal tacho count (by a
-        # new goal, a SET_OUTPUT_STATE with a tacho limit), the block count (a relative
-        # RESET_MOTOR_POSITION) and the rotation count (an absolute one).
-        self.offsets = {p: [0.0, 0.0, 0.0] for p in range(3)}
+        # Where each port's internal tacho count (reset by a new goal, a SET_OUTPUT_STATE with
+        # a tacho limit) and rotation count (an absolute RESET_MOTOR_POSITION) were last
+        # reset; the block count's (a relative one) is the firmware's, which syncs by it.
+        self.offsets = {p: [0.0, 0.0] for p in range(3)}
         self.inputs = {p: [0, 0, -1.0] for p in range(4)}  # type, mode, set time
         self.i2c_pending: dict[int, bytes] = {}  # a port's transaction's reply bytes
         self.i2c_done_at: dict[int, float] = {}  # when that transaction is over [monotonic s]
@@ -271,7 +271,9 @@ class BrickWorld:
                                                           o.turn_ratio, int(o.run_state),
                                                           o.tacho_limit)
                     raw = w.raw_tacho(port)
-                    counts = [int(raw - reset) for reset in w.offsets[port]]
+                    internal, rotation = w.offsets[port]
+                    counts = [int(raw - reset) for reset in
+                              (internal, w.firmware.block_zero_deg[port], rotation)]
                     payload = struct.pack("<BbBBbBIiii", port, power, mode, reg, turn, run, limit,
                                           *counts)
             elif opcode == 0x0A:  # RESET_MOTOR_POSITION
@@ -279,9 +281,10 @@ class BrickWorld:
                 if port > 2:
                     status = STATUS_RANGE
                 else:
-                    w.offsets[port][1 if relative else 2] = w.raw_tacho(port)
-                    if relative:  # the firmware keeps a SYNC pair in step by these
+                    if relative:
                         w.firmware.reset_block(port, w.raw_tacho(port))
+                    else:
+                        w.offsets[port][1] = w.raw_tacho(port)
             elif opcode == 0x05:  # SET_INPUT_MODE
                 port, typ, mode = body
                 if port > 3:

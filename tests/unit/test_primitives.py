@@ -867,7 +867,7 @@ def test_with_slow_tachos_a_robot_knocked_far_off_its_row_finds_the_near_edge_al
     # there, not driven there: which of the near edge's crossings a pass meets comes and
     # goes with a few millimetres of the drive.
     p = m.params
-    near = (m.cell[1] + 1) * m.cell_m - p.line_width_m / 2
+    near = m._near_edge_m(Heading.N)
     sim.state.x_m = m.cell_center(m.cell)[0] - 0.078
     sim.state.y_m = near + 0.007 - p.light_offset_m * math.sin(sim.state.yaw_rad)
     m.est.correct(x_m=m.cell_center(m.cell)[0],
