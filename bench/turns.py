@@ -87,9 +87,9 @@ def squarings(backend: str, link: str, n: int, seed: int
         square = m._square_on_line
         ended: list[float] = []
 
-        def timed_square(heading: Heading):
+        def timed_square(heading: Heading, *args, **kwargs):
             try:
-                return (yield from square(heading))
+                return (yield from square(heading, *args, **kwargs))
             finally:
                 ended.append(math.degrees(wrap_rad(m.est.yaw_rad - robot.truth()[2])))
 
