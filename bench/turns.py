@@ -13,8 +13,10 @@ process, in real time).
 Squarings: ``--seeds`` new robots (noise on, each its own seed), each
 ``--squares`` one-cell advances in an open 5 x 5 arena, north and back, squared on
 their line; each one's robot time and the estimate's heading error against
-the truth at its end (at rest), and as its squaring ended (at rest too,
-before the drive to the cell's middle): how good a squaring's fix is, on the
+the truth at its end (at rest), and as its squaring ended, before the drive
+to the cell's middle (against the truth when the tachos the estimate stands at
+were read: a slow link's last pass is not waited out before a straight): how
+good a squaring's fix is, on the
 sim backend and through the virtual brick on each link.
 
 Placement: on each link, a drive at power 40 for 2 s with the owner woken
@@ -77,8 +79,10 @@ def squarings(backend: str, link: str, n: int, seed: int
     """Advances of one cell in an open 5 x 5 arena, north and back, each squared on its line
     (``square=True``): each one's robot time [s], and the estimate's heading error against
     the truth at its end, at rest [deg] (the squaring's own error, and what the ~0.2 m to
-    the cell's middle added), and as its squaring ended, at rest too [deg] (the squaring's
-    own). The first two are left out: a new robot's calibration has no fix yet."""
+    the cell's middle added), and as its squaring ended [deg] (the squaring's own; against
+    the truth when the tachos the estimate stands at were read: before a straight a slow
+    link's last pass is not waited out). The first two are left out: a new robot's
+    calibration has no fix yet."""
     spec = parse_map(OPEN)
     robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
     times, errors, squared = [], [], []
@@ -91,7 +95,7 @@ def squarings(backend: str, link: str, n: int, seed: int
             try:
                 return (yield from square(heading, *args, **kwargs))
             finally:
-                ended.append(math.degrees(wrap_rad(m.est.yaw_rad - robot.truth()[2])))
+                ended.append(math.degrees(wrap_rad(m.est.yaw_rad - robot.truth_at(m.est.t_s)[2])))
 
         m._square_on_line = timed_square  # type: ignore[method-assign]
         for i in range(n + 2):
