@@ -16,8 +16,8 @@ their line; each one's robot time and the estimate's heading error against
 the truth at its end (at rest), and as its squaring ended, before the drive
 to the cell's middle (against the truth when the tachos the estimate stands at
 were read: a slow link's last pass is not waited out before a straight): how
-good a squaring's fix is, on the
-sim backend and through the virtual brick on each link.
+good a squaring's fix is, on the sim backend and through the virtual brick on
+each link.
 
 Placement: on each link, a drive at power 40 for 2 s with the owner woken
 alternately after 18 and 1 ms (every new wheel power wakes it); the time the
