@@ -9,7 +9,7 @@ PIP := $(PY) -m pip
 # fixtures and, for the network namespaces, their addresses): about half the time of one.
 TEST_WORKERS ?= 2
 
-.PHONY: demo test bench check clean .sysdeps
+.PHONY: demo test bench check clean .sysdeps brick-program
 
 $(VENV)/.runtime: pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is needed")'
@@ -25,13 +25,15 @@ $(VENV)/.test: $(VENV)/.runtime
 
 # System packages the tests use: iproute2 (ip netns) for the multi-host test,
 # Debian's chromium for the live page's browser test, openssl for the TLS secured mode, tmux
-# for the terminal teleop's test.
+# for the terminal teleop's test, nbc (the NXT's NBC/NXC compiler) to build the program the
+# host runs on the brick and check the shipped one is its source's.
 .sysdeps:
 	@need=""; \
 	command -v ip >/dev/null 2>&1 || need="$$need iproute2"; \
 	command -v chromium >/dev/null 2>&1 || need="$$need chromium"; \
 	command -v openssl >/dev/null 2>&1 || need="$$need openssl"; \
 	command -v tmux >/dev/null 2>&1 || need="$$need tmux"; \
+	command -v nbc >/dev/null 2>&1 || need="$$need nbc"; \
 	if [ -n "$$need" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$need; \
@@ -50,6 +52,11 @@ bench: $(VENV)/.runtime
 	$(PY) bench/planner.py
 	$(PY) bench/sim.py
 	$(PY) bench/mission.py
+
+# The program the host runs on the brick (common/brick_program/): rebuild it after editing
+# its source; a test checks the shipped executable is what its source compiles to.
+brick-program: .sysdeps
+	nbc -O=common/brick_program/edges.rxe common/brick_program/edges.nbc
 
 clean:
 	rm -rf $(VENV) .pytest_cache

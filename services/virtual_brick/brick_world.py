@@ -21,11 +21,21 @@ asked for before it is over, the brick answers "pending", status 0x20, as
 the firmware does, so a client that asks too soon finds out), KEEP_ALIVE,
 GET_BATTERY_LEVEL, PLAY_TONE, STOP_SOUND, GET_FIRMWARE_VERSION and
 GET_DEVICE_INFO. Anything else: status 0xBE.
+
+And programs, as a host downloads and runs them: the file commands
+(``services/virtual_brick/flash.py``), START_PROGRAM (the firmware's
+interpreter, ``services/virtual_brick/lego_vm.py``, runs it each physics step,
+before the motors are driven; it reaches the ports through the IO map as a
+program on a brick does: :meth:`BrickWorld.get_in` and its kin),
+STOP_PROGRAM, GET_CURRENT_PROGRAM_NAME, MESSAGE_WRITE and MESSAGE_READ. A
+program's start and end reset the devices as the firmware does: sensors
+off, motors coasting, every count zeroed.
 """
 
 from __future__ import annotations
 
 import heapq
+import logging
 import math
 import struct
 import threading
@@ -35,10 +45,20 @@ from typing import Callable
 from common.robot_config import RobotConfig
 from common.simworld import Simulator
 from common.simworld.firmware import InputFirmware, OutputFirmware, light_normalised
+from services.virtual_brick.flash import Flash, file_name
+from services.virtual_brick.lego_vm import Executable, Mailboxes, Vm, VmError
 from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
+
+logger = logging.getLogger(__name__)
 
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
+ERR_NO_PROG = 0xEC        # no program running
+ERR_RC_ILLEGAL_VAL = 0xC0
+# What a SETOUT's update flags ask of the output module (LEGO's c_output.c).
+UPDATE_MODE, UPDATE_SPEED, UPDATE_TACHO_LIMIT, UPDATE_RESET_COUNT = 0x01, 0x02, 0x04, 0x08
+UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_ROTATION_COUNT = 0x20, 0x40
+PID_DEFAULTS = (96, 32, 32)  # the firmware's P, I, D
 STATUS_PENDING = 0x20  # a low-speed (I2C) transaction still in progress
 # LEGO's firmware runs I2C at ~9.6 kbit/s (the public figure; third-party firmwares run
 # it ~5 times faster): a byte and its acknowledge ~1 ms, and ~3 ms to start and end a
@@ -58,6 +78,10 @@ def i2c_transaction_s(tx: int, rx: int) -> float:
 # is read from its own start.
 US_FIELDS = {0x00: b"V1.0\0\0\0\0", 0x08: b"LEGO\0\0\0\0", 0x10: b"Sonar\0\0\0",
              0x14: b"10E-2m\0", 0x12: b"\x01", 0x13: b"\x01", 0x51: b"\x01", 0x52: b"\x0e"}
+
+
+_FILE_COMMANDS = {0x80: "open_read", 0x81: "open_write", 0x82: "read", 0x83: "write",
+                  0x84: "close", 0x85: "delete"}
 
 
 class BrickWorld:
@@ -94,6 +118,13 @@ class BrickWorld:
         self.firmware = OutputFirmware(sim.p.motor_max_radps * config.wheel_ratio)
         # And samples the light sensor every step, counting its changes (EDGE, PULSE modes).
         self.input_firmware = InputFirmware()
+        self.light_sampled = 0  # the light sensor's normalised value at this step's sample
+        # The files a host downloaded, the program it started, and the mailboxes they share.
+        self.flash = Flash()
+        self.mailboxes = Mailboxes()
+        self.program: Vm | None = None
+        self.program_name = ""
+        self._out_pending: dict[int, dict[int, int]] = {p: {} for p in range(3)}
 
     def start(self) -> None:
         self._wall0, self._t0 = time.monotonic(), self.sim.t_s
@@ -163,6 +194,12 @@ class BrickWorld:
         """One physics step of the firmware: each motor's duty from its port's settings."""
         c = self.config
         fw = self.firmware
+        port = c.light - 1
+        if self.inputs[port][0] in LIGHT_TYPES:
+            self.light_sampled = light_normalised(self.sim.light_sample())
+            self.input_firmware.sample(port, self.light_sampled, self.sim.t_s)
+        if self.program is not None:
+            self._run_program()
         duties = {}
         for port in range(3):
             partner = next(((q, self.raw_tacho(q)) for q in (self.left, self.right)
@@ -174,10 +211,6 @@ class BrickWorld:
         (dl, bl), (dr, br), (dm, bm) = duties[self.left], duties[self.right], duties[self.mount]
         self.sim.set_wheel_duty(dl * c.left_sign, dr * c.right_sign, coast=(not bl, not br))
         self.sim.set_mount_power(dm * c.mount_sign)
-        port = c.light - 1
-        if self.inputs[port][0] in LIGHT_TYPES:
-            self.input_firmware.sample(port, light_normalised(self.sim.light_sample()),
-                                       self.sim.t_s)
 
     def _gearing(self, port: int) -> tuple[int | None, float]:
         """Which world motor a port drives (0, 1: the wheels, 2: the mount; None: nothing), and
@@ -206,6 +239,134 @@ class BrickWorld:
         if which is None:
             return 0.0
         return (s.tacho_deg[which] if which < 2 else math.degrees(s.mount_motor_rad)) * factor
+
+    def set_output(self, port: int, power: int, mode: int, regulation: int, turn: int, run: int,
+                   limit: int) -> None:
+        """A port's new settings, from a SET_OUTPUT_STATE or a program's SETOUT."""
+        self.firmware.set_output_state(port, power, mode, regulation, turn, run, limit,
+                                       self.raw_tacho(port))
+        if limit:
+            # A new goal: the firmware counts its internal tacho from here (LEGO's output
+            # module; NXC's TachoCountField). Only the rotation count runs on until it is reset.
+            self.offsets[port][0] = self.raw_tacho(port)
+
+    def counts(self, port: int) -> tuple[int, int, int]:
+        """The port's tacho count, block tacho count and rotation count [deg]."""
+        raw = self.raw_tacho(port)
+        internal, rotation = self.offsets[port]
+        return tuple(int(raw - reset) for reset in  # type: ignore[return-value]
+                     (internal, self.firmware.block_zero_deg[port], rotation))
+
+    # --- a program on the brick (the IO map it reaches, its start and stop) ---------------
+
+    def get_in(self, port: int, field_id: int) -> int:
+        if not 0 <= port < 4:
+            return 0
+        typ, mode, set_t = self.inputs[port]
+        norm = self.light_sampled if port == self.config.light - 1 and typ in LIGHT_TYPES else 0
+        values = (typ, mode, 1023 - norm if norm else 0, norm,
+                  self.input_firmware.scaled(port, norm),
+                  int(self._program_now_s() - set_t < INVALID_AFTER_MODE_S))
+        return values[field_id] if field_id < len(values) else 0
+
+    def set_in(self, port: int, field_id: int, value: int) -> None:
+        if not 0 <= port < 4:
+            return
+        now = self._program_now_s()
+        if field_id in (0, 1):  # type, mode: as SET_INPUT_MODE
+            self.inputs[port][field_id] = value
+            self.inputs[port][2] = now
+            self.input_firmware.set_mode(port, self.inputs[port][1])
+        elif field_id == 4 and value == 0:
+            self.input_firmware.reset(port)
+        elif field_id == 5 and value:
+            self.inputs[port][2] = now  # invalid until the sensor has settled again
+
+    def get_out(self, port: int, field_id: int) -> int:
+        if not 0 <= port < 3:
+            return 0
+        o = self.firmware.outputs[port]
+        tacho, block, rotation = self.counts(port)
+        actual = round(100 * self.raw_speed(port) / self.firmware.top_radps)
+        values = (0, o.mode, o.power, actual, tacho, o.tacho_limit, int(o.run_state),
+                  o.turn_ratio, int(o.regulation), 0, *PID_DEFAULTS, block, rotation)
+        return values[field_id] if field_id < len(values) else 0
+
+    def set_out(self, port: int, fields: dict[int, int]) -> None:
+        """A SETOUT: the fields wait until update flags (field 0) tell the module to apply them."""
+        pending = self._out_pending[port]
+        pending.update(fields)
+        flags = pending.pop(0, 0)
+        if not flags:
+            return
+        raw = self.raw_tacho(port)
+        if flags & UPDATE_RESET_COUNT:
+            self.offsets[port][0] = raw
+        if flags & UPDATE_RESET_BLOCK_COUNT:
+            self.firmware.reset_block(port, raw)
+        if flags & UPDATE_RESET_ROTATION_COUNT:
+            self.offsets[port][1] = raw
+        if flags & (UPDATE_MODE | UPDATE_SPEED | UPDATE_TACHO_LIMIT):
+            o = self.firmware.outputs[port]
+            now = {1: o.mode, 2: o.power, 5: o.tacho_limit, 6: int(o.run_state), 7: o.turn_ratio,
+                   8: int(o.regulation)}
+            now.update(pending)
+            power = now[2] - 256 if now[2] > 127 else now[2]
+            turn = now[7] - 256 if now[7] > 127 else now[7]
+            self.set_output(port, power, now[1], now[8], turn, now[6], now[5])
+        pending.clear()
+
+    def _program_now_s(self) -> float:
+        """The monotonic time [s] the world is at (what input settling is timed by)."""
+        return self._wall0 + (self.sim.t_s - self._t0) / self.speed
+
+    def _run_program(self) -> None:
+        assert self.program is not None
+        try:
+            # This step's instructions, [t, t + step), see the world as it is at t.
+            self.program.run(1e3 * (self.sim.t_s + self.sim.p.physics_step_s))
+        except VmError as exc:
+            logger.warning("program %s stopped: %s", self.program_name, exc)
+            self.program.finished = True
+        if self.program.finished:
+            self._end_program()
+
+    def start_program(self, name: str) -> int:
+        """START_PROGRAM: load ``name`` from the flash and run it; a status code."""
+        data = self.flash.files.get(name)
+        if data is None:
+            return ERR_RC_ILLEGAL_VAL
+        if self.program is not None:
+            self._end_program()
+        try:
+            exe = Executable.parse(data)
+            self._reset_devices()
+            self.mailboxes.clear()
+            self.program = Vm(exe, self, self.mailboxes, start_ms=1e3 * self.sim.t_s)
+        except VmError as exc:
+            # The firmware would show "File error" and run nothing; the host finds no program.
+            logger.warning("program %s not run: %s", name, exc)
+            return STATUS_OK
+        self.program_name = name
+        return STATUS_OK
+
+    def _end_program(self) -> None:
+        self.program, self.program_name = None, ""
+        self._reset_devices()
+
+    def _reset_devices(self) -> None:
+        """What the firmware does as a program starts or ends: sensors off, motors coasting,
+        every count zeroed (LEGO's c_cmd.c)."""
+        for port in range(3):
+            self.set_output(port, 0, 0, 0, 0, 0, 0)
+            raw = self.raw_tacho(port)
+            self.offsets[port] = [raw, raw]
+            self.firmware.reset_block(port, raw)
+            self._out_pending[port].clear()
+        for port in range(4):
+            self.inputs[port] = [0, 0, self._program_now_s()]
+            self.input_firmware.set_mode(port, 0)
+            self.input_firmware.reset(port)
 
     # --- inputs --------------------------------------------------------------------------
 
@@ -254,13 +415,7 @@ class BrickWorld:
                     status = STATUS_RANGE
                 else:
                     for p in ports:
-                        w.firmware.set_output_state(p, power, mode, reg, turn, run, limit,
-                                                    w.raw_tacho(p))
-                        if limit:
-                            # A new goal: the firmware counts its internal tacho from here
-                            # (LEGO's output module; NXC's TachoCountField). Only the rotation
-                            # count runs on until it is reset.
-                            w.offsets[p][0] = w.raw_tacho(p)
+                        w.set_output(p, power, mode, reg, turn, run, limit)
             elif opcode == 0x06:  # GET_OUTPUT_STATE
                 port = body[0]
                 if port > 2:
@@ -270,12 +425,8 @@ class BrickWorld:
                     power, mode, reg, turn, run, limit = (o.power, o.mode, int(o.regulation),
                                                           o.turn_ratio, int(o.run_state),
                                                           o.tacho_limit)
-                    raw = w.raw_tacho(port)
-                    internal, rotation = w.offsets[port]
-                    counts = [int(raw - reset) for reset in
-                              (internal, w.firmware.block_zero_deg[port], rotation)]
                     payload = struct.pack("<BbBBbBIiii", port, power, mode, reg, turn, run, limit,
-                                          *counts)
+                                          *w.counts(port))
             elif opcode == 0x0A:  # RESET_MOTOR_POSITION
                 port, relative = body[0], bool(body[1])
                 if port > 2:
@@ -334,6 +485,35 @@ class BrickWorld:
                     w.input_firmware.reset(body[0])
             elif opcode in (0x03, 0x0C):  # PLAY_TONE, STOP_SOUND
                 pass
+            elif opcode == 0x00:  # START_PROGRAM
+                status = w.start_program(file_name(body) or "")
+            elif opcode == 0x01:  # STOP_PROGRAM
+                if w.program is None:
+                    status = ERR_NO_PROG
+                else:
+                    w._end_program()
+            elif opcode == 0x11:  # GET_CURRENT_PROGRAM_NAME
+                if w.program is None:
+                    status = ERR_NO_PROG
+                payload = w.program_name.encode("ascii").ljust(20, b"\0")[:20]
+            elif opcode == 0x09:  # MESSAGE_WRITE
+                inbox, size, data = body[0], body[1], body[2:]
+                if size == 0 or size > 59 or len(data) < size or data[size - 1] != 0:
+                    status = ERR_RC_ILLEGAL_VAL
+                elif w.program is None:
+                    status = ERR_NO_PROG
+                else:
+                    status = w.mailboxes.write(inbox, data[:size])
+            elif opcode == 0x13:  # MESSAGE_READ
+                remote, local, remove = body
+                message = b""
+                if w.program is None:
+                    status = ERR_NO_PROG
+                else:
+                    status, message = w.mailboxes.read(remote, bool(remove))
+                payload = bytes((local, len(message))) + message.ljust(59, b"\0")
+            elif opcode in _FILE_COMMANDS:
+                status, payload = getattr(w.flash, _FILE_COMMANDS[opcode])(body)
             elif opcode == 0x88:  # GET_FIRMWARE_VERSION: protocol 1.124, firmware 1.31
                 payload = bytes((124, 1, 31, 1))
             elif opcode == 0x9B:  # GET_DEVICE_INFO

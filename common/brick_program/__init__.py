@@ -1,0 +1,70 @@
+"""The program the host runs on the brick to note the light's crossings there: its mailbox contract.
+
+``edges.nbc`` (its source, NBC, the NXT's assembly language) compiles with
+Debian's ``nbc`` to ``edges.rxe``, which the host downloads to the brick and
+starts. It samples the light sensor as fast as the firmware runs it and, at
+each crossing of the threshold, queues an :class:`Edge` in mailbox 10: the
+brick's tick and the three motors' rotation counts as the crossing was seen,
+so a slow link (Bluetooth: ~0.1 s a reading) need not place the crossing by
+tachos read a batch later. Told to, it brakes two wheels on the next crossing
+itself. The host tells it where the sensor is and what to do with a
+:class:`Watch` in mailbox 1.
+
+Mailboxes keep five messages each; a sixth drops the oldest, which the host
+sees as a gap in ``seq``.
+"""
+
+from __future__ import annotations
+
+import enum
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+SOURCE = Path(__file__).with_name("edges.nbc")
+EXECUTABLE = Path(__file__).with_name("edges.rxe")
+NAME = "gridnav-edges.rxe"   # its name on the brick (at most 19 characters)
+COMMAND_INBOX = 1            # the host's MESSAGE_WRITE to the program
+EDGE_MAILBOX = 10            # the program's messages, the host's MESSAGE_READ
+_EDGE = struct.Struct("<IiiiBB")
+
+
+class StopOn(enum.IntEnum):
+    """Where the program brakes the wheels, once."""
+
+    NOTHING = 0
+    GREEN = 1   # the next crossing from white to green
+    WHITE = 2   # the next crossing onto white
+
+
+@dataclass(frozen=True)
+class Watch:
+    """What the program is told: where the light sensor is, the threshold, what to stop on."""
+
+    light_port: int          # 0-3 (S1-S4)
+    threshold: int           # normalised (0..1023): white above it
+    stop_on: StopOn = StopOn.NOTHING
+    wheels: tuple[int, int] = (1, 2)  # the ports (0-2) it brakes
+
+    def message(self) -> bytes:
+        """The MESSAGE_WRITE payload (nxt-python adds the ending null)."""
+        t = max(0, min(1023, self.threshold))
+        return bytes((self.light_port, t & 0xFF, t >> 8, int(self.stop_on), *self.wheels))
+
+
+@dataclass(frozen=True)
+class Edge:
+    """One crossing, as the program saw it."""
+
+    tick_ms: int                           # the brick's clock
+    rotation_deg: tuple[int, int, int]     # motors A, B, C's rotation counts then
+    white: bool                            # onto white (True) or back onto green
+    seq: int                               # counts crossings, mod 256
+
+    @classmethod
+    def decode(cls, message: bytes) -> "Edge":
+        """From a MESSAGE_READ's bytes (the program's flattened record and its null)."""
+        if len(message) < _EDGE.size:
+            raise ValueError(f"an edge message is {_EDGE.size} bytes, got {len(message)}")
+        tick, a, b, c, white, seq = _EDGE.unpack_from(message)
+        return cls(tick, (a, b, c), bool(white), seq)

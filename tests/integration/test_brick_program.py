@@ -1,0 +1,90 @@
+"""The brick program downloaded and run through nxt-python, as a host does with a real brick.
+
+The virtual brick is served on loopback from this process; nxt-python's
+socket backend talks to it telegram by telegram (file commands, START_PROGRAM,
+mailboxes), and the edges it returns are checked against the world's truth.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import nxt.error
+import nxt.motor
+import pytest
+
+from common import brick_program
+from common.brick_program import Edge, StopOn, Watch
+from common.mapfile import load_map
+from common.procs import wait_for
+from common.robot_config import RobotConfig
+from common.simworld import SimParams, Simulator
+from services.robot.nxt_backend import socket_connector
+from services.virtual_brick.brick_world import BrickWorld
+from services.virtual_brick.local import LocalBrick
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def served() -> Iterator[LocalBrick]:
+    world = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=3),
+                       RobotConfig())
+    b = LocalBrick(world=world)
+    yield b
+    b.close()
+
+
+def test_downloaded_started_and_read_through_nxt_python(served: LocalBrick) -> None:
+    brick = socket_connector(served.address)()
+    world = served.world
+    data = brick_program.EXECUTABLE.read_bytes()
+    with brick.open_file(brick_program.NAME, "wb", len(data)) as f:
+        f.write(data)
+    with pytest.raises(nxt.error.FileExistsError):
+        brick.file_open_write(brick_program.NAME, len(data))
+    with brick.open_file(brick_program.NAME, "rb") as f:
+        assert f.read() == data  # downloaded in the link's 60-byte writes, whole
+    brick.start_program(brick_program.NAME)
+    assert brick.get_current_program_name() == brick_program.NAME
+    with pytest.raises(nxt.error.EmptyMailboxError):
+        brick.message_read(brick_program.EDGE_MAILBOX, 0, True)
+
+    watch = Watch(world.config.light - 1, 480, StopOn.WHITE, (world.left, world.right))
+    brick.message_write(brick_program.COMMAND_INBOX, watch.message())
+    for port in (world.left, world.right):
+        brick.set_output_state(nxt.motor.Port(port), 40,
+                               nxt.motor.Mode.ON | nxt.motor.Mode.REGULATED,
+                               nxt.motor.RegulationMode.SPEED, 0, nxt.motor.RunState.RUNNING, 0)
+    got: list[Edge] = []
+
+    def reported() -> bool:
+        try:
+            got.append(Edge.decode(brick.message_read(brick_program.EDGE_MAILBOX, 0, True)[1]))
+        except nxt.error.EmptyMailboxError:
+            return False
+        return True
+
+    wait_for(reported, 20.0, interval_s=0.0, what="a crossing reported")
+    edge = got[0]
+    assert edge.white
+
+    def at_rest() -> bool:
+        with world.lock:
+            return abs(world.raw_speed(world.left)) + abs(world.raw_speed(world.right)) < 0.1
+
+    wait_for(at_rest, 5.0, what="the program to stop the wheels on the line")
+    with world.lock:
+        truth_on_white = world.sim.light_level() > 50
+    assert truth_on_white
+    # The host's read of the counts agrees with what the program noted, the brake's run on.
+    left = brick.get_output_state(nxt.motor.Port(world.left))[-1]
+    assert 0 <= left - edge.rotation_deg[world.left] < 25
+
+    brick.stop_program()
+    with pytest.raises(nxt.error.NoActiveProgramError):
+        brick.get_current_program_name()
+    brick.file_delete(brick_program.NAME)
+    with pytest.raises(nxt.error.FileNotFoundError):
+        brick.file_open_read(brick_program.NAME)

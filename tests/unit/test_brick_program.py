@@ -1,0 +1,217 @@
+"""The program the host runs on the brick, run by the virtual brick's bytecode interpreter.
+
+The executables are compiled by Debian's nbc, as a user builds them: the
+interpreter is checked against the compiler's output, not against itself.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from common import brick_program
+from common.brick_program import Edge, StopOn, Watch
+from common.mapfile import load_map
+from common.robot_config import RobotConfig
+from common.simworld import SimParams, Simulator
+from common.simworld.firmware import MODE_ON, MODE_REGULATED, Regulation, RunState
+from services.virtual_brick.brick_world import BrickWorld
+from services.virtual_brick.lego_vm import (MESSAGES_PER_QUEUE, STAT_MSG_EMPTY_MAILBOX,
+                                            Executable, Mailboxes, VmError)
+
+REPO = Path(__file__).resolve().parents[2]
+NBC = shutil.which("nbc")
+needs_nbc = pytest.mark.skipif(NBC is None, reason="nbc is not installed (make .sysdeps)")
+STEP_S = 0.005
+
+
+def world(seed: int = 1) -> BrickWorld:
+    return BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=seed),
+                      RobotConfig())
+
+
+def compile_nbc(tmp_path: Path, source: str) -> bytes:
+    src, out = tmp_path / "p.nbc", tmp_path / "p.rxe"
+    src.write_text(source)
+    subprocess.run([NBC, f"-O={out}", str(src)], check=True, capture_output=True, timeout=60)
+    return out.read_bytes()
+
+
+def started(w: BrickWorld, program: bytes, name: str = "p.rxe") -> None:
+    w.flash.files[name] = program
+    w.start_program(name)
+    assert w.program_name == name, "the program did not load"
+
+
+def step(w: BrickWorld, seconds: float) -> None:
+    for _ in range(int(round(seconds / STEP_S))):
+        w.drive(STEP_S)
+        w.sim.tick(STEP_S)
+
+
+def edges(w: BrickWorld) -> list[Edge]:
+    out = []
+    while True:
+        status, message = w.mailboxes.read(brick_program.EDGE_MAILBOX, remove=True)
+        if status == STAT_MSG_EMPTY_MAILBOX:
+            return out
+        out.append(Edge.decode(message))
+
+
+def forward(w: BrickWorld, power: int = 40) -> None:
+    for port in (w.left, w.right):
+        w.set_output(port, power, MODE_ON | MODE_REGULATED, int(Regulation.SPEED), 0,
+                     int(RunState.RUNNING), 0)
+
+
+def watch(w: BrickWorld, stop_on: StopOn = StopOn.NOTHING, threshold: int = 480) -> Watch:
+    return Watch(w.config.light - 1, threshold, stop_on, (w.left, w.right))
+
+
+@needs_nbc
+def test_the_shipped_program_is_what_its_source_compiles_to(tmp_path: Path) -> None:
+    compiled = compile_nbc(tmp_path, brick_program.SOURCE.read_text())
+    assert compiled == brick_program.EXECUTABLE.read_bytes(), \
+        "edges.rxe is stale: run `make brick-program` and commit it"
+
+
+def test_the_program_notes_each_crossing_with_the_counts_as_it_was_seen() -> None:
+    w = world()
+    started(w, brick_program.EXECUTABLE.read_bytes())
+    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w).message() + b"\0")
+    forward(w)
+    # Each step: what the firmware sampled, and the counts the program could read then.
+    seen: list[tuple[int, bool, tuple[int, int]]] = []
+    got: list[Edge] = []
+    for _ in range(int(4.0 / STEP_S)):
+        w.drive(STEP_S)
+        seen.append((round(1e3 * w.sim.t_s), w.light_sampled > 480,
+                     (w.counts(w.left)[2], w.counts(w.right)[2])))
+        w.sim.tick(STEP_S)
+        got += edges(w)  # read as it comes, as the host does: a mailbox holds five
+    crossings = [(t, white, counts) for (t, white, counts), (_, before, _) in
+                 zip(seen[1:], seen) if white != before and t > 100]
+    assert len(crossings) >= 4, "the robot crossed fewer lines than this test needs"
+    assert [e.seq for e in got] == list(range(1, len(got) + 1))
+    assert [(e.white, (e.rotation_deg[w.left], e.rotation_deg[w.right])) for e in got] == \
+        [(white, counts) for _, white, counts in crossings]
+    for e, (t, _, _) in zip(got, crossings):
+        assert t <= e.tick_ms < t + 1e3 * STEP_S  # noted within the step it was seen in
+
+
+def test_told_to_stop_on_white_it_brakes_with_the_sensor_on_the_line() -> None:
+    w = world()
+    started(w, brick_program.EXECUTABLE.read_bytes())
+    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w, StopOn.WHITE).message() + b"\0")
+    forward(w)
+    step(w, 4.0)
+    first = edges(w)[0]
+    assert first.white
+    at_rest = w.counts(w.left)[2], w.counts(w.right)[2]
+    assert abs(w.raw_speed(w.left)) + abs(w.raw_speed(w.right)) < 0.1, "still moving"
+    # Braked from ~0.17 m/s: ~10 wheel degrees on, a line is 2 cm (~40 degrees) wide.
+    assert 0 <= at_rest[0] - first.rotation_deg[w.left] < 25
+    assert w.sim.light_level() > 50, "the sensor is not on the line"
+
+
+@needs_nbc
+def test_the_interpreter_does_the_firmwares_arithmetic(tmp_path: Path) -> None:
+    source = """
+#include "NBCCommon.h"
+dseg segment
+  TOut struct
+    q sdword
+    r sdword
+    z sdword
+    m sdword
+    lt byte
+    slt byte
+    big sword
+  TOut ends
+  TWrite struct
+    Result sbyte
+    QueueID byte
+    Message byte[]
+  TWrite ends
+  a sdword -7
+  b sdword 2
+  zero sdword 0
+  u dword 4000000000
+  o TOut
+  w TWrite
+dseg ends
+thread main
+  div o.q, a, b
+  mod o.r, a, b
+  div o.z, a, zero
+  mod o.m, a, zero
+  cmp LT, o.lt, a, u
+  cmp LT, o.slt, a, b
+  mul o.big, 300, 300
+  flatten w.Message, o
+  set w.QueueID, 10
+  syscall MessageWrite, w
+  exit -1, -1
+endt
+"""
+    w = world()
+    started(w, compile_nbc(tmp_path, source))
+    step(w, 0.05)
+    status, message = w.mailboxes.read(10, remove=True)
+    assert status == 0
+    import struct
+    q, r, z, m, lt, slt, big = struct.unpack("<iiiiBBh", message[:20])
+    assert (q, r) == (-3, -1)       # C's division truncates toward zero
+    assert (z, m) == (0, -7)        # x / 0 = 0 and x % 0 = x, the firmware's rule
+    assert (lt, slt) == (0, 1)      # -7 against an unsigned: compared as 0xFFFFFFF9
+    assert big == 90000 - 65536 * 1  # a word keeps the low 16 bits
+    assert w.program is None, "a program that ran to its end is still running"
+
+
+@needs_nbc
+def test_a_program_using_what_is_not_interpreted_stops(tmp_path: Path) -> None:
+    source = """
+dseg segment
+  n sdword 12
+  s byte[]
+dseg ends
+thread main
+  numtostr s, n
+  exit -1, -1
+endt
+"""
+    w = world()
+    started(w, compile_nbc(tmp_path, source))
+    step(w, 0.05)
+    assert w.program is None and w.program_name == ""
+
+
+def test_a_file_that_is_not_an_executable_is_refused() -> None:
+    with pytest.raises(VmError):
+        Executable.parse(b"MindstormsNXT\0\x00\x07" + bytes(30))
+    w = world()
+    w.flash.files["junk.rxe"] = b"not a program"
+    w.start_program("junk.rxe")
+    assert w.program is None
+
+
+def test_a_full_mailbox_drops_its_oldest_message() -> None:
+    boxes = Mailboxes()
+    for k in range(MESSAGES_PER_QUEUE + 1):
+        boxes.write(10, bytes((k, 0)))
+    got = [boxes.read(10, remove=True)[1][0] for _ in range(MESSAGES_PER_QUEUE)]
+    assert got == list(range(1, MESSAGES_PER_QUEUE + 1))
+    assert boxes.read(10, remove=True)[0] == STAT_MSG_EMPTY_MAILBOX
+
+
+def test_starting_a_program_resets_the_devices_as_the_firmware_does() -> None:
+    w = world()
+    forward(w)
+    step(w, 0.5)
+    assert w.counts(w.left)[2] > 50
+    started(w, brick_program.EXECUTABLE.read_bytes())
+    assert w.counts(w.left)[2] == 0
+    assert not w.firmware.outputs[w.left].driven
