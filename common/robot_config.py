@@ -27,6 +27,7 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
     "thresholds": ("line_level", "cone_distance_cm", "line_count"),
     "polling": ("tacho_hz",),
     "mount": ("mount_spring_hz", "mount_damping", "mount_arm_m"),
+    "brick": ("edge_program",),
 }
 _RANGES = {"wheel_radius_m": (0.005, 0.2), "axle_track_m": (0.03, 0.5),
            "light_offset_m": (0.0, 0.3), "wheel_ratio": (0.05, 50.0),
@@ -60,6 +61,9 @@ class RobotConfig:
     mount_spring_hz: float = 3.0
     mount_damping: float = 0.12
     mount_arm_m: float = 0.1
+    # The host downloads and runs a program on the brick that notes each crossing of a line
+    # with the wheels' counts then (common/brick_program): a slow link's crossings exact.
+    edge_program: bool = False
     path: str = field(default="<defaults>", compare=False)
 
     def geometry(self) -> dict[str, float]:
@@ -100,7 +104,7 @@ class _RobotConfigValidator(FieldValidator):
             if port not in SENSOR_PORTS:
                 raise self.fail(name, f"must be a sensor port 1-4, got {port}")
             return port
-        if key == "line_count":
+        if key in ("line_count", "edge_program"):
             return self.flag(name, raw)
         if key.endswith("_sign"):
             sign = self.integer(name, raw)

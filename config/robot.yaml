@@ -29,3 +29,6 @@ mount:                 # the sonar head on its flexible coupling: how it rings (
   mount_spring_hz: 3.0 # its ringing frequency
   mount_damping: 0.12  # damping ratio (an amplitude decays by e in 1/(2 pi hz damping) s)
   mount_arm_m: 0.1     # moment of inertia / (mass x offset of its centre from the axis)
+brick:
+  edge_program: false  # download and run gridnav's program on the brick, which notes each
+                       # line crossed with the wheels' counts then (docs/nxt-hardware.md)

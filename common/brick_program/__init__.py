@@ -17,13 +17,16 @@ sees as a gap in ``seq``.
 from __future__ import annotations
 
 import enum
+import hashlib
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 SOURCE = Path(__file__).with_name("edges.nbc")
 EXECUTABLE = Path(__file__).with_name("edges.rxe")
-NAME = "gridnav-edges.rxe"   # its name on the brick (at most 19 characters)
+# Its name on the brick (at most 19 characters), by its contents: a brick that has it has
+# this one, and a new version is downloaded beside the old.
+NAME = f"gne-{hashlib.sha1(EXECUTABLE.read_bytes()).hexdigest()[:8]}.rxe"
 COMMAND_INBOX = 1            # the host's MESSAGE_WRITE to the program
 EDGE_MAILBOX = 10            # the program's messages, the host's MESSAGE_READ
 _EDGE = struct.Struct("<IiiiBB")

@@ -23,6 +23,8 @@ import threading
 from dataclasses import dataclass
 from typing import Protocol
 
+from common.brick_program import StopOn
+
 
 @dataclass(frozen=True)
 class Reading:
@@ -35,6 +37,18 @@ class Reading:
     # threshold, sampled every millisecond) up to this reading, modulo 2**16; None where no
     # firmware counts. Two readings' counts differ where a line passed between them unseen.
     edges: int | None = None
+
+
+@dataclass(frozen=True)
+class LineEdge:
+    """One crossing of the light's threshold, as a program on the brick noted it
+    (``common.brick_program``): the wheels' tachos then, exact, not a reading's placed
+    between two reads of them."""
+
+    white: bool      # onto a line (True) or off it
+    left_deg: float  # the wheel tachos at the crossing [deg], as wheel_tachos_deg counts them
+    right_deg: float
+    t_s: float       # when, by the tachos read around it (the backend's time)
 
 
 class Hardware(Protocol):
@@ -98,6 +112,17 @@ class Hardware(Protocol):
         where the firmware counts the light's changes (a brick whose light sensor is in EDGE
         mode, and the simulator, which counts as such a brick does).
         """
+
+    def edges_noted(self) -> bool:
+        """The brick notes the light's crossings itself (its program runs): see line_edges_since."""
+
+    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
+        """Where the brick's program puts white (above ``threshold_pct``), and where it brakes
+        the wheels, once: the next crossing onto white or off it (each call arms it anew)."""
+
+    def line_edges_since(self, t_s: float) -> list[LineEdge]:
+        """The crossings noted at ``t_s`` or later whose time the tachos place by now, oldest
+        first; a primitive that calls this is waiting for them (the link reads them)."""
 
     def sonar_since(self, t_s: float) -> Reading | None:
         """The newest ultrasonic reading asked for at ``t_s`` or later; None until one is taken."""

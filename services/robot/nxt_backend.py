@@ -49,9 +49,11 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from common import brick_program
+from common.brick_program import Edge, StopOn, Watch
 from common.errors import ConfigError, GridnavError
 from common.robot_config import RobotConfig
-from services.robot.hardware import Reading, straight_move
+from services.robot.hardware import LineEdge, Reading, straight_move
 from services.robot.odometry import RATE_MIN_S
 
 logger = logging.getLogger(__name__)
@@ -81,6 +83,11 @@ STALL_SHARE = 2.0         # a round trip longer than this many quickest ones was
 REST_READ_S = 0.5         # wheels at rest: read this often while the sonar's batches go on
 STEADY_DPS = 20.0         # both wheels turning one way at least this fast [deg/s]: driving
 STEADY_SHARE = 0.5        # slower than this share of the pair's smoothed rate: stopping
+MESSAGE_READ_REPLY = 64   # MESSAGE_READ's reply: 3 header bytes, inbox, size, 59 bytes
+EMPTY_MAILBOX = 0x40      # its status when the program has noted nothing new
+PROGRAM_START_S = 2.0     # the brick's UI starts a program within this of START_PROGRAM
+TACHOS_KEPT = 200         # the wheel tacho reads kept, to place the program's crossings by
+EDGE_PLACE_S = 1.0        # a crossing not between two of them by this long after: placed last
 
 
 @dataclass
@@ -155,10 +162,20 @@ class NxtHardware:
         self._mount_busy_until = -math.inf  # read the mount's tacho until then
         self._mount_other = False           # the mount was read last cycle (see _read_tachos)
         self._offset = (0.0, 0.0, 0.0)
-        self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
-        self._wanted = {"light": -math.inf, "sonar": -math.inf}  # a reading asked for since
-        self._asked_at = {"light": -math.inf, "sonar": -math.inf}  # when one was last asked for
+        self._readings: dict[str, Reading | None] = {"light": None, "sonar": None, "edges": None}
+        # A reading asked for since; when one was last asked for.
+        self._wanted = {"light": -math.inf, "sonar": -math.inf, "edges": -math.inf}
+        self._asked_at = {"light": -math.inf, "sonar": -math.inf, "edges": -math.inf}
         self._placed_at = -math.inf         # a light reading with tachos read with it, asked then
+        # The brick program that notes the light's crossings (common.brick_program): running,
+        # what it was told last and is to be told, its crossings in the host's tachos (not
+        # yet placed in time), those placed, and the wheels' tacho reads that place them.
+        self._edges_on = False
+        self._watch: tuple[Watch, int] | None = None  # the watch, and each arming's number
+        self._watch_sent: tuple[Watch, int] | None = None
+        self._edges_raw: deque[tuple[bool, float, float, float]] = deque(maxlen=32)
+        self._edges: deque[LineEdge] = deque(maxlen=32)
+        self._tacho_log: deque[tuple[float, float, float]] = deque(maxlen=TACHOS_KEPT)
         self.link = "connecting"
         self.connects = 0
         self.last_error: str | None = None
@@ -264,6 +281,45 @@ class NxtHardware:
     def sonar_since(self, t_s: float) -> Reading | None:
         return self._since("sonar", t_s)
 
+    def edges_noted(self) -> bool:
+        return self._edges_on and self.link == "connected"
+
+    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
+        c = self.cfg
+        import nxt.motor
+
+        wheels = (nxt.motor.Port[c.left_wheel].value, nxt.motor.Port[c.right_wheel].value)
+        watch = Watch(c.light - 1, round(threshold_pct * 1023 / 100), stop_on, wheels)
+        with self._lock:
+            armed = self._watch[1] if self._watch is not None else 0
+            if stop_on is not StopOn.NOTHING or self._watch is None or self._watch[0] != watch:
+                armed += 1  # each stop asked for is sent, if the same as the last one too
+            self._watch = (watch, armed)
+        self._wake.set()
+
+    def line_edges_since(self, t_s: float) -> list[LineEdge]:
+        with self._lock:
+            self._wanted["edges"] = max(self._wanted["edges"], t_s)
+            self._asked_at["edges"] = self.now()
+            self._place_edges()
+            got = [e for e in self._edges if e.t_s >= t_s]
+        self._wake.set()
+        return got
+
+    def _place_edges(self) -> None:
+        """Each crossing noted, placed in time once tachos read after it are in (at most
+        EDGE_PLACE_S after it was read: then at the last tachos' time). Under the lock."""
+        log = list(self._tacho_log)
+        while self._edges_raw:
+            white, left, right, noted_s = self._edges_raw[0]
+            t = _time_at(log, left, right)
+            if t is None:
+                if self.now() - noted_s < EDGE_PLACE_S:
+                    return  # the reads that place it are still to come
+                t = log[-1][0] if log else noted_s
+            self._edges_raw.popleft()
+            self._edges.append(LineEdge(white, left, right, t))
+
     def _since(self, sensor: str, t_s: float) -> Reading | None:
         with self._lock:
             reading = self._readings[sensor]
@@ -354,6 +410,8 @@ class NxtHardware:
         parts: dict[str, Any] = {"brick": brick,
                                  "ready": _ready(brick._sock) if batchable(brick) else None}
         try:
+            # First: a program's start resets the motors, the sensors and every count.
+            self._edges_on = c.edge_program and _start_program(brick)
             parts["ports"] = [nxt.motor.Port[p] for p in (c.left_wheel, c.right_wheel, c.sonar_mount)]
             parts["motors"] = [brick.get_motor(p) for p in parts["ports"]]
             for motor in parts["motors"]:  # whatever it did before, it stops now
@@ -381,6 +439,11 @@ class NxtHardware:
         self._wheel_last = [None, None]
         self._pair_rate = None
         self._rx = b""
+        self._watch_sent = None  # a started program waits to be told again
+        self._tacho_log.clear()
+        with self._lock:
+            self._edges_raw.clear()
+            self._edges.clear()
         if probed is not None:
             self._tacho_interval = self._tacho_interval or probed
         if not self._tacho_interval:
@@ -437,6 +500,7 @@ class NxtHardware:
             start = time.monotonic()
             self._send_motors(parts)
             light, sonar = self._is_wanted("light"), self._is_wanted("sonar")
+            edges = self._edges_on and self._is_wanted("edges")
             batch = bool(self._pipelined)
             # A line search or a sweep over a link whose tacho pair costs two round trips
             # (USB), or two telegrams beside the light's one (Bluetooth): the tachos every
@@ -447,17 +511,20 @@ class NxtHardware:
             # its passes' fixes were 0.74 deg rms off the truth, 0.52 with each.
             light_only = light and self._tacho_interval > LIGHT_FIRST_S and not light_only \
                 and self.now() - self._placed_at >= SEARCH_KEEP_S
-            if batch and (light or sonar):
+            if batch and (light or sonar or edges):
                 # A search over a slow link keeps its next batch on the way while it reads
                 # the last; a sonar reading's batch is read to its end (its LS_READ last),
                 # and with the wheels at rest (a scan) it leaves them out, two telegrams
                 # each way less, but for one read every REST_READ_S.
                 self._read_tachos(parts, pace=False, batch=True, light=light, sonar=sonar,
-                                  ahead=not sonar,
+                                  edges=edges, ahead=not sonar,
                                   wheels=not light_only and not (sonar and self._resting()))
             elif not light_only:
                 # The pace the primitives steer by is the ordinary cycle's, not a search's.
                 self._read_tachos(parts, pace=not light, batch=batch, ahead=batch)
+            if edges and not batch:
+                self._drain(parts["brick"])
+                self._take_edge(_message_read(parts["brick"]))
             for sensor, read in sensors.items():
                 if batch:
                     continue  # both in the batches
@@ -496,7 +563,7 @@ class NxtHardware:
 
     def _read_tachos(self, parts: dict[str, Any], pace: bool = True, batch: bool = False,
                      light: bool = False, sonar: bool = False, ahead: bool = False,
-                     wheels: bool = True) -> None:
+                     wheels: bool = True, edges: bool = False) -> None:
         """The wheels' tachos, and the mount's while it moves (or just stopped); ``pace``: count
         the interval since the last read into :meth:`tacho_interval_s`; ``batch``: asked for
         together (:meth:`_batch`, a slow link), ``light`` and ``sonar`` too; ``ahead``: the
@@ -518,7 +585,7 @@ class NxtHardware:
         seqs = (self._move_sent_seq, self._mount_sent_seq)
         brick = parts["brick"]
         if batch:
-            answered = self._batch(brick, parts, ports, seqs, light, ahead, sonar)
+            answered = self._batch(brick, parts, ports, seqs, light, ahead, sonar, edges)
         else:
             self._drain(brick)
             answered = [_Batch([], ports, seqs, 0.0, 0)]
@@ -594,6 +661,7 @@ class NxtHardware:
             self._tacho_interval = gap if not self._tacho_interval else \
                 0.8 * self._tacho_interval + 0.2 * gap
         self._tacho_t = t
+        self._tacho_log.append((t, self._tachos[0], self._tachos[1]))
 
     def _at_one_time(self, raw: list[int], read_at: list[float], t: float) -> tuple[float, float]:
         """The wheels' counts at ``t`` (between their reads). Both wheels moving, each at
@@ -634,7 +702,7 @@ class NxtHardware:
 
     def _batch(self, brick: Any, parts: dict[str, Any], ports: tuple[int, ...],
                seqs: tuple[int, int], light: bool, ahead: bool,
-               sonar: bool = False) -> list[_Batch]:
+               sonar: bool = False, edges: bool = False) -> list[_Batch]:
         """GET_OUTPUT_STATE of each motor of ``ports`` (its run state, tacho count and when it
         was read), after the light's GET_INPUT_VALUES if ``light``, as one batch; with
         ``sonar``, the ultrasonic's distance too, its I2C transaction's LS_WRITE before them
@@ -662,7 +730,10 @@ class NxtHardware:
 
         sock, lock = brick._sock, brick._lock
         us = self.cfg.ultrasonic - 1
-        asks = ([(Opcode.DIRECT_GET_IN_VALS, self.cfg.light - 1, IN_VALUES_REPLY)] if light else []) \
+        # The program's next crossing first: the tachos read after it place it.
+        asks = ([(Opcode.DIRECT_MESSAGE_READ, brick_program.EDGE_MAILBOX, MESSAGE_READ_REPLY)]
+                if edges else []) \
+            + ([(Opcode.DIRECT_GET_IN_VALS, self.cfg.light - 1, IN_VALUES_REPLY)] if light else []) \
             + [(Opcode.DIRECT_GET_OUT_STATE, parts["ports"][i].value, OUT_STATE_REPLY)
                for i in ports] + ([(Opcode.DIRECT_LS_READ, us, LS_READ_REPLY)] if sonar else [])
         with lock:
@@ -679,6 +750,9 @@ class NxtHardware:
             for k, (opcode, port, _) in enumerate(asks):
                 request = Telegram(opcode)
                 request.add_u8(port)
+                if opcode is Opcode.DIRECT_MESSAGE_READ:
+                    request.add_u8(0)       # the local inbox: the brick echoes it
+                    request.add_bool(True)  # remove what it answers with
                 sock.send(request.to_bytes())
                 if k == 0:
                     # Timed once handed over: timed before, an owner thread held up on its way
@@ -741,7 +815,12 @@ class NxtHardware:
                 batch.first_read_s = read
             batch.last = (came, read)
             reply = Telegram(opcode=opcode, pkt=self._rx[:size])
-            self._rx = self._rx[size:]
+            pkt, self._rx = self._rx[:size], self._rx[size:]
+            if opcode is Opcode.DIRECT_MESSAGE_READ:
+                if pkt[2] != EMPTY_MAILBOX:
+                    reply.check_status()  # no program running any more: the link is reset
+                    self._take_edge(Edge.decode(pkt[5:5 + pkt[4]]))
+                continue
             reply.check_status()
             if opcode is Opcode.DIRECT_LS_READ:
                 count = reply.parse_u8()
@@ -816,6 +895,18 @@ class NxtHardware:
                 self._send_motors(parts)
         self._rx += _received(sock)
 
+    def _take_edge(self, edge: Edge | None) -> None:
+        """A crossing the program noted (None: nothing new), in the host's tachos."""
+        if edge is None:
+            return
+        ports = self._parts["ports"] if self._parts is not None else None
+        if ports is None:
+            return
+        raw = [edge.rotation_deg[p.value] for p in ports]
+        left, right, _ = (n + o for n, o in zip(self._convert(raw), self._offset))
+        with self._lock:
+            self._edges_raw.append((edge.white, left, right, self.now()))
+
     def _take_sonar(self, cm: int, batch: _Batch) -> None:
         """A batch's sonar reading: asked for when its LS_WRITE went out, first in the batch,
         and read when that arrived, one telegram before the batch's first reply (placed
@@ -846,6 +937,11 @@ class NxtHardware:
         import nxt.motor as m
 
         c = self.cfg
+        with self._lock:
+            watch = self._watch
+        if self._edges_on and watch is not None and watch != self._watch_sent:
+            _message_write(parts["brick"], brick_program.COMMAND_INBOX, watch[0].message())
+            self._watch_sent = watch
         with self._lock:
             want = list(self._want)
             move = self._move
@@ -1051,6 +1147,73 @@ class _Outgoing:
 def _timed_out(exc: BaseException) -> bool:
     """A read that waited for a reply in vain (pyusb's USBTimeoutError, a socket's timeout)."""
     return isinstance(exc, TimeoutError) or type(exc).__name__ == "USBTimeoutError"
+
+
+def _start_program(brick: Any) -> bool:
+    """Download the brick program (common.brick_program) unless the brick has it, start it,
+    and wait until it runs; False (logged) where the brick will not."""
+    import nxt.error
+
+    name = brick_program.NAME
+    try:
+        try:
+            handle, _ = brick.file_open_read(name)
+            brick.file_close(handle)
+        except nxt.error.FileNotFoundError:
+            data = brick_program.EXECUTABLE.read_bytes()
+            with brick.open_file(name, "wb", len(data)) as f:
+                f.write(data)
+            logger.info("downloaded %s to the brick (%d bytes)", name, len(data))
+        brick.start_program(name)
+        deadline = time.monotonic() + PROGRAM_START_S
+        while time.monotonic() < deadline:
+            try:
+                if brick.get_current_program_name() == name:
+                    return True
+            except nxt.error.NoActiveProgramError:
+                pass
+            time.sleep(0.02)  # the brick's UI starts it on one of its next passes
+        logger.warning("%s did not start: the primitives place crossings by the light", name)
+    except nxt.error.ProtocolError as exc:
+        logger.warning("the brick program is not run (%s): the primitives place crossings by "
+                       "the light", exc)
+    return False
+
+
+def _message_write(brick: Any, inbox: int, message: bytes) -> None:
+    """MESSAGE_WRITE, asking no reply (it rides between batches as a motor command does)."""
+    from nxt.telegram import Opcode, Telegram
+
+    tgram = Telegram(Opcode.DIRECT_MESSAGE_WRITE, reply_req=False)
+    tgram.add_u8(inbox)
+    tgram.add_u8(len(message) + 1)
+    tgram.add_bytes(message)
+    tgram.add_u8(0)
+    brick._cmd_noreply(tgram)
+
+
+def _message_read(brick: Any) -> Edge | None:
+    """The program's next crossing, the plain way (None: nothing new)."""
+    import nxt.error
+
+    try:
+        return Edge.decode(brick.message_read(brick_program.EDGE_MAILBOX, 0, True)[1])
+    except nxt.error.EmptyMailboxError:
+        return None
+
+
+def _time_at(log: Sequence[tuple[float, float, float]], left: float, right: float
+             ) -> float | None:
+    """When the wheels' tachos passed ``left``, ``right``, between two reads of ``log`` (time,
+    left, right; oldest first), the newest pair that brackets them: by the pair's sum in a
+    run, by their difference in a turn on the spot (whichever changed more). None: no two
+    reads bracket them (yet)."""
+    for (t0, l0, r0), (t1, l1, r1) in zip(reversed(log[:-1]), reversed(log[1:])):
+        run = abs((l1 + r1) - (l0 + r0)) >= abs((r1 - l1) - (r0 - l0))
+        a, b, at = (l0 + r0, l1 + r1, left + right) if run else (r0 - l0, r1 - l1, right - left)
+        if a != b and min(a, b) <= at <= max(a, b):
+            return t0 + (t1 - t0) * (at - a) / (b - a)
+    return None
 
 
 def batchable(brick: Any) -> bool:

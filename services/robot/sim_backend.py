@@ -10,7 +10,8 @@ from common.simworld import Simulator
 from common.simworld.firmware import (MODE_BRAKE, MODE_ON, MODE_REGULATED, SENSOR_EDGE,
                                       InputFirmware, OutputFirmware, Regulation, RunState,
                                       light_normalised)
-from services.robot.hardware import Reading, straight_move
+from common.brick_program import StopOn
+from services.robot.hardware import LineEdge, Reading, straight_move
 
 
 class SimBackend(Simulator):
@@ -120,6 +121,15 @@ class SimBackend(Simulator):
 
     def sonar_since(self, t_s: float) -> Reading:
         return Reading(self.sonar_cm(), self.t_s, self.t_s)
+
+    def edges_noted(self) -> bool:
+        return False  # a reading a control period, at once: the primitives place crossings
+
+    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
+        pass
+
+    def line_edges_since(self, t_s: float) -> list[LineEdge]:
+        return []
 
     def tacho_time_s(self) -> float:
         return self.t_s

@@ -7,11 +7,14 @@ mailboxes), and the edges it returns are checked against the world's truth.
 
 from __future__ import annotations
 
+import dataclasses
+import threading
 from pathlib import Path
 from typing import Iterator
 
 import nxt.error
 import nxt.motor
+import nxt.sensor
 import pytest
 
 from common import brick_program
@@ -20,7 +23,8 @@ from common.mapfile import load_map
 from common.procs import wait_for
 from common.robot_config import RobotConfig
 from common.simworld import SimParams, Simulator
-from services.robot.nxt_backend import socket_connector
+from services.robot.hardware import LineEdge
+from services.robot.nxt_backend import NxtHardware, socket_connector
 from services.virtual_brick.brick_world import BrickWorld
 from services.virtual_brick.local import LocalBrick
 
@@ -51,6 +55,8 @@ def test_downloaded_started_and_read_through_nxt_python(served: LocalBrick) -> N
     with pytest.raises(nxt.error.EmptyMailboxError):
         brick.message_read(brick_program.EDGE_MAILBOX, 0, True)
 
+    brick.set_input_mode(nxt.sensor.Port(world.config.light - 1),
+                         nxt.sensor.Type.LIGHT_ACTIVE, nxt.sensor.Mode.RAW)
     watch = Watch(world.config.light - 1, 480, StopOn.WHITE, (world.left, world.right))
     brick.message_write(brick_program.COMMAND_INBOX, watch.message())
     for port in (world.left, world.right):
@@ -88,3 +94,45 @@ def test_downloaded_started_and_read_through_nxt_python(served: LocalBrick) -> N
     brick.file_delete(brick_program.NAME)
     with pytest.raises(nxt.error.FileNotFoundError):
         brick.file_open_read(brick_program.NAME)
+
+
+@pytest.mark.parametrize("link", ["usb", "bluetooth"])
+def test_the_backend_runs_the_program_and_places_its_crossings(link: str) -> None:
+    """NxtHardware downloads and starts the program as it connects; the crossings it reports
+    have the wheels' tachos and the time of the world's own crossings (a Bluetooth link's
+    readings, ~0.13 s apart, would place a line within ~2 cm at this speed)."""
+    config = dataclasses.replace(RobotConfig(), edge_program=True)
+    world = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=4),
+                       config)
+    truth: list[tuple[float, int, float, float]] = []  # after each step: time, light, tachos
+    world.on_step = lambda sim: truth.append((sim.t_s, world.light_sampled,
+                                              *sim.state.tacho_deg))
+    served = LocalBrick(world=world, link=link)
+    hw = NxtHardware(socket_connector(served.address), config)
+    try:
+        hw.open(threading.Event())
+        assert hw.edges_noted()
+        threshold_pct = 47.0
+        hw.watch_lines(threshold_pct)
+        t0 = hw.now()
+        hw.drive_synced(40)
+        got: list[LineEdge] = []
+
+        def three() -> bool:
+            got[:] = hw.line_edges_since(t0)
+            return len(got) >= 3
+
+        wait_for(three, 30.0, what="three crossings reported")
+        hw.stop_all()
+        with world.lock:
+            steps = list(truth)
+        level = round(threshold_pct * 1023 / 100)
+        crossed = [(t, left, right) for (t, light, left, right), (_, before, _, _) in
+                   zip(steps[1:], steps) if (light > level) != (before > level)]
+        for edge, (t, left, right) in zip(got, crossed):
+            assert abs(edge.left_deg - left) < 3.0 and abs(edge.right_deg - right) < 3.0
+            assert abs(world.sim_time_at(hw._t0 + edge.t_s) - t) < 0.03
+        assert [e.white for e in got] == [True, False, True][:len(got)]
+    finally:
+        hw.close()
+        served.close()

@@ -67,8 +67,12 @@ def forward(w: BrickWorld, power: int = 40) -> None:
                      int(RunState.RUNNING), 0)
 
 
-def watch(w: BrickWorld, stop_on: StopOn = StopOn.NOTHING, threshold: int = 480) -> Watch:
-    return Watch(w.config.light - 1, threshold, stop_on, (w.left, w.right))
+def watch(w: BrickWorld, stop_on: StopOn = StopOn.NOTHING, threshold: int = 480) -> bytes:
+    """The host's part: the light sensor's mode set (SET_INPUT_MODE: light, active, raw), and
+    the program told where it is (MESSAGE_WRITE's message, its null ending it)."""
+    port = w.config.light - 1
+    w.execute(bytes((0x80, 0x05, port, 0x05, 0x00)))
+    return Watch(port, threshold, stop_on, (w.left, w.right)).message() + b"\0"
 
 
 @needs_nbc
@@ -81,7 +85,7 @@ def test_the_shipped_program_is_what_its_source_compiles_to(tmp_path: Path) -> N
 def test_the_program_notes_each_crossing_with_the_counts_as_it_was_seen() -> None:
     w = world()
     started(w, brick_program.EXECUTABLE.read_bytes())
-    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w).message() + b"\0")
+    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w))
     forward(w)
     # Each step: what the firmware sampled, and the counts the program could read then.
     seen: list[tuple[int, bool, tuple[int, int]]] = []
@@ -105,7 +109,7 @@ def test_the_program_notes_each_crossing_with_the_counts_as_it_was_seen() -> Non
 def test_told_to_stop_on_white_it_brakes_with_the_sensor_on_the_line() -> None:
     w = world()
     started(w, brick_program.EXECUTABLE.read_bytes())
-    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w, StopOn.WHITE).message() + b"\0")
+    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w, StopOn.WHITE))
     forward(w)
     step(w, 4.0)
     first = edges(w)[0]
