@@ -3,6 +3,7 @@
     python bench/nxt.py                        # the maps below, on ideal, usb and bluetooth
     python bench/nxt.py --links usb --maps config/maps/known.yaml
     python bench/nxt.py --links bluetooth --warm  # and again, from what each run learnt
+    python bench/nxt.py --links bluetooth --edge-program  # the brick notes the crossings
 
 Each row is one ``gridnav run MAP --backend virtual-nxt --link L`` as a user
 runs it, in real time, beside the same map on the sim backend (as fast as
@@ -15,7 +16,8 @@ With ``--warm`` each run is made twice on the same robot (the same seed's
 world): the first with ``--odometry FILE`` writes the odometry calibration it
 learnt, the second starts from it (a robot that remembers its track and
 wheels); the second row, ``warm``, is set against the sim backend's own
-second run.
+second run. With ``--edge-program`` the virtual-nxt runs get a robot config
+with ``brick.edge_program: true`` (the stock one otherwise).
 """
 
 from __future__ import annotations
@@ -72,16 +74,25 @@ def main() -> int:
     parser.add_argument("--links", nargs="+", default=LINKS, choices=LINKS)
     parser.add_argument("--warm", action="store_true",
                         help="each run again, started from the odometry calibration it learnt")
+    parser.add_argument("--edge-program", action="store_true",
+                        help="the brick runs the program that notes the crossings")
     args = parser.parse_args()
     print(f"{'map':<10} {'backend':<14} {'outcome':<11} {'sim s':>7} {'moves':>5} "
           f"{'vs sim':>7} {'true end':>8} {'collisions':>10}")
     with tempfile.TemporaryDirectory() as kept:
+        config: list[str] = []
+        if args.edge_program:
+            robot = Path(kept) / "robot.yaml"
+            robot.write_text((ROOT / "config/robot.yaml").read_text().replace(
+                "edge_program: false", "edge_program: true"))
+            config = ["--config", str(robot)]
         for map_path in args.maps:
             name = Path(map_path).stem
             goal = list(load_map(ROOT / map_path).goal)
             sim_s: dict[bool, float | None] = {}
             for link in ["sim", *args.links]:
-                backend = [] if link == "sim" else ["--backend", "virtual-nxt", "--link", link]
+                backend = [] if link == "sim" else \
+                    ["--backend", "virtual-nxt", "--link", link, *config]
                 odometry = ["--odometry", str(Path(kept) / f"{name}-{link}.json")] \
                     if args.warm else []
                 for warm in (False, True) if args.warm else (False,):

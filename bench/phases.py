@@ -1,6 +1,7 @@
 """Where a mission's time goes, phase by phase: the sim backend against the virtual brick per link.
 
     python bench/phases.py [--map config/maps/known.yaml] [--links bluetooth] [--seed 1]
+                           [--edge-program]
 
 In-process, the ``fast`` strategy's navigator over the primitives (as
 ``bench/motion.py`` runs it), once on the sim backend and once through
@@ -56,7 +57,8 @@ def _timed(totals: dict[str, list[float]], name: str, method: Callable[..., Any]
     return timed
 
 
-def phases(map_path: str, backend: str, link: str, seed: int) -> tuple[dict[str, list[float]], float, bool]:
+def phases(map_path: str, backend: str, link: str, seed: int, edge_program: bool = False
+           ) -> tuple[dict[str, list[float]], float, bool]:
     """Each phase's durations [s], the mission's robot time, and whether it truly ended at
     its goal."""
     spec = load_map(ROOT / map_path)
@@ -65,7 +67,7 @@ def phases(map_path: str, backend: str, link: str, seed: int) -> tuple[dict[str,
     for name, method in saved.items():
         setattr(Motion, name, _timed(totals, name, method))
     try:
-        robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
+        robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link, edge_program)
         with robot:
             motion = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
             nav = local_navigator(motion, spec)
@@ -84,9 +86,13 @@ def main() -> int:
     parser.add_argument("--map", default="config/maps/known.yaml")
     parser.add_argument("--links", nargs="+", default=["bluetooth"], choices=list(LINKS))
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--edge-program", action="store_true",
+                        help="the brick runs the program that notes the crossings (robot "
+                             "config brick.edge_program)")
     args = parser.parse_args()
     runs = [("sim", "-")] + [("nxt", link) for link in args.links]
-    measured = [phases(args.map, backend, link, args.seed) for backend, link in runs]
+    measured = [phases(args.map, backend, link, args.seed, args.edge_program)
+                for backend, link in runs]
     heads = [f"{backend if link == '-' else link:>16}" for backend, link in runs]
     print(f"{Path(args.map).stem + ': n, s':<32}" + "".join(heads))
     print(f"{'the mission':<32}" + "".join(

@@ -1,6 +1,6 @@
 """Turns in place, and when batched reads are placed, per link: the simulator against the virtual brick.
 
-    python bench/turns.py [--turns 30] [--links ideal usb bluetooth] [--only squares]
+    python bench/turns.py [--turns 30] [--links ideal usb bluetooth] [--only squares] [--edge-program]
 
 Rotations: the seed's short map (``config/maps/short.yaml``), the simulator's
 noise on (seed 1), ``--turns`` rotations in place to a random other heading,
@@ -74,7 +74,7 @@ def turns(backend: str, link: str, n: int) -> tuple[list[float], list[float]]:
     return times, errors
 
 
-def squarings(backend: str, link: str, n: int, seed: int
+def squarings(backend: str, link: str, n: int, seed: int, edge_program: bool = False
               ) -> tuple[list[float], list[float], list[float]]:
     """Advances of one cell in an open 5 x 5 arena, north and back, each squared on its line
     (``square=True``): each one's robot time [s], and the estimate's heading error against
@@ -84,7 +84,7 @@ def squarings(backend: str, link: str, n: int, seed: int
     link's last pass is not waited out). The first two are left out: a new robot's
     calibration has no fix yet."""
     spec = parse_map(OPEN)
-    robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
+    robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link, edge_program)
     times, errors, squared = [], [], []
     with robot:
         m = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
@@ -173,6 +173,8 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=2, help="for the squared advances")
     parser.add_argument("--only", choices=("turns", "squares", "placement"),
                         help="one of the three measures")
+    parser.add_argument("--edge-program", action="store_true",
+                        help="the brick runs the program that notes the crossings")
     args = parser.parse_args()
     backends = [("sim", "-")] + [("nxt", k) for k in args.links]
     if args.only in (None, "turns"):
@@ -192,7 +194,7 @@ def main() -> int:
         for backend, link in backends:
             times, errors, squared = [], [], []
             for seed in range(args.seeds):
-                t, e, q = squarings(backend, link, args.squares, seed)
+                t, e, q = squarings(backend, link, args.squares, seed, args.edge_program)
                 times, errors, squared = times + t, errors + e, squared + q
             print(f"{backend:<10} {link:<10} {len(errors):>7} {sum(times) / len(times):>7.2f} "
                   f"{rms(errors):>21.2f} {max(map(abs, errors)):>6.2f} "

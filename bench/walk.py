@@ -1,6 +1,8 @@
 """Never lost: the random walk of the primitives with noise, over many seeds, on simulated time.
 
     python bench/walk.py [--moves 200] [--seeds 12]
+    python bench/walk.py --backend virtual-nxt --link bluetooth --runs --moves 30 --seeds 4 \
+        [--edge-program]
 
 Per seed, on the seed's map (``config/mappa.yaml``) with the simulator's
 noise and imperfections on (each seed draws its own motors, wheels and
@@ -86,7 +88,7 @@ class _Sim:
 class _Brick(_Sim):
     """The walk's robot through nxt-python and a virtual brick on ``link``, in real time."""
 
-    def __init__(self, spec, seed: int, link: str) -> None:
+    def __init__(self, spec, seed: int, link: str, edge_program: bool = False) -> None:
         from dataclasses import replace
 
         from common.robot_config import RobotConfig
@@ -94,7 +96,7 @@ class _Brick(_Sim):
         from services.robot.nxt_backend import NxtHardware, socket_connector
         from services.virtual_brick.local import LocalBrick
 
-        config = RobotConfig()
+        config = replace(RobotConfig(), edge_program=edge_program)
         self.world = Simulator(spec, replace(SimParams(), **config.geometry()), seed=seed)
         self.brick = LocalBrick(self.world, link=link, config=config)
         self.hw = NxtHardware(socket_connector(self.brick.address), config, connect_timeout_s=10)
@@ -143,9 +145,9 @@ def _run_to(m: Motion, spec, cones, rng: random.Random, runs: bool):
 
 
 def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
-         runs: bool = False, verbose: bool = False) -> dict:
+         runs: bool = False, verbose: bool = False, edge_program: bool = False) -> dict:
     spec = load_map(SEED_MAP)
-    robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link)
+    robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link, edge_program)
     rng = random.Random(seed)
     worst_cm = worst_deg = later_deg = 0.0
     lost_at = why = None
@@ -217,12 +219,15 @@ def main() -> int:
     parser.add_argument("--link", choices=("ideal", "usb", "bluetooth"), default="bluetooth",
                         help="virtual-nxt's link (default bluetooth)")
     parser.add_argument("--verbose", action="store_true", help="a line per move")
+    parser.add_argument("--edge-program", action="store_true",
+                        help="virtual-nxt: the brick runs the program that notes the crossings")
     args = parser.parse_args()
     print(f"{'seed':>4} {'outcome':<12} {'worst cm':>8} {'worst deg':>9} {'from 3rd':>8} "
           f"{'s/move':>7} {'squares':>7} {'doubted':>7} {'fix sd':>6} {'faults':>6}")
     rows = []
     for seed in range(args.seeds):
-        r = walk(seed, args.moves, args.backend, args.link, args.runs, args.verbose)
+        r = walk(seed, args.moves, args.backend, args.link, args.runs, args.verbose,
+                 args.edge_program)
         rows.append(r)
         outcome = "ok" if r["lost_at"] is None else f"lost at {r['lost_at']}"
         if r["why"]:

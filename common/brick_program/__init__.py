@@ -30,6 +30,7 @@ NAME = f"gne-{hashlib.sha1(EXECUTABLE.read_bytes()).hexdigest()[:8]}.rxe"
 COMMAND_INBOX = 1            # the host's MESSAGE_WRITE to the program
 EDGE_MAILBOX = 10            # the program's messages, the host's MESSAGE_READ
 _EDGE = struct.Struct("<IiiiBB")
+HYSTERESIS = 20  # normalised: white from threshold + this, green from threshold - this
 
 
 class StopOn(enum.IntEnum):
@@ -45,7 +46,7 @@ class Watch:
     """What the program is told: where the light sensor is, the threshold, what to stop on."""
 
     light_port: int          # 0-3 (S1-S4)
-    threshold: int           # normalised (0..1023): white above it
+    threshold: int           # normalised (0..1023): white above it (HYSTERESIS either side)
     stop_on: StopOn = StopOn.NOTHING
     wheels: tuple[int, int] = (1, 2)  # the ports (0-2) it brakes
 

@@ -118,7 +118,8 @@ class Hardware(Protocol):
 
     def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
         """Where the brick's program puts white (above ``threshold_pct``), and where it brakes
-        the wheels, once: the next crossing onto white or off it (each call arms it anew)."""
+        the wheels, once: the next crossing onto white or off it. Each call arms it anew, and the
+        program drops what it noted before that the link has not read yet."""
 
     def line_edges_since(self, t_s: float) -> list[LineEdge]:
         """The crossings noted at ``t_s`` or later whose time the tachos place by now, oldest

@@ -87,7 +87,8 @@ MESSAGE_READ_REPLY = 64   # MESSAGE_READ's reply: 3 header bytes, inbox, size, 5
 EMPTY_MAILBOX = 0x40      # its status when the program has noted nothing new
 PROGRAM_START_S = 2.0     # the brick's UI starts a program within this of START_PROGRAM
 TACHOS_KEPT = 200         # the wheel tacho reads kept, to place the program's crossings by
-EDGE_PLACE_S = 1.0        # a crossing not between two of them by this long after: placed last
+EDGE_PLACE_S = 1.0        # a crossing not between two of them by this long after: dropped
+PLACE_TOL_DEG = 3.0       # a crossing's wheels within this of two reads' are between them
 
 
 @dataclass
@@ -176,6 +177,7 @@ class NxtHardware:
         self._edges_raw: deque[tuple[bool, float, float, float]] = deque(maxlen=32)
         self._edges: deque[LineEdge] = deque(maxlen=32)
         self._tacho_log: deque[tuple[float, float, float]] = deque(maxlen=TACHOS_KEPT)
+        self.edges_dropped = 0              # crossings no two tacho reads placed
         self.link = "connecting"
         self.connects = 0
         self.last_error: str | None = None
@@ -291,9 +293,9 @@ class NxtHardware:
         wheels = (nxt.motor.Port[c.left_wheel].value, nxt.motor.Port[c.right_wheel].value)
         watch = Watch(c.light - 1, round(threshold_pct * 1023 / 100), stop_on, wheels)
         with self._lock:
-            armed = self._watch[1] if self._watch is not None else 0
-            if stop_on is not StopOn.NOTHING or self._watch is None or self._watch[0] != watch:
-                armed += 1  # each stop asked for is sent, if the same as the last one too
+            # Each call is sent, the same as the last one too: it arms a stop anew, and the
+            # program clears its mailbox of crossings from before.
+            armed = self._watch[1] + 1 if self._watch is not None else 1
             self._watch = (watch, armed)
         self._wake.set()
 
@@ -307,18 +309,22 @@ class NxtHardware:
         return got
 
     def _place_edges(self) -> None:
-        """Each crossing noted, placed in time once tachos read after it are in (at most
-        EDGE_PLACE_S after it was read: then at the last tachos' time). Under the lock."""
+        """Each crossing noted, placed in time once tachos read after it are in; dropped if
+        none place it within EDGE_PLACE_S of its read (a sweep's pass that turned back
+        between two reads, its peak in neither: placed at the last read, such a crossing
+        had put the sensor 10 cm off, and a fix with it). Under the lock."""
         log = list(self._tacho_log)
         while self._edges_raw:
             white, left, right, noted_s = self._edges_raw[0]
             t = _time_at(log, left, right)
-            if t is None:
-                if self.now() - noted_s < EDGE_PLACE_S:
-                    return  # the reads that place it are still to come
-                t = log[-1][0] if log else noted_s
+            if t is None and self.now() - noted_s < EDGE_PLACE_S:
+                return  # the reads that place it are still to come
             self._edges_raw.popleft()
-            self._edges.append(LineEdge(white, left, right, t))
+            if t is None:
+                self.edges_dropped += 1
+                logger.debug("a crossing at %.0f, %.0f deg not placed: dropped", left, right)
+            else:
+                self._edges.append(LineEdge(white, left, right, t))
 
     def _since(self, sensor: str, t_s: float) -> Reading | None:
         with self._lock:
@@ -557,6 +563,8 @@ class NxtHardware:
         takes each reading in its own period, and a cycle that missed its ask would wait a
         round trip for nothing). Readings are never older than their ask either way."""
         with self._lock:
+            if sensor == "edges":  # what the program noted is read while a primitive looks
+                return self.now() - self._asked_at[sensor] < SEARCH_KEEP_S
             have = self._readings[sensor]
             return self._wanted[sensor] > (have.asked_s if have else -math.inf) or \
                 self.now() - self._asked_at[sensor] < SEARCH_KEEP_S
@@ -1205,10 +1213,13 @@ def _message_read(brick: Any) -> Edge | None:
 def _time_at(log: Sequence[tuple[float, float, float]], left: float, right: float
              ) -> float | None:
     """When the wheels' tachos passed ``left``, ``right``, between two reads of ``log`` (time,
-    left, right; oldest first), the newest pair that brackets them: by the pair's sum in a
-    run, by their difference in a turn on the spot (whichever changed more). None: no two
-    reads bracket them (yet)."""
+    left, right; oldest first): the newest pair that brackets both wheels (within
+    PLACE_TOL_DEG), by the pair's sum in a run, by their difference in a turn on the spot
+    (whichever changed more). None: no two reads bracket them (yet)."""
     for (t0, l0, r0), (t1, l1, r1) in zip(reversed(log[:-1]), reversed(log[1:])):
+        if not (min(l0, l1) - PLACE_TOL_DEG <= left <= max(l0, l1) + PLACE_TOL_DEG and
+                min(r0, r1) - PLACE_TOL_DEG <= right <= max(r0, r1) + PLACE_TOL_DEG):
+            continue  # another moment of the wheels' way (a sum seen in a turn before)
         run = abs((l1 + r1) - (l0 + r0)) >= abs((r1 - l1) - (r0 - l0))
         a, b, at = (l0 + r0, l1 + r1, left + right) if run else (r0 - l0, r1 - l1, right - left)
         if a != b and min(a, b) <= at <= max(a, b):

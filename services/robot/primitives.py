@@ -698,6 +698,9 @@ class Motion:
         is found again backing up slowly (:meth:`_back_to_line`); the robot stops
         on it.
         """
+        if self.hw.edges_noted() and not precise:
+            yield from self._cross_noted(heading, max_m, expected_along_m)
+            return
         p = self.params
         axis, sign = self._axis(heading)
         yaw = heading.yaw_rad
@@ -805,6 +808,39 @@ class Motion:
         # Between two readings, the edge is anywhere in half that step either way.
         self.spread.fixed(axis, math.hypot(SEEN_FIX_SD_M, 0.5 * min(step, p.line_width_m) /
                                            math.sqrt(3.0)))
+
+    def _cross_noted(self, heading: Heading, max_m: float,
+                     expected_along_m: float) -> Generator[None, None, None]:
+        """:meth:`_cross_line` at a run's speed where the brick's program notes each crossing
+        with the wheels' tachos then (:meth:`Hardware.line_edges_since`): no reading need
+        fall on the line, so the run crosses it at full power and does not slow near it;
+        the sensor met the near edge where the tachos were then."""
+        p = self.params
+        axis, sign = self._axis(heading)
+        start = (self.est.x_m, self.est.y_m)[axis]
+        asked = self.hw.now()  # crossings from now on: not the white of a line behind
+        accept_m = LINE_ACCEPT_CELLS * self.cell_m
+        self.hw.watch_lines(p.line_threshold)
+        met = None
+        while met is None:
+            if ((self.est.x_m, self.est.y_m)[axis] - start) * sign > max_m:
+                raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m "
+                                  f"(the brick noted no crossing near it)")
+            for edge in self.hw.line_edges_since(asked):
+                past = (self._sensor_at(edge.t_s, axis, sign) - expected_along_m) * sign
+                if edge.white and abs(past) < accept_m:
+                    met = edge
+                    break
+                asked = max(asked, edge.t_s + 1e-9)
+            if met is None:
+                self._drive_along(heading.yaw_rad, 1, p.drive_power)
+                yield from self._period()
+        yield from self._tachos_after(met.t_s)
+        then = along(self.history.at(met.t_s), axis)
+        axle = expected_along_m - sign * p.light_offset_m + \
+            along(self.history.at(self.hw.tacho_time_s()), axis) - then
+        self._correct(**{("x_m", "y_m")[axis]: axle})
+        self.spread.fixed(axis, SEEN_FIX_SD_M)
 
     def _counted_fix(self, before: Reading, after: Reading, axis: int, sign: float,
                      expected_along_m: float, accept_m: float

@@ -8,6 +8,7 @@ mailboxes), and the edges it returns are checked against the world's truth.
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 from pathlib import Path
 from typing import Iterator
@@ -19,12 +20,15 @@ import pytest
 
 from common import brick_program
 from common.brick_program import Edge, StopOn, Watch
-from common.mapfile import load_map
+from common.cells import Heading
+from common.mapfile import load_map, parse_map
 from common.procs import wait_for
 from common.robot_config import RobotConfig
 from common.simworld import SimParams, Simulator
+from services.robot.drive import run
 from services.robot.hardware import LineEdge
 from services.robot.nxt_backend import NxtHardware, socket_connector
+from services.robot.primitives import Motion, wrap_rad
 from services.virtual_brick.brick_world import BrickWorld
 from services.virtual_brick.local import LocalBrick
 
@@ -133,6 +137,43 @@ def test_the_backend_runs_the_program_and_places_its_crossings(link: str) -> Non
             assert abs(edge.left_deg - left) < 3.0 and abs(edge.right_deg - right) < 3.0
             assert abs(world.sim_time_at(hw._t0 + edge.t_s) - t) < 0.03
         assert [e.white for e in got] == [True, False, True][:len(got)]
+    finally:
+        hw.close()
+        served.close()
+
+
+def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossings() -> None:
+    """With the program running, the lines of a run over Bluetooth are crossed at a run's
+    full power and fixed by the crossings the brick noted (not by light readings, which
+    would have the run slow near each line); a squared advance and a run of two cells end
+    in their cells' middles, square: the world's truth within the walk's 3.5 cm and 3 deg."""
+    config = dataclasses.replace(RobotConfig(), edge_program=True)
+    spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 0]\ngoal: [2, 4]\n")
+    world = BrickWorld(Simulator(spec, SimParams(), seed=2), config)
+    served = LocalBrick(world=world, link="bluetooth")
+    hw = NxtHardware(socket_connector(served.address), config, connect_timeout_s=10)
+    noted: list[float] = []
+    try:
+        hw.open(threading.Event())
+        motion = Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
+        cross = motion._cross_noted
+
+        def counted(*args, **kwargs):
+            noted.append(hw.now())
+            return (yield from cross(*args, **kwargs))
+
+        motion._cross_noted = counted  # type: ignore[method-assign]
+        for target, square in (((2, 1), True), ((2, 3), False)):
+            outcome = run(motion, motion.advance(target, square=square))
+            assert outcome.ok, outcome.detail
+            with world.lock:
+                cell, offset_m, yaw = world.sim.true_cell(), world.sim.offset_in_cell_m(), \
+                    world.sim.state.yaw_rad
+            assert tuple(cell) == target
+            assert math.hypot(*offset_m) < 0.035
+            assert abs(math.degrees(wrap_rad(yaw - Heading.N.yaw_rad))) < 3.0
+        assert motion.squares >= 1
+        assert len(noted) == 3  # the squaring's line, and the run's two
     finally:
         hw.close()
         served.close()

@@ -88,22 +88,37 @@ def test_the_program_notes_each_crossing_with_the_counts_as_it_was_seen() -> Non
     w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w))
     forward(w)
     # Each step: what the firmware sampled, and the counts the program could read then.
-    seen: list[tuple[int, bool, tuple[int, int]]] = []
+    seen: list[tuple[int, int, tuple[int, int]]] = []
     got: list[Edge] = []
     for _ in range(int(4.0 / STEP_S)):
         w.drive(STEP_S)
-        seen.append((round(1e3 * w.sim.t_s), w.light_sampled > 480,
+        seen.append((round(1e3 * w.sim.t_s), w.light_sampled,
                      (w.counts(w.left)[2], w.counts(w.right)[2])))
         w.sim.tick(STEP_S)
         got += edges(w)  # read as it comes, as the host does: a mailbox holds five
-    crossings = [(t, white, counts) for (t, white, counts), (_, before, _) in
-                 zip(seen[1:], seen) if white != before and t > 100]
+    # White from the threshold plus the program's hysteresis, green from less it.
+    crossings, white = [], seen[0][1] > 480
+    for t, level, counts in seen:
+        now = level > 480 + brick_program.HYSTERESIS if not white else \
+            level >= 480 - brick_program.HYSTERESIS
+        if now != white and t > 100:
+            crossings.append((t, now, counts))
+        white = now
     assert len(crossings) >= 4, "the robot crossed fewer lines than this test needs"
     assert [e.seq for e in got] == list(range(1, len(got) + 1))
     assert [(e.white, (e.rotation_deg[w.left], e.rotation_deg[w.right])) for e in got] == \
         [(white, counts) for _, white, counts in crossings]
     for e, (t, _, _) in zip(got, crossings):
         assert t <= e.tick_ms < t + 1e3 * STEP_S  # noted within the step it was seen in
+
+
+def test_a_new_watch_clears_the_crossings_not_read_yet() -> None:
+    w = world()
+    started(w, brick_program.EXECUTABLE.read_bytes())
+    w.mailboxes.write(brick_program.EDGE_MAILBOX, bytes(18) + b"\0")  # from before
+    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w))
+    step(w, 0.1)
+    assert edges(w) == []
 
 
 def test_told_to_stop_on_white_it_brakes_with_the_sensor_on_the_line() -> None:
