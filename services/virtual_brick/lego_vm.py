@@ -218,6 +218,7 @@ class Vm:
     queue: deque[_Running] = field(init=False)
     fire_counts: list[int] = field(init=False)
     finished: bool = field(init=False, default=False)
+    now_ms: float = field(init=False, default=0.0)  # the brick's tick the program is at [ms]
     _callers: dict[int, _Running] = field(init=False)  # clumps in a SUBCALL, by clump
     _decoded: dict[int, tuple[int, int, list[int], int]] = field(init=False)
 
