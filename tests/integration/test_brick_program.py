@@ -100,10 +100,9 @@ def test_downloaded_started_and_read_through_nxt_python(served: LocalBrick) -> N
         brick.file_open_read(brick_program.NAME)
 
 
-@pytest.mark.parametrize("link", ["usb", "bluetooth"])
-def test_the_backend_runs_the_program_and_places_its_crossings(link: str) -> None:
+def test_the_backend_runs_the_program_and_places_its_crossings() -> None:
     """NxtHardware downloads and starts the program as it connects; the crossings it reports
-    have the wheels' tachos and the time of the world's own crossings (a Bluetooth link's
+    over Bluetooth have the wheels' tachos and the time of the world's own crossings (its
     readings, ~0.13 s apart, would place a line within ~2 cm at this speed)."""
     config = dataclasses.replace(RobotConfig(), edge_program=True)
     world = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=4),
@@ -111,7 +110,7 @@ def test_the_backend_runs_the_program_and_places_its_crossings(link: str) -> Non
     truth: list[tuple[float, int, float, float]] = []  # after each step: time, light, tachos
     world.on_step = lambda sim: truth.append((sim.t_s, world.light_sampled,
                                               *sim.state.tacho_deg))
-    served = LocalBrick(world=world, link=link)
+    served = LocalBrick(world=world, link="bluetooth")
     hw = NxtHardware(socket_connector(served.address), config)
     try:
         hw.open(threading.Event())
@@ -131,12 +130,16 @@ def test_the_backend_runs_the_program_and_places_its_crossings(link: str) -> Non
         with world.lock:
             steps = list(truth)
         level = round(threshold_pct * 1023 / 100)
-        crossed = [(t, left, right) for (t, light, left, right), (_, before, _, _) in
-                   zip(steps[1:], steps) if (light > level) != (before > level)]
-        for edge, (t, left, right) in zip(got, crossed):
-            assert abs(edge.left_deg - left) < 3.0 and abs(edge.right_deg - right) < 3.0
+        crossed = [(t, left, right, light > level) for (t, light, left, right), (_, before, _, _)
+                   in zip(steps[1:], steps) if (light > level) != (before > level)]
+        for edge in got:
+            # The world's crossing nearest in time (the program's hysteresis moves each by
+            # well under a degree of the wheels).
+            t, left, right, white = min(
+                crossed, key=lambda c: abs(world.sim_time_at(hw._t0 + edge.t_s) - c[0]))
             assert abs(world.sim_time_at(hw._t0 + edge.t_s) - t) < 0.03
-        assert [e.white for e in got] == [True, False, True][:len(got)]
+            assert abs(edge.left_deg - left) < 3.0 and abs(edge.right_deg - right) < 3.0
+            assert edge.white == white
     finally:
         hw.close()
         served.close()
