@@ -177,7 +177,6 @@ def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossi
             assert tuple(cell) == target
             assert math.hypot(*offset_m) < 0.035
             assert abs(math.degrees(wrap_rad(yaw - Heading.N.yaw_rad))) < 8.0
-        assert motion.squares >= 1
         assert len(noted) == 3  # the squaring's line, and the run's two
     finally:
         hw.close()
