@@ -163,9 +163,9 @@ class NxtHardware:
         self._mount_busy_until = -math.inf  # read the mount's tacho until then
         self._mount_other = False           # the mount was read last cycle (see _read_tachos)
         self._offset = (0.0, 0.0, 0.0)
-        self._readings: dict[str, Reading | None] = {"light": None, "sonar": None, "edges": None}
-        # A reading asked for since; when one was last asked for.
-        self._wanted = {"light": -math.inf, "sonar": -math.inf, "edges": -math.inf}
+        self._readings: dict[str, Reading | None] = {"light": None, "sonar": None}
+        self._wanted = {"light": -math.inf, "sonar": -math.inf}  # a reading asked for since
+        # When one was last asked for (the program's crossings: waited for).
         self._asked_at = {"light": -math.inf, "sonar": -math.inf, "edges": -math.inf}
         self._placed_at = -math.inf         # a light reading with tachos read with it, asked then
         # The brick program that notes the light's crossings (common.brick_program): running,
@@ -301,7 +301,6 @@ class NxtHardware:
 
     def line_edges_since(self, t_s: float) -> list[LineEdge]:
         with self._lock:
-            self._wanted["edges"] = max(self._wanted["edges"], t_s)
             self._asked_at["edges"] = self.now()
             self._place_edges()
             got = [e for e in self._edges if e.t_s >= t_s]

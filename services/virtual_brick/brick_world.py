@@ -46,7 +46,7 @@ from common.robot_config import RobotConfig
 from common.simworld import Simulator
 from common.simworld.firmware import InputFirmware, OutputFirmware, light_normalised
 from services.virtual_brick.flash import Flash, file_name
-from services.virtual_brick.lego_vm import Executable, Mailboxes, Vm, VmError
+from services.virtual_brick.lego_vm import MAX_MESSAGE_SIZE, Executable, Mailboxes, Vm, VmError
 from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
 
 logger = logging.getLogger(__name__)
@@ -54,7 +54,6 @@ logger = logging.getLogger(__name__)
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
 ERR_NO_PROG = 0xEC        # no program running
-ERR_RC_ILLEGAL_VAL = 0xC0
 # What a SETOUT's update flags ask of the output module (LEGO's c_output.c).
 UPDATE_MODE, UPDATE_SPEED, UPDATE_TACHO_LIMIT, UPDATE_RESET_COUNT = 0x01, 0x02, 0x04, 0x08
 UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_ROTATION_COUNT = 0x20, 0x40
@@ -335,7 +334,7 @@ class BrickWorld:
         """START_PROGRAM: load ``name`` from the flash and run it; a status code."""
         data = self.flash.files.get(name)
         if data is None:
-            return ERR_RC_ILLEGAL_VAL
+            return STATUS_RANGE
         if self.program is not None:
             self._end_program()
         try:
@@ -498,8 +497,8 @@ class BrickWorld:
                 payload = w.program_name.encode("ascii").ljust(20, b"\0")[:20]
             elif opcode == 0x09:  # MESSAGE_WRITE
                 inbox, size, data = body[0], body[1], body[2:]
-                if size == 0 or size > 59 or len(data) < size or data[size - 1] != 0:
-                    status = ERR_RC_ILLEGAL_VAL
+                if size == 0 or size > MAX_MESSAGE_SIZE or len(data) < size or data[size - 1] != 0:
+                    status = STATUS_RANGE
                 elif w.program is None:
                     status = ERR_NO_PROG
                 else:
@@ -511,7 +510,7 @@ class BrickWorld:
                     status = ERR_NO_PROG
                 else:
                     status, message = w.mailboxes.read(remote, bool(remove))
-                payload = bytes((local, len(message))) + message.ljust(59, b"\0")
+                payload = bytes((local, len(message))) + message.ljust(MAX_MESSAGE_SIZE, b"\0")
             elif opcode in _FILE_COMMANDS:
                 status, payload = getattr(w.flash, _FILE_COMMANDS[opcode])(body)
             elif opcode == 0x88:  # GET_FIRMWARE_VERSION: protocol 1.124, firmware 1.31

@@ -85,8 +85,7 @@ QUEUES = 20
 MESSAGES_PER_QUEUE = 5
 MAX_MESSAGE_SIZE = 59  # bytes, the null that ends it included
 
-IN_FIELDS = 6    # fields of an input port in the IO map
-OUT_FIELDS = 15  # of an output port
+OUT_FIELDS = 15  # fields of an output port in the IO map
 
 
 class VmError(Exception):
@@ -411,7 +410,7 @@ class Vm:
         """Run one instruction; a jump in words (None: the next one), or a scheduling marker."""
         if op in _BINARY:
             x, y = self.get(a[1]), self.get(a[2])
-            self.put(a[0], _binary(op, cc, x, y, self._entry(a[1]).type,
+            self.put(a[0], _binary(op, x, y, self._entry(a[1]).type,
                                    self._entry(a[2]).type))
         elif op in (OP_NEG, OP_NOT):
             x = self.get(a[1])
@@ -589,7 +588,7 @@ def _numbers(x: int, y: int, tx: int, ty: int) -> tuple[int, int]:
     return _ulong(x), _ulong(y)
 
 
-def _binary(op: int, cc: int, x: int, y: int, tx: int, ty: int) -> int:
+def _binary(op: int, x: int, y: int, tx: int, ty: int) -> int:
     """The firmware's arithmetic on two numbers of types ``tx``, ``ty``, in 32 bits (the
     destination keeps its low bytes); C's division, truncating, and x / 0 = 0, x % 0 = x."""
     if op == OP_ADD:

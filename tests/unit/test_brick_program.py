@@ -7,6 +7,7 @@ interpreter is checked against the compiler's output, not against itself.
 from __future__ import annotations
 
 import shutil
+import struct
 import subprocess
 from pathlib import Path
 
@@ -181,7 +182,6 @@ endt
     step(w, 0.05)
     status, message = w.mailboxes.read(10, remove=True)
     assert status == 0
-    import struct
     q, r, z, m, lt, slt, big = struct.unpack("<iiiiBBh", message[:20])
     assert (q, r) == (-3, -1)       # C's division truncates toward zero
     assert (z, m) == (0, -7)        # x / 0 = 0 and x % 0 = x, the firmware's rule
