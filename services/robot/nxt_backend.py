@@ -86,9 +86,9 @@ STEADY_SHARE = 0.5        # slower than this share of the pair's smoothed rate: 
 MESSAGE_READ_REPLY = 64   # MESSAGE_READ's reply: 3 header bytes, inbox, size, 59 bytes
 EMPTY_MAILBOX = 0x40      # its status when the program has noted nothing new
 PROGRAM_START_S = 2.0     # the brick's UI starts a program within this of START_PROGRAM
-TACHOS_KEPT = 200         # the wheel tacho reads kept, to place the program's crossings by
+TACHOS_KEPT = 200         # each wheel's reads kept, to place the program's crossings by
 EDGE_PLACE_S = 1.0        # a crossing not between two of them by this long after: dropped
-PLACE_TOL_DEG = 3.0       # a crossing's wheels within this of two reads' are between them
+PLACE_AGREE_S = 0.1       # the two wheels placed it this close in time: the same moment
 
 
 @dataclass
@@ -174,9 +174,13 @@ class NxtHardware:
         self._edges_on = False
         self._watch: tuple[Watch, int] | None = None  # the watch, and each arming's number
         self._watch_sent: tuple[Watch, int] | None = None
-        self._edges_raw: deque[tuple[bool, float, float, float]] = deque(maxlen=32)
+        # What the program noted: onto white, the wheels' counts as the brick has them, and
+        # when the host read it.
+        self._edges_raw: deque[tuple[bool, int, int, float]] = deque(maxlen=32)
         self._edges: deque[LineEdge] = deque(maxlen=32)
-        self._tacho_log: deque[tuple[float, float, float]] = deque(maxlen=TACHOS_KEPT)
+        # Each wheel's reads as they came: when the brick read it, the count it had.
+        self._wheel_reads: tuple[deque[tuple[float, int]], ...] = (
+            deque(maxlen=TACHOS_KEPT), deque(maxlen=TACHOS_KEPT))
         self.edges_dropped = 0              # crossings no two tacho reads placed
         self.link = "connecting"
         self.connects = 0
@@ -312,18 +316,19 @@ class NxtHardware:
         none place it within EDGE_PLACE_S of its read (a sweep's pass that turned back
         between two reads, its peak in neither: placed at the last read, such a crossing
         had put the sensor 10 cm off, and a fix with it). Under the lock."""
-        log = list(self._tacho_log)
+        logs = [list(reads) for reads in self._wheel_reads]
         while self._edges_raw:
             white, left, right, noted_s = self._edges_raw[0]
-            t = _time_at(log, left, right)
+            t = _time_at(logs, (left, right))
             if t is None and self.now() - noted_s < EDGE_PLACE_S:
                 return  # the reads that place it are still to come
             self._edges_raw.popleft()
             if t is None:
                 self.edges_dropped += 1
-                logger.debug("a crossing at %.0f, %.0f deg not placed: dropped", left, right)
+                logger.debug("a crossing at counts %d, %d not placed: dropped", left, right)
             else:
-                self._edges.append(LineEdge(white, left, right, t))
+                host = [n + o for n, o in zip(self._convert([left, right, 0]), self._offset)]
+                self._edges.append(LineEdge(white, host[0], host[1], t))
 
     def _since(self, sensor: str, t_s: float) -> Reading | None:
         with self._lock:
@@ -445,7 +450,8 @@ class NxtHardware:
         self._pair_rate = None
         self._rx = b""
         self._watch_sent = None  # a started program waits to be told again
-        self._tacho_log.clear()
+        for reads in self._wheel_reads:
+            reads.clear()
         with self._lock:
             self._edges_raw.clear()
             self._edges.clear()
@@ -668,7 +674,8 @@ class NxtHardware:
             self._tacho_interval = gap if not self._tacho_interval else \
                 0.8 * self._tacho_interval + 0.2 * gap
         self._tacho_t = t
-        self._tacho_log.append((t, self._tachos[0], self._tachos[1]))
+        for i in (0, 1):
+            self._wheel_reads[i].append((read_at[i], raw[i]))
 
     def _at_one_time(self, raw: list[int], read_at: list[float], t: float) -> tuple[float, float]:
         """The wheels' counts at ``t`` (between their reads). Both wheels moving, each at
@@ -909,8 +916,7 @@ class NxtHardware:
         ports = self._parts["ports"] if self._parts is not None else None
         if ports is None:
             return
-        raw = [edge.rotation_deg[p.value] for p in ports]
-        left, right, _ = (n + o for n, o in zip(self._convert(raw), self._offset))
+        left, right = (edge.rotation_deg[p.value] for p in ports[:2])
         with self._lock:
             self._edges_raw.append((edge.white, left, right, self.now()))
 
@@ -1209,21 +1215,35 @@ def _message_read(brick: Any) -> Edge | None:
         return None
 
 
-def _time_at(log: Sequence[tuple[float, float, float]], left: float, right: float
+def _time_at(logs: Sequence[Sequence[tuple[float, int]]], counts: Sequence[int]
              ) -> float | None:
-    """When the wheels' tachos passed ``left``, ``right``, between two reads of ``log`` (time,
-    left, right; oldest first): the newest pair that brackets both wheels (within
-    PLACE_TOL_DEG), by the pair's sum in a run, by their difference in a turn on the spot
-    (whichever changed more). None: no two reads bracket them (yet)."""
-    for (t0, l0, r0), (t1, l1, r1) in zip(reversed(log[:-1]), reversed(log[1:])):
-        if not (min(l0, l1) - PLACE_TOL_DEG <= left <= max(l0, l1) + PLACE_TOL_DEG and
-                min(r0, r1) - PLACE_TOL_DEG <= right <= max(r0, r1) + PLACE_TOL_DEG):
-            continue  # another moment of the wheels' way (a sum seen in a turn before)
-        run = abs((l1 + r1) - (l0 + r0)) >= abs((r1 - l1) - (r0 - l0))
-        a, b, at = (l0 + r0, l1 + r1, left + right) if run else (r0 - l0, r1 - l1, right - left)
-        if a != b and min(a, b) <= at <= max(a, b):
-            return t0 + (t1 - t0) * (at - a) / (b - a)
+    """When the wheels' counts were ``counts``: each wheel placed between two of its own reads
+    (``logs``: each wheel's, time and count, oldest first), and the newest moment both wheels
+    were there within PLACE_AGREE_S of each other (a sweep's passes take a wheel over one
+    count more than once). The mean of the wheels' times; None: no two reads bracket them
+    (yet), or neither wheel was moving there. (Each wheel by its own reads, not by the pair
+    carried to one time: on a loaded host the pair showed the wheels 28 deg apart, and a
+    crossing no pair bracketed was dropped, and its line missed.)"""
+    spans = [_wheel_times(log, count) for log, count in zip(logs, counts)]
+    for lo0, hi0 in spans[0]:
+        for lo1, hi1 in spans[1]:
+            if lo0 - PLACE_AGREE_S <= hi1 and lo1 - PLACE_AGREE_S <= hi0:
+                moving = [lo for lo, hi in ((lo0, hi0), (lo1, hi1)) if lo == hi]
+                return sum(moving) / len(moving) if moving else None
     return None
+
+
+def _wheel_times(log: Sequence[tuple[float, int]], count: int) -> list[tuple[float, float]]:
+    """When one wheel's count was ``count``, newest first, between two of its reads: a time
+    where it moved over it (a span of no length), the pair's span where it stood on it."""
+    found: list[tuple[float, float]] = []
+    for (t0, c0), (t1, c1) in zip(reversed(log[:-1]), reversed(log[1:])):
+        if c0 == c1 == count:
+            found.append((t0, t1))
+        elif min(c0, c1) <= count <= max(c0, c1):
+            t = t0 + (t1 - t0) * (count - c0) / (c1 - c0)
+            found.append((t, t))
+    return found
 
 
 def batchable(brick: Any) -> bool:

@@ -149,9 +149,11 @@ def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossi
     """With the program running, the lines of a run over Bluetooth are crossed at a run's
     full power and fixed by the crossings the brick noted (not by light readings, which
     would have the run slow near each line); a squared advance and a run of two cells end
-    in their cells' middles: the world's truth within the walk's 3.5 cm. (The heading is
-    the squaring's, not the crossings': only a gross error is checked here, the walk's
-    3 deg is the bench's, bench/walk.py --edge-program.)"""
+    in their cells' middles along the run: the world's truth within 2 cm. (Across the run
+    and the heading are the squaring's and the steering's, not the crossings': only gross
+    errors are checked here: on a host loaded beyond CI's, two CPU burners beside it, the
+    robot ended up to 4.5 cm aside, 4.5 deg off; 0.3 cm unloaded. The walk's 3.5 cm and
+    3 deg are the bench's, bench/walk.py --edge-program.)"""
     config = dataclasses.replace(RobotConfig(), edge_program=True)
     spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 0]\ngoal: [2, 4]\n")
     world = BrickWorld(Simulator(spec, SimParams(), seed=2), config)
@@ -175,7 +177,9 @@ def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossi
                 cell, offset_m, yaw = world.sim.true_cell(), world.sim.offset_in_cell_m(), \
                     world.sim.state.yaw_rad
             assert tuple(cell) == target
-            assert math.hypot(*offset_m) < 0.035
+            across_m, along_m = offset_m  # the run is along y
+            assert abs(along_m) < 0.02  # where the crossings put it
+            assert abs(across_m) < 0.06  # the heading's, as below
             assert abs(math.degrees(wrap_rad(yaw - Heading.N.yaw_rad))) < 8.0
         assert len(noted) == 3  # the squaring's line, and the run's two
     finally:

@@ -1,0 +1,58 @@
+"""The brick program's crossings placed in time by each wheel's own reads
+(``services.robot.nxt_backend._time_at``)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from services.robot.nxt_backend import _time_at
+
+
+def _reads(count_at, times: list[float]) -> list[tuple[float, int]]:
+    return [(t, round(count_at(t))) for t in times]
+
+
+def test_a_run_read_a_telegram_apart_per_wheel_is_placed_by_both_wheels() -> None:
+    """Over Bluetooth the two wheels of a batch are read ~30 ms apart and the batches come
+    ~0.1 s apart; one wheel a little faster (a run's steering). Carried to one time, such
+    reads had shown the pair 28 deg apart on a loaded host and no pair bracketed the
+    crossing; each wheel's reads place it."""
+    left = lambda t: 700.0 * t  # noqa: E731  [deg]
+    right = lambda t: 720.0 * t  # noqa: E731
+    batches = [0.1 * k + 0.013 * math.sin(k) for k in range(30)]  # uneven, as a link is
+    logs = [_reads(left, batches), _reads(right, [t + 0.03 for t in batches])]
+    for t in (0.55, 1.234, 2.01):
+        placed = _time_at(logs, (round(left(t)), round(right(t))))
+        assert placed == pytest.approx(t, abs=0.003)
+
+
+def test_a_count_a_sweep_passes_twice_is_placed_at_its_newest_pass() -> None:
+    """A spin on the spot, out and back: each wheel passes the crossing's counts twice."""
+    out_back = lambda t: 300.0 * t if t < 1.0 else 600.0 - 300.0 * t  # noqa: E731
+    times = [0.07 * k for k in range(28)]
+    logs = [_reads(out_back, times), _reads(lambda t: -out_back(t), times)]
+    placed = _time_at(logs, (150, -150))
+    assert placed == pytest.approx(1.5, abs=0.01)
+
+
+def test_the_wheels_at_two_moments_of_their_way_are_not_one_crossing() -> None:
+    """The right wheel's newest pass over its count is older than the left's by more than
+    PLACE_AGREE_S (0.1 s): that pair is not a moment; the older one both share is."""
+    times = [0.05 * k for k in range(40)]
+    left = lambda t: 300.0 * t if t < 1.0 else 600.0 - 300.0 * t  # noqa: E731  back at 1 s
+    right = lambda t: 300.0 * t if t < 1.5 else 900.0 - 300.0 * t  # noqa: E731  at 1.5 s
+    logs = [_reads(left, times), _reads(right, times)]
+    # Left passes 240 at 0.8 s and 1.2 s, right at 0.8 s and 2.2 s: only 0.8 s is both.
+    assert _time_at(logs, (240, 240)) == pytest.approx(0.8, abs=0.01)
+
+
+def test_a_crossing_no_reads_bracket_yet_or_at_rest_is_not_placed() -> None:
+    times = [0.1 * k for k in range(10)]
+    moving = _reads(lambda t: 500.0 * t, times)
+    assert _time_at([moving, moving], (600, 600)) is None  # beyond the newest read
+    still = [(t, 42) for t in times]
+    assert _time_at([still, still], (42, 42)) is None  # at rest: when, no read says
+    # One wheel still (a pivot on it): placed by the one that moved.
+    assert _time_at([still, moving], (42, 250)) == pytest.approx(0.5, abs=0.001)
