@@ -42,6 +42,9 @@ PHASES = {
     "_onto_line": "back onto a line to square on",
     "_square_on_line": "square on a line",
     "_to_middle": "drive to a cell's middle",
+    "_reaim": "  re-aim (a firmware turn)",
+    "_firmware_straight": "  a firmware straight",
+    "_firmware_sweep": "  a sweep's firmware passes",
     "_brake": "brake",
     "_at_rest": "wait for rest",
 }
