@@ -8,7 +8,9 @@ brick's tick and the three motors' rotation counts as the crossing was seen,
 so a slow link (Bluetooth: ~0.1 s a reading) need not place the crossing by
 tachos read a batch later. Told to, it brakes two wheels on the next crossing
 itself. The host tells it where the sensor is and what to do with a
-:class:`Watch` in mailbox 1.
+:class:`Watch` in mailbox 1; and it starts both wheels' tacho-limited moves
+in the same millisecond, a :class:`Move` in mailbox 2 (two SET_OUTPUT_STATEs
+reach the brick a telegram apart: over Bluetooth ~30 ms).
 
 Mailboxes keep five messages each; a sixth drops the oldest, which the host
 sees as a gap in ``seq``.
@@ -27,7 +29,8 @@ EXECUTABLE = Path(__file__).with_name("edges.rxe")
 # Its name on the brick (at most 19 characters), by its contents: a brick that has it has
 # this one, and a new version is downloaded beside the old.
 NAME = f"gne-{hashlib.sha1(EXECUTABLE.read_bytes()).hexdigest()[:8]}.rxe"
-COMMAND_INBOX = 1            # the host's MESSAGE_WRITE to the program
+COMMAND_INBOX = 1            # the host's MESSAGE_WRITE to the program: a Watch
+MOVE_INBOX = 2               # and a Move
 EDGE_MAILBOX = 10            # the program's messages, the host's MESSAGE_READ
 _EDGE = struct.Struct("<IiiiBB")
 HYSTERESIS = 20  # normalised: white from threshold + this, green from threshold - this
@@ -54,6 +57,31 @@ class Watch:
         """The MESSAGE_WRITE payload (nxt-python adds the ending null)."""
         t = max(0, min(1023, self.threshold))
         return bytes((self.light_port, t & 0xFF, t >> 8, int(self.stop_on), *self.wheels))
+
+
+@dataclass(frozen=True)
+class Move:
+    """Both wheels' tacho-limited moves, started together: SET_OUTPUT_STATE's run (motor on,
+    brake, regulated, RUNNING) for each, the block counts reset first for a SYNC pair."""
+
+    ports: tuple[int, int]       # the wheels' ports (0-2)
+    powers: tuple[int, int]      # -100..100, the way each turns
+    limits: tuple[int, int]      # tacho limits [deg], 0..MAX_LIMIT (0: no limit)
+    regulation: int              # 1 speed, 2 sync (nxt-python's RegulationMode)
+
+    MAX_LIMIT = 0xFFFF           # two bytes each in the message
+
+    def message(self) -> bytes:
+        if not all(0 <= n <= self.MAX_LIMIT for n in self.limits):
+            raise ValueError(f"a move's tacho limits are 0..{self.MAX_LIMIT}: {self.limits}")
+        flags = UPDATE_MOVE | (UPDATE_RESET_BLOCK_COUNT if self.regulation == 2 else 0)
+        powers = (max(-100, min(100, n)) & 0xFF for n in self.powers)
+        return bytes((*self.ports, *powers, *struct.pack("<HH", *self.limits),
+                      self.regulation, flags))
+
+
+UPDATE_MOVE = 0x07               # the output module's update flags: mode, speed, tacho limit
+UPDATE_RESET_BLOCK_COUNT = 0x20
 
 
 @dataclass(frozen=True)

@@ -452,7 +452,6 @@ class NxtHardware:
         self._watch_sent = None  # a started program waits to be told again
         for reads in self._wheel_reads:
             reads.clear()
-        with self._lock:
             self._edges_raw.clear()
             self._edges.clear()
         if probed is not None:
@@ -992,12 +991,25 @@ class NxtHardware:
             regulation = m.RegulationMode.SYNC if straight_move(move[0], move[1]) and \
                 c.left_sign == c.right_sign else m.RegulationMode.SPEED
             self._took_command()
-            if regulation is m.RegulationMode.SYNC:
-                _reset_blocks(parts["brick"], wheels)
+            degs = [move[i] * signs[i] for i in (0, 1)]
+            powers = [move[2] if deg >= 0 else -move[2] for deg in degs]
+            limits = [int(round(abs(deg) * c.wheel_ratio)) for deg in degs]
+            if self._edges_on and self._tacho_interval > SLOW_LINK_S and \
+                    max(limits) <= brick_program.Move.MAX_LIMIT:
+                # The program starts both at once (one telegram, not two ~30 ms apart: a
+                # turn's axle swung between the wheels' starts). Only where telegrams come
+                # that far apart: a read reaching the brick with the move, before the
+                # program ran, would find the wheels idle and take the move as done.
+                ports = (m.Port[wheels[0]].value, m.Port[wheels[1]].value)
+                _message_write(parts["brick"], brick_program.MOVE_INBOX, brick_program.Move(
+                    ports, (powers[0], powers[1]), (limits[0], limits[1]),
+                    regulation.value).message())
+            else:
+                if regulation is m.RegulationMode.SYNC:
+                    _reset_blocks(parts["brick"], wheels)
+                for i in (0, 1):
+                    _run_regulated(parts["brick"], wheels[i], powers[i], regulation, limits[i])
             for i in (0, 1):
-                deg = move[i] * signs[i]
-                _run_regulated(parts["brick"], wheels[i], move[2] if deg >= 0 else -move[2],
-                               regulation, int(round(abs(deg) * c.wheel_ratio)))
                 self._sent[i] = MOVING
             self._move_sent_seq = move[3]
         if mount_move is not None and mount_move[2] != self._mount_sent_seq:

@@ -25,9 +25,10 @@ from common.mapfile import load_map, parse_map
 from common.procs import wait_for
 from common.robot_config import RobotConfig
 from common.simworld import SimParams, Simulator
+from common.simworld.firmware import RunState
 from services.robot.drive import run
 from services.robot.hardware import LineEdge
-from services.robot.nxt_backend import NxtHardware, socket_connector
+from services.robot.nxt_backend import SLOW_LINK_S, NxtHardware, socket_connector
 from services.robot.primitives import Motion, wrap_rad
 from services.virtual_brick.brick_world import BrickWorld
 from services.virtual_brick.local import LocalBrick
@@ -140,6 +141,39 @@ def test_the_backend_runs_the_program_and_places_its_crossings() -> None:
             assert abs(world.sim_time_at(hw._t0 + edge.t_s) - t) < 0.03
             assert abs(edge.left_deg - left) < 3.0 and abs(edge.right_deg - right) < 3.0
             assert edge.white == white
+    finally:
+        hw.close()
+        served.close()
+
+
+def test_over_bluetooth_the_program_starts_a_turns_two_wheels_together() -> None:
+    """A tacho-limited turn on the spot over Bluetooth goes to the program, one message: both
+    wheels run from the same step of the world (two SET_OUTPUT_STATEs arrive ~30 ms apart),
+    each stops at its limit, and the backend sees the move end."""
+    config = dataclasses.replace(RobotConfig(), edge_program=True)
+    world = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=5),
+                       config)
+    began: dict[int, float] = {}
+
+    def note(sim) -> None:  # a limited run (the brakes at connecting run at no power)
+        for port in (world.left, world.right):
+            o = world.firmware.outputs[port]
+            if port not in began and o.run_state is not RunState.IDLE and o.tacho_limit:
+                began[port] = sim.t_s
+    world.on_step = note
+    served = LocalBrick(world=world, link="bluetooth")
+    hw = NxtHardware(socket_connector(served.address), config)
+    try:
+        hw.open(threading.Event())
+        wait_for(lambda: hw.tacho_interval_s() > SLOW_LINK_S, 10.0, what="the link's pace measured")
+        before = hw.wheel_tachos_deg()
+        hw.move_wheels(-120.0, 120.0, 30)
+        wait_for(lambda: not hw.wheels_moving(), 10.0, what="the turn to end")
+        with world.lock:
+            assert set(began) == {world.left, world.right}
+            assert began[world.left] == began[world.right]
+        after = hw.wheel_tachos_deg()
+        assert after[0] - before[0] <= -120.0 and after[1] - before[1] >= 120.0
     finally:
         hw.close()
         served.close()

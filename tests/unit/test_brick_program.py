@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from common import brick_program
-from common.brick_program import Edge, StopOn, Watch
+from common.brick_program import Edge, Move, StopOn, Watch
 from common.mapfile import load_map
 from common.robot_config import RobotConfig
 from common.simworld import SimParams, Simulator
@@ -135,6 +135,54 @@ def test_told_to_stop_on_white_it_brakes_with_the_sensor_on_the_line() -> None:
     # Braked from ~0.17 m/s: ~10 wheel degrees on, a line is 2 cm (~40 degrees) wide.
     assert 0 <= at_rest[0] - first.rotation_deg[w.left] < 25
     assert w.sim.light_level() > 50, "the sensor is not on the line"
+
+
+def test_a_move_starts_both_wheels_in_the_same_step_and_the_firmware_ends_each() -> None:
+    """A turn on the spot told in one message: both wheels run from the same physics step,
+    the right forward and the left back, SPEED regulated, and each stops at its limit."""
+    w = world()
+    started(w, brick_program.EXECUTABLE.read_bytes())
+    w.mailboxes.write(brick_program.MOVE_INBOX, Move(
+        (w.left, w.right), (-30, 30), (90, 90), int(Regulation.SPEED)).message() + b"\0")
+    began: dict[int, float] = {}
+    for _ in range(400):
+        step(w, STEP_S)
+        for port in (w.left, w.right):
+            if port not in began and w.firmware.outputs[port].run_state is not RunState.IDLE:
+                began[port] = w.sim.t_s
+    assert set(began) == {w.left, w.right}
+    assert began[w.left] == began[w.right]
+    for port, way in ((w.left, -1), (w.right, 1)):
+        o = w.firmware.outputs[port]
+        assert o.run_state is RunState.IDLE and o.regulation is Regulation.SPEED
+        turned = w.counts(port)[2] * way
+        assert 90 <= turned < 110  # the limit, and what the brake lets it coast on
+
+
+def test_a_synced_move_resets_the_block_counts_first() -> None:
+    """A straight in SYNC after a turn: the pair's block counts start level (else the
+    firmware makes up the turn's difference, and the robot turns back)."""
+    w = world()
+    started(w, brick_program.EXECUTABLE.read_bytes())
+    for port, power in ((w.left, -30), (w.right, 30)):
+        w.set_output(port, power, MODE_ON | MODE_REGULATED, int(Regulation.SPEED), 0,
+                     int(RunState.RUNNING), 60)
+    step(w, 1.0)
+    yaw = w.sim.state.yaw_rad
+    before = [w.counts(p)[2] for p in (w.left, w.right)]
+    w.mailboxes.write(brick_program.MOVE_INBOX, Move(
+        (w.left, w.right), (40, 40), (300, 300), int(Regulation.SYNC)).message() + b"\0")
+    step(w, 2.0)
+    assert abs(w.sim.state.yaw_rad - yaw) < 0.05
+    for port, was in zip((w.left, w.right), before):
+        assert 300 <= w.counts(port)[2] - was < 330
+
+
+def test_a_move_message_is_checked() -> None:
+    with pytest.raises(ValueError):
+        Move((1, 2), (30, 30), (70000, 5), 1).message()
+    assert Move((1, 2), (-30, 130), (300, 5), 2).message() == bytes(
+        (1, 2, 256 - 30, 100, 300 & 0xFF, 300 >> 8, 5, 0, 2, 0x27))
 
 
 @needs_nbc
