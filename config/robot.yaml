@@ -31,4 +31,5 @@ mount:                 # the sonar head on its flexible coupling: how it rings (
   mount_arm_m: 0.1     # moment of inertia / (mass x offset of its centre from the axis)
 brick:
   edge_program: false  # download and run gridnav's program on the brick, which notes each
-                       # line crossed with the wheels' counts then (docs/nxt-hardware.md)
+                       # line crossed with the wheels' counts then, and starts both wheels
+                       # of a move at once over Bluetooth (docs/nxt-hardware.md)
