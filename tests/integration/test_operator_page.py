@@ -103,12 +103,15 @@ def test_the_operator_page_drives_a_mission_with_real_input(router: str, ns: str
         # 3. A key held down drives it (teleop over the mission), then it re-localises.
         yaw0 = watch.truth.yaw_rad
         page.locator("body").focus()
+        # Held until the robot has turned (a loaded host's 1.5 s hold once turned it too
+        # little: the page's repeats came late), then let go.
         page.keyboard.down("ArrowLeft")
-        page.wait_for_timeout(1500)  # how long the key is held: input, not a wait for a condition
-        page.keyboard.up("ArrowLeft")
-        wait_for(lambda: watch.truth is not None and
-                 abs(math.remainder(watch.truth.yaw_rad - yaw0, 2 * math.pi)) > 0.5, 20,
-                 what="the robot to turn on the key")
+        try:
+            wait_for(lambda: watch.truth is not None and
+                     abs(math.remainder(watch.truth.yaw_rad - yaw0, 2 * math.pi)) > 0.5, 20,
+                     what="the robot to turn on the key")
+        finally:
+            page.keyboard.up("ArrowLeft")
         # 4. The stop button halts it short of its goal.
         n = len(watch.st)
         assert click((9, 4)) == "accepted"
