@@ -452,6 +452,7 @@ class NxtHardware:
         self._watch_sent = None  # a started program waits to be told again
         for reads in self._wheel_reads:
             reads.clear()
+        with self._lock:
             self._edges_raw.clear()
             self._edges.clear()
         if probed is not None:
