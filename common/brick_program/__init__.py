@@ -24,6 +24,9 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.simworld.firmware import (UPDATE_MODE, UPDATE_RESET_BLOCK_COUNT, UPDATE_SPEED,
+                                      UPDATE_TACHO_LIMIT, Regulation)
+
 SOURCE = Path(__file__).with_name("edges.nbc")
 EXECUTABLE = Path(__file__).with_name("edges.rxe")
 # Its name on the brick (at most 19 characters), by its contents: a brick that has it has
@@ -74,14 +77,11 @@ class Move:
     def message(self) -> bytes:
         if not all(0 <= n <= self.MAX_LIMIT for n in self.limits):
             raise ValueError(f"a move's tacho limits are 0..{self.MAX_LIMIT}: {self.limits}")
-        flags = UPDATE_MOVE | (UPDATE_RESET_BLOCK_COUNT if self.regulation == 2 else 0)
+        flags = UPDATE_MODE | UPDATE_SPEED | UPDATE_TACHO_LIMIT | \
+            (UPDATE_RESET_BLOCK_COUNT if self.regulation == Regulation.SYNC else 0)
         powers = (max(-100, min(100, n)) & 0xFF for n in self.powers)
         return bytes((*self.ports, *powers, *struct.pack("<HH", *self.limits),
                       self.regulation, flags))
-
-
-UPDATE_MOVE = 0x07               # the output module's update flags: mode, speed, tacho limit
-UPDATE_RESET_BLOCK_COUNT = 0x20
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,9 @@ from dataclasses import dataclass
 from common.robot_config import LIGHT_COUNT_PCT
 
 MODE_ON, MODE_BRAKE, MODE_REGULATED = 0x01, 0x02, 0x04
+# What a SETOUT's update flags ask of the output module (LEGO's c_output.c).
+UPDATE_MODE, UPDATE_SPEED, UPDATE_TACHO_LIMIT, UPDATE_RESET_COUNT = 0x01, 0x02, 0x04, 0x08
+UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_ROTATION_COUNT = 0x20, 0x40
 
 
 class Regulation(enum.IntEnum):

@@ -291,11 +291,8 @@ class NxtHardware:
         return self._edges_on and self.link == "connected"
 
     def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
-        c = self.cfg
-        import nxt.motor
-
-        wheels = (nxt.motor.Port[c.left_wheel].value, nxt.motor.Port[c.right_wheel].value)
-        watch = Watch(c.light - 1, round(threshold_pct * 1023 / 100), stop_on, wheels)
+        watch = Watch(self.cfg.light - 1, round(threshold_pct * 1023 / 100), stop_on,
+                      self._wheel_ports())
         with self._lock:
             # Each call is sent, the same as the last one too: it arms a stop anew, and the
             # program clears its mailbox of crossings from before.
@@ -327,7 +324,7 @@ class NxtHardware:
                 self.edges_dropped += 1
                 logger.debug("a crossing at counts %d, %d not placed: dropped", left, right)
             else:
-                host = [n + o for n, o in zip(self._convert([left, right, 0]), self._offset)]
+                host = self._host_tachos((left, right, 0))
                 self._edges.append(LineEdge(white, host[0], host[1], t))
 
     def _since(self, sensor: str, t_s: float) -> Reading | None:
@@ -664,7 +661,7 @@ class NxtHardware:
         counts: list[float] = [float(n) for n in raw]
         if wheels:
             counts[0], counts[1] = self._at_one_time(raw, read_at, t)
-        self._tachos = tuple(n + o for n, o in zip(self._convert(counts), self._offset))  # type: ignore
+        self._tachos = self._host_tachos(counts)
         if not wheels:
             return  # the wheels' tachos, and their time, are the last read's
         # The pace is a batch's round trip where batches overlap: the primitives judge by it
@@ -674,8 +671,9 @@ class NxtHardware:
             self._tacho_interval = gap if not self._tacho_interval else \
                 0.8 * self._tacho_interval + 0.2 * gap
         self._tacho_t = t
-        for i in (0, 1):
-            self._wheel_reads[i].append((read_at[i], raw[i]))
+        if self._edges_on:  # what the program's crossings are placed by
+            for i in (0, 1):
+                self._wheel_reads[i].append((read_at[i], raw[i]))
 
     def _at_one_time(self, raw: list[int], read_at: list[float], t: float) -> tuple[float, float]:
         """The wheels' counts at ``t`` (between their reads). Both wheels moving, each at
@@ -1001,9 +999,8 @@ class NxtHardware:
                 # turn's axle swung between the wheels' starts). Only where telegrams come
                 # that far apart: a read reaching the brick with the move, before the
                 # program ran, would find the wheels idle and take the move as done.
-                ports = (m.Port[wheels[0]].value, m.Port[wheels[1]].value)
                 _message_write(parts["brick"], brick_program.MOVE_INBOX, brick_program.Move(
-                    ports, (powers[0], powers[1]), (limits[0], limits[1]),
+                    self._wheel_ports(), (powers[0], powers[1]), (limits[0], limits[1]),
                     regulation.value).message())
             else:
                 if regulation is m.RegulationMode.SYNC:
@@ -1052,6 +1049,19 @@ class NxtHardware:
 
     def _read_raw(self, parts: dict[str, Any]) -> tuple[int, int, int]:
         return tuple(m.get_tacho().rotation_count for m in parts["motors"])  # type: ignore[return-value]
+
+    def _wheel_ports(self) -> tuple[int, int]:
+        """The wheels' output ports as the brick numbers them (0-2: A-C)."""
+        import nxt.motor
+
+        return (nxt.motor.Port[self.cfg.left_wheel].value,
+                nxt.motor.Port[self.cfg.right_wheel].value)
+
+    def _host_tachos(self, raw: Sequence[float]) -> tuple[float, float, float]:
+        """The brick's rotation counts of the three motors as :meth:`wheel_tachos_deg` counts
+        them: geared, signed, and continuous across reconnects."""
+        now = self._convert(raw)
+        return (now[0] + self._offset[0], now[1] + self._offset[1], now[2] + self._offset[2])
 
     def _convert(self, raw: Sequence[float]) -> tuple[float, float, float]:
         c = self.cfg

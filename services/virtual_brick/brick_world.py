@@ -44,7 +44,10 @@ from typing import Callable
 
 from common.robot_config import RobotConfig
 from common.simworld import Simulator
-from common.simworld.firmware import InputFirmware, OutputFirmware, light_normalised
+from common.simworld.firmware import (UPDATE_MODE, UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_COUNT,
+                                      UPDATE_RESET_ROTATION_COUNT, UPDATE_SPEED,
+                                      UPDATE_TACHO_LIMIT, InputFirmware, OutputFirmware,
+                                      light_normalised)
 from services.virtual_brick.flash import Flash, file_name
 from services.virtual_brick.lego_vm import MAX_MESSAGE_SIZE, Executable, Mailboxes, Vm, VmError
 from services.virtual_brick.telegrams import LS_WRITE, STATUS_OK, STATUS_RANGE
@@ -54,9 +57,6 @@ logger = logging.getLogger(__name__)
 LIGHT_TYPES = (0x05, 0x06)
 INVALID_AFTER_MODE_S = 0.05
 ERR_NO_PROG = 0xEC        # no program running
-# What a SETOUT's update flags ask of the output module (LEGO's c_output.c).
-UPDATE_MODE, UPDATE_SPEED, UPDATE_TACHO_LIMIT, UPDATE_RESET_COUNT = 0x01, 0x02, 0x04, 0x08
-UPDATE_RESET_BLOCK_COUNT, UPDATE_RESET_ROTATION_COUNT = 0x20, 0x40
 PID_DEFAULTS = (96, 32, 32)  # the firmware's P, I, D
 STATUS_PENDING = 0x20  # a low-speed (I2C) transaction still in progress
 # LEGO's firmware runs I2C at ~9.6 kbit/s (the public figure; third-party firmwares run
