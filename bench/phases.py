@@ -10,7 +10,8 @@ primitives' phases below is timed in robot time wherever it runs, and the
 table gives, per phase, how often it ran and its total time. A phase inside
 another counts in both (a squaring's turn back is also in "square on a
 line"), so the rows do not add up to the mission; the first row is the whole
-mission. The run ends at the goal, and the world's true cell is checked.
+mission. The run ends at the goal, and the world's true cell is checked. The
+last rows count the heading fixes taken, and those doubted (not taken).
 """
 
 from __future__ import annotations
@@ -50,6 +51,13 @@ PHASES = {
 }
 
 
+# What the robot counts, beside the phases' times.
+COUNTS = {
+    "squares": "heading fixes taken",
+    "fixes_doubted": "fixes doubted, not taken",
+}
+
+
 def _timed(totals: dict[str, list[float]], name: str, method: Callable[..., Any]) -> Callable[..., Any]:
     def timed(self: Motion, *args: Any, **kwargs: Any) -> Any:
         t0 = self.hw.now()
@@ -61,9 +69,9 @@ def _timed(totals: dict[str, list[float]], name: str, method: Callable[..., Any]
 
 
 def phases(map_path: str, backend: str, link: str, seed: int, edge_program: bool = False
-           ) -> tuple[dict[str, list[float]], float, bool]:
-    """Each phase's durations [s], the mission's robot time, and whether it truly ended at
-    its goal."""
+           ) -> tuple[dict[str, list[float]], float, bool, dict[str, int]]:
+    """Each phase's durations [s], the mission's robot time, whether it truly ended at its
+    goal, and the robot's counts (COUNTS)."""
     spec = load_map(ROOT / map_path)
     totals: dict[str, list[float]] = collections.defaultdict(list)
     saved = {name: getattr(Motion, name) for name in PHASES}
@@ -78,10 +86,11 @@ def phases(map_path: str, backend: str, link: str, seed: int, edge_program: bool
             result = nav.run()
             took = robot.hw.now() - t0
             true_cell = robot.truth()[0]
+            counts = {name: getattr(motion, name) for name in COUNTS}
     finally:
         for name, method in saved.items():
             setattr(Motion, name, method)
-    return totals, took, result.reached and tuple(true_cell) == tuple(spec.goal)
+    return totals, took, result.reached and tuple(true_cell) == tuple(spec.goal), counts
 
 
 def main() -> int:
@@ -99,12 +108,14 @@ def main() -> int:
     heads = [f"{backend if link == '-' else link:>16}" for backend, link in runs]
     print(f"{Path(args.map).stem + ': n, s':<32}" + "".join(heads))
     print(f"{'the mission':<32}" + "".join(
-        f"{('' if ok else 'NOT AT GOAL ') + f'{took:.1f}':>16}" for _, took, ok in measured))
+        f"{('' if ok else 'NOT AT GOAL ') + f'{took:.1f}':>16}" for _, took, ok, _ in measured))
     for name, label in PHASES.items():
-        cells = [f"{len(t[name]):>5} {sum(t[name]):>10.1f}" for t, _, _ in measured]
-        if any(t[name] for t, _, _ in measured):
+        cells = [f"{len(t[name]):>5} {sum(t[name]):>10.1f}" for t, _, _, _ in measured]
+        if any(t[name] for t, _, _, _ in measured):
             print(f"{label:<32}" + "".join(f"{c:>16}" for c in cells))
-    return 0 if all(ok for _, _, ok in measured) else 1
+    for name, label in COUNTS.items():
+        print(f"{label:<32}" + "".join(f"{counts[name]:>5}{'':>11}" for _, _, _, counts in measured))
+    return 0 if all(ok for _, _, ok, _ in measured) else 1
 
 
 if __name__ == "__main__":

@@ -7,7 +7,8 @@ each crossing of the threshold, queues an :class:`Edge` in mailbox 10: the
 brick's tick and the three motors' rotation counts as the crossing was seen,
 so a slow link (Bluetooth: ~0.1 s a reading) need not place the crossing by
 tachos read a batch later. Told to, it brakes two wheels on the next crossing
-itself. The host tells it where the sensor is and what to do with a
+itself, or has them run on a given angle from there and brake at its end. The host
+tells it where the sensor is and what to do with a
 :class:`Watch` in mailbox 1; and it starts both wheels' tacho-limited moves
 in the same millisecond, a :class:`Move` in mailbox 2 (two SET_OUTPUT_STATEs
 reach the brick a telegram apart: over Bluetooth ~30 ms).
@@ -55,11 +56,19 @@ class Watch:
     threshold: int           # normalised (0..1023): white above it (HYSTERESIS either side)
     stop_on: StopOn = StopOn.NOTHING
     wheels: tuple[int, int] = (1, 2)  # the ports (0-2) it brakes
+    # Not 0: at the stop's crossing the wheels are not braked but run this far on [motor
+    # degrees], each its tacho limit set from where it is, as it runs, braked at its end.
+    run_on_deg: int = 0
+
+    MAX_RUN_ON = 0xFFFF      # two bytes in the message
 
     def message(self) -> bytes:
         """The MESSAGE_WRITE payload (nxt-python adds the ending null)."""
+        if not 0 <= self.run_on_deg <= self.MAX_RUN_ON:
+            raise ValueError(f"a watch runs on 0..{self.MAX_RUN_ON} degrees: {self.run_on_deg}")
         t = max(0, min(1023, self.threshold))
-        return bytes((self.light_port, t & 0xFF, t >> 8, int(self.stop_on), *self.wheels))
+        return bytes((self.light_port, t & 0xFF, t >> 8, int(self.stop_on), *self.wheels,
+                      *struct.pack("<H", self.run_on_deg)))
 
 
 @dataclass(frozen=True)

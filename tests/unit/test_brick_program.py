@@ -68,12 +68,13 @@ def forward(w: BrickWorld, power: int = 40) -> None:
                      int(RunState.RUNNING), 0)
 
 
-def watch(w: BrickWorld, stop_on: StopOn = StopOn.NOTHING, threshold: int = 480) -> bytes:
+def watch(w: BrickWorld, stop_on: StopOn = StopOn.NOTHING, threshold: int = 480,
+          run_on_deg: int = 0) -> bytes:
     """The host's part: the light sensor's mode set (SET_INPUT_MODE: light, active, raw), and
     the program told where it is (MESSAGE_WRITE's message, its null ending it)."""
     port = w.config.light - 1
     w.execute(bytes((0x80, 0x05, port, 0x05, 0x00)))
-    return Watch(port, threshold, stop_on, (w.left, w.right)).message() + b"\0"
+    return Watch(port, threshold, stop_on, (w.left, w.right), run_on_deg).message() + b"\0"
 
 
 @needs_nbc
@@ -135,6 +136,44 @@ def test_told_to_stop_on_white_it_brakes_with_the_sensor_on_the_line() -> None:
     # Braked from ~0.17 m/s: ~10 wheel degrees on, a line is 2 cm (~40 degrees) wide.
     assert 0 <= at_rest[0] - first.rotation_deg[w.left] < 25
     assert w.sim.light_level() > 50, "the sensor is not on the line"
+
+
+def test_told_to_run_on_from_white_the_wheels_go_that_far_on_from_the_crossing() -> None:
+    """A synced run (the host's, steering by a turn ratio) told to run 200 degrees on from
+    the next white: at the crossing each wheel's limit is set from where it is, the run's
+    power, regulation and turn ratio kept, and each brakes at its end; nothing stops it at
+    the line."""
+    w = world()
+    started(w, brick_program.EXECUTABLE.read_bytes())
+    w.mailboxes.write(brick_program.COMMAND_INBOX, watch(w, StopOn.WHITE, run_on_deg=200))
+    for port in (w.left, w.right):
+        w.set_output(port, 60, MODE_ON | MODE_REGULATED, int(Regulation.SYNC), 2,
+                     int(RunState.RUNNING), 0)
+    slowest = None  # the wheels' slowest speed between the crossing and the limit's end
+    first: Edge | None = None
+    for _ in range(int(4.0 / STEP_S)):
+        step(w, STEP_S)
+        noted = edges(w)
+        first = first or next((e for e in noted if e.white), None)
+        if first is not None and w.firmware.outputs[w.left].run_state is not RunState.IDLE:
+            speed = min(abs(w.raw_speed(w.left)), abs(w.raw_speed(w.right)))
+            slowest = speed if slowest is None else min(slowest, speed)
+    assert first is not None, "no line crossed"
+    assert abs(w.raw_speed(w.left)) + abs(w.raw_speed(w.right)) < 0.1, "still moving"
+    for port in (w.left, w.right):
+        o = w.firmware.outputs[port]
+        assert (o.power, o.regulation, o.turn_ratio, o.tacho_limit) == \
+            (60, Regulation.SYNC, 2, 200)
+        on = w.counts(port)[2] - first.rotation_deg[port]
+        assert 200 <= on < 200 + 40, on  # the limit, and the brake's overshoot at speed
+    assert slowest is not None and slowest > 3.0, "the run slowed at the line"
+
+
+def test_a_watch_message_is_checked() -> None:
+    with pytest.raises(ValueError):
+        Watch(0, 480, StopOn.WHITE, (1, 2), 70000).message()
+    assert Watch(2, 480, StopOn.WHITE, (1, 2), 300).message() == bytes(
+        (2, 480 & 0xFF, 480 >> 8, 2, 1, 2, 300 & 0xFF, 300 >> 8))
 
 
 def test_a_move_starts_both_wheels_in_the_same_step_and_the_firmware_ends_each() -> None:
