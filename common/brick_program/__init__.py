@@ -9,9 +9,9 @@ so a slow link (Bluetooth: ~0.1 s a reading) need not place the crossing by
 tachos read a batch later. Told to, it brakes two wheels on the next crossing
 itself, or has them run on a given angle from there and brake at its end. The
 host tells it where the sensor is and what to do with a :class:`Watch` in
-mailbox 1; and it starts both wheels' tacho-limited moves
-in the same millisecond, a :class:`Move` in mailbox 2 (two SET_OUTPUT_STATEs
-reach the brick a telegram apart: over Bluetooth ~30 ms).
+mailbox 1; and it starts both wheels' tacho-limited moves in the same
+millisecond, a :class:`Move` in mailbox 2 (two SET_OUTPUT_STATEs reach the
+brick a telegram apart: over Bluetooth ~30 ms).
 
 Mailboxes keep five messages each; a sixth drops the oldest, which the host
 sees as a gap in ``seq``.
