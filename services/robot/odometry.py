@@ -106,7 +106,8 @@ class OdometryCalibration:
     and :meth:`apply` puts them into the estimate's track and wheel radii.
     """
 
-    def __init__(self, axle_track_m: float, forgetting: float = 0.98) -> None:
+    def __init__(self, axle_track_m: float, forgetting: float = 0.98,
+                 placed_sd_rad: float = 0.0) -> None:
         self.nominal_track_m = axle_track_m
         self.a = 0.0
         self.b = 0.0
@@ -117,6 +118,12 @@ class OdometryCalibration:
         self._dist = 0.0
         self._base = (0.0, 0.0)
         self._travel = 0.0  # the wheels' travel since the last fix [m], either way
+        # How the robot was put down [rad]: the first segment's heading error begins with it,
+        # the later ones' with a fix. (Taken as a and b's alone, a first fix over Bluetooth
+        # ~0.6 deg off was taught as the curvature of a robot put down exactly, and the
+        # unsquared run of two cells that followed ended 4-6 deg and up to 6.5 cm off; a
+        # robot put down 2 deg off would teach that much wrong.)
+        self._placed_sd = placed_sd_rad
 
     def moved(self, turn_rad: float, step_m: float) -> None:
         self._turn += turn_rad
@@ -141,18 +148,21 @@ class OdometryCalibration:
         """A fix at running totals ``at``: the next segment starts there."""
         self._base = at
         self._travel = 0.0
+        self._placed_sd = 0.0
 
     def fix(self, error_rad: float, at: tuple[float, float], sd_rad: float = FIX_SD_RAD) -> None:
         """A heading fix: the estimate was ``error_rad`` off at running totals ``at``; the fix
-        itself good to ``sd_rad``."""
+        itself good to ``sd_rad``. The first segment's error is also how the robot was put
+        down (``placed_sd_rad``), weighed as such."""
         x = (at[0] - self._base[0], at[1] - self._base[1])
+        placed_sd = self._placed_sd
         self.restart(at)
         if abs(x[0]) + abs(x[1]) < 0.05:
             return
         y = error_rad + x[0] * self.a + x[1] * self.b  # = x . (a_true, b_true)
         p = self._p
         px = (p[0][0] * x[0] + p[0][1] * x[1], p[1][0] * x[0] + p[1][1] * x[1])
-        noise = sd_rad ** 2
+        noise = sd_rad ** 2 + placed_sd ** 2
         denom = self._lam * noise + x[0] * px[0] + x[1] * px[1]
         k = (px[0] / denom, px[1] / denom)
         resid = y - (x[0] * self.a + x[1] * self.b)

@@ -203,7 +203,7 @@ class Motion:
         self.squares = 0
         self.lines_missed = 0  # lines crossed between two readings, found again backing up
         self.lines_counted = 0  # lines crossed between two readings, the firmware's count showed
-        self.calibration = OdometryCalibration(p.axle_track_m)
+        self.calibration = OdometryCalibration(p.axle_track_m, placed_sd_rad=PLACED_SD_RAD)
         self._missed_fix = False
         self._fix_sd_rad = PLACED_SD_RAD  # the last heading fix's own spread
         # How far the position may be off on each axis, to weigh a line counted unseen.

@@ -206,9 +206,11 @@ def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossi
     would have the run slow near each line); a squared advance and a run of two cells end
     in their cells' middles along the run: the world's truth within 2 cm. (Across the run
     and the heading are the squaring's and the steering's, not the crossings': only gross
-    errors are checked here: on a host loaded beyond CI's, two CPU burners beside it, the
-    robot ended up to 4.5 cm aside, 4.5 deg off; 0.3 cm unloaded. The walk's 3.5 cm and
-    3 deg are the bench's, bench/walk.py --edge-program.)"""
+    errors are checked here. Over 8 runs unloaded the robot ended within 2.0 cm across
+    and 2.1 deg of its heading; while the odometry's calibration learnt the first fix's
+    error as a curvature alone (the robot taken as put down exactly), up to 6.5 cm and
+    5.9 deg, the unsquared run veering. The walk's 3.5 cm and 3 deg are the bench's,
+    bench/walk.py --edge-program.)"""
     noted: list[float] = []
     with _robot_over_bluetooth((2, 0), seed=2) as (world, hw, motion):
         cross = motion._cross_noted

@@ -784,8 +784,13 @@ def test_a_fix_far_from_the_belief_alone_is_doubted(monkeypatch) -> None:
     import services.robot.primitives as primitives
 
     sim, m = setup(OPEN, noise=False, heading=Heading.E)
-    assert run(m, m.advance(square=True)).ok and m.squares == 1
+    # Two fixes first: after one, weighed against how the robot was put down, it may have
+    # drifted 3-4 deg by the next line.
+    assert run(m, m.advance(square=True)).ok and run(m, m.rotate(Heading.W)).ok
+    assert run(m, m.advance(square=True)).ok and run(m, m.rotate(Heading.E)).ok
+    assert run(m, m.advance()).ok and m.squares >= 2
     assert run(m, m.rotate(Heading.N)).ok
+    squares = m.squares
     honest = primitives.heading_error
     wrong = [math.radians(14.0)]
 
@@ -797,10 +802,10 @@ def test_a_fix_far_from_the_belief_alone_is_doubted(monkeypatch) -> None:
 
     monkeypatch.setattr(primitives, "heading_error", once_wrong)
     assert run(m, m.advance(square=True)).ok
-    assert not wrong and m.fixes_doubted == 1 and m.squares == 1
+    assert not wrong and m.fixes_doubted == 1 and m.squares == squares
     assert _belief_off_deg(sim, m) < 1.5
     assert run(m, m.advance()).ok  # squares on its first line: the last sweep gave no fix
-    assert m.squares == 2 and _belief_off_deg(sim, m) < 1.0
+    assert m.squares == squares + 1 and _belief_off_deg(sim, m) < 1.0
     assert sim.true_cell() == m.cell == (3, 4)
 
 
@@ -883,10 +888,13 @@ def test_a_goals_last_run_squares_only_where_its_heading_would_not_hold_to_its_e
     """Nothing follows a goal's last move: a squaring there would keep the heading for moves
     that never come (over Bluetooth ~4 s of it). Where the heading is due a fix for the next
     move, the last run drives on to its end's middle; where the heading may be so far off that
-    the run itself would end a centimetre off (a robot that has not squared yet), it squares."""
+    the run itself would end a centimetre off (a robot that has not squared yet), it squares.
+    (Squared once only, the robot is not that sure of its wheels yet: its first fix is
+    weighed against how it was put down. It squares twice first.)"""
     def squared_after_a_turn(final: bool) -> tuple[bool, SimBackend, Motion]:
         sim, m = setup(OPEN, heading=Heading.N)
-        assert run(m, m.advance(square=True)).ok and m.squares == 1
+        assert run(m, m.advance(square=True)).ok and run(m, m.rotate(Heading.S)).ok
+        assert run(m, m.advance(square=True)).ok and m.squares == 2
         assert run(m, m.rotate(Heading.E)).ok and run(m, m.rotate(Heading.N)).ok
         assert m._square_due(m.cell_m / 2 + m.params.light_offset_m)  # due, for the next move
         outcome = run(m, m.advance(final=final))

@@ -151,6 +151,29 @@ def test_deterministic_for_a_seed() -> None:
         Simulator(OPEN, SimParams(physics_step_s=0.02))
 
 
+def test_a_first_fix_is_weighed_against_how_the_robot_was_put_down() -> None:
+    """A robot put down 2 deg off its heading, fixed 0.3 m on: taken as a curvature's alone,
+    the fix teaches nearly all of it as one (an unsquared run of two cells then ended 4-6
+    deg off over Bluetooth); weighed against the placement's 2 deg, about half (the prior
+    spread of a new robot's curvature over 0.3 m is as wide)."""
+    from services.robot.odometry import OdometryCalibration
+
+    placed_sd, error = math.radians(2.0), math.radians(2.0)
+    weighed = OdometryCalibration(0.12, placed_sd_rad=placed_sd)
+    alone = OdometryCalibration(0.12)
+    for cal in (weighed, alone):
+        cal.moved(0.0, 0.3)
+        cal.fix(error, (0.0, 0.3), math.radians(0.7))
+    assert alone.b * 0.3 > 0.85 * error
+    assert 0.4 * error < weighed.b * 0.3 < 0.6 * error
+    # A segment begun at a fix (one taken, not learnt from: restart) owes nothing to it.
+    begun = OdometryCalibration(0.12, placed_sd_rad=placed_sd)
+    begun.restart((0.0, 0.0))
+    begun.moved(0.0, 0.3)
+    begun.fix(error, (0.0, 0.3), math.radians(0.7))
+    assert begun.b == pytest.approx(alone.b)
+
+
 def test_the_calibration_learns_a_robots_errors_and_trusts_its_odometry_more() -> None:
     """Fixes after turns and after straight driving pin down the track's and the wheels' errors;
     the heading's expected drift (what decides when to square) shrinks as they do."""
