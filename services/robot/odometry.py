@@ -58,6 +58,11 @@ class Odometry:
         """The time of the tachos integrated last."""
         return self._last_t
 
+    @property
+    def tachos_deg(self) -> tuple[int, int] | None:
+        """The tachos integrated last."""
+        return self._last
+
     def update(self, t_s: float, left_deg: int, right_deg: int) -> None:
         """Integrate from the previous tacho reading to this one."""
         if self._last is None or self._last_t is None:

@@ -92,13 +92,9 @@ class PoseHistory:
                 return self._as_fixed(_between(a, b, f, a.t_s + f * (b.t_s - a.t_s), at))
         if not kept:
             return None
-        near, (ln, rn) = min(reversed(kept), key=lambda pt: abs(pt[1][0] - left_deg) +
-                             abs(pt[1][1] - right_deg))
-        d, d_yaw = step(left_deg - ln, right_deg - rn)
-        mid = near.yaw_rad + 0.5 * d_yaw
-        return self._as_fixed(Pose(near.t_s, near.x_m + d * math.cos(mid),
-                                   near.y_m + d * math.sin(mid), wrap_rad(near.yaw_rad + d_yaw),
-                                   near.turned_rad + d_yaw, near.driven_m + d, at))
+        near, _ = min(reversed(kept), key=lambda pt: abs(pt[1][0] - left_deg) +
+                      abs(pt[1][1] - right_deg))
+        return self._as_fixed(carried(near, left_deg, right_deg, step))
 
     def widest_turn_rad(self, t0_s: float, t1_s: float) -> float:
         """The most the heading turned between two poses kept one after the other, from the
@@ -128,6 +124,18 @@ def _between(a: Pose, b: Pose, f: float, t_s: float,
                 a.yaw_rad + f * wrap_rad(b.yaw_rad - a.yaw_rad),
                 a.turned_rad + f * (b.turned_rad - a.turned_rad),
                 a.driven_m + f * (b.driven_m - a.driven_m), tachos_deg)
+
+
+def carried(pose: Pose, left_deg: float, right_deg: float,
+            step: Callable[[float, float], tuple[float, float]]) -> Pose:
+    """``pose`` (which has tachos) carried on by odometry's ``step`` to the wheels' tachos
+    ``left_deg``, ``right_deg``: the axle along the mid-way heading, in one step."""
+    assert pose.tachos_deg is not None
+    d, d_yaw = step(left_deg - pose.tachos_deg[0], right_deg - pose.tachos_deg[1])
+    mid = pose.yaw_rad + 0.5 * d_yaw
+    return Pose(pose.t_s, pose.x_m + d * math.cos(mid), pose.y_m + d * math.sin(mid),
+                wrap_rad(pose.yaw_rad + d_yaw), pose.turned_rad + d_yaw, pose.driven_m + d,
+                (left_deg, right_deg))
 
 
 def along(pose: Pose, axis: int) -> float:

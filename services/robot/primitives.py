@@ -56,7 +56,7 @@ from services.robot.motion_params import MotionParams
 from services.robot.mount_ring import RATE_WINDOW_S, MountRing
 from services.robot.odometry import (FIX_SD_RAD, SLOW_FIX_SD_RAD, Odometry, OdometryCalibration,
                                      wrap_rad)
-from services.robot.pose_history import Pose, PoseHistory, along
+from services.robot.pose_history import Pose, PoseHistory, along, carried
 
 Step = Generator[None, None, "Outcome"]
 
@@ -216,6 +216,7 @@ class Motion:
         self._guard_asked = -math.inf  # the guard's last sonar reading was asked for then
         self._aside: AsideWatch | None = None  # set while the robot looks aside driving in
         self.history = PoseHistory(keep_s=30.0)  # where the estimate was (a slow sweep, whole)
+        self._sweep_from: Pose | None = None  # where a sweep the brick notes began, at rest
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
@@ -229,6 +230,12 @@ class Motion:
         self.sense()
 
     # --- geometry and sensing ----------------------------------------------------------
+
+    def _pose_now(self, t_s: float, tachos_deg: tuple[float, float]) -> Pose:
+        """The estimate as a pose, with the calibration's totals and the tachos it came from."""
+        turned, driven = self.calibration.since_fix()
+        return Pose(t_s, self.est.x_m, self.est.y_m, self.est.yaw_rad, turned, driven,
+                    tachos_deg)
 
     def restore_calibration(self, state: Mapping[str, Any]) -> None:
         """Start the odometry calibration from what an earlier session learnt
@@ -258,9 +265,7 @@ class Motion:
             self._driven_m += self.odom.last_step_m
             self.calibration.moved(self.est.last_turn_rad, self.est.last_step_m)
         self.ring.observe(t, self.mount_rad, self.odom.yaw_rad, self._driven_m)
-        turned, driven = self.calibration.since_fix()
-        self.history.add(Pose(t, self.est.x_m, self.est.y_m, self.est.yaw_rad, turned, driven,
-                              (left, right)))
+        self.history.add(self._pose_now(t, (left, right)))
         if self.mount_active:
             err = self.mount_target_rad - self.mount_rad
             p = self.params
@@ -1039,7 +1044,7 @@ class Motion:
                                       along(then, axis) * sign, (then.turned_rad, then.driven_m))
                                      for r, then in zip(taken, placed)]
             edges += crossings(samples, p.line_threshold, CROSSING_MAX_STEPS * step_rad)
-        for then in (self._pose_at(e) for e in seen):
+        for then in self._noted_path(seen):
             edges.append((wrap_rad(then.yaw_rad - nominal), along(then, axis) * sign,
                           (then.turned_rad, then.driven_m)))
         # One edge's crossings either way agree within where a crossing can be placed: the
@@ -1084,6 +1089,24 @@ class Motion:
         else:
             yield from self._turn_in_two_phases(nominal)
         return fix is not None
+
+    def _noted_path(self, seen: list[LineEdge]) -> list[Pose]:
+        """Where the robot was at each crossing of a sweep the brick noted, in order: carried
+        from the pose at rest the sweep began from, crossing by crossing, by the wheels'
+        counts the brick took at each (both at one instant). The kept poses came from tachos
+        read a telegram apart (over Bluetooth ~30 ms), carried to one time only where both
+        wheels turn steadily: while a pass sped up or slowed down, odometry saw an axle
+        creep that was not there, up to 2.2 mm between one edge and the other where the
+        world's axle moved 0.3, and the fix was 1.5 deg wrong. By the crossings' own counts,
+        nine sweeps' fixes were 0.46 deg rms off the world's, 1.11 by the kept poses."""
+        pose = self._sweep_from
+        if pose is None:
+            return [self._pose_at(e) for e in seen]
+        path = []
+        for edge in seen:
+            pose = carried(pose, edge.left_deg, edge.right_deg, self.est.step_of)
+            path.append(pose)
+        return path
 
     def _pose_at(self, edge: LineEdge) -> Pose:
         """Where the robot was at a crossing the brick noted: by the wheels' tachos then."""
@@ -1206,6 +1229,11 @@ class Motion:
         try:
             if not self.hw.wheels_moving():  # the move back onto the line may still end
                 yield from self._at_rest()
+            # At rest, the two tachos read together: what the brick's crossings are placed
+            # from (:meth:`_noted_path`).
+            at = self.est.tachos_deg
+            self._sweep_from = None if not noted or at is None or self.hw.wheels_moving() \
+                else self._pose_now(self.hw.now(), at)
             self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
             begins = self.est.yaw_rad  # where the next pass begins
             for way in (1, -1, 0):

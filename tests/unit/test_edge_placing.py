@@ -69,3 +69,42 @@ def test_a_crossing_at_a_spins_turn_back_goes_at_the_reads_nearest_in_counts() -
     assert _time_at(logs, (-148, 148)) is None
     assert _nearest_read_s(logs, (-148, 148)) == pytest.approx(0.48)
     assert _nearest_read_s([[], []], (0, 0)) is None
+
+
+def test_a_sweeps_crossings_are_carried_from_its_start_by_their_own_counts() -> None:
+    """The brick takes both wheels' counts at a crossing in one instant; the kept poses came
+    from two reads a telegram apart, which, while a spin speeds up or slows down, show an
+    axle creep that is not there. A sweep's crossings are placed from the pose at rest it
+    began from, one after the other, by their counts: the kept poses' creep does not enter."""
+    from common.cells import Heading
+    from common.mapfile import parse_map
+    from common.simworld import SimParams
+    from services.robot.hardware import LineEdge
+    from services.robot.pose_history import Pose, along
+    from services.robot.primitives import Motion
+    from services.robot.sim_backend import SimBackend
+
+    spec = parse_map("size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n")
+    m = Motion(SimBackend(spec, SimParams().quiet(), seed=1), spec.rows, spec.cols,
+               spec.cell_size_m, spec.start, Heading.N)
+    x0, y0, yaw0 = m.est.x_m, m.est.y_m, m.est.yaw_rad
+    m._sweep_from = Pose(0.0, x0, y0, yaw0, tachos_deg=(0.0, 0.0))
+    # Kept poses of a spin out and back whose axle crept 2 mm forward, unseen by the counts.
+    for k, (left, right) in enumerate([(-60, 60), (-120, 120), (-60, 60), (0, 0)], start=1):
+        _, d_yaw = m.est.step_of(left, right)
+        m.history.add(Pose(0.1 * k, x0, y0 + 0.002 * (k != 4), yaw0 + d_yaw,
+                           tachos_deg=(left, right)))
+    # The crossings: out at (-50, 52), back at (-55, 54) and (-10, 8): the wheels unequal.
+    seen = [LineEdge(False, -50, 52, 0.09), LineEdge(True, -55, 54, 0.26),
+            LineEdge(False, -10, 8, 0.37)]
+    path = m._noted_path(seen)
+    y, yaw, last = y0, yaw0, (0.0, 0.0)
+    for edge, pose in zip(seen, path):
+        d, d_yaw = m.est.step_of(edge.left_deg - last[0], edge.right_deg - last[1])
+        y += d * math.sin(yaw + 0.5 * d_yaw)
+        yaw += d_yaw
+        last = (edge.left_deg, edge.right_deg)
+        assert along(pose, 1) == pytest.approx(y, abs=1e-9)
+        assert pose.yaw_rad == pytest.approx(yaw)
+    # By the kept poses, the first would have been placed ~1.2 mm on.
+    assert along(m._pose_at(seen[0]), 1) - along(path[0], 1) > 0.001
