@@ -1059,9 +1059,11 @@ class Motion:
         # close its readings come: they come closer with batches overlapping, and its fixes,
         # trusted as the sim's, let the calibration drift (the Bluetooth walk's heading
         # 3.2-5.4 deg, 2.0 before). Counted as what they measure (SLOW_FIX_SD_RAD), the
-        # robot squares less often than at 1.0 deg.
+        # robot squares less often than at 1.0 deg. Not one by the brick's crossings, each
+        # placed by both wheels' counts at one instant: 0.34 deg sd in the Bluetooth walk
+        # (bench/walk.py --edge-program), counted as the sim's.
         coarse = max(self._light_pace.interval_s, self.hw.tacho_interval_s()) >= SLOW_SWEEP_S
-        fix_sd = SLOW_FIX_SD_RAD if coarse else FIX_SD_RAD
+        fix_sd = SLOW_FIX_SD_RAD if coarse and not noted else FIX_SD_RAD
         learn = p.learn_odometry
         if fix is not None:
             take, taught = self._weigh_fix(fix[0], fix_sd)

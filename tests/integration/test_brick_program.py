@@ -243,7 +243,7 @@ def test_over_bluetooth_a_squaring_sweeps_by_the_programs_crossings(
     rest after the advance, is the world's within 5 deg: gross errors only (with the move
     back onto the line chained into the first pass, its own crossing counted as the
     sweep's, and here the heading ended 5.2 and 5.8 deg off; the bench's squarings are
-    ~0.7 deg rms, bench/turns.py --only squares --edge-program; one run in three here
+    0.43 deg rms, bench/turns.py --only squares --edge-program; one run in three here
     ended 3.7 deg off, the straight after the sweep adding to it)."""
     read_in_sweep: list[float] = []
     with _robot_over_bluetooth((2, 2), seed=3) as (world, hw, motion):
