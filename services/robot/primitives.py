@@ -1233,9 +1233,9 @@ class Motion:
                 yield from self._at_rest()
             # At rest, the two tachos read together: what the brick's crossings are placed
             # from (:meth:`_noted_path`).
-            at = self.est.tachos_deg
-            self._sweep_from = None if not noted or at is None or self.hw.wheels_moving() \
-                else self._pose_now(self.hw.now(), at)
+            t, at = self.est.t_s, self.est.tachos_deg
+            self._sweep_from = None if not noted or t is None or at is None or \
+                self.hw.wheels_moving() else self._pose_now(t, at)
             self._light_pace.restart(0.5 * self.hw.tacho_interval_s())
             begins = self.est.yaw_rad  # where the next pass begins
             for way in (1, -1, 0):
