@@ -117,10 +117,13 @@ class Hardware(Protocol):
     def edges_noted(self) -> bool:
         """The brick notes the light's crossings itself (its program runs): see line_edges_since."""
 
-    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
+    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING,
+                    run_on_deg: float = 0.0) -> None:
         """Where the brick's program puts white (above ``threshold_pct``), and where it brakes
-        the wheels, once: the next crossing onto white or off it. Each call arms it anew, and the
-        program drops what it noted before that the link has not read yet."""
+        the wheels, once: the next crossing onto white or off it; or, with ``run_on_deg``,
+        where it sets both wheels to run that far on from [motor degrees] and brake there.
+        Each call arms it anew, and the program drops what it noted before that the link has
+        not read yet."""
 
     def line_edges_since(self, t_s: float) -> list[LineEdge]:
         """The crossings noted at ``t_s`` or later whose time the tachos place by now, oldest

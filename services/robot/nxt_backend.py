@@ -136,9 +136,13 @@ class NxtHardware:
         self._wheel_last: list[tuple[int, float] | None] = [None, None]  # count, when read
         # Both wheels' ways (forward +1, back -1) and their speed [deg/s], moving steadily.
         self._pair_rate: tuple[tuple[int, int], float] | None = None
-        # Both wheels synced by the firmware at (power, turn); what the brick was last told.
-        self._sync: tuple[int, int] | None = None
-        self._sync_sent: tuple[int, int] | None = None
+        # Both wheels synced by the firmware at (power, turn, which run); what the brick was
+        # last told. A run begun anew is sent even as the last one was: told to stop and to
+        # run again before the owner's next cycle (the brick had braked the last run by
+        # itself), the same command looked sent, and the robot stood still.
+        self._sync: tuple[int, int, int] | None = None
+        self._sync_sent: tuple[int, int, int] | None = None
+        self._sync_runs = 0
         self._tacho_interval = 0.0          # between two tacho reads, smoothed [s]
         self._rt_min = math.inf             # the quickest batch's first round trip [s]
         self._plain_rt_min = math.inf       # the quickest request asked the plain way [s]
@@ -183,6 +187,7 @@ class NxtHardware:
             deque(maxlen=TACHOS_KEPT), deque(maxlen=TACHOS_KEPT))
         self.edges_untimed = 0              # crossings no two tacho reads placed in time
         self._edges_empty_s = -math.inf     # a read of them sent then found none left
+        self._edges_more = False            # the last read of them found one: more may wait
         self.link = "connecting"
         self.connects = 0
         self.last_error: str | None = None
@@ -239,7 +244,9 @@ class NxtHardware:
         with self._lock:
             self._want[0] = self._want[1] = 0
             self._move = None
-            self._sync = (_clamp(power), _clamp(turn))
+            if self._sync is None:
+                self._sync_runs += 1
+            self._sync = (_clamp(power), _clamp(turn), self._sync_runs)
         self._wake.set()
 
     def wheels_moving(self) -> bool:
@@ -291,9 +298,12 @@ class NxtHardware:
     def edges_noted(self) -> bool:
         return self._edges_on and self.link == "connected"
 
-    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
+    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING,
+                    run_on_deg: float = 0.0) -> None:
+        # In the motors' own degrees (a geared wheel turns its motor further).
+        on = max(0, min(Watch.MAX_RUN_ON, round(run_on_deg * self.cfg.wheel_ratio)))
         watch = Watch(self.cfg.light - 1, round(threshold_pct * 1023 / 100), stop_on,
-                      self._wheel_ports())
+                      self._wheel_ports(), on)
         with self._lock:
             # Each call is sent, the same as the last one too: it arms a stop anew, and the
             # program clears its mailbox of crossings from before.
@@ -760,9 +770,12 @@ class NxtHardware:
 
         sock, lock = brick._sock, brick._lock
         us = self.cfg.ultrasonic - 1
-        # The program's next crossing first: the tachos read after it place it.
-        asks = ([(Opcode.DIRECT_MESSAGE_READ, brick_program.EDGE_MAILBOX, MESSAGE_READ_REPLY)]
-                if edges else []) \
+        # The program's next crossing first: the tachos read after it place it. Two, where
+        # the last read found one: a sweep notes four, and read one a batch (~0.24 s over
+        # Bluetooth), those left at its end held the squaring up ~0.3 s.
+        reads = 2 if self._edges_more else 1
+        asks = [(Opcode.DIRECT_MESSAGE_READ, brick_program.EDGE_MAILBOX, MESSAGE_READ_REPLY)] * \
+            (reads if edges else 0) \
             + ([(Opcode.DIRECT_GET_IN_VALS, self.cfg.light - 1, IN_VALUES_REPLY)] if light else []) \
             + [(Opcode.DIRECT_GET_OUT_STATE, parts["ports"][i].value, OUT_STATE_REPLY)
                for i in ports] + ([(Opcode.DIRECT_LS_READ, us, LS_READ_REPLY)] if sonar else [])
@@ -931,6 +944,7 @@ class NxtHardware:
         """A crossing the program noted (None: nothing new), in the host's tachos."""
         if edge is None:
             return
+        self._edges_more = True
         ports = self._parts["ports"] if self._parts is not None else None
         if ports is None:
             return
@@ -940,6 +954,7 @@ class NxtHardware:
 
     def _took_all_edges(self, asked_s: float) -> None:
         """A read of the program's crossings asked at ``asked_s`` found none left."""
+        self._edges_more = False
         with self._lock:
             self._edges_empty_s = max(self._edges_empty_s, asked_s)
 
@@ -986,9 +1001,10 @@ class NxtHardware:
         signs = (c.left_sign, c.right_sign, c.mount_sign)
         wheels = (c.left_wheel, c.right_wheel)
         if sync is not None and sync != self._sync_sent:
-            power, turn = sync
+            power, turn, run = sync
             if c.left_sign == c.right_sign:
-                if self._sync_sent is None:  # a run begins (not a steer): in step from here
+                if self._sync_sent is None or self._sync_sent[2] != run:
+                    # A run begins (not a steer): in step from here.
                     _reset_blocks(parts["brick"], wheels)
                 # One telegram a wheel; the firmware then keeps the two in step by itself. Its
                 # turn ratio slows the port after the lower one when positive (NXT convention).

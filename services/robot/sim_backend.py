@@ -125,7 +125,8 @@ class SimBackend(Simulator):
     def edges_noted(self) -> bool:
         return False  # a reading a control period, at once: the primitives place crossings
 
-    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING) -> None:
+    def watch_lines(self, threshold_pct: float, stop_on: StopOn = StopOn.NOTHING,
+                    run_on_deg: float = 0.0) -> None:
         pass
 
     def line_edges_since(self, t_s: float) -> list[LineEdge]:

@@ -478,6 +478,31 @@ def test_over_bluetooth_a_synced_drive_with_one_motor_mounted_the_other_way_driv
         brick.close()
 
 
+def test_over_bluetooth_a_run_begun_again_at_once_is_sent_anew() -> None:
+    """The brick braked a synced run by itself (as the program does at a line), and the host,
+    told to stop and then to run again before its next cycle, had the same command as sent
+    last: it sent nothing, and the robot stood still. A run begun anew goes out."""
+    from common.simworld.firmware import MODE_BRAKE, MODE_ON, RunState
+
+    brick, hw = _over_bluetooth(CORRIDOR, start_heading_rad=0.0)
+    world = brick.world
+    try:
+        hw.drive_synced(60)
+        wait_for(lambda: hw.wheel_tachos_deg()[0] > 100, 5.0, what="the run under way")
+        with world.lock:  # what the program does at a crossing: both wheels braked
+            for port in (world.left, world.right):
+                world.set_output(port, 0, MODE_ON | MODE_BRAKE, 0, 0, int(RunState.RUNNING), 0)
+        wait_for(lambda: abs(world.raw_speed(world.left)) < 0.1, 5.0, what="the wheels braked")
+        hw.set_wheel_power(0, 0)
+        hw.drive_synced(60)  # no cycle of the owner in between
+        braked = hw.wheel_tachos_deg()[0]
+        wait_for(lambda: hw.wheel_tachos_deg()[0] > braked + 100, 5.0,
+                 what="the wheels running again")
+    finally:
+        hw.close()
+        brick.close()
+
+
 def test_over_bluetooth_a_light_search_asks_again_before_the_replies_are_in() -> None:
     """A Bluetooth telegram holds the link ~30 ms, a round trip is ~4 of them: a search that
     asked only once the last replies were in got a reading every round trip (a light and two
