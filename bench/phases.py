@@ -11,7 +11,9 @@ table gives, per phase, how often it ran and its total time. A phase inside
 another counts in both (a squaring's turn back is also in "square on a
 line"), so the rows do not add up to the mission; the first row is the whole
 mission. The run ends at the goal, and the world's true cell is checked. The
-last rows count the heading fixes taken, and those doubted (not taken).
+last rows count the heading fixes taken, those doubted (not taken), and,
+with the program, the lines to square on that the brick stopped the wheels
+on itself and the runs it drove on from their last line to the cell's middle.
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ PHASES = {
 COUNTS = {
     "squares": "heading fixes taken",
     "fixes_doubted": "fixes doubted, not taken",
+    "stops_on_line": "lines the brick stopped on",
+    "runs_on": "runs the brick drove on",
 }
 
 

@@ -45,6 +45,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Generator, Iterable, Mapping
 
+from common.brick_program import StopOn
 from common.cells import SEED_SCAN_ORDER, Cell, Heading, in_bounds
 from common.messages import NavError
 from services.robot.along_fix import AlongSpread, counted_error
@@ -74,9 +75,16 @@ SWEEP_CLEAR_RAD = math.radians(6)  # a sweep's pass ends this far past its last 
 EDGE_AGREE_STEPS = 1.5     # one edge's crossings, either way round, agree within this many steps
 CROSSING_MAX_STEPS = 2.0   # a sweep's crossing counts between readings at most this many steps apart
 ONTO_AHEAD_SHARE = 0.15    # back onto a line to square on: the sensor this share of it past the middle
+RUN_ON_ACROSS_M = 0.006    # a run driven on from its last line ends this near its row's middle
+RUN_ON_TOL_M = 0.008       # and, ended this near its cell's middle, stays there
+STOP_HOLD_M = 0.03         # a run the brick stops steers no more this far (and a delay) before it
+STOPPED_MIN_SHARE = 0.3    # stopped on it, the sensor this share of the line past its near edge,
+STOPPED_MAX_SHARE = 1.5    # to this: swept from where it is (else moved onto the line first)
 FIRMWARE_SWEEP_MARGIN_RAD = math.radians(12)  # a firmware pass: this past where its edge should be
 NOTED_SWEEP_POWER = 40     # a firmware sweep's passes where the brick notes the crossings
 NOTED_SWEEP_MARGIN_RAD = math.radians(15)  # and their margin past the edge (they turn back slower)
+STOPPED_SWEEP_MARGIN_RAD = math.radians(6)  # from where the brick stopped (its place known)
+SWEEP_MARGIN_SIGMAS = 3.0  # with this many of the heading's spreads more
 NOTED_STEP_RAD = math.radians(2)  # their crossings' step: one edge's agree within 1.5 of them
 FIRMWARE_SWEEP_CUT_RAD = math.radians(5)  # the next pass sent at most this before a pass's end
 ONTO_CUT_M = 0.003         # and the first at most this before the move back onto the line ends
@@ -203,6 +211,8 @@ class Motion:
         self.squares = 0
         self.lines_missed = 0  # lines crossed between two readings, found again backing up
         self.lines_counted = 0  # lines crossed between two readings, the firmware's count showed
+        self.stops_on_line = 0  # lines to square on that the brick stopped the wheels on
+        self.runs_on = 0  # runs the brick drove on from their last line to the cell's middle
         self.calibration = OdometryCalibration(p.axle_track_m, placed_sd_rad=PLACED_SD_RAD)
         self._missed_fix = False
         self._fix_sd_rad = PLACED_SD_RAD  # the last heading fix's own spread
@@ -553,11 +563,19 @@ class Motion:
         done = 0.5 * (abs(after[0] - before[0]) + abs(after[1] - before[1]))
         seen = done - size * scale
         # Not yet at rest (``settle`` False), the overshoot is not all in.
-        if from_rest and settle and size * scale >= 5.0 and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
+        if from_rest and settle and size * scale >= 5.0:
             # Learnt from moves long enough to reach their speed; a wheel that was still
             # moving when asked (or was stopped by something) teaches nothing.
-            self._overshoot_deg[power] = 0.5 * self._overshoot_deg.get(power, seen) + 0.5 * seen
+            self._learn_overshoot(power, seen)
         return done
+
+    def _learn_overshoot(self, power: int, seen_deg: float) -> None:
+        """A braked stop from ``power``'s speed went ``seen_deg`` past where the brick braked:
+        what a tacho-limited move at that power overshoots, learnt (if within
+        MAX_OVERSHOOT_DEG)."""
+        if 0.0 <= seen_deg <= MAX_OVERSHOOT_DEG:
+            was = self._overshoot_deg.get(power, seen_deg)
+            self._overshoot_deg[power] = 0.5 * was + 0.5 * seen_deg
 
     def _ends_within(self, left: float, rate: float, most: float) -> bool:
         """A move under way, ``left`` from its end by the last tachos and going toward it at
@@ -679,6 +697,29 @@ class Motion:
         target = self.cell_center(cell)[axis]
         yield from self._straight((target - (self.est.x_m, self.est.y_m)[axis]) * sign)
 
+    def _run_on_m(self, cell: Cell, near_edge_m: float) -> float:
+        """How far the brick is to drive the axle on from the crossing of the line before
+        ``cell`` (its near edge at ``near_edge_m``) to the cell's middle, by itself (no stop
+        at the line first); 0 where it is not to: the brick's program does not note the
+        crossings, or the link is quick enough for the host to stop the run, or the run on
+        its heading as it is would end more than RUN_ON_ACROSS_M off its row's middle (it
+        stops at the line, and a firmware straight aimed at the middle takes it on)."""
+        if not (self.hw.edges_noted() and self._slow_tachos()):
+            return 0.0
+        axis, sign = self._axis(self.heading)
+        axle = near_edge_m - sign * self.params.light_offset_m  # at the crossing
+        on_m = max(0.0, (self.cell_center(cell)[axis] - axle) * sign)
+        yaw = self.heading.yaw_rad
+        ahead_m = on_m + (axle - (self.est.x_m, self.est.y_m)[axis]) * sign
+        ends_left = self._left_of_row_m(yaw) + ahead_m * math.sin(wrap_rad(self.est.yaw_rad - yaw))
+        return on_m if abs(ends_left) <= RUN_ON_ACROSS_M else 0.0
+
+    def _sensor_past_m(self, near_edge_m: float) -> float:
+        """How far past a line's near edge, at ``near_edge_m`` on the heading's axis, the light
+        sensor is by the estimate [m]."""
+        axis, sign = self._axis(self.heading)
+        return (self._sensor_at(self.hw.tacho_time_s(), axis, sign) - near_edge_m) * sign
+
     def _near_edge_m(self, heading: Heading) -> float:
         """Where the near edge of the line ahead of the cell along ``heading`` is, on its axis."""
         axis, sign = self._axis(heading)
@@ -690,7 +731,8 @@ class Motion:
         return (0, float(heading.dx)) if heading.dx else (1, float(heading.dy))
 
     def _cross_line(self, heading: Heading, max_m: float, expected_along_m: float,
-                    precise: bool, back: bool = False) -> Generator[None, None, None]:
+                    precise: bool, back: bool = False, stop: bool = False,
+                    run_on_m: float = 0.0) -> Generator[None, None, bool]:
         """Drive along ``heading`` until the light sensor sees the line; fix the position on that axis.
 
         The motors keep running: the caller drives on, or stops. ``precise``:
@@ -707,11 +749,12 @@ class Motion:
         readings' places (:meth:`_counted_fix`), and a ``precise`` crossing comes
         back onto the line by a firmware move. Where nothing counts, such a line
         is found again backing up slowly (:meth:`_back_to_line`); the robot stops
-        on it.
+        on it. ``stop``: where the brick's program notes the crossings, it brakes the
+        wheels on the line itself, or ``run_on_m`` on (:meth:`_cross_noted`). True if it did.
         """
         if self.hw.edges_noted() and not precise:
-            yield from self._cross_noted(heading, max_m, expected_along_m)
-            return
+            return (yield from self._cross_noted(heading, max_m, expected_along_m, stop,
+                                                 run_on_m))
         p = self.params
         axis, sign = self._axis(heading)
         yaw = heading.yaw_rad
@@ -791,7 +834,7 @@ class Motion:
                 self._power(0, 0)
                 yield from self._brake()
                 yield from self._onto_line(heading, expected_along_m + sign * p.line_width_m / 2)
-            return
+            return False
         if precise:
             self._power(0, 0)  # the caller stops on the line
         yield from self._tachos_after(reading.t_s)
@@ -819,40 +862,115 @@ class Motion:
         # Between two readings, the edge is anywhere in half that step either way.
         self.spread.fixed(axis, math.hypot(SEEN_FIX_SD_M, 0.5 * min(step, p.line_width_m) /
                                            math.sqrt(3.0)))
+        return False
 
-    def _cross_noted(self, heading: Heading, max_m: float,
-                     expected_along_m: float) -> Generator[None, None, None]:
+    def _cross_noted(self, heading: Heading, max_m: float, expected_along_m: float,
+                     stop: bool = False, run_on_m: float = 0.0) -> Generator[None, None, bool]:
         """:meth:`_cross_line` at a run's speed where the brick's program notes each crossing
         with the wheels' tachos then (:meth:`Hardware.line_edges_since`): no reading need
         fall on the line, so the run crosses it at full power and does not slow near it;
-        the sensor met the near edge where the tachos were then."""
+        the sensor met the near edge where the tachos were then. ``stop``: the program
+        brakes the wheels on that crossing, or drives the axle ``run_on_m`` on from there
+        and brakes them there (:meth:`_stopped_on_line`); True if it did. Near the line the
+        run then steers no more (:meth:`_holds_steering`): a steer reaching the brick after
+        the crossing would drive the wheels on (and take a run on's limits back)."""
         p = self.params
         axis, sign = self._axis(heading)
         start = (self.est.x_m, self.est.y_m)[axis]
         asked = self.hw.now()  # crossings from now on: not the white of a line behind
         accept_m = LINE_ACCEPT_CELLS * self.cell_m
-        self.hw.watch_lines(p.line_threshold)
-        met = None
-        while met is None:
-            if ((self.est.x_m, self.est.y_m)[axis] - start) * sign > max_m:
-                raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m "
-                                  f"(the brick noted no crossing near it)")
-            for edge in self.hw.line_edges_since(asked):
-                past = (along(self._pose_at(edge), axis) + sign * p.light_offset_m -
-                        expected_along_m) * sign
-                if edge.white and abs(past) < accept_m:
-                    met = edge
-                    break
-                asked = max(asked, edge.t_s + 1e-9)
-            if met is None:
-                self._drive_along(heading.yaw_rad, 1, p.drive_power)
-                yield from self._period()
-        yield from self._tachos_after(met.t_s)
-        then = along(self._pose_at(met), axis)
-        axle = expected_along_m - sign * p.light_offset_m + \
-            along(self.history.at(self.hw.tacho_time_s()), axis) - then
-        self._correct(**{("x_m", "y_m")[axis]: axle})
-        self.spread.fixed(axis, SEEN_FIX_SD_M)
+        # A run on's wheel degrees, less what the brake at its end overshoots.
+        over = self._overshoot_deg.get(p.drive_power, OVERSHOOT_PRIOR_DEG_PER_POWER * p.drive_power)
+        limit = max(1.0, math.degrees(run_on_m / p.wheel_radius_m) - over) if run_on_m else 0.0
+        self.hw.watch_lines(p.line_threshold, StopOn.WHITE if stop else StopOn.NOTHING, limit)
+        held = False  # the steering held near the line
+        try:
+            met = None
+            while met is None:
+                if ((self.est.x_m, self.est.y_m)[axis] - start) * sign > max_m:
+                    raise MotionError(NavError.NO_LINE, f"no white line within {max_m:.2f} m "
+                                      f"(the brick noted no crossing near it)")
+                for edge in self.hw.line_edges_since(asked):
+                    past = (along(self._pose_at(edge), axis) + sign * p.light_offset_m -
+                            expected_along_m) * sign
+                    if edge.white and abs(past) < accept_m:
+                        met = edge
+                        break
+                    asked = max(asked, edge.t_s + 1e-9)
+                if met is None:
+                    if not stop or not self._holds_steering(expected_along_m, axis, sign):
+                        self._drive_along(heading.yaw_rad, 1, p.drive_power)
+                    elif not held:
+                        held = True
+                        if self.hw.tacho_interval_s() > SYNC_TACHOS_S:
+                            # Straight on from here, not turning as last told: a turn ratio
+                            # held to a run on's end (~0.3 m) would turn it degrees past.
+                            self._stopped_s = self._rest_at_s = None
+                            self.hw.drive_synced(p.drive_power, 0)
+                        elif self._stopped_s is not None:
+                            self._drive_along(heading.yaw_rad, 1, p.drive_power)  # to start
+                    yield from self._period()
+            yield from self._tachos_after(met.t_s)
+            then = along(self._pose_at(met), axis)
+            axle = expected_along_m - sign * p.light_offset_m + \
+                along(self.history.at(self.hw.tacho_time_s()), axis) - then
+            self._correct(**{("x_m", "y_m")[axis]: axle})
+            self.spread.fixed(axis, SEEN_FIX_SD_M)
+            return stop and (yield from self._stopped_on_line(met, p.drive_power, limit))
+        finally:
+            if stop:
+                # Nothing left armed: a stop the program did not meet (the watch reached it
+                # after the crossing) would brake the wheels at the next line.
+                self.hw.watch_lines(p.line_threshold)
+
+    def _holds_steering(self, expected_along_m: float, axis: int, sign: float) -> bool:
+        """A run the brick is to stop on the line at ``expected_along_m`` is near enough it
+        that a steer sent now might reach the brick after the stop: the sensor's place as
+        old as the tachos, a command's way out as measured, at the run's top speed (a run
+        from rest, judged by its speed so far, sent its last steer too late: the brick's
+        run on was taken back), and STOP_HOLD_M for the estimate's error."""
+        sensor = self._sensor_at(self.hw.tacho_time_s(), axis, sign)
+        late = max(0.0, self.hw.now() - self.hw.tacho_time_s()) + self.hw.tacho_interval_s() + \
+            self.hw.command_delay_s()
+        top = max(abs(self.est.v_mps), self._top_mps * self.params.drive_power / 100.0)
+        return (expected_along_m - sensor) * sign < STOP_HOLD_M + top * late
+
+    def _stopped_on_line(self, met: LineEdge, power: int,
+                         limit_deg: float = 0.0) -> Generator[None, None, bool]:
+        """Until tachos show the wheels at rest after the crossing ``met``, where the brick was
+        told to brake them from a run at ``power`` (or ``limit_deg`` on from it): True if they
+        came to rest within MAX_OVERSHOOT_DEG past that. That brake is what a tacho-limited
+        move at the power overshoots, learnt (unlearnt, the first move to a cell's middle
+        after such a stop ended 1 cm past it). Further, the watch reached the brick too late
+        (after the crossing): the host brakes them, False."""
+        top_dps = math.degrees(self._top_mps / self.params.wheel_radius_m) * power / 100.0
+        deadline = self.hw.now() + FIRMWARE_SETTLE_S + limit_deg / top_dps
+        while self.hw.now() < deadline:
+            at = self.est.tachos_deg
+            on = 0.0 if at is None else 0.5 * abs(at[0] - met.left_deg + at[1] - met.right_deg)
+            if on > limit_deg + MAX_OVERSHOOT_DEG:
+                break
+            t = self.est.t_s
+            # At rest: still between two reads, or (a stop on the crossing) read once a brake
+            # from the run's speed can have turned them no more (:meth:`_coasts_s`; one batch,
+            # not two).
+            rest_s = math.inf if limit_deg else \
+                met.t_s + self._coasts_s(self._overshoot_deg.get(power, MAX_OVERSHOOT_DEG))
+            if t is not None and t > met.t_s and on >= limit_deg and \
+                    (self._wheels_still() or t >= rest_s):
+                self._power(0, 0)  # the host's own word: the run is over
+                # At rest since the brick's stop: a move measured from here waits no more.
+                self._stopped_s = self._rest_at_s = met.t_s
+                self._learn_overshoot(power, on - limit_deg)
+                if limit_deg:
+                    self.runs_on += 1
+                else:
+                    self.stops_on_line += 1
+                return True
+            yield from self._period()
+        self._power(0, 0)
+        yield from self._brake()
+        return False
 
     def _counted_fix(self, before: Reading, after: Reading, axis: int, sign: float,
                      expected_along_m: float, accept_m: float
@@ -1005,12 +1123,13 @@ class Motion:
         pace = SWEEP_STEP_RAD * interval_s / self.params.control_period_s
         return max(SWEEP_STEP_RAD, min(SLOW_SWEEP_STEP_RAD, pace))
 
-    def _square_on_line(self, heading: Heading,
-                        straight_next: bool = False) -> Generator[None, None, bool]:
+    def _square_on_line(self, heading: Heading, straight_next: bool = False,
+                        past_m: float | None = None) -> Generator[None, None, bool]:
         """Sweep the sensor across the line both ways; fix the heading from the two edges.
         It ends facing along ``heading`` as now fixed, but over a slow link with
         ``straight_next`` (a straight to a point follows), whose own turn onto its way
-        (:meth:`_straight`) takes that one's place.
+        (:meth:`_straight`) takes that one's place. ``past_m``: how far past the line's
+        near edge the sensor is (None: where :meth:`_onto_line` leaves it).
 
         The geometry is in ``services.robot.line_squaring``; a fix also feeds
         the odometry calibration, which then corrects the estimate.
@@ -1027,7 +1146,7 @@ class Motion:
         # Each pass's readings, to place again at the end; none where the brick notes the
         # crossings (``seen``): each is placed on the path by the wheels' counts it came with
         # (:meth:`_pose_at`), not by a time between two reads of them.
-        passes = (yield from self._firmware_sweep(nominal, sweep, noted)) if slow else \
+        passes = (yield from self._firmware_sweep(nominal, sweep, noted, past_m)) if slow else \
             (yield from self._powered_sweep(nominal, sweep, axis, sign))
         seen = (yield from self._edges_noted_since(began)) if noted else []
         # While it swept, a reading newer than the tachos was placed by carrying the last
@@ -1196,11 +1315,13 @@ class Motion:
             self._power(0, 0)
         return passes
 
-    def _firmware_sweep(self, nominal: float, sweep: float, noted: bool = False
+    def _firmware_sweep(self, nominal: float, sweep: float, noted: bool = False,
+                        past_m: float | None = None
                         ) -> Generator[None, None, list[list[Reading]]]:
         """A squaring's three passes by tacho-limited turns (a slow link), their readings as
-        one pass: out to where the line's geometry puts its near edge, the sensor where
-        :meth:`_onto_line` leaves it, and FIRMWARE_SWEEP_MARGIN_RAD on (at most ``sweep``),
+        one pass: out to where the line's geometry puts its near edge, the sensor ``past_m``
+        past it (None: where :meth:`_onto_line` leaves it), and FIRMWARE_SWEEP_MARGIN_RAD on
+        (at most ``sweep``),
         as far the other way, and back to the nominal heading. The brick stops each where it
         is told; the next is sent to reach it as the last one ends (:meth:`_ends_within`;
         the first as the move back onto the line ends, :meth:`_onto_line`),
@@ -1222,11 +1343,13 @@ class Motion:
         def keep() -> None:  # the crossings read as they come: the mailbox keeps five
             self.hw.line_edges_since(asked[0])
 
-        past_edge = (0.5 + ONTO_AHEAD_SHARE) * p.line_width_m
+        past_edge = (0.5 + ONTO_AHEAD_SHARE) * p.line_width_m if past_m is None else past_m
         edge = math.acos(max(-1.0, min(1.0, 1.0 - past_edge / p.light_offset_m)))
         # After a sweep that gave no fix (or one doubted), as far as a sweep goes: the heading
         # may be further off than the margin.
-        margin = NOTED_SWEEP_MARGIN_RAD if noted else FIRMWARE_SWEEP_MARGIN_RAD
+        margin = FIRMWARE_SWEEP_MARGIN_RAD if not noted else \
+            NOTED_SWEEP_MARGIN_RAD if past_m is None else STOPPED_SWEEP_MARGIN_RAD + \
+            SWEEP_MARGIN_SIGMAS * math.hypot(self.calibration.drift_sd_rad(), self._fix_sd_rad)
         reach = sweep if self._missed_fix else min(sweep, edge + margin)
         try:
             if not self.hw.wheels_moving():  # the move back onto the line may still end
@@ -1333,23 +1456,33 @@ class Motion:
                     decided = None
                     # Where the firmware stops the motors (a slow link), the line to square on
                     # is crossed as a run crosses it, and the robot comes back onto it.
+                    # Where the brick notes the crossings, it stops the wheels on that line;
+                    # or, the run's last line, it drives them on to the cell's middle.
                     back = square_here and self._slow_tachos()
-                    yield from self._cross_line(self.heading, p.line_search_cells * self.cell_m,
-                                                near_edge, precise=square_here and not back,
-                                                back=back)
+                    run_on_m = self._run_on_m(target, near_edge) if i + 1 == len(cells) and \
+                        not square_here and target not in looks else 0.0
+                    stopped = yield from self._cross_line(
+                        self.heading, p.line_search_cells * self.cell_m, near_edge,
+                        precise=square_here and not back, back=back,
+                        stop=(back or run_on_m > 0.0) and self.hw.edges_noted(),
+                        run_on_m=run_on_m)
                     if square_here:
-                        self._power(0, 0)
-                        yield from self._brake()
+                        if not stopped:
+                            self._power(0, 0)
+                            yield from self._brake()
                         if self._guard is not None:
                             self._guard.paused = True  # sweeping: the sonar looks sideways
-                        if back:
+                        past = self._sensor_past_m(near_edge) if stopped else None
+                        if back and not (past is not None and STOPPED_MIN_SHARE * p.line_width_m <=
+                                         past <= STOPPED_MAX_SHARE * p.line_width_m):
                             # Chained into the sweep's first pass, unless the brick notes the
                             # crossings: those the move back makes would count as the sweep's.
                             yield from self._onto_line(self.heading, border,
                                                        chain=not self.hw.edges_noted())
+                            past = None  # where the move leaves it, about
                         straight_next = i + 1 == len(cells) or target in looks
                         squared = (yield from self._square_on_line(
-                            self.heading, straight_next and back)) or squared
+                            self.heading, straight_next and back, past)) or squared
                         if self._guard is not None:
                             self._guard.resume(self.hw.now())
                     if not square_here:
@@ -1382,7 +1515,12 @@ class Motion:
                             watched = i + 1
                             self._guard.centre_m = self.cell_center(cells[watched])[axis]
                             self._guard.hits = 0
-                yield from self._to_middle(cells[-1], self.heading)
+                middle = self.cell_center(cells[-1])[axis]
+                if run_on_m and stopped and \
+                        abs(middle - (self.est.x_m, self.est.y_m)[axis]) <= RUN_ON_TOL_M:
+                    yield from self._reaim(self.heading.yaw_rad)
+                else:
+                    yield from self._to_middle(cells[-1], self.heading)
             except MotionError as exc:
                 if exc.code is not NavError.BLOCKED:
                     raise

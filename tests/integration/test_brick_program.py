@@ -183,13 +183,15 @@ def test_over_bluetooth_the_program_starts_a_turns_two_wheels_together() -> None
 
 
 @contextlib.contextmanager
-def _robot_over_bluetooth(start: tuple[int, int], seed: int
+def _robot_over_bluetooth(start: tuple[int, int], seed: int, quiet: bool = False
                           ) -> Iterator[tuple[BrickWorld, NxtHardware, Motion]]:
     """A robot in an open 5 x 5 arena at ``start``, facing N, through NxtHardware running the
-    program over the virtual brick's Bluetooth link; both stopped after."""
+    program over the virtual brick's Bluetooth link (``quiet``: a world without noise or
+    imperfections); both stopped after."""
     config = dataclasses.replace(RobotConfig(), edge_program=True)
     spec = parse_map(f"size: {{rows: 5, cols: 5}}\nstart: {list(start)}\ngoal: [2, 4]\n")
-    world = BrickWorld(Simulator(spec, SimParams(), seed=seed), config)
+    params = SimParams().quiet() if quiet else SimParams()
+    world = BrickWorld(Simulator(spec, params, seed=seed), config)
     served = LocalBrick(world=world, link="bluetooth")
     hw = NxtHardware(socket_connector(served.address), config, connect_timeout_s=10)
     try:
@@ -204,7 +206,9 @@ def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossi
     """With the program running, the lines of a run over Bluetooth are crossed at a run's
     full power and fixed by the crossings the brick noted (not by light readings, which
     would have the run slow near each line); a squared advance and a run of two cells end
-    in their cells' middles along the run: the world's truth within 2 cm. (Across the run
+    in their cells' middles along the run: the world's truth within 2 cm. The brick stops
+    the wheels on the line to square on itself, the sensor on it as the sweep begins (no
+    move back onto it). (Across the run
     and the heading are the squaring's and the steering's, not the crossings': only gross
     errors are checked here. Over 8 runs unloaded the robot ended within 2.0 cm across
     and 2.1 deg of its heading; while the odometry's calibration learnt the first fix's
@@ -212,17 +216,36 @@ def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossi
     5.9 deg, the unsquared run veering. The walk's 3.5 cm and 3 deg are the bench's,
     bench/walk.py --edge-program.)"""
     noted: list[float] = []
+    moved: list[str] = []  # the moves the host sent after a crossing: onto a line, a straight
+    light_at_sweep: list[float] = []  # the world's light under the sensor as a sweep began
     with _robot_over_bluetooth((2, 0), seed=2) as (world, hw, motion):
-        cross = motion._cross_noted
+        cross, sweep = motion._cross_noted, motion._firmware_sweep
 
         def counted(*args, **kwargs):
             noted.append(hw.now())
             return (yield from cross(*args, **kwargs))
 
+        def swept(*args, **kwargs):
+            with world.lock:
+                light_at_sweep.append(world.sim.light_level())
+            return (yield from sweep(*args, **kwargs))
+
         motion._cross_noted = counted  # type: ignore[method-assign]
+        motion._firmware_sweep = swept  # type: ignore[method-assign]
+        for name in ("_onto_line", "_firmware_straight"):
+            def logged(*args, _name=name, _was=getattr(motion, name), **kwargs):
+                moved.append(_name)
+                return (yield from _was(*args, **kwargs))
+            setattr(motion, name, logged)
         for target, square in (((2, 1), True), ((2, 3), False)):
+            moved.clear()
             outcome = run(motion, motion.advance(target, square=square))
             assert outcome.ok, outcome.detail
+            if square:
+                # Stopped on the line by the brick, swept from there; then a straight to the
+                # middle.
+                assert motion.stops_on_line == 1 and moved == ["_firmware_straight"]
+                assert len(light_at_sweep) == 1 and light_at_sweep[0] > motion.params.line_threshold
             with world.lock:
                 cell, offset_m, yaw = world.sim.true_cell(), world.sim.offset_in_cell_m(), \
                     world.sim.state.yaw_rad
@@ -232,6 +255,38 @@ def test_over_bluetooth_the_lines_a_run_crosses_are_fixed_by_the_programs_crossi
             assert abs(across_m) < 0.06  # the heading's, as below
             assert abs(math.degrees(wrap_rad(yaw - Heading.N.yaw_rad))) < 8.0
         assert len(noted) == 3  # the squaring's line, and the run's two
+
+
+def test_over_bluetooth_the_brick_drives_a_run_on_from_its_last_line_to_the_middle(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the program running, a run over Bluetooth is not stopped at its last line and
+    driven to its cell's middle by a firmware straight from rest: at that line's crossing
+    the brick sets both wheels' tacho limits to the middle itself (the watch's run on), the
+    brake's overshoot taken off as learnt (from the brick's stop on the line the first
+    advance squares on; a new robot's prior left its first run on 1.1 cm long). The world's
+    truth: the robot in the run's last cell, within 1 cm of its middle along the run, and
+    it never stood still on the way. (Whether a run is driven on is judged by where it
+    would end across its row, by a heading that mid-run is a few degrees off either way
+    over Bluetooth: the bound is set wide here, so that the run is driven on.)"""
+    monkeypatch.setattr(primitives, "RUN_ON_ACROSS_M", 0.05)
+    with _robot_over_bluetooth((2, 0), seed=1, quiet=True) as (world, hw, motion):
+        outcome = run(motion, motion.advance((2, 1), square=True))
+        assert outcome.ok and motion.stops_on_line == 1, outcome.detail
+        moved: list[str] = []
+        for name in ("_onto_line", "_firmware_straight", "_at_rest"):
+            def logged(*args, _name=name, _was=getattr(motion, name), **kwargs):
+                moved.append(_name)
+                return (yield from _was(*args, **kwargs))
+            setattr(motion, name, logged)
+        started = hw.now()
+        outcome = run(motion, motion.advance((2, 3), square=False))
+        assert outcome.ok, outcome.detail
+        with world.lock:
+            cell, (_, along_m) = world.sim.true_cell(), world.sim.offset_in_cell_m()
+        assert tuple(cell) == (2, 3) and abs(along_m) < 0.01, (cell, along_m)
+        assert motion.runs_on == 1 and "_firmware_straight" not in moved, moved
+        assert "_at_rest" not in moved  # no stop on the way (the brick's brake at the end)
+        assert hw.now() - started < 4.0  # two cells at a run's speed: ~1.5 s, and the link
 
 
 def test_over_bluetooth_a_squaring_sweeps_by_the_programs_crossings(

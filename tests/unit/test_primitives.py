@@ -701,10 +701,10 @@ def test_over_a_slow_link_a_squarings_passes_follow_one_another_without_a_stop(
     sweep = m._firmware_sweep
     fixed: list[float] = []  # the estimate's heading off the world's, the sweep's fix taken
 
-    def watched(nominal: float, reach: float, noted: bool = False):
+    def watched(nominal: float, reach: float, noted: bool = False, past_m: float | None = None):
         sweeping[0], stopped[0] = True, None
         try:
-            return (yield from sweep(nominal, reach, noted))
+            return (yield from sweep(nominal, reach, noted, past_m))
         finally:
             sweeping[0] = False
 
@@ -750,10 +750,10 @@ def test_with_slow_tachos_a_line_to_square_on_is_crossed_and_come_back_to(seed: 
     sim.tick = ticked  # type: ignore[method-assign]
     square = m._square_on_line
 
-    def sweep(heading: Heading, straight_next: bool = False):
+    def sweep(heading: Heading, straight_next: bool = False, past_m: float | None = None):
         at_sweep.append(sensor_y())
         try:
-            return (yield from square(heading, straight_next))
+            return (yield from square(heading, straight_next, past_m))
         finally:
             ended.append(math.degrees(wrap_rad(m.est.yaw_rad - sim.state.yaw_rad)))
 
