@@ -1330,7 +1330,9 @@ class Motion:
         their edges. ``noted``: the brick's program notes the crossings
         (:meth:`Hardware.line_edges_since`): no readings are taken, and the passes turn at
         NOTED_SWEEP_POWER, not at the pace readings need (over Bluetooth ~3 times as fast),
-        NOTED_SWEEP_MARGIN_RAD past the edge: each turns back further past its stop."""
+        NOTED_SWEEP_MARGIN_RAD past the edge: each turns back further past its stop; from
+        where the brick stopped the wheels (``past_m`` known from its crossing's counts),
+        STOPPED_SWEEP_MARGIN_RAD and SWEEP_MARGIN_SIGMAS of the heading's spread."""
         p = self.params
         taken: list[Reading] = []
         asked = [self.hw.now()]
@@ -1455,9 +1457,9 @@ class Motion:
                         if decided is None else decided
                     decided = None
                     # Where the firmware stops the motors (a slow link), the line to square on
-                    # is crossed as a run crosses it, and the robot comes back onto it.
-                    # Where the brick notes the crossings, it stops the wheels on that line;
-                    # or, the run's last line, it drives them on to the cell's middle.
+                    # is crossed as a run crosses it, and the robot comes back onto it; where
+                    # the brick notes the crossings, it stops the wheels on that line itself,
+                    # or, on the run's last line, drives them on to the cell's middle.
                     back = square_here and self._slow_tachos()
                     run_on_m = self._run_on_m(target, near_edge) if i + 1 == len(cells) and \
                         not square_here and target not in looks else 0.0
@@ -1473,8 +1475,10 @@ class Motion:
                         if self._guard is not None:
                             self._guard.paused = True  # sweeping: the sonar looks sideways
                         past = self._sensor_past_m(near_edge) if stopped else None
-                        if back and not (past is not None and STOPPED_MIN_SHARE * p.line_width_m <=
-                                         past <= STOPPED_MAX_SHARE * p.line_width_m):
+                        on_it = past is not None and \
+                            STOPPED_MIN_SHARE * p.line_width_m <= past <= \
+                            STOPPED_MAX_SHARE * p.line_width_m
+                        if back and not on_it:
                             # Chained into the sweep's first pass, unless the brick notes the
                             # crossings: those the move back makes would count as the sweep's.
                             yield from self._onto_line(self.heading, border,
