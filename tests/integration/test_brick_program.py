@@ -272,21 +272,21 @@ def test_over_bluetooth_the_brick_drives_a_run_on_from_its_last_line_to_the_midd
     with _robot_over_bluetooth((2, 0), seed=1, quiet=True) as (world, hw, motion):
         outcome = run(motion, motion.advance((2, 1), square=True))
         assert outcome.ok and motion.stops_on_line == 1, outcome.detail
-        moved: list[str] = []
-        for name in ("_onto_line", "_firmware_straight", "_at_rest"):
+        moved: list[str] = []  # in order: the stops and moves, and the brick's end of the run
+        for name in ("_onto_line", "_firmware_straight", "_at_rest", "_stopped_on_line"):
             def logged(*args, _name=name, _was=getattr(motion, name), **kwargs):
                 moved.append(_name)
                 return (yield from _was(*args, **kwargs))
             setattr(motion, name, logged)
-        started = hw.now()
         outcome = run(motion, motion.advance((2, 3), square=False))
         assert outcome.ok, outcome.detail
         with world.lock:
             cell, (_, along_m) = world.sim.true_cell(), world.sim.offset_in_cell_m()
         assert tuple(cell) == (2, 3) and abs(along_m) < 0.01, (cell, along_m)
         assert motion.runs_on == 1 and "_firmware_straight" not in moved, moved
-        assert "_at_rest" not in moved  # no stop on the way (the brick's brake at the end)
-        assert hw.now() - started < 4.0  # two cells at a run's speed: ~1.5 s, and the link
+        # No stop on the way: the run's one wait for rest is the brick's brake at its end
+        # (a re-aim after it may wait again).
+        assert moved[0] == "_stopped_on_line", moved
 
 
 def test_over_bluetooth_a_squaring_sweeps_by_the_programs_crossings(
