@@ -420,6 +420,11 @@ class Motion:
         across = (self.est.x_m, self.est.y_m)[axis] - self.cell_center(self.cell)[axis]
         return across * (math.cos(yaw) if axis == 1 else -math.sin(yaw))
 
+    def _ends_left_m(self, yaw: float, length_m: float) -> float:
+        """How far left of its row's middle a straight of ``length_m`` along ``yaw``, on the
+        heading as it is, would end [m] (:meth:`_left_of_row_m`)."""
+        return self._left_of_row_m(yaw) + length_m * math.sin(wrap_rad(self.est.yaw_rad - yaw))
+
     @staticmethod
     def _toward_row_rad(left_m: float, length_m: float) -> float:
         """The turn off its way that a straight of ``length_m`` (negative: back), begun
@@ -491,7 +496,7 @@ class Motion:
             rest_m = length_m - gone
             left = self._left_of_row_m(yaw)
             off = wrap_rad(self.est.yaw_rad - yaw)
-            ends_left = left + rest_m * math.sin(off)
+            ends_left = self._ends_left_m(yaw, rest_m)
             aims = abs(ends_left) > AIM_ACROSS_M or abs(off) > REAIM_RAD
             yield from self._reaim(yaw + (self._toward_row_rad(left, rest_m) if aims else 0.0))
             yield from self._firmware_straight(rest_m / math.cos(wrap_rad(self.est.yaw_rad - yaw)))
@@ -541,7 +546,7 @@ class Motion:
         (a sweep's light readings). Begun from rest (:meth:`_at_rest`), it learns the
         overshoot; begun as another move ended, its measure began mid-way."""
         size = 0.5 * (abs(left_deg) + abs(right_deg))
-        over = min(self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power), 0.5 * size)
+        over = min(self._overshoot_at(power), 0.5 * size)
         scale = (size - over) / size if size > 0 else 0.0
         from_rest = not self.hw.wheels_moving()
         before = self.hw.wheel_tachos_deg()
@@ -568,6 +573,11 @@ class Motion:
             # moving when asked (or was stopped by something) teaches nothing.
             self._learn_overshoot(power, seen)
         return done
+
+    def _overshoot_at(self, power: int) -> float:
+        """What a tacho-limited move at ``power`` overshoots its limit [wheel degrees]: as
+        learnt, or the prior until then."""
+        return self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power)
 
     def _learn_overshoot(self, power: int, seen_deg: float) -> None:
         """A braked stop from ``power``'s speed went ``seen_deg`` past where the brick braked:
@@ -711,8 +721,7 @@ class Motion:
         on_m = max(0.0, (self.cell_center(cell)[axis] - axle) * sign)
         yaw = self.heading.yaw_rad
         ahead_m = on_m + (axle - (self.est.x_m, self.est.y_m)[axis]) * sign
-        ends_left = self._left_of_row_m(yaw) + ahead_m * math.sin(wrap_rad(self.est.yaw_rad - yaw))
-        return on_m if abs(ends_left) <= RUN_ON_ACROSS_M else 0.0
+        return on_m if abs(self._ends_left_m(yaw, ahead_m)) <= RUN_ON_ACROSS_M else 0.0
 
     def _sensor_past_m(self, near_edge_m: float) -> float:
         """How far past a line's near edge, at ``near_edge_m`` on the heading's axis, the light
@@ -880,7 +889,7 @@ class Motion:
         asked = self.hw.now()  # crossings from now on: not the white of a line behind
         accept_m = LINE_ACCEPT_CELLS * self.cell_m
         # A run on's wheel degrees, less what the brake at its end overshoots.
-        over = self._overshoot_deg.get(p.drive_power, OVERSHOOT_PRIOR_DEG_PER_POWER * p.drive_power)
+        over = self._overshoot_at(p.drive_power)
         limit = max(1.0, math.degrees(run_on_m / p.wheel_radius_m) - over) if run_on_m else 0.0
         self.hw.watch_lines(p.line_threshold, StopOn.WHITE if stop else StopOn.NOTHING, limit)
         held = False  # the steering held near the line
