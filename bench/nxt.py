@@ -3,7 +3,7 @@
     python bench/nxt.py                        # the maps below, on ideal, usb and bluetooth
     python bench/nxt.py --links usb --maps config/maps/known.yaml
     python bench/nxt.py --links bluetooth --warm  # and again, from what each run learnt
-    python bench/nxt.py --links bluetooth --edge-program  # the brick notes the crossings
+    python bench/nxt.py --links bluetooth --edge-program off  # no program on the brick
 
 Each row is one ``gridnav run MAP --backend virtual-nxt --link L`` as a user
 runs it, in real time, beside the same map on the sim backend (as fast as
@@ -16,8 +16,9 @@ With ``--warm`` each run is made twice on the same robot (the same seed's
 world): the first with ``--odometry FILE`` writes the odometry calibration it
 learnt, the second starts from it (a robot that remembers its track and
 wheels); the second row, ``warm``, is set against the sim backend's own
-second run. With ``--edge-program`` the virtual-nxt runs get a robot config
-with ``brick.edge_program: true`` (the stock one otherwise).
+second run. With ``--edge-program on|off`` the virtual-nxt runs get a robot
+config with ``brick.edge_program`` so (the stock one, ``auto``, otherwise: the
+program runs over bluetooth, not over usb or ideal).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.walk import program_flag  # noqa: E402
 from common.mapfile import load_map  # noqa: E402
 from common.procs import gridnav_command  # noqa: E402
 from services.virtual_brick.links import LINKS as VIRTUAL_LINKS  # noqa: E402
@@ -74,17 +76,17 @@ def main() -> int:
     parser.add_argument("--links", nargs="+", default=LINKS, choices=LINKS)
     parser.add_argument("--warm", action="store_true",
                         help="each run again, started from the odometry calibration it learnt")
-    parser.add_argument("--edge-program", action="store_true",
-                        help="the brick runs the program that notes the crossings")
+    program_flag(parser)
     args = parser.parse_args()
     print(f"{'map':<10} {'backend':<14} {'outcome':<11} {'sim s':>7} {'moves':>5} "
           f"{'vs sim':>7} {'true end':>8} {'collisions':>10}")
     with tempfile.TemporaryDirectory() as kept:
         config: list[str] = []
-        if args.edge_program:
+        if args.edge_program != "auto":
             robot = Path(kept) / "robot.yaml"
+            yaml = {"on": "true", "off": "false"}[args.edge_program]
             robot.write_text((ROOT / "config/robot.yaml").read_text().replace(
-                "edge_program: false", "edge_program: true"))
+                "edge_program: auto", f"edge_program: {yaml}"))
             config = ["--config", str(robot)]
         for map_path in args.maps:
             name = Path(map_path).stem

@@ -1,7 +1,7 @@
 """Where a mission's time goes, phase by phase: the sim backend against the virtual brick per link.
 
     python bench/phases.py [--map config/maps/known.yaml] [--links bluetooth] [--seed 1]
-                           [--edge-program]
+                           [--edge-program [auto|on|off]]
 
 In-process, the ``fast`` strategy's navigator over the primitives (as
 ``bench/motion.py`` runs it), once on the sim backend and once through
@@ -33,7 +33,7 @@ from services.robot.primitives import Motion  # noqa: E402
 from services.virtual_brick.links import LINKS  # noqa: E402
 from tests.support.inprocess import local_navigator  # noqa: E402
 
-from bench.walk import _Brick, _Sim  # noqa: E402
+from bench.walk import _Brick, _Sim, program_flag  # noqa: E402
 # The primitives' phases, each with the name the table gives it.
 PHASES = {
     "rotate": "rotate (a command)",
@@ -72,7 +72,7 @@ def _timed(totals: dict[str, list[float]], name: str, method: Callable[..., Any]
     return timed
 
 
-def phases(map_path: str, backend: str, link: str, seed: int, edge_program: bool = False
+def phases(map_path: str, backend: str, link: str, seed: int, edge_program: str = "auto"
            ) -> tuple[dict[str, list[float]], float, bool, dict[str, int]]:
     """Each phase's durations [s], the mission's robot time, whether it truly ended at its
     goal, and the robot's counts (COUNTS)."""
@@ -102,9 +102,7 @@ def main() -> int:
     parser.add_argument("--map", default="config/maps/known.yaml")
     parser.add_argument("--links", nargs="+", default=["bluetooth"], choices=list(LINKS))
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--edge-program", action="store_true",
-                        help="the brick runs the program that notes the crossings (robot "
-                             "config brick.edge_program)")
+    program_flag(parser)
     args = parser.parse_args()
     runs = [("sim", "-")] + [("nxt", link) for link in args.links]
     measured = [phases(args.map, backend, link, args.seed, args.edge_program)

@@ -1,6 +1,6 @@
 """Turns in place, and when batched reads are placed, per link: the simulator against the virtual brick.
 
-    python bench/turns.py [--turns 30] [--links ideal usb bluetooth] [--only squares] [--edge-program]
+    python bench/turns.py [--turns 30] [--links ideal usb bluetooth] [--only squares] [--edge-program [auto|on|off]]
 
 Rotations: the seed's short map (``config/maps/short.yaml``), the simulator's
 noise on (seed 1), ``--turns`` rotations in place to a random other heading,
@@ -49,7 +49,7 @@ from services.robot.primitives import Motion  # noqa: E402
 from services.virtual_brick.links import LINKS, LinkProfile  # noqa: E402
 from services.virtual_brick.local import LocalBrick  # noqa: E402
 
-from bench.walk import _Brick, _Sim  # noqa: E402
+from bench.walk import _Brick, _Sim, program_flag  # noqa: E402
 
 CORRIDOR = "size: {rows: 2, cols: 12}\nstart: [0, 0]\ngoal: [11, 0]\n"
 OPEN = "size: {rows: 5, cols: 5}\nstart: [2, 2]\ngoal: [4, 4]\n"
@@ -74,7 +74,7 @@ def turns(backend: str, link: str, n: int) -> tuple[list[float], list[float]]:
     return times, errors
 
 
-def squarings(backend: str, link: str, n: int, seed: int, edge_program: bool = False
+def squarings(backend: str, link: str, n: int, seed: int, edge_program: str = "auto"
               ) -> tuple[list[float], list[float], list[float]]:
     """Advances of one cell in an open 5 x 5 arena, north and back, each squared on its line
     (``square=True``): each one's robot time [s], and the estimate's heading error against
@@ -173,8 +173,7 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=2, help="for the squared advances")
     parser.add_argument("--only", choices=("turns", "squares", "placement"),
                         help="one of the three measures")
-    parser.add_argument("--edge-program", action="store_true",
-                        help="the brick runs the program that notes the crossings")
+    program_flag(parser)
     args = parser.parse_args()
     backends = [("sim", "-")] + [("nxt", k) for k in args.links]
     if args.only in (None, "turns"):

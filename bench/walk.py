@@ -2,7 +2,7 @@
 
     python bench/walk.py [--moves 200] [--seeds 12]
     python bench/walk.py --backend virtual-nxt --link bluetooth --runs --moves 30 --seeds 4 \
-        [--edge-program]
+        [--edge-program [auto|on|off]]
 
 Per seed, on the seed's map (``config/mappa.yaml``) with the simulator's
 noise and imperfections on (each seed draws its own motors, wheels and
@@ -49,6 +49,7 @@ sys.path[0] = str(ROOT)
 
 from common.cells import Heading, in_bounds  # noqa: E402
 from common.mapfile import load_map  # noqa: E402
+from common.robot_config import EDGE_PROGRAM  # noqa: E402
 from common.simworld import SimParams  # noqa: E402
 from services.robot.drive import run  # noqa: E402
 from services.robot.odometry import wrap_rad  # noqa: E402
@@ -85,10 +86,18 @@ class _Sim:
         return len(self.world.faults())
 
 
+def program_flag(parser: argparse.ArgumentParser) -> None:
+    """``--edge-program [auto|on|off]``: the robot config's ``brick.edge_program`` for the
+    virtual brick (auto, its default: the program runs over a slow link; bare: on)."""
+    parser.add_argument("--edge-program", nargs="?", choices=EDGE_PROGRAM, default="auto",
+                        const="on", help="virtual-nxt: whether the brick runs the program "
+                        "that notes the crossings (default auto: over a slow link)")
+
+
 class _Brick(_Sim):
     """The walk's robot through nxt-python and a virtual brick on ``link``, in real time."""
 
-    def __init__(self, spec, seed: int, link: str, edge_program: bool = False) -> None:
+    def __init__(self, spec, seed: int, link: str, edge_program: str = "auto") -> None:
         from dataclasses import replace
 
         from common.robot_config import RobotConfig
@@ -145,7 +154,7 @@ def _run_to(m: Motion, spec, cones, rng: random.Random, runs: bool):
 
 
 def walk(seed: int, moves: int, backend: str = "sim", link: str = "ideal",
-         runs: bool = False, verbose: bool = False, edge_program: bool = False) -> dict:
+         runs: bool = False, verbose: bool = False, edge_program: str = "auto") -> dict:
     spec = load_map(SEED_MAP)
     robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link, edge_program)
     rng = random.Random(seed)
@@ -219,8 +228,7 @@ def main() -> int:
     parser.add_argument("--link", choices=("ideal", "usb", "bluetooth"), default="bluetooth",
                         help="virtual-nxt's link (default bluetooth)")
     parser.add_argument("--verbose", action="store_true", help="a line per move")
-    parser.add_argument("--edge-program", action="store_true",
-                        help="virtual-nxt: the brick runs the program that notes the crossings")
+    program_flag(parser)
     args = parser.parse_args()
     print(f"{'seed':>4} {'outcome':<12} {'worst cm':>8} {'worst deg':>9} {'from 3rd':>8} "
           f"{'s/move':>7} {'squares':>7} {'doubted':>7} {'fix sd':>6} {'faults':>6}")

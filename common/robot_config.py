@@ -18,6 +18,7 @@ from common.validate import FieldValidator, load_yaml_mapping, read_file
 MOTOR_PORTS = ("A", "B", "C")
 LIGHT_COUNT_PCT = 45.0  # the NXT firmware's dark/bright threshold for a light sensor [%]
 SENSOR_PORTS = (1, 2, 3, 4)
+EDGE_PROGRAM = ("auto", "on", "off")  # brick.edge_program: where the brick program runs
 
 # The file's sections and the RobotConfig fields each holds (defaults: the dataclass's).
 _SECTIONS: dict[str, tuple[str, ...]] = {
@@ -63,7 +64,8 @@ class RobotConfig:
     mount_arm_m: float = 0.1
     # The host downloads and runs a program on the brick that notes each crossing of a line
     # with the wheels' counts then (common/brick_program): a slow link's crossings exact.
-    edge_program: bool = False
+    # One of EDGE_PROGRAM: "auto" runs it where the link's round trip is slow (Bluetooth).
+    edge_program: str = "auto"
     path: str = field(default="<defaults>", compare=False)
 
     def geometry(self) -> dict[str, float]:
@@ -104,8 +106,14 @@ class _RobotConfigValidator(FieldValidator):
             if port not in SENSOR_PORTS:
                 raise self.fail(name, f"must be a sensor port 1-4, got {port}")
             return port
-        if key in ("line_count", "edge_program"):
+        if key == "line_count":
             return self.flag(name, raw)
+        if key == "edge_program":  # true and false (YAML's on, off, 1, 0 too): "on", "off"
+            if isinstance(raw, int) and raw in (0, 1):
+                return "on" if raw else "off"
+            if raw not in EDGE_PROGRAM:
+                raise self.fail(name, f"must be auto, true or false, got {raw!r}")
+            return raw
         if key.endswith("_sign"):
             sign = self.integer(name, raw)
             if sign not in (1, -1):

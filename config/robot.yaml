@@ -30,6 +30,7 @@ mount:                 # the sonar head on its flexible coupling: how it rings (
   mount_damping: 0.12  # damping ratio (an amplitude decays by e in 1/(2 pi hz damping) s)
   mount_arm_m: 0.1     # moment of inertia / (mass x offset of its centre from the axis)
 brick:
-  edge_program: false  # download and run gridnav's program on the brick, which notes each
+  edge_program: auto   # download and run gridnav's program on the brick, which notes each
                        # line crossed with the wheels' counts then, and starts both wheels
-                       # of a move at once over Bluetooth (docs/nxt-hardware.md)
+                       # of a move at once: auto where the link's round trip is slow
+                       # (Bluetooth), or true, false (docs/nxt-hardware.md)

@@ -64,6 +64,7 @@ SEARCH_KEEP_S = 0.1       # a sensor asked for this recently is read on, every c
 LIGHT_FIRST_S = 0.025     # tachos slower than this, not batched (USB): while the light is
                           # searched, they are read every other cycle, the light every cycle
 PACE_PROBES = 3           # tacho reads timed at connection, for the link's first pace
+PROGRAM_PROBES = 3        # round trips timed at the first connection: is the link slow?
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
 IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state, 4 values
@@ -176,6 +177,7 @@ class NxtHardware:
         # what it was told last and is to be told, its crossings in the host's tachos (not
         # yet placed in time), those placed, and the wheels' tacho reads that place them.
         self._edges_on = False
+        self._program_wanted: bool | None = None  # brick.edge_program "auto": by the link, once
         self._watch: tuple[Watch, int] | None = None  # the watch, and each arming's number
         self._watch_sent: tuple[Watch, int] | None = None
         # What the program noted: onto white, the wheels' counts as the brick has them, and
@@ -441,7 +443,7 @@ class NxtHardware:
                                  "ready": _ready(brick._sock) if batchable(brick) else None}
         try:
             # First: a program's start resets the motors, the sensors and every count.
-            self._edges_on = c.edge_program and _start_program(brick)
+            self._edges_on = self._wants_program(brick) and _start_program(brick)
             parts["ports"] = [nxt.motor.Port[p] for p in (c.left_wheel, c.right_wheel, c.sonar_mount)]
             parts["motors"] = [brick.get_motor(p) for p in parts["ports"]]
             for motor in parts["motors"]:  # whatever it did before, it stops now
@@ -491,6 +493,24 @@ class NxtHardware:
         self._connected.set()
         logger.info("brick connected (%d)", self.connects)
         return parts
+
+    def _wants_program(self, brick: Any) -> bool:
+        """Is the brick program to run (``brick.edge_program``)? "auto": where the link's
+        quickest of PROGRAM_PROBES round trips is over SLOW_LINK_S (Bluetooth's 100-150 ms;
+        USB's 10-20 ms gain nothing from it: the known map 20.3 s with it, 19.3 without),
+        judged at the first connection and kept."""
+        if self.cfg.edge_program != "auto":
+            return self.cfg.edge_program == "on"
+        if self._program_wanted is None:
+            trips = []
+            for _ in range(PROGRAM_PROBES):
+                t0 = time.monotonic()
+                brick.keep_alive()
+                trips.append(time.monotonic() - t0)
+            self._program_wanted = program_wanted("auto", min(trips))
+            logger.info("the link's round trip %.0f ms: the brick program %s (brick.edge_program "
+                        "auto)", 1e3 * min(trips), "runs" if self._program_wanted else "is not run")
+        return self._program_wanted
 
     def _probe_pipeline(self, parts: dict[str, Any]) -> float | None:
         """Does the brick answer requests sent back to back, each in turn
@@ -1224,6 +1244,11 @@ class _Outgoing:
 def _timed_out(exc: BaseException) -> bool:
     """A read that waited for a reply in vain (pyusb's USBTimeoutError, a socket's timeout)."""
     return isinstance(exc, TimeoutError) or type(exc).__name__ == "USBTimeoutError"
+
+
+def program_wanted(setting: str, round_trip_s: float) -> bool:
+    """Is the brick program run, by ``brick.edge_program`` and the link's quickest round trip?"""
+    return setting == "on" or (setting == "auto" and round_trip_s > SLOW_LINK_S)
 
 
 def _start_program(brick: Any) -> bool:

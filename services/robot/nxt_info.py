@@ -30,6 +30,7 @@ class BrickInfo:
     round_trip_ms: tuple[float, float, float]   # min, median, max
     ports: dict[str, str] = field(default_factory=dict)
     together: str = ""  # how it answers requests sent back to back
+    program: str = ""   # whether the robot will run the brick program on it, and why
 
     def lines(self) -> list[str]:
         lo, med, hi = self.round_trip_ms
@@ -42,6 +43,8 @@ class BrickInfo:
         out += [f"  {port}: {what}" for port, what in self.ports.items()]
         if self.together:
             out.append(f"  requests sent together: {self.together}")
+        if self.program:
+            out.append(f"  brick program: {self.program}")
         return out
 
 
@@ -89,7 +92,7 @@ def probe(brick: Any, config: RobotConfig) -> BrickInfo:
     import nxt.sensor
     import nxt.sensor.generic
 
-    name, address, _signal, _flash = brick.get_device_info()
+    name, address, _signal, free_flash = brick.get_device_info()
     (pmaj, pmin), (fmaj, fmin) = brick.get_firmware_version()
     battery = brick.get_battery_level()
     trips = []
@@ -114,7 +117,35 @@ def probe(brick: Any, config: RobotConfig) -> BrickInfo:
                     "the config's light sensor" if number == config.light else "unused")
         info.ports[f"sensor {number}"] = f"{what or 'nothing answers'} ({expected})"
     info.together = _together(brick)
+    info.program = _program(brick, config, min(trips) / 1e3, free_flash)
     return info
+
+
+def _program(brick: Any, config: RobotConfig, round_trip_s: float, free_flash: int) -> str:
+    """Will the robot role run gridnav's program on this brick (``brick.edge_program``), is it
+    there already, and is there room for it? Nothing is written to the brick."""
+    import nxt.error
+
+    from common import brick_program
+    from services.robot.nxt_backend import program_wanted
+
+    setting = config.edge_program
+    if not program_wanted(setting, round_trip_s):
+        why = "brick.edge_program is false" if setting == "off" else \
+            f"round trip {round_trip_s * 1e3:.0f} ms: not needed on a link this quick"
+        return f"not run ({why})"
+    try:
+        handle, _size = brick.file_open_read(brick_program.NAME)
+        brick.file_close(handle)
+        return f"will run ({brick_program.NAME} is on the brick)"
+    except nxt.error.FileNotFoundError:
+        pass
+    size = brick_program.EXECUTABLE.stat().st_size
+    if size > free_flash:
+        return (f"not run: no room for {brick_program.NAME} ({size} bytes, {free_flash} free): "
+                f"delete a program on the brick (My Files), or crossings are placed by the "
+                f"light's readings, slower")
+    return f"will run (downloaded as the robot connects: {size} bytes, {free_flash} free)"
 
 
 def _together(brick: Any) -> str:

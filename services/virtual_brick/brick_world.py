@@ -518,5 +518,5 @@ class BrickWorld:
             elif opcode == 0x9B:  # GET_DEVICE_INFO
                 name = self.name.encode("ascii")[:14]
                 payload = (name + b"\0" * 15)[:15] + bytes((0x00, 0x16, 0x53, 0x0A, 0x0B, 0x0C, 0))
-                payload += bytes((0, 0, 0, 0)) + struct.pack("<I", 60_000)
+                payload += bytes((0, 0, 0, 0)) + struct.pack("<I", w.flash.free_bytes())
         return bytes((0x02, opcode, status)) + payload

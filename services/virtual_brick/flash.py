@@ -4,7 +4,9 @@ OPEN_WRITE (a name of up to 19 characters and the file's size), WRITE (a
 handle and the bytes), CLOSE, DELETE, OPEN_READ and READ, with the firmware's
 status codes (``shared/NXT-FACTS.md``; nxt-python's ``nxt.telegram``): a
 name already there 0x8F, not there 0x87, a bad handle 0x93, more bytes than
-the size said 0x8E. A file is there once it is closed. Pure code.
+the size said 0x8E, a size the flash has no room for 0x82 (a brick full of
+other programs: its room is what GET_DEVICE_INFO says is free). A file is
+there once it is closed. Pure code.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from dataclasses import dataclass, field
 FILENAME_BYTES = 20   # 19 characters and the null, as a telegram carries a name
 MAX_HANDLES = 16
 OK = 0x00
-NO_MORE_HANDLES, END_OF_FILE, FILE_NOT_FOUND = 0x81, 0x85, 0x87
+NO_MORE_HANDLES, NO_SPACE, END_OF_FILE, FILE_NOT_FOUND = 0x81, 0x82, 0x85, 0x87
 FILE_IS_FULL, FILE_EXISTS, ILLEGAL_FILE_NAME, ILLEGAL_HANDLE = 0x8E, 0x8F, 0x92, 0x93
 
 
@@ -42,6 +44,11 @@ class _Open:
 class Flash:
     files: dict[str, bytes] = field(default_factory=dict)
     handles: dict[int, _Open] = field(default_factory=dict)
+    room_bytes: int = 60_000  # for the user's files, those being written included
+
+    def free_bytes(self) -> int:
+        written = sum(o.size for o in self.handles.values() if o.writing)
+        return self.room_bytes - written - sum(map(len, self.files.values()))
 
     def _handle(self) -> int | None:
         return next((h for h in range(MAX_HANDLES) if h not in self.handles), None)
@@ -55,6 +62,8 @@ class Flash:
         handle = self._handle()
         if handle is None:
             return NO_MORE_HANDLES, b"\0"
+        if size > self.free_bytes():
+            return NO_SPACE, b"\0"
         self.handles[handle] = _Open(name, size, bytearray(), writing=True)
         return OK, bytes((handle,))
 

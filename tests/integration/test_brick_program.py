@@ -104,11 +104,53 @@ def test_downloaded_started_and_read_through_nxt_python(served: LocalBrick) -> N
         brick.file_open_read(brick_program.NAME)
 
 
+@pytest.mark.parametrize("link, runs", [("bluetooth", True), ("usb", False), ("ideal", False)])
+def test_the_stock_config_runs_the_program_over_a_slow_link_only(link: str, runs: bool) -> None:
+    """``brick.edge_program: auto`` (the stock config): the program is downloaded and run
+    where the link's round trips are Bluetooth's, and not over USB, where it gains nothing."""
+    world = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=1),
+                       RobotConfig())
+    served = LocalBrick(world=world, link=link)
+    hw = NxtHardware(socket_connector(served.address), RobotConfig())
+    try:
+        hw.open(threading.Event())
+        assert hw.edges_noted() is runs
+        with world.lock:
+            assert (brick_program.NAME in world.flash.files) is runs
+            assert (world.program is not None) is runs
+    finally:
+        hw.close()
+        served.close()
+
+
+def test_a_brick_with_no_room_for_the_program_is_driven_without_it() -> None:
+    """A brick whose flash is full of the user's own programs answers the download "no
+    space": the backend drives it by the light's readings alone, and the robot still finds
+    its line over Bluetooth (the true cell, ahead of the start)."""
+    spec = load_map(REPO / "config/mappa.yaml")
+    world = BrickWorld(Simulator(spec, SimParams().quiet(), seed=1), RobotConfig())
+    world.flash.files["mine.rxe"] = bytes(world.flash.free_bytes() - 100)
+    served = LocalBrick(world=world, link="bluetooth")
+    hw = NxtHardware(socket_connector(served.address), RobotConfig())
+    try:
+        hw.open(threading.Event())
+        assert not hw.edges_noted() and brick_program.NAME not in world.flash.files
+        motion = Motion(hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N,
+                        primitives.MotionParams())
+        ahead = (spec.start[0] + Heading.N.dx, spec.start[1] + Heading.N.dy)
+        assert run(motion, motion.advance()).ok
+        with world.lock:
+            assert world.sim.true_cell() == ahead
+    finally:
+        hw.close()
+        served.close()
+
+
 def test_the_backend_runs_the_program_and_places_its_crossings() -> None:
     """NxtHardware downloads and starts the program as it connects; the crossings it reports
     over Bluetooth have the wheels' tachos and the time of the world's own crossings (its
     readings, ~0.13 s apart, would place a line within ~2 cm at this speed)."""
-    config = dataclasses.replace(RobotConfig(), edge_program=True)
+    config = dataclasses.replace(RobotConfig(), edge_program="on")
     world = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=4),
                        config)
     truth: list[tuple[float, int, float, float]] = []  # after each step: time, light, tachos
@@ -153,7 +195,7 @@ def test_over_bluetooth_the_program_starts_a_turns_two_wheels_together() -> None
     """A tacho-limited turn on the spot over Bluetooth goes to the program, one message: both
     wheels run from the same step of the world (two SET_OUTPUT_STATEs arrive ~30 ms apart),
     each stops at its limit, and the backend sees the move end."""
-    config = dataclasses.replace(RobotConfig(), edge_program=True)
+    config = dataclasses.replace(RobotConfig(), edge_program="on")
     world = BrickWorld(Simulator(load_map(REPO / "config/mappa.yaml"), SimParams(), seed=5),
                        config)
     began: dict[int, float] = {}
@@ -188,7 +230,7 @@ def _robot_over_bluetooth(start: tuple[int, int], seed: int, quiet: bool = False
     """A robot in an open 5 x 5 arena at ``start``, facing N, through NxtHardware running the
     program over the virtual brick's Bluetooth link (``quiet``: a world without noise or
     imperfections); both stopped after."""
-    config = dataclasses.replace(RobotConfig(), edge_program=True)
+    config = dataclasses.replace(RobotConfig(), edge_program="on")
     spec = parse_map(f"size: {{rows: 5, cols: 5}}\nstart: {list(start)}\ngoal: [2, 4]\n")
     params = SimParams().quiet() if quiet else SimParams()
     world = BrickWorld(Simulator(spec, params, seed=seed), config)

@@ -224,9 +224,11 @@ def _over_bluetooth(spec: MapSpec, config: RobotConfig | None = None,
                     link: LinkProfile = LINKS["bluetooth"],
                     **world: float) -> tuple[LocalBrick, NxtHardware]:
     """NxtHardware connected over the emulated Bluetooth link (or ``link``) to an in-process
-    virtual brick of ``spec`` (noise off; ``config``: the robot's, default the stock one;
-    ``world``: the Simulator's start pose)."""
-    config = config or RobotConfig()
+    virtual brick of ``spec`` (noise off; ``config``: the robot's, default the stock one
+    without the brick program, the host's own reads and commands, as a brick that cannot
+    hold the program is driven: test_brick_program.py runs the program; ``world``: the
+    Simulator's start pose)."""
+    config = config or replace(RobotConfig(), edge_program="off")
     brick = LocalBrick(Simulator(spec, SimParams().quiet(), seed=1, **world), link=link,
                        config=config)
     hw = NxtHardware(socket_connector(brick.address), config, connect_timeout_s=10)
@@ -1065,10 +1067,14 @@ def test_calibrate_against_the_virtual_brick(tmp_path: Path) -> None:
     assert c.line_count and "line_count true" in res.stdout  # 35 < 45 % < 60: the firmware counts
 
 
-def test_nxt_info_describes_the_brick(tmp_path: Path) -> None:
+@pytest.mark.parametrize("link, trip_ms, kind, program", [
+    ("usb", (8, 40), "USB-like", "not run (round trip"),  # 10-20 ms and some jitter
+    ("bluetooth", (95, 200), "Bluetooth-like", "will run (downloaded as the robot connects")])
+def test_nxt_info_describes_the_brick(link: str, trip_ms: tuple[float, float], kind: str,
+                                      program: str, tmp_path: Path) -> None:
     port = free_port()
     vb = spawn(gridnav_command("virtual-brick", "--map", "config/mappa.yaml", "--port", str(port),
-                               "--link", "usb"), tmp_path / "vb.log")
+                               "--link", link), tmp_path / "vb.log")
     try:
         wait_for(lambda: "virtual brick on" in (tmp_path / "vb.log").read_text(), 30, 0.1,
                  what="the virtual brick to listen")
@@ -1083,8 +1089,9 @@ def test_nxt_info_describes_the_brick(tmp_path: Path) -> None:
     light = [line for line in out.splitlines() if line.strip().startswith("sensor 3:")][0]
     assert "light sensor, reads" in light and 30 <= int(light.split("reads ")[1].split()[0]) <= 40
     median_ms = float(out.split("round trip: median ")[1].split()[0])
-    assert 8 <= median_ms <= 40 and "USB-like" in out  # the usb link: 10-20 ms and some jitter
+    assert trip_ms[0] <= median_ms <= trip_ms[1] and kind in out
     assert "requests sent together: answered in turn" in out  # the robot batches its reads
+    assert f"brick program: {program}" in out  # brick.edge_program auto, by the round trip
     assert "Traceback" not in res.stderr
 
 

@@ -19,6 +19,17 @@ def test_shipped_config_is_the_defaults() -> None:
 
 
 @pytest.mark.parametrize("text,expected", [
+    ("", "auto"), ("brick: {edge_program: auto}\n", "auto"),
+    ("brick: {edge_program: true}\n", "on"), ("brick: {edge_program: off}\n", "off"),
+    ("brick: {edge_program: 0}\n", "off")])
+def test_where_the_brick_program_runs(text: str, expected: str, tmp_path: Path) -> None:
+    """``brick.edge_program``: auto by default, or YAML's yes and no in any spelling."""
+    path = tmp_path / "robot.yaml"
+    path.write_text(text or "ports: {light: 3}\n")
+    assert load_robot_config(path).edge_program == expected
+
+
+@pytest.mark.parametrize("text,expected", [
     ("ports: {left_wheel: D}\n", "ports.left_wheel: must be a motor port A, B or C, got 'D'"),
     ("ports: {light: 5}\n", "ports.light: must be a sensor port 1-4, got 5"),
     ("ports: {left_wheel: A}\n", "ports: the three motors need three ports"),
@@ -28,6 +39,8 @@ def test_shipped_config_is_the_defaults() -> None:
     ("mount: {mount_damping: 1.5}\n", "mount.mount_damping: must be between 0.02 and 0.9"),
     ("thresholds: {line_level: 48.5}\n", "thresholds.line_level: must be an integer, got 48.5"),
     ("thresholds: {line_count: maybe}\n", "thresholds.line_count: must be 0 or 1, got 'maybe'"),
+    ("brick: {edge_program: sometimes}\n",
+     "brick.edge_program: must be auto, true or false, got 'sometimes'"),
     ("thresholds: {cone_distanc_cm: 40}\n",
      "thresholds.cone_distanc_cm: unknown key (did you mean 'cone_distance_cm'?)"),
     ("port: {}\n", "port: unknown key (did you mean 'ports'?)"),
