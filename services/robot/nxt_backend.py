@@ -67,6 +67,7 @@ PACE_PROBES = 3           # tacho reads timed at connection, for the link's firs
 PROGRAM_PROBES = 3        # round trips timed at the first connection: is the link slow?
 MOUNT_SETTLE_S = 1.0      # the mount's tacho is read this long after its motor stopped
 POWER_DEADBAND = 3        # a running motor's power is resent when it changes by this much
+MODE_ON = 0x01            # SET_OUTPUT_STATE's mode: MOTORON
 IN_VALUES_REPLY = 16      # GET_INPUT_VALUES's reply: 3 header bytes, 5 of state, 4 values
 SPACINGS_KEPT = 25        # the link's spacing of two replies is the median of this many
 BATCHES_AHEAD = 1         # batches left on their way while the oldest one's replies are read
@@ -650,6 +651,7 @@ class NxtHardware:
             for i in ports:
                 sent = self.now()
                 state = brick.get_output_state(parts["ports"][i])
+                _check_on(state[2].value)
                 answered[0].states.append((state[5].value, state[ROTATION], self._read_at(sent)))
         for done in answered:
             self._take_states(done, pace)
@@ -903,7 +905,9 @@ class NxtHardware:
                     with self._lock:
                         self._readings["light"] = Reading(value, batch.sent_s, read, edges)
                 continue
-            reply.parse_s8(), reply.parse_u8(), reply.parse_u8(), reply.parse_s8()
+            reply.parse_s8()  # power
+            _check_on(reply.parse_u8())
+            reply.parse_u8(), reply.parse_s8()  # regulation, turn ratio
             run_state = reply.parse_u8()
             reply.parse_u32()  # tacho limit
             reply.parse_s32(), reply.parse_s32()  # the tacho and block counts (see ROTATION)
@@ -1343,6 +1347,16 @@ def _wheel_times(log: Sequence[tuple[float, int]], count: int) -> list[tuple[flo
             t = t0 + (t1 - t0) * (count - c0) / (c1 - c0)
             found.append((t, t))
     return found
+
+
+def _check_on(mode: int) -> None:
+    """A motor's state read says its mode: every command the backend sends turns the motor on,
+    so one that is not on was reset by the brick itself, with every count (a program's end:
+    its grey button, or one that failed; or a program started from its menu). Raises, to
+    connect again: the counts from 0 taken as tachos had the wheels jump back to where the
+    program began (odometry ~10 cm back), and the reconnect carries them on instead."""
+    if not mode & MODE_ON:
+        raise ConnectionError("the brick reset its motors and counts (its program ended?)")
 
 
 def batchable(brick: Any) -> bool:

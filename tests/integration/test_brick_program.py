@@ -146,6 +146,40 @@ def test_a_brick_with_no_room_for_the_program_is_driven_without_it() -> None:
         served.close()
 
 
+def test_a_program_stopped_on_the_brick_is_started_again() -> None:
+    """The brick's grey button ends the program (its counts reset): the next read of its
+    mailbox fails, the backend connects again and starts it again, the wheels' tachos carried
+    on from where they were, and the program's crossings come in again."""
+    spec = load_map(REPO / "config/mappa.yaml")
+    world = BrickWorld(Simulator(spec, SimParams().quiet(), seed=1), RobotConfig())
+    served = LocalBrick(world=world, link="bluetooth")
+    hw = NxtHardware(socket_connector(served.address), RobotConfig())
+    try:
+        hw.open(threading.Event())
+        assert hw.edges_noted() and hw.connects == 1
+        hw.watch_lines(47.0)
+        hw.move_wheels(200, 200, 40)
+        wait_for(lambda: not hw.wheels_moving() and hw.wheel_tachos_deg()[0] > 150, 20.0,
+                 what="the first move's end")
+        before = hw.wheel_tachos_deg()
+        with world.lock:
+            world._end_program()  # as the brick's own button does
+        wait_for(lambda: hw.line_edges_in(hw.now()) or hw.connects > 1, 20.0,
+                 what="the backend to find the program gone")
+        wait_for(lambda: hw.edges_noted() and hw.connects == 2, 20.0, what="the program again")
+        with world.lock:
+            assert world.program is not None
+        assert all(abs(a - b) <= 1 for a, b in zip(hw.wheel_tachos_deg(), before)), (
+            hw.wheel_tachos_deg(), before)
+        t0 = hw.now()
+        hw.drive_synced(40)
+        wait_for(lambda: len(hw.line_edges_since(t0)) >= 2, 30.0, what="crossings again")
+        hw.stop_all()
+    finally:
+        hw.close()
+        served.close()
+
+
 def test_the_backend_runs_the_program_and_places_its_crossings() -> None:
     """NxtHardware downloads and starts the program as it connects; the crossings it reports
     over Bluetooth have the wheels' tachos and the time of the world's own crossings (its
