@@ -97,6 +97,7 @@ SEEN_FIX_SD_M = 0.003      # a line seen: the position on its axis good to this,
 COUNT_BLUR_M = 0.003       # a line counted: where each of the two readings is placed, to this
 MOUNT_FIRMWARE_POWER = 40  # a firmware move of the mount (then a gentle one for what is left)
 MOUNT_REST_S = 0.1         # a mount move's tachos are taken this long after it stopped
+MOUNT_LEARN_DEG = 45.0     # a mount move this long reaches its speed: its overshoot is learnt
 SLOW_LINK_RUN_MPS = 0.15   # where tachos come slower than SYNC_TACHOS_S: a run's top speed
 COUNTED_RUN_MPS = 0.25     # and where the firmware counts the light's changes
 SYNC_TACHOS_S = 0.1        # tachos slower than this: straight drives synced by the firmware
@@ -229,6 +230,9 @@ class Motion:
         self._sweep_from: Pose | None = None  # where a sweep the brick notes began, at rest
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
+        # The mount's first firmware move's overshoot [mount degrees], once learnt.
+        self._mount_over_deg = 0.0
+        self._mount_learnt = False
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
         self._stopped_s: float | None = None  # the wheels were told to stop then (None: to move)
         # Tachos read from then on show the wheels at rest: the brick stopped them before, and
@@ -1504,6 +1508,9 @@ class Motion:
                         # The mount by firmware moves, a sonar reading a third of a second:
                         # a look aside would cost more than a turn to look. The run ends here,
                         # with nothing seen, and the navigator turns to look as it would.
+                        # (Looked standing at the middle with the mount, the body still, it
+                        # cost more: each pointing of the mount ~1 s over Bluetooth, and the
+                        # mission on the seed's map took 67 s, not 52.)
                         yield from self._to_middle(target, self.heading)
                         self.cell = target
                         return Outcome(squared=squared)
@@ -1741,16 +1748,26 @@ class Motion:
         self.mount_active = False
         end = self.hw.now() + p.mount_timeout_s * 2
         for attempt in range(3):
-            err = self.mount_target_rad - self.mount_rad
-            if abs(err) <= p.mount_tol_rad:
+            err = math.degrees(self.mount_target_rad - self.mount_rad)
+            if abs(err) <= math.degrees(p.mount_tol_rad):
                 return
-            self.hw.move_mount(math.degrees(err), MOUNT_FIRMWARE_POWER if attempt == 0
+            # The first move less what it overshoots, as learnt (over Bluetooth ~6 deg at
+            # MOUNT_FIRMWARE_POWER: each pointing took a gentle second move, ~0.8 s).
+            over = min(self._mount_over_deg, 0.5 * abs(err)) if attempt == 0 else 0.0
+            asked = math.copysign(abs(err) - over, err)
+            start = self.mount_rad
+            self.hw.move_mount(asked, MOUNT_FIRMWARE_POWER if attempt == 0
                                else FIRMWARE_FINE_POWER)
             while self.hw.mount_moving() and self.hw.now() < end:
                 yield from self._period()
             stopped = self.hw.now()  # where it came to rest: from tachos read after
             while self.hw.tacho_time_s() <= stopped + MOUNT_REST_S and self.hw.now() < end:
                 yield from self._period()
+            seen = (math.degrees(self.mount_rad - start) - asked) * math.copysign(1.0, asked)
+            if attempt == 0 and abs(err) >= MOUNT_LEARN_DEG and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
+                self._mount_over_deg = 0.5 * self._mount_over_deg + 0.5 * seen \
+                    if self._mount_learnt else seen
+                self._mount_learnt = True
         if abs(self.mount_target_rad - self.mount_rad) > p.mount_tol_rad:
             raise MotionError(NavError.FAULT, "the sonar mount did not reach its target")
 

@@ -921,3 +921,33 @@ def test_with_slow_tachos_a_look_aside_ends_the_run_where_it_would_look() -> Non
     outcome = run(m, m.advance(to=(1, 3), looks={(1, 1): Heading.E}, look_settle_deg=6.0))
     assert outcome.ok and outcome.blocked is None, outcome
     assert m.cell == (1, 1) == sim.true_cell() and sim.faults() == ()
+
+
+def test_with_slow_tachos_the_mount_learns_what_its_firmware_move_overshoots() -> None:
+    """The mount points by tacho-limited moves the brick stops, braking past the limit. Its
+    first pointing learns by how much: from then on one move a pointing, not a second gentle
+    one for what it overshot (over Bluetooth ~0.8 s each), and the head where asked."""
+    sim = SlowTachos(OPEN, SimParams().quiet(), seed=1)
+    m = Motion(sim, OPEN.rows, OPEN.cols, OPEN.cell_size_m, OPEN.start, Heading.N, MotionParams())
+    moves: list[float] = []
+    move_mount = sim.move_mount
+
+    def counted(deg: float, power: int) -> None:
+        moves.append(deg)
+        move_mount(deg, power)
+
+    sim.move_mount = counted  # type: ignore[method-assign]
+    per_pointing = []
+    for target in (-90.0, 0.0, 90.0, 0.0, -90.0, 0.0):
+        before = len(moves)
+
+        def point() -> Generator[None, None, Outcome]:
+            yield from m.point_mount(math.radians(target))
+            return Outcome()
+
+        assert run(m, point()).ok
+        per_pointing.append(len(moves) - before)
+        truth = math.degrees(sim.state.mount_motor_rad)
+        assert abs(truth - target) <= math.degrees(m.params.mount_tol_rad) + 1.0, (target, truth)
+    assert per_pointing[0] == 2, per_pointing  # the first: the brake's overshoot seen, and undone
+    assert per_pointing[1:] == [1] * 5, per_pointing
