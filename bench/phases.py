@@ -1,9 +1,9 @@
 """Where a mission's time goes, phase by phase: the sim backend against the virtual brick per link.
 
     python bench/phases.py [--map config/maps/known.yaml] [--links bluetooth] [--seed 1]
-                           [--edge-program [auto|on|off]]
+                           [--edge-program [auto|on|off]] [--strategy fast|seed]
 
-In-process, the ``fast`` strategy's navigator over the primitives (as
+In-process, the ``fast`` strategy's navigator (or ``seed``'s) over the primitives (as
 ``bench/motion.py`` runs it), once on the sim backend and once through
 nxt-python and the virtual brick on each link (in real time). Each of the
 primitives' phases below is timed in robot time wherever it runs, and the
@@ -29,6 +29,7 @@ sys.path[0] = str(ROOT)  # not this directory: its nxt.py would stand in for nxt
 
 from common.cells import Heading  # noqa: E402
 from common.mapfile import load_map  # noqa: E402
+from services.navigation.navigator import Strategy  # noqa: E402
 from services.robot.primitives import Motion  # noqa: E402
 from services.virtual_brick.links import LINKS  # noqa: E402
 from tests.support.inprocess import local_navigator  # noqa: E402
@@ -72,7 +73,8 @@ def _timed(totals: dict[str, list[float]], name: str, method: Callable[..., Any]
     return timed
 
 
-def phases(map_path: str, backend: str, link: str, seed: int, edge_program: str = "auto"
+def phases(map_path: str, backend: str, link: str, seed: int, edge_program: str = "auto",
+           strategy: Strategy = Strategy.FAST
            ) -> tuple[dict[str, list[float]], float, bool, dict[str, int]]:
     """Each phase's durations [s], the mission's robot time, whether it truly ended at its
     goal, and the robot's counts (COUNTS)."""
@@ -85,7 +87,7 @@ def phases(map_path: str, backend: str, link: str, seed: int, edge_program: str 
         robot = _Sim(spec, seed) if backend == "sim" else _Brick(spec, seed, link, edge_program)
         with robot:
             motion = Motion(robot.hw, spec.rows, spec.cols, spec.cell_size_m, spec.start, Heading.N)
-            nav = local_navigator(motion, spec)
+            nav = local_navigator(motion, spec, strategy)
             t0 = robot.hw.now()
             result = nav.run()
             took = robot.hw.now() - t0
@@ -103,9 +105,11 @@ def main() -> int:
     parser.add_argument("--links", nargs="+", default=["bluetooth"], choices=list(LINKS))
     parser.add_argument("--seed", type=int, default=1)
     program_flag(parser)
+    parser.add_argument("--strategy", choices=[s.value for s in Strategy], default="fast")
     args = parser.parse_args()
     runs = [("sim", "-")] + [("nxt", link) for link in args.links]
-    measured = [phases(args.map, backend, link, args.seed, args.edge_program)
+    measured = [phases(args.map, backend, link, args.seed, args.edge_program,
+                       Strategy(args.strategy))
                 for backend, link in runs]
     heads = [f"{backend if link == '-' else link:>16}" for backend, link in runs]
     print(f"{Path(args.map).stem + ': n, s':<32}" + "".join(heads))
