@@ -23,7 +23,7 @@ thresholds:
   line_count: true     # the brick's firmware counts the light's changes (its own 45 %
                        # threshold between green and white): no line passes unseen
 polling:
-  tacho_hz: 50         # wheel and mount tachos (USB: up to ~50, Bluetooth: ~5-8)
+  tacho_hz: 50         # wheel and mount tachos, at most (a link's own pace is slower)
 mount:                 # the sonar head on its flexible coupling: how it rings (the scans'
                        # settle times follow from these; see docs/simulator-and-motion.md)
   mount_spring_hz: 3.0 # its ringing frequency

@@ -50,7 +50,7 @@ class BrickInfo:
 
 def _link_hint(median_ms: float) -> str:
     if median_ms > 60:
-        return ": a Bluetooth-like link; set polling.tacho_hz to 5-8 in the robot config"
+        return ": a Bluetooth-like link (the robot reads as fast as it allows)"
     if median_ms > 5:
         return ": a USB-like link"
     return ""
