@@ -23,7 +23,10 @@ Placement: on each link, a drive at power 40 for 2 s with the owner woken
 alternately after 18 and 1 ms (every new wheel power wakes it); the time the
 backend gave each pair of wheel tachos (the mean of its two reads' places)
 against the mean of the times the brick ran those two reads, from the
-world's own record: how late (positive) or early the placed pair was.
+world's own record: how late (positive) or early the placed pair was; and
+how much later the second read of each pair was placed than the first,
+against the brick's own (the median and the spread: at speed, what the
+pair's heading is off by).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from __future__ import annotations
 import argparse
 import math
 import random
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -113,11 +117,14 @@ def squarings(backend: str, link: str, n: int, seed: int, edge_program: str = "a
     return times, errors, squared
 
 
-def placement(link: str | LinkProfile) -> list[float]:
+def placement(link: str | LinkProfile, apart: list[float] | None = None) -> list[float]:
     """How late each placed pair of wheel reads was against the brick's reads of them [ms]
     (also the suite's check of the placement, over the ideal link): the time the backend
     gave the pair's tachos (its two reads' mean) against the mean of the times the brick
-    read those two counts. RuntimeError if the reads are not batched: it measures batches."""
+    read those two counts. Into ``apart``, per pair: how much later the backend placed its
+    second read than the brick ran it, less the same of its first [ms] (what the pair's
+    heading is off by at speed). RuntimeError if the reads are not batched: it measures
+    batches."""
     brick = LocalBrick(Simulator(parse_map(CORRIDOR), SimParams().quiet(), seed=1,
                                  start_heading_rad=0.0), link=link)
     world = brick.world
@@ -134,6 +141,16 @@ def placement(link: str | LinkProfile) -> list[float]:
     world.execute = recorded  # type: ignore[method-assign]
     hw = NxtHardware(socket_connector(brick.address), RobotConfig(), connect_timeout_s=10)
     placed: list[tuple[float, int, int]] = []
+    each: list[tuple[float, int, float, int]] = []  # a pair's reads: each one's place, count
+    take_states = hw._take_states
+
+    def taken(done, pace: bool) -> None:
+        reads = dict(zip(done.ports, done.states))
+        if 0 in reads and 1 in reads:
+            each.append((reads[0][2], reads[0][1], reads[1][2], reads[1][1]))
+        take_states(done, pace)
+
+    hw._take_states = taken  # type: ignore[method-assign]
     try:
         hw.open()
         if not hw.pipelined:
@@ -162,6 +179,12 @@ def placement(link: str | LinkProfile) -> list[float]:
         a, b = when(world.left, left, t + t0), when(world.right, right, t + t0)
         if a is not None and b is not None:
             late.append(1000 * (t + t0 - 0.5 * (a + b)))
+    for at_left, left, at_right, right in each:
+        if at_left < start + 0.5 or apart is None:
+            continue
+        a, b = when(world.left, left, at_left + t0), when(world.right, right, at_right + t0)
+        if a is not None and b is not None:
+            apart.append(1000 * ((at_right + t0 - b) - (at_left + t0 - a)))
     return late
 
 
@@ -201,11 +224,14 @@ def main() -> int:
                   flush=True)
     if args.only not in (None, "placement"):
         return 0
-    print(f"\n{'link':<10} {'reads':>6} {'placed late ms: median':>23} {'p90':>6} {'max':>6}")
+    print(f"\n{'link':<10} {'reads':>6} {'placed late ms: median':>23} {'p90':>6} {'max':>6}"
+          f" {'second less first: median':>26} {'sd':>5}")
     for link in args.links:
-        late = sorted(placement(link))
+        apart: list[float] = []
+        late = sorted(placement(link, apart))
         print(f"{link:<10} {len(late):>6} {late[len(late) // 2]:>23.1f} "
-              f"{late[9 * len(late) // 10]:>6.1f} {max(late, key=abs):>6.1f}", flush=True)
+              f"{late[9 * len(late) // 10]:>6.1f} {max(late, key=abs):>6.1f} "
+              f"{statistics.median(apart):>26.1f} {statistics.pstdev(apart):>5.1f}", flush=True)
     return 0
 
 
