@@ -230,9 +230,8 @@ class Motion:
         self._sweep_from: Pose | None = None  # where a sweep the brick notes began, at rest
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
-        # The mount's first firmware move's overshoot [mount degrees], once learnt.
-        self._mount_over_deg = 0.0
-        self._mount_learnt = False
+        # The mount's first firmware move's overshoot [mount degrees] (None: not learnt yet).
+        self._mount_over_deg: float | None = None
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
         self._stopped_s: float | None = None  # the wheels were told to stop then (None: to move)
         # Tachos read from then on show the wheels at rest: the brick stopped them before, and
@@ -1753,7 +1752,8 @@ class Motion:
                 return
             # The first move less what it overshoots, as learnt (over Bluetooth ~6 deg at
             # MOUNT_FIRMWARE_POWER: each pointing took a gentle second move, ~0.8 s).
-            over = min(self._mount_over_deg, 0.5 * abs(err)) if attempt == 0 else 0.0
+            learnt = self._mount_over_deg
+            over = min(learnt, 0.5 * abs(err)) if attempt == 0 and learnt is not None else 0.0
             asked = math.copysign(abs(err) - over, err)
             start = self.mount_rad
             self.hw.move_mount(asked, MOUNT_FIRMWARE_POWER if attempt == 0
@@ -1765,9 +1765,7 @@ class Motion:
                 yield from self._period()
             seen = (math.degrees(self.mount_rad - start) - asked) * math.copysign(1.0, asked)
             if attempt == 0 and abs(err) >= MOUNT_LEARN_DEG and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
-                self._mount_over_deg = 0.5 * self._mount_over_deg + 0.5 * seen \
-                    if self._mount_learnt else seen
-                self._mount_learnt = True
+                self._mount_over_deg = seen if learnt is None else 0.5 * learnt + 0.5 * seen
         if abs(self.mount_target_rad - self.mount_rad) > p.mount_tol_rad:
             raise MotionError(NavError.FAULT, "the sonar mount did not reach its target")
 
