@@ -1012,7 +1012,8 @@ def test_the_seeds_known_map_over_usb(ns: str, tmp_path: Path) -> None:
 
 def test_the_seeds_unknown_map_with_fast_over_bluetooth(ns: str, tmp_path: Path) -> None:
     """The seed's mission over an emulated Bluetooth link (100-140 ms a round trip, now and
-    then a reply a quarter of a second late), in real time (~2.5 min); checked against the
+    then a reply a quarter of a second late), in real time (~1 min, the brick program running as
+    the stock config has it over Bluetooth; ~2.5 min without it); checked against the
     world's truth: the goal reached where the world has the robot, no collision, and every
     cone the map learnt is a real one."""
     spec = load_map(REPO / "config/mappa.yaml")
@@ -1020,6 +1021,7 @@ def test_the_seeds_unknown_map_with_fast_over_bluetooth(ns: str, tmp_path: Path)
                                 "--strategy", "fast")
     assert body["reached"] and body["scans"] > 0
     assert body["true_cell"] == list(spec.goal) and body["collisions"] == 0  # the world agrees
+    assert "the brick program runs" in (tmp_path / "logs" / "robot.log").read_text()
     found = {tuple(c) for c in body["known_obstacles"]}
     assert found and found <= set(spec.cones()), found
     assert not {tuple(c) for c in body["path"]} & set(spec.cones())
