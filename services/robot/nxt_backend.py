@@ -503,11 +503,7 @@ class NxtHardware:
         if self.cfg.edge_program != "auto":
             return self.cfg.edge_program == "on"
         if self._program_wanted is None:
-            trips = []
-            for _ in range(PROGRAM_PROBES):
-                t0 = time.monotonic()
-                brick.keep_alive()
-                trips.append(time.monotonic() - t0)
+            trips = round_trips(brick, PROGRAM_PROBES)
             self._program_wanted = program_wanted("auto", min(trips))
             logger.info("the link's round trip %.0f ms: the brick program %s (brick.edge_program "
                         "auto)", 1e3 * min(trips), "runs" if self._program_wanted else "is not run")
@@ -1250,6 +1246,28 @@ def _timed_out(exc: BaseException) -> bool:
     return isinstance(exc, TimeoutError) or type(exc).__name__ == "USBTimeoutError"
 
 
+def round_trips(brick: Any, n: int) -> list[float]:
+    """``n`` KEEP_ALIVE requests, one after the other: each one's round trip [s]."""
+    trips = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        brick.keep_alive()
+        trips.append(time.perf_counter() - t0)
+    return trips
+
+
+def has_program(brick: Any) -> bool:
+    """Has the brick the brick program (common.brick_program) in its flash?"""
+    import nxt.error
+
+    try:
+        handle, _ = brick.file_open_read(brick_program.NAME)
+    except nxt.error.FileNotFoundError:
+        return False
+    brick.file_close(handle)
+    return True
+
+
 def program_wanted(setting: str, round_trip_s: float) -> bool:
     """Is the brick program run, by ``brick.edge_program`` and the link's quickest round trip?"""
     return setting == "on" or (setting == "auto" and round_trip_s > SLOW_LINK_S)
@@ -1262,10 +1280,7 @@ def _start_program(brick: Any) -> bool:
 
     name = brick_program.NAME
     try:
-        try:
-            handle, _ = brick.file_open_read(name)
-            brick.file_close(handle)
-        except nxt.error.FileNotFoundError:
+        if not has_program(brick):
             data = brick_program.EXECUTABLE.read_bytes()
             with brick.open_file(name, "wb", len(data)) as f:
                 f.write(data)

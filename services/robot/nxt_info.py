@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import errno
 import statistics
-import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
 
@@ -92,14 +91,12 @@ def probe(brick: Any, config: RobotConfig) -> BrickInfo:
     import nxt.sensor
     import nxt.sensor.generic
 
+    from services.robot.nxt_backend import round_trips
+
     name, address, _signal, free_flash = brick.get_device_info()
     (pmaj, pmin), (fmaj, fmin) = brick.get_firmware_version()
     battery = brick.get_battery_level()
-    trips = []
-    for _ in range(ROUND_TRIPS):
-        t0 = time.perf_counter()
-        brick.keep_alive()
-        trips.append((time.perf_counter() - t0) * 1e3)
+    trips = [1e3 * t for t in round_trips(brick, ROUND_TRIPS)]
     info = BrickInfo(name=name, address=address, firmware=f"{fmaj}.{fmin:02d} (protocol "
                      f"{pmaj}.{pmin})", battery_mv=battery,
                      round_trip_ms=(min(trips), statistics.median(trips), max(trips)))
@@ -124,22 +121,16 @@ def probe(brick: Any, config: RobotConfig) -> BrickInfo:
 def _program(brick: Any, config: RobotConfig, round_trip_s: float, free_flash: int) -> str:
     """Will the robot role run gridnav's program on this brick (``brick.edge_program``), is it
     there already, and is there room for it? Nothing is written to the brick."""
-    import nxt.error
-
     from common import brick_program
-    from services.robot.nxt_backend import program_wanted
+    from services.robot.nxt_backend import has_program, program_wanted
 
     setting = config.edge_program
     if not program_wanted(setting, round_trip_s):
         why = "brick.edge_program is false" if setting == "off" else \
             f"round trip {round_trip_s * 1e3:.0f} ms: not needed on a link this quick"
         return f"not run ({why})"
-    try:
-        handle, _size = brick.file_open_read(brick_program.NAME)
-        brick.file_close(handle)
+    if has_program(brick):
         return f"will run ({brick_program.NAME} is on the brick)"
-    except nxt.error.FileNotFoundError:
-        pass
     size = brick_program.EXECUTABLE.stat().st_size
     if size > free_flash:
         return (f"not run: no room for {brick_program.NAME} ({size} bytes, {free_flash} free): "

@@ -230,8 +230,8 @@ class Motion:
         self._sweep_from: Pose | None = None  # where a sweep the brick notes began, at rest
         self._light_pace = Pace(p.control_period_s)  # how often fresh light readings come
         self._overshoot_deg: dict[int, float] = {}   # a firmware move's overshoot, by power
-        # The mount's first firmware move's overshoot [mount degrees] (None: not learnt yet).
-        self._mount_over_deg: float | None = None
+        # The mount's first firmware move's overshoot [mount degrees], by power, once learnt.
+        self._mount_overshoot_deg: dict[int, float] = {}
         self._trim = 0.0  # the right wheel's extra power driving straight, as a share of the power
         self._stopped_s: float | None = None  # the wheels were told to stop then (None: to move)
         # Tachos read from then on show the wheels at rest: the brick stopped them before, and
@@ -582,13 +582,14 @@ class Motion:
         learnt, or the prior until then."""
         return self._overshoot_deg.get(power, OVERSHOOT_PRIOR_DEG_PER_POWER * power)
 
-    def _learn_overshoot(self, power: int, seen_deg: float) -> None:
+    def _learn_overshoot(self, power: int, seen_deg: float,
+                         learnt: dict[int, float] | None = None) -> None:
         """A braked stop from ``power``'s speed went ``seen_deg`` past where the brick braked:
         what a tacho-limited move at that power overshoots, learnt (if within
-        MAX_OVERSHOOT_DEG)."""
+        MAX_OVERSHOOT_DEG) into ``learnt`` (the wheels' by default)."""
+        learnt = self._overshoot_deg if learnt is None else learnt
         if 0.0 <= seen_deg <= MAX_OVERSHOOT_DEG:
-            was = self._overshoot_deg.get(power, seen_deg)
-            self._overshoot_deg[power] = 0.5 * was + 0.5 * seen_deg
+            learnt[power] = 0.5 * learnt.get(power, seen_deg) + 0.5 * seen_deg
 
     def _ends_within(self, left: float, rate: float, most: float) -> bool:
         """A move under way, ``left`` from its end by the last tachos and going toward it at
@@ -1750,22 +1751,22 @@ class Motion:
             err = math.degrees(self.mount_target_rad - self.mount_rad)
             if abs(err) <= math.degrees(p.mount_tol_rad):
                 return
-            # The first move less what it overshoots, as learnt (over Bluetooth ~6 deg at
-            # MOUNT_FIRMWARE_POWER: each pointing took a gentle second move, ~0.8 s).
-            learnt = self._mount_over_deg
-            over = min(learnt, 0.5 * abs(err)) if attempt == 0 and learnt is not None else 0.0
+            # Less what a move at its power overshoots, as learnt from first moves (over
+            # Bluetooth ~6 deg at MOUNT_FIRMWARE_POWER: each pointing took a gentle second
+            # move, ~0.8 s).
+            power = MOUNT_FIRMWARE_POWER if attempt == 0 else FIRMWARE_FINE_POWER
+            over = min(self._mount_overshoot_deg.get(power, 0.0), 0.5 * abs(err))
             asked = math.copysign(abs(err) - over, err)
             start = self.mount_rad
-            self.hw.move_mount(asked, MOUNT_FIRMWARE_POWER if attempt == 0
-                               else FIRMWARE_FINE_POWER)
+            self.hw.move_mount(asked, power)
             while self.hw.mount_moving() and self.hw.now() < end:
                 yield from self._period()
             stopped = self.hw.now()  # where it came to rest: from tachos read after
             while self.hw.tacho_time_s() <= stopped + MOUNT_REST_S and self.hw.now() < end:
                 yield from self._period()
             seen = (math.degrees(self.mount_rad - start) - asked) * math.copysign(1.0, asked)
-            if attempt == 0 and abs(err) >= MOUNT_LEARN_DEG and 0.0 <= seen <= MAX_OVERSHOOT_DEG:
-                self._mount_over_deg = seen if learnt is None else 0.5 * learnt + 0.5 * seen
+            if attempt == 0 and abs(err) >= MOUNT_LEARN_DEG:
+                self._learn_overshoot(power, seen, self._mount_overshoot_deg)
         if abs(self.mount_target_rad - self.mount_rad) > p.mount_tol_rad:
             raise MotionError(NavError.FAULT, "the sonar mount did not reach its target")
 
